@@ -1,0 +1,50 @@
+"""Physical constants, each defined once with its source.
+
+SI units throughout (m, s, kg, rad) unless a name says otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+
+#: Standard gravity [m/s^2]. DESIGN §3 (the paper uses 9.8, EGSR07 §4.2).
+GRAVITY_M_S2: float = 9.81
+
+#: Refractive index of water at visible wavelengths (GN06; Garg & Nayar 2004).
+WATER_REFRACTIVE_INDEX: float = 1.333
+
+#: Surface tension of water at ~20 °C [N/m] (DESIGN §7, Rayleigh oscillation frequencies).
+WATER_SURFACE_TENSION_N_M: float = 0.0728
+
+#: Density of water [kg/m^3].
+WATER_DENSITY_KG_M3: float = 1000.0
+
+#: Density of air at sea level, 15 °C [kg/m^3] (drag of drips and splash droplets).
+AIR_DENSITY_KG_M3: float = 1.225
+
+#: Radius of the drops the EGSR07 coefficients were measured with [m] (EGSR07 §4.1).
+REFERENCE_DROP_RADIUS_M: float = 1.0e-3
+
+#: Terminal speed of the reference drop, V_T = 200 sqrt(a0 [m]) [m/s] (EGSR07 §4.1 footnote §).
+REFERENCE_IMPACT_SPEED_M_S: float = 200.0 * math.sqrt(REFERENCE_DROP_RADIUS_M)
+
+#: Marshall & Palmer (1948) intercept N0 [m^-3 mm^-1] (DESIGN §7).
+MARSHALL_PALMER_N0_PER_M3_MM: float = 8000.0
+
+#: Marshall & Palmer slope Lambda = 4.1 R^-0.21 [mm^-1], R in mm/h (DESIGN §7).
+MARSHALL_PALMER_LAMBDA_COEFF_PER_MM: float = 4.1
+MARSHALL_PALMER_LAMBDA_EXPONENT: float = -0.21
+
+#: Atlas, Srivastava & Sekhon (1973) fall speed v(D) = A - B exp(-C D), D in mm [m/s].
+ATLAS_A_M_S: float = 9.65
+ATLAS_B_M_S: float = 10.3
+ATLAS_C_PER_MM: float = 0.6
+
+#: Width of the azimuth sector the EGSR07 counts were fitted in [deg] (EGSR07 §5.2).
+SPLASH_SECTOR_DEG: float = 20.0
+
+#: Default azimuth sub-bin used when sampling splashes [deg] (EGSR07 §6.1: "we set 5°").
+SPLASH_SUBBIN_DEG: float = 5.0
+
+#: Largest measured inclination [deg]; above it splashes fade (EGSR07 §4.3).
+SPLASH_MAX_MEASURED_INCLINATION_DEG: float = 50.0
