@@ -1,0 +1,207 @@
+"""Scene geometry from a depth map: points, normals, inclination, pixel areas (DESIGN §4).
+
+Pure numpy. Normals come from one-sided differences of back-projected neighbours; at each
+pixel the side (left/right, up/down) whose depth changes least is used, and a pixel where
+both sides jump by more than :data:`DEPTH_EDGE_RELATIVE_JUMP` of its depth has no normal,
+so normals never smear across depth discontinuities (occluding edges, sky).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .camera import Intrinsics
+
+#: Relative depth jump between neighbours above which they are on different surfaces.
+#: On a plane, neighbouring depths differ by about 1/(pixels to the plane's vanishing line),
+#: so 25 % keeps every plane except its last 4 pixels before the horizon, while the
+#: silhouettes that matter (a car against a wall, a chair against the ground) jump more.
+DEPTH_EDGE_RELATIVE_JUMP: float = 0.25
+
+
+def backproject(depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """Camera-frame points P = z K^-1 [x, y, 1]^T of every pixel centre.
+
+    Parameters
+    ----------
+    depth_m : (H, W) ndarray
+        Planar depth [m]; NaN where there is no surface.
+    intrinsics : Intrinsics
+
+    Returns
+    -------
+    (H, W, 3) float32 ndarray
+        Points [m]; NaN where ``depth_m`` is NaN.
+    """
+    rays = intrinsics.rays()
+    return (rays * np.asarray(depth_m, np.float64)[..., None]).astype(np.float32)
+
+
+def _one_sided(points: np.ndarray, depth: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbour difference along ``axis`` taken on the side with the smaller depth jump."""
+    p = points.astype(np.float64)
+    z = depth.astype(np.float64)
+    n = z.shape[axis]
+    fwd = np.full_like(p, np.nan)
+    bwd = np.full_like(p, np.nan)
+    jf = np.full(z.shape, np.inf)
+    jb = np.full(z.shape, np.inf)
+    sl = [slice(None)] * 2
+    head, tail = list(sl), list(sl)
+    head[axis], tail[axis] = slice(0, n - 1), slice(1, n)
+    head, tail = tuple(head), tuple(tail)
+    diff = p[tail] - p[head]
+    dz = np.abs(z[tail] - z[head]) / np.maximum(np.minimum(z[tail], z[head]), 1e-9)
+    fwd[head] = diff
+    jf[head] = np.where(np.isfinite(dz), dz, np.inf)
+    bwd[tail] = diff
+    jb[tail] = np.where(np.isfinite(dz), dz, np.inf)
+    use_fwd = jf <= jb
+    d = np.where(use_fwd[..., None], fwd, bwd)
+    jump = np.minimum(jf, jb)
+    return d, jump
+
+
+def normals_and_areas(
+    points_cam_m: np.ndarray, depth_m: np.ndarray, *, edge_jump: float = DEPTH_EDGE_RELATIVE_JUMP
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unit surface normals facing the camera and the surface area each pixel sees.
+
+    Parameters
+    ----------
+    points_cam_m : (H, W, 3) ndarray
+    depth_m : (H, W) ndarray
+        Planar depth, NaN = no surface.
+    edge_jump : float
+        Relative depth jump treated as a discontinuity.
+
+    Returns
+    -------
+    normals : (H, W, 3) float32
+        NaN where unreliable (holes, both sides across an edge, image borders of 1-px images).
+    pixel_area_m2 : (H, W) float32
+        |dP/dx x dP/dy| (one pixel step each), NaN where the normal is NaN.
+    """
+    dx, jx = _one_sided(points_cam_m, depth_m, axis=1)
+    dy, jy = _one_sided(points_cam_m, depth_m, axis=0)
+    cross = np.cross(dx, dy)
+    norm = np.linalg.norm(cross, axis=-1)
+    bad = (jx > edge_jump) | (jy > edge_jump) | ~np.isfinite(norm) | (norm <= 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = cross / norm[..., None]
+    # orient toward the camera: n . P < 0
+    facing = np.einsum("hwc,hwc->hw", n, points_cam_m.astype(np.float64))
+    n = np.where((facing > 0)[..., None], -n, n)
+    n[bad] = np.nan
+    area = np.where(bad, np.nan, norm)
+    return n.astype(np.float32), area.astype(np.float32)
+
+
+def inclination_deg(normals_cam: np.ndarray, fall_direction_cam: np.ndarray) -> np.ndarray:
+    """Inclination alpha = angle between the normal n and -d (0° = head-on), DESIGN §4.
+
+    Parameters
+    ----------
+    normals_cam : (..., 3) ndarray
+        Unit normals.
+    fall_direction_cam : (3,) or (..., 3) ndarray
+        Unit fall direction d (velocity of the drop relative to the surface).
+
+    Returns
+    -------
+    (...) ndarray
+        Degrees in [0, 180]; > 90 means the surface faces away from the rain.
+    """
+    d = np.asarray(fall_direction_cam, np.float64)
+    cosang = np.clip(-np.sum(np.asarray(normals_cam, np.float64) * d, axis=-1), -1.0, 1.0)
+    return np.degrees(np.arccos(cosang))
+
+
+@dataclass(frozen=True)
+class SceneGeometry:
+    """Everything the splash stage needs to know about the visible surfaces.
+
+    Attributes
+    ----------
+    intrinsics : Intrinsics
+    up_cam : (3,) ndarray
+        Unit world up in camera coordinates.
+    depth_m : (H, W) float32
+        Planar depth, NaN = no surface.
+    points_cam_m : (H, W, 3) float32
+    normals_cam : (H, W, 3) float32
+        Unit, facing the camera; NaN where unreliable.
+    pixel_area_m2 : (H, W) float32
+        Surface area seen by each pixel; NaN where the normal is NaN.
+    labels : (H, W) int32
+        Material label per pixel (-1 = none).
+    materials : dict[int, SplashMaterial or None]
+        Label -> splash material (None = no splashes on it).
+    surface_velocity_m_s : dict[int, (3,) ndarray]
+        Per-label surface velocity in the camera frame; a missing label is still.
+    """
+
+    intrinsics: Intrinsics
+    up_cam: np.ndarray
+    depth_m: np.ndarray
+    points_cam_m: np.ndarray
+    normals_cam: np.ndarray
+    pixel_area_m2: np.ndarray
+    labels: np.ndarray
+    materials: Mapping[int, Any] = field(default_factory=dict)
+    surface_velocity_m_s: Mapping[int, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.depth_m.shape
+
+
+def build_scene_geometry(
+    depth_m: np.ndarray,
+    intrinsics: Intrinsics,
+    up_cam: np.ndarray,
+    labels: np.ndarray | None = None,
+    materials: Mapping[int, Any] | None = None,
+    surface_velocity_m_s: Mapping[int, np.ndarray] | None = None,
+) -> SceneGeometry:
+    """Back-project a depth map and attach materials.
+
+    Parameters
+    ----------
+    depth_m : (H, W) ndarray
+        Planar depth [m], NaN = no surface.
+    intrinsics : Intrinsics
+    up_cam : (3,) ndarray
+        World up, camera frame.
+    labels : (H, W) int ndarray, optional
+        Material labels; default: every surface pixel is label 0.
+    materials : mapping, optional
+        Label -> SplashMaterial or None.
+    surface_velocity_m_s : mapping, optional
+        Label -> (3,) surface velocity [m/s], camera frame.
+    """
+    depth = np.asarray(depth_m, np.float32)
+    h, w = depth.shape
+    if (w, h) != (intrinsics.width, intrinsics.height):
+        raise ValueError(f"depth is {w}x{h} but the camera is {intrinsics.width}x{intrinsics.height}")
+    points = backproject(depth, intrinsics)
+    normals, area = normals_and_areas(points, depth)
+    if labels is None:
+        labels = np.where(np.isfinite(depth), 0, -1).astype(np.int32)
+    labels = np.asarray(labels, np.int32)
+    up = np.asarray(up_cam, np.float64)
+    return SceneGeometry(
+        intrinsics=intrinsics,
+        up_cam=up / np.linalg.norm(up),
+        depth_m=depth,
+        points_cam_m=points,
+        normals_cam=normals,
+        pixel_area_m2=area,
+        labels=labels,
+        materials=dict(materials or {}),
+        surface_velocity_m_s={k: np.asarray(v, np.float64) for k, v in (surface_velocity_m_s or {}).items()},
+    )
