@@ -1,3 +1,102 @@
-"""CLI commands (filled in by the owning stage)."""
+"""The main job: ``rainify INPUT --depth D --mask M [options] -o OUT`` (DESIGN §10).
 
-COMMANDS: list = []
+Its options are defined once, in :func:`main_options`, and reused by ``rainify job init``
+so that a job file is exactly a saved command line.
+"""
+
+from __future__ import annotations
+
+import click
+
+from ..errors import SettingsError
+from ..settings import RenderJob
+
+
+def _vec3(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        parts = [float(v) for v in value.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"expected X,Y,Z, got {value!r}") from None
+    if len(parts) != 3:
+        raise click.BadParameter(f"expected three numbers X,Y,Z, got {value!r}")
+    return tuple(parts)
+
+
+#: (decorator args, RenderJob field) for every option of the main command.
+_OPTIONS = [
+    (("--depth", "-d"), dict(required=True, metavar="D", help="Depth map: EXR (Z/depth.Z/R/Y), 16-bit PNG or .npy; one file or a per-frame pattern.")),
+    (("--mask", "-m"), dict(default=None, metavar="M", help="Material label mask PNG (integer labels or a colour palette).")),
+    (("--output", "-o"), dict(required=True, metavar="OUT", help="Output video (.mp4/.mov/...) or image sequence (shot.####.exr, %04d.png).")),
+    (("--materials",), dict(default=None, metavar="MAP", help="Material map TOML: mask label -> material.")),
+    (("--env",), dict(default=None, metavar="ENV", help="Lat-long environment map (EXR/.hdr); estimated from the frame when absent.")),
+    (("--aov",), dict(default=None, metavar="PATTERN", help="Also write EXR passes rain.RGBA, splash.RGBA and the beauty, e.g. aov.####.exr.")),
+    (("--rain",), dict(default=None, metavar="NAME", help="Rain preset: drizzle, moderate, heavy, downpour, storm.")),
+    (("--rain-rate",), dict(type=float, default=None, metavar="MM_H", help="Rain rate in mm/h (default 10, or the preset's).")),
+    (("--wind",), dict(default=None, callback=_vec3, metavar="X,Y,Z", help="Wind velocity in m/s, camera frame (x right, y down, z forward).")),
+    (("--fov",), dict(type=float, default=60.0, show_default=True, help="Horizontal field of view in degrees.")),
+    (("--focal-px",), dict(type=float, default=None, help="Focal length in pixels (overrides --fov).")),
+    (("--up",), dict(default=None, callback=_vec3, metavar="X,Y,Z", help="World up in camera coordinates (default 0,-1,0).")),
+    (("--pitch",), dict(type=float, default=None, metavar="DEG", help="Camera pitch in degrees, positive looking down (instead of --up).")),
+    (("--shutter",), dict(type=float, default=180.0, show_default=True, metavar="DEG", help="Shutter angle.")),
+    (("--exposure",), dict(type=float, default=None, metavar="S", help="Exposure time in seconds (overrides --shutter).")),
+    (("--frames",), dict(default=None, metavar="SPEC", help="Frames to render: 1-48, 1001-1100x2, 1-10,20-30.")),
+    (("--start-frame",), dict(type=int, default=1, show_default=True, help="Number of the input's first frame.")),
+    (("--seed",), dict(type=int, default=0, show_default=True, help="Random seed.")),
+    (("--streaks/--no-streaks",), dict(default=True, help="Render rain streaks.")),
+    (("--splashes/--no-splashes",), dict(default=True, help="Render splashes.")),
+    (("--splash-density",), dict(type=float, default=1.0, show_default=True, help="Scale the number of splashes.")),
+    (("--depth-channel",), dict(default=None, help="EXR channel holding depth.")),
+    (("--depth-scale",), dict(type=float, default=None, help="Metres per unit for 16-bit PNG / .npy depth.")),
+    (("--depth-kind",), dict(type=click.Choice(["planar", "radial"]), default="planar", show_default=True, help="Planar z or distance along the ray.")),
+    (("--resize-depth",), dict(is_flag=True, default=False, help="Allow a depth map of another resolution (resampled).")),
+    (("--near",), dict(type=float, default=0.25, show_default=True, help="Nearest rain drop distance [m].")),
+    (("--far",), dict(type=float, default=40.0, show_default=True, help="Farthest individually drawn rain drop [m]; fog beyond.")),
+    (("--max-drops",), dict(type=int, default=250_000, show_default=True, help="Streak budget per frame (far drops are thinned, energy-preserving).")),
+    (("--fog/--no-fog",), dict(default=True, help="Rain fog for the drops beyond --far.")),
+    (("--defocus/--no-defocus",), dict(default=False, help="Defocus blur for drops near the lens.")),
+    (("--codec",), dict(default="libx264", show_default=True, help="Video codec for video outputs.")),
+    (("--crf",), dict(type=int, default=18, show_default=True, help="Constant rate factor for video outputs.")),
+    (("--transfer",), dict(type=click.Choice(["srgb", "rec709", "linear"]), default=None, help="Transfer function of the input (default: sRGB for 8-bit, linear for EXR).")),
+    (("--drips",), dict(default=None, metavar="TOML", help="Drips from heights (windowsills, trees): image point, fall height, rate.")),
+    (("--surface-velocity",), dict(default=None, callback=_vec3, metavar="X,Y,Z", help="Velocity of every surface in m/s (camera frame).")),
+    (("--export-particles",), dict(default=None, metavar="FILE", help="Write splash droplets per frame (.csv, or .ply pattern).")),
+    (("--progress/--no-progress",), dict(default=True, help="Progress bar on stderr.")),
+]
+
+
+def main_options(f):
+    """Attach every option of the main command to a click command."""
+    for decls, kwargs in reversed(_OPTIONS):
+        f = click.option(*decls, **kwargs)(f)
+    return f
+
+
+def job_from_options(input_path: str, options: dict) -> RenderJob:
+    """Build a RenderJob from the parsed click options."""
+    opts = {k: v for k, v in options.items() if k != "preview"}
+    return RenderJob(input=input_path, **opts)
+
+
+@click.command("composite", context_settings={"help_option_names": ["-h", "--help"]})
+@click.argument("input_path", metavar="INPUT")
+@main_options
+@click.option("--preview", type=int, default=None, metavar="FRAME", help="Render only FRAME to the still image -o.")
+def composite_cmd(input_path, preview, **options):
+    """Add rain streaks and splashes to INPUT (a video or image sequence)."""
+    from ..pipeline import render_preview, run_job
+
+    job = job_from_options(input_path, options)
+    if preview is not None:
+        render_preview(job, preview, job.output)
+        click.echo(f"wrote {job.output}", err=True)
+        return
+    result = run_job(job)
+    msg = f"wrote {len(result.frames_written)} frame(s) to {job.output}"
+    if result.frames_skipped:
+        msg += f" ({len(result.frames_skipped)} already done, skipped)"
+    click.echo(msg, err=True)
+
+
+COMMANDS = [composite_cmd]

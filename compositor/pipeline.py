@@ -1,0 +1,489 @@
+"""The main job: inputs in, rain composited, outputs out (DESIGN §1, §8, §9).
+
+``Scene`` loads and checks every input once; ``FrameRenderer`` owns the per-process
+state (one GL context, the drop field, the streak appearance, the splash simulator) and
+renders any frame number alone — frame k is a pure function of (inputs, settings, seed,
+k); ``run_job`` streams frames from the source through the renderer into the sinks.
+
+Time: frame number k is exposed from ``t_open = k / fps`` for ``exposure_s`` seconds, so
+the same frame number gets the same rain in every chunk of a farm job.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import tomllib
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ._resources import presets_dir
+from .errors import InputError, RainifyError, SettingsError
+from .scene.camera import Intrinsics, normalise_up, up_from_pitch
+from .scene.geometry import SceneGeometry, build_scene_geometry
+from .scene.materials import MaterialMap, default_material_map, load_material_map
+from .settings import RenderJob
+
+#: Rain rate used when neither --rain nor --rain-rate is given [mm/h] ("moderate").
+DEFAULT_RAIN_RATE_MM_H = 10.0
+
+
+@dataclass(frozen=True)
+class RainPreset:
+    """A named rain (presets/rain/*.toml)."""
+
+    name: str
+    description: str
+    rain_rate_mm_h: float
+    wind_m_s: tuple[float, float, float]
+
+
+def list_rain_presets() -> list[RainPreset]:
+    """Every shipped rain preset, sorted by rate."""
+    out = [load_rain_preset(p.stem) for p in sorted(presets_dir("rain").glob("*.toml"))]
+    return sorted(out, key=lambda p: p.rain_rate_mm_h)
+
+
+def load_rain_preset(name: str) -> RainPreset:
+    """A rain preset by name (``drizzle``, ``moderate``, ``heavy``, ``downpour``, ``storm``) or path."""
+    path = Path(name) if name.endswith(".toml") else presets_dir("rain") / f"{name}.toml"
+    if not path.is_file():
+        import difflib
+
+        names = [p.stem for p in presets_dir("rain").glob("*.toml")]
+        near = difflib.get_close_matches(name, names, n=1)
+        hint = f"; did you mean '{near[0]}'?" if near else f"; known: {', '.join(sorted(names))}"
+        raise SettingsError(f"--rain: unknown rain preset '{name}'{hint}")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        wind = tuple(float(v) for v in data.get("wind_m_s", (0.0, 0.0, 0.0)))
+        return RainPreset(data.get("name", path.stem), data.get("description", ""),
+                          float(data["rain_rate_mm_h"]), wind)  # type: ignore[arg-type]
+    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(path, f"is not a valid rain preset ({exc})") from None
+
+
+def exposure_seconds(job: RenderJob, fps: float) -> float:
+    """Exposure time: ``--exposure`` or shutter angle / 360 / fps (DESIGN §7)."""
+    if job.exposure is not None:
+        return float(job.exposure)
+    return float(job.shutter) / 360.0 / float(fps)
+
+
+def rain_parameters(job: RenderJob) -> tuple[float, np.ndarray]:
+    """(rain rate [mm/h], wind [m/s]) from the preset and explicit flags (flags win)."""
+    preset = load_rain_preset(job.rain) if job.rain else None
+    rate = job.rain_rate if job.rain_rate is not None else (
+        preset.rain_rate_mm_h if preset else DEFAULT_RAIN_RATE_MM_H)
+    wind = job.wind if job.wind is not None else (preset.wind_m_s if preset else (0.0, 0.0, 0.0))
+    return float(rate), np.asarray(wind, np.float64)
+
+
+def up_vector(job: RenderJob) -> np.ndarray:
+    """World up in camera coordinates from ``--up`` or ``--pitch`` (default level camera)."""
+    if job.up is not None:
+        return normalise_up(job.up)
+    if job.pitch is not None:
+        return up_from_pitch(job.pitch)
+    return np.array([0.0, -1.0, 0.0])
+
+
+@dataclass
+class Scene:
+    """Every input of a job, opened and checked (DESIGN §1).
+
+    Attributes
+    ----------
+    job : RenderJob
+    source : compositor.io.FrameSource
+    depth : compositor.io.DepthSource
+    labels : (H, W) int32 ndarray or None
+    material_map : MaterialMap
+    intrinsics : Intrinsics
+    up_cam : (3,) ndarray
+    envmap : compositor.optics.envmap.EnvironmentMap
+    frame_numbers : list[int]
+        Output number of every input frame.
+    """
+
+    job: RenderJob
+    source: object
+    depth: object
+    labels: np.ndarray | None
+    material_map: MaterialMap
+    intrinsics: Intrinsics
+    up_cam: np.ndarray
+    envmap: object
+    frame_numbers: list[int]
+    _geometry_cache: dict = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def load(cls, job: RenderJob) -> Scene:
+        """Open and validate every input of ``job``; raises RainifyError with one clear line."""
+        from . import io
+
+        source = io.open_source(job.input, transfer=job.transfer)
+        w, h = source.width, source.height
+        if job.focal_px is not None:
+            intrinsics = Intrinsics.from_focal(w, h, job.focal_px)
+        else:
+            intrinsics = Intrinsics.from_fov(w, h, job.fov)
+        up = up_vector(job)
+        depth = io.read_depth(job.depth, channel=job.depth_channel, scale=job.depth_scale,
+                              kind=job.depth_kind, intrinsics=intrinsics)
+        if (depth.width, depth.height) != (w, h):
+            if not job.resize_depth:
+                raise InputError(job.depth, f"is {depth.width}x{depth.height} but the video is {w}x{h} "
+                                 "(pass --resize-depth to resample it)")
+            depth = _ResizedDepth(depth, w, h)
+        labels = None
+        material_map: MaterialMap
+        if job.mask is not None:
+            if job.materials is not None:
+                material_map = load_material_map(job.materials)
+            labels = _read_labels(job.mask, job.materials and material_map)
+            if labels.shape != (h, w):
+                raise InputError(job.mask, f"is {labels.shape[1]}x{labels.shape[0]} but the video is {w}x{h}")
+            if job.materials is None:
+                material_map = default_material_map(labels)
+            material_map.check_labels(labels, job.mask)
+        else:
+            material_map = MaterialMap({}, source="<no mask>")
+        if job.env is not None:
+            envmap = io.read_envmap(job.env, up)
+        else:
+            first = source.read(0)
+            envmap = io.estimate_envmap(first, intrinsics, up)
+        numbers = list(source.frame_numbers) if source.frame_numbers else [
+            job.start_frame + i for i in range(source.n_frames)]
+        return cls(job, source, depth, labels, material_map, intrinsics, up, envmap, numbers)
+
+    @property
+    def fps(self) -> float:
+        return float(self.source.fps)
+
+    def index_of(self, frame_number: int) -> int:
+        try:
+            return self.frame_numbers.index(frame_number)
+        except ValueError:
+            raise SettingsError(
+                f"frame {frame_number} is outside the input's frames "
+                f"{self.frame_numbers[0]}-{self.frame_numbers[-1]}") from None
+
+    def geometry(self, index: int) -> SceneGeometry:
+        """Scene geometry for input frame ``index`` (cached; a static depth is built once)."""
+        depth = self.depth.for_index(index)
+        key = id(depth)
+        if key not in self._geometry_cache:
+            self._geometry_cache.clear()
+            materials = self.material_map.materials
+            labels = self.labels
+            if labels is None:
+                labels = np.full(depth.shape, -1, np.int32)
+            geometry = build_scene_geometry(
+                depth, self.intrinsics, self.up_cam, labels=labels, materials=materials,
+                surface_velocity_m_s=self._velocities())
+            self._geometry_cache[key] = (depth, geometry)
+        return self._geometry_cache[key][1]
+
+    def _velocities(self) -> dict[int, np.ndarray]:
+        vel = dict(self.material_map.velocities_m_s)
+        if self.job.surface_velocity is not None:
+            for label in self.material_map.materials:
+                vel.setdefault(label, np.asarray(self.job.surface_velocity, np.float64))
+        return vel
+
+
+class _ResizedDepth:
+    """A depth source resampled (nearest neighbour: never blends across edges) to the video size."""
+
+    def __init__(self, inner, width: int, height: int):
+        self.inner, self.width, self.height = inner, width, height
+        self._cache: dict[int, np.ndarray] = {}
+
+    def for_index(self, index: int) -> np.ndarray:
+        d = self.inner.for_index(index)
+        if id(d) not in self._cache:
+            rows = ((np.arange(self.height) + 0.5) * d.shape[0] / self.height).astype(int)
+            cols = ((np.arange(self.width) + 0.5) * d.shape[1] / self.width).astype(int)
+            self._cache = {id(d): d[rows][:, cols]}
+        return self._cache[id(d)]
+
+
+def _read_labels(mask_path: str, material_map: MaterialMap | None) -> np.ndarray:
+    from . import io
+
+    if material_map is not None and material_map.colors:
+        return material_map.labels_from_rgb(io.read_mask_rgb(mask_path), mask_path)
+    return io.read_mask_labels(mask_path)
+
+
+@dataclass
+class RenderedFrame:
+    """One rendered frame.
+
+    Attributes
+    ----------
+    number : int
+        Output frame number.
+    beauty : (H, W, 3) float32
+        Scene-linear composite.
+    layers : dict[str, (H, W, 4) float32]
+        Premultiplied passes: ``"rain"`` (streaks) and ``"splash"`` (droplets and crowns).
+    particles : object or None
+        The splash stage's particle table for this frame (for --export-particles).
+    """
+
+    number: int
+    beauty: np.ndarray
+    layers: dict[str, np.ndarray]
+    particles: object = None
+
+
+class FrameRenderer:
+    """Per-process rendering state for one scene; ``render(k)`` renders frame number k alone."""
+
+    def __init__(self, scene: Scene):
+        from .render import Renderer
+
+        self.scene = scene
+        job = scene.job
+        self.rain_rate_mm_h, self.wind_m_s = rain_parameters(job)
+        self.exposure_s = exposure_seconds(job, scene.fps)
+        self.renderer = Renderer(scene.intrinsics)
+        self.fall_dir_cam = self._fall_direction()
+        self._field = None
+        self._appearance = None
+        self._splash = None
+        self._splash_geometry = None
+        if job.streaks and self.rain_rate_mm_h > 0:
+            from .rain.appearance import build_streak_appearance
+            from .rain.field import DropField
+
+            self._field = DropField(scene.intrinsics, scene.up_cam, self.rain_rate_mm_h, seed=job.seed,
+                                    wind_m_s=tuple(self.wind_m_s), near_m=job.near, far_m=job.far,
+                                    max_drops=job.max_drops)
+            self._appearance = build_streak_appearance(
+                scene.envmap, self.fall_dir_cam, self.exposure_s, cache_dir=_cache_dir())
+            self.renderer.set_streak_textures(self._appearance.textures)
+        if job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
+            from .optics import sphere_sprite
+
+            self.renderer.set_droplet_sprite(sphere_sprite(scene.envmap))
+
+    def _fall_direction(self) -> np.ndarray:
+        from .rain.drops import terminal_speed_m_s
+
+        # the typical drop (2 mm) sets the mean fall direction used to orient the streak database
+        v = -self.scene.up_cam * float(terminal_speed_m_s(2.0)) + self.wind_m_s
+        return v / np.linalg.norm(v)
+
+    def _splash_simulator(self, index: int):
+        from .impacts import SplashSettings, SplashSimulator, load_drips
+
+        geometry = self.scene.geometry(index)
+        if self._splash is None or self._splash_geometry is not geometry:
+            job = self.scene.job
+            drips = load_drips(job.drips) if job.drips else ()
+            self._splash = SplashSimulator(
+                geometry, self.rain_rate_mm_h, self.scene.fps, self.exposure_s, seed=job.seed,
+                wind_m_s=self.wind_m_s, settings=SplashSettings(density_scale=job.splash_density),
+                drips=drips)
+            self._splash_geometry = geometry
+        return self._splash
+
+    def render(self, frame_number: int, background_linear: np.ndarray) -> RenderedFrame:
+        """Render frame ``frame_number`` over ``background_linear`` (H, W, 3) scene-linear."""
+        scene = self.scene
+        index = scene.index_of(frame_number)
+        depth = scene.depth.for_index(index)
+        self.renderer.set_scene_depth(depth)
+        h, w = depth.shape
+        layers: dict[str, np.ndarray] = {}
+        t_open = frame_number / scene.fps
+        if self._field is not None:
+            batch = self._field.batch(t_open, self.exposure_s, self._appearance)
+            layers["rain"] = self.renderer.render_streaks(batch)
+        else:
+            layers["rain"] = np.zeros((h, w, 4), np.float32)
+        particles = None
+        if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
+            sim = self._splash_simulator(index)
+            droplets, particles = sim.droplets_for_exposure(frame_number)
+            splash = self.renderer.render_droplets(droplets, mode="subframes")
+            crowns = sim.crowns_for_exposure(frame_number)
+            if crowns is not None and len(crowns[0]):
+                vertices, radiance, alpha = crowns
+                splash = splash + self.renderer.render_triangles(vertices, radiance, alpha)
+            layers["splash"] = splash
+        else:
+            layers["splash"] = np.zeros((h, w, 4), np.float32)
+        beauty = self.renderer.composite(background_linear, [layers["rain"], layers["splash"]])
+        return RenderedFrame(frame_number, beauty, layers, particles)
+
+    def release(self) -> None:
+        self.renderer.release()
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("RAINIFY_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "rainify")
+    return Path(base)
+
+
+def render(job_or_scene: RenderJob | Scene, frames: Sequence[int] | None = None) -> Iterator[RenderedFrame]:
+    """Render frames one at a time (streaming), yielding :class:`RenderedFrame`.
+
+    Parameters
+    ----------
+    job_or_scene : RenderJob or Scene
+    frames : sequence of int, optional
+        Output frame numbers; default all (or ``job.frames``).
+    """
+    scene = job_or_scene if isinstance(job_or_scene, Scene) else Scene.load(job_or_scene)
+    numbers = _select_frames(scene, frames)
+    renderer = FrameRenderer(scene)
+    try:
+        indices = [scene.index_of(k) for k in numbers]
+        for (index, background), number in zip(scene.source.iter_frames(indices), numbers, strict=True):
+            yield renderer.render(number, background)
+    finally:
+        renderer.release()
+
+
+def _select_frames(scene: Scene, frames: Sequence[int] | None) -> list[int]:
+    if frames is None and scene.job.frames:
+        from .farm.framespec import parse_frame_spec
+
+        frames = parse_frame_spec(scene.job.frames)
+    if frames is None:
+        return list(scene.frame_numbers)
+    available = set(scene.frame_numbers)
+    outside = [k for k in frames if k not in available]
+    if outside:
+        raise SettingsError(
+            f"--frames: frame {outside[0]} is outside the input's frames "
+            f"{scene.frame_numbers[0]}-{scene.frame_numbers[-1]}")
+    return list(frames)
+
+
+@dataclass
+class JobResult:
+    """What ``run_job`` did."""
+
+    frames_written: list[int] = field(default_factory=list)
+    frames_skipped: list[int] = field(default_factory=list)
+    output: str = ""
+
+
+def _is_sequence(path: str) -> bool:
+    from .io import is_sequence_pattern
+
+    return is_sequence_pattern(path)
+
+
+def run_job(job: RenderJob, *, frames: Sequence[int] | None = None, progress: bool | None = None) -> JobResult:
+    """Render ``job`` in this process and write its outputs (DESIGN §9).
+
+    Sequences are written frame by frame, atomically, and frames already written for the same
+    pixel settings are skipped; a video is written to a temporary file renamed into place at
+    the end (removed if the job fails or is interrupted). Inputs are never overwritten.
+    """
+    from . import io
+    from .farm.manifest import FrameManifest
+
+    _refuse_overwriting_inputs(job)
+    scene = Scene.load(job)
+    numbers = _select_frames(scene, frames)
+    show = job.progress if progress is None else progress
+    result = JobResult(output=job.output)
+    settings_hash = job.pixel_hash()
+    sequence_out = _is_sequence(job.output)
+    manifest = FrameManifest(job.output) if sequence_out else None
+    aov_manifest = FrameManifest(job.aov) if job.aov else None
+    todo = []
+    for k in numbers:
+        done = manifest is not None and manifest.is_done(k, settings_hash, [io.frame_path(job.output, k)])
+        if done and aov_manifest is not None:
+            done = aov_manifest.is_done(k, settings_hash, [io.frame_path(job.aov, k)])
+        (result.frames_skipped if done else todo).append(k)
+    if not todo:
+        return result
+    sink = io.open_sink(job.output, width=scene.source.width, height=scene.source.height,
+                        fps=scene.source.fps_fraction, codec=job.codec, crf=job.crf,
+                        audio_from=job.input if not sequence_out and scene.source.has_audio else None,
+                        transfer=scene.source.transfer if scene.source.transfer != "linear" else "srgb",
+                        protect=_inputs(job))
+    particle_tables = []
+    bar = None
+    if show:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), unit="frame", desc="rainify", leave=False, dynamic_ncols=True)
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+        for frame in render(scene, todo):
+            sink.write(frame.beauty, frame.number)
+            if job.aov:
+                io.write_exr_layers(io.frame_path(job.aov, frame.number),
+                                    {"beauty": frame.beauty, "rain": frame.layers["rain"],
+                                     "splash": frame.layers["splash"]})
+                aov_manifest.mark_done(frame.number, settings_hash, [io.frame_path(job.aov, frame.number)])
+            if manifest is not None:
+                manifest.mark_done(frame.number, settings_hash, [io.frame_path(job.output, frame.number)])
+            if job.export_particles and frame.particles is not None:
+                particle_tables.append(frame.particles)
+            result.frames_written.append(frame.number)
+            if bar is not None:
+                bar.update(1)
+        sink.close()
+        if job.export_particles:
+            from .impacts import write_particles
+
+            write_particles(job.export_particles, particle_tables)
+    except BaseException:
+        sink.abort()
+        raise
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if bar is not None:
+            bar.close()
+    return result
+
+
+def _raise_keyboard_interrupt(signum, frame):  # noqa: ARG001 - signal handler signature
+    raise KeyboardInterrupt
+
+
+def _inputs(job: RenderJob) -> list[str]:
+    return [p for p in (job.input, job.depth, job.mask, job.materials, job.env, job.drips) if p]
+
+
+def _refuse_overwriting_inputs(job: RenderJob) -> None:
+    outputs = [p for p in (job.output, job.aov, job.export_particles) if p]
+    for out in outputs:
+        for inp in _inputs(job):
+            if os.path.abspath(out) == os.path.abspath(inp):
+                raise SettingsError(f"{out}: the output path is also an input; refusing to overwrite it")
+
+
+def render_preview(job: RenderJob, frame_number: int, output: str) -> None:
+    """Render one frame to a still image (``--preview FRAME -o still.png``)."""
+    from . import io
+
+    _refuse_overwriting_inputs(job)
+    scene = Scene.load(job)
+    frame = next(render(scene, [frame_number]))
+    transfer = "linear" if output.lower().endswith((".exr", ".hdr")) else "srgb"
+    io.write_image(output, frame.beauty if transfer == "linear" else io.linear_to_srgb(frame.beauty))
+
+
+__all__ = [
+    "FrameRenderer", "JobResult", "RainPreset", "RenderedFrame", "Scene", "exposure_seconds",
+    "list_rain_presets", "load_rain_preset", "rain_parameters", "render", "render_preview", "run_job",
+    "up_vector", "RainifyError",
+]
