@@ -1,7 +1,8 @@
 """Scene geometry from a depth map: points, normals, inclination, pixel areas (DESIGN §4).
 
-Pure numpy. Normals come from one-sided differences of back-projected neighbours; at each
-pixel the side (left/right, up/down) whose depth changes least is used, and a pixel where
+Pure numpy. Normals come from differences of back-projected neighbours: central where
+both neighbours lie on the pixel's surface, otherwise one-sided on the side (left/right,
+up/down) whose depth changes least; a pixel where
 both sides jump by more than :data:`DEPTH_EDGE_RELATIVE_JUMP` of its depth has no normal,
 so normals never smear across depth discontinuities (occluding edges, sky).
 """
@@ -41,8 +42,11 @@ def backproject(depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
     return (rays * np.asarray(depth_m, np.float64)[..., None]).astype(np.float32)
 
 
-def _one_sided(points: np.ndarray, depth: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
-    """Neighbour difference along ``axis`` taken on the side with the smaller depth jump."""
+def _one_sided(
+    points: np.ndarray, depth: np.ndarray, axis: int, edge_jump: float = DEPTH_EDGE_RELATIVE_JUMP
+) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbour difference along ``axis``: central where both neighbours are on the same
+    surface, else one-sided on the side with the smaller depth jump."""
     p = points.astype(np.float64)
     z = depth.astype(np.float64)
     n = z.shape[axis]
@@ -62,6 +66,8 @@ def _one_sided(points: np.ndarray, depth: np.ndarray, axis: int) -> tuple[np.nda
     jb[tail] = np.where(np.isfinite(dz), dz, np.inf)
     use_fwd = jf <= jb
     d = np.where(use_fwd[..., None], fwd, bwd)
+    both = (jf <= edge_jump) & (jb <= edge_jump)
+    d = np.where(both[..., None], 0.5 * (fwd + bwd), d)
     jump = np.minimum(jf, jb)
     return d, jump
 
@@ -86,8 +92,8 @@ def normals_and_areas(
     pixel_area_m2 : (H, W) float32
         |dP/dx x dP/dy| (one pixel step each), NaN where the normal is NaN.
     """
-    dx, jx = _one_sided(points_cam_m, depth_m, axis=1)
-    dy, jy = _one_sided(points_cam_m, depth_m, axis=0)
+    dx, jx = _one_sided(points_cam_m, depth_m, axis=1, edge_jump=edge_jump)
+    dy, jy = _one_sided(points_cam_m, depth_m, axis=0, edge_jump=edge_jump)
     cross = np.cross(dx, dy)
     norm = np.linalg.norm(cross, axis=-1)
     bad = (jx > edge_jump) | (jy > edge_jump) | ~np.isfinite(norm) | (norm <= 0)
