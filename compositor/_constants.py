@@ -48,3 +48,18 @@ SPLASH_SUBBIN_DEG: float = 5.0
 
 #: Largest measured inclination [deg]; above it splashes fade (EGSR07 §4.3).
 SPLASH_MAX_MEASURED_INCLINATION_DEG: float = 50.0
+
+#: Inclination above which the sampler's splash count reaches zero [deg]. EGSR07 §4.3 only
+#: says splashes above 50° are "not visually prominent"; rainify fades the droplet count
+#: (mean and spread) smoothly as cos^2 between 50° and this angle (grazing incidence).
+SPLASH_FADE_END_INCLINATION_DEG: float = 90.0
+
+#: Median splash-droplet radius as a fraction of the impacting drop's radius. EGSR07 §3.2
+#: does not model droplet sizes; Stow & Stainer (1977) and EGSR07 §3.3 state that secondary
+#: droplets are much smaller than the drop and their mean size grows with the drop radius.
+#: Assumption: median 0.1 a0 (0.1 mm for the 1 mm reference drop).
+SPLASH_DROPLET_MEDIAN_RADIUS_RATIO: float = 0.1
+
+#: Log-normal shape (standard deviation of ln r) of splash-droplet radii (assumption, see
+#: SPLASH_DROPLET_MEDIAN_RADIUS_RATIO): 0.5 puts 95 % of droplets within 0.37x-2.7x the median.
+SPLASH_DROPLET_LOG_SIGMA: float = 0.5

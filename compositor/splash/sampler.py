@@ -1,0 +1,559 @@
+"""Sampling splash droplets from the EGSR07 model, vectorised over many impacts (§6.1).
+
+The procedure follows DESIGN §5 exactly:
+
+1. A splash has 18 azimuth sectors of 20° (edges at multiples of 20°, centres at
+   ±10°, ±30°, ..., ±170°), the bins the counts were fitted in (EGSR07 §5.2). Each
+   sector's count is ``N = round(Gaussian(mu_N, sigma_N))`` clipped at 0, with the
+   surfaces at the sector centre (mirrored, ``M(a, -p) = M(a, p)``).
+2. A sector's N droplets are spread over its sub-bins (default 5°, EGSR07 §6.1) in
+   proportion to ``max(mu_N, 0)`` at the sub-bin centres (a multinomial draw).
+3. Each droplet takes ``phi`` uniform inside its sub-bin, speed
+   ``v ~ Gaussian(mu_v, sigma_v)`` truncated to ``v > 0`` (mm/s), elevation
+   ``theta ~ GEV(mu_theta, sigma_theta, shape_theta)`` (EGSR07 appendix; scipy's
+   ``genextreme`` with ``c = -shape``), all at its own sub-bin centre.
+4. Initial direction ``cos(th) (cos(ph) x + sin(ph) y) + sin(th) (-d)`` in the local
+   frame (:func:`local_frame`). A direction into the surface (``. n <= 0``) is redrawn
+   (phi within its sub-bin and theta) up to ``max_resample`` times, then dropped and
+   counted in :attr:`SplashSample.n_dropped`.
+
+Drop factors (EGSR07 §3.3): the counts' mean and spread scale with ``(V / V_ref)^2``
+(Stow & Stainer 1977); droplet speeds and angles are not scaled (the model has no data on
+it). Above the measured 50° the surfaces are held at 50° and the counts fade with
+``cos^2`` to zero at :data:`~compositor._constants.SPLASH_FADE_END_INCLINATION_DEG`
+(:func:`inclination_fade`). Droplet radii are log-normal (:func:`sample_droplet_radii`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import special
+
+from .._constants import (
+    REFERENCE_DROP_RADIUS_M,
+    REFERENCE_IMPACT_SPEED_M_S,
+    SPLASH_DROPLET_LOG_SIGMA,
+    SPLASH_DROPLET_MEDIAN_RADIUS_RATIO,
+    SPLASH_FADE_END_INCLINATION_DEG,
+    SPLASH_MAX_MEASURED_INCLINATION_DEG,
+    SPLASH_SECTOR_DEG,
+    SPLASH_SUBBIN_DEG,
+)
+from ..errors import SettingsError
+from .model import SplashMaterial
+
+#: Number of 20° sectors around a splash.
+N_SECTORS = int(round(360.0 / SPLASH_SECTOR_DEG))
+
+#: Threshold below which the in-surface component of the normal is treated as zero (the
+#: impact is head-on and the azimuth reference is arbitrary).
+_HEAD_ON_EPS = 1.0e-9
+
+#: |shape| below which the GEV is sampled as its Gumbel limit.
+_GUMBEL_EPS = 1.0e-9
+
+
+@dataclass(frozen=True)
+class SplashSample:
+    """M droplets from E impacts, flat arrays indexed by droplet.
+
+    Attributes
+    ----------
+    event : (M,) int64
+        Index of the impact each droplet belongs to, non-decreasing.
+    droplet : (M,) int64
+        Index of the droplet within its impact (0, 1, ...).
+    phi_deg : (M,) float64
+        Azimuth in (-180°, 180°], from x_hat about -d (x_hat: down-slope, EGSR07 phi = 0).
+    theta_deg : (M,) float64
+        Elevation from the plane perpendicular to the fall direction d, positive toward -d.
+    speed_m_s : (M,) float64
+        Initial speed.
+    velocity_local_m_s : (M, 3) float64
+        Initial velocity in (x_hat, y_hat, -d) coordinates.
+    velocity_m_s : (M, 3) float64
+        Initial velocity in the caller's frame (camera frame) when ``normal`` and
+        ``fall_direction`` were given, else the same array as ``velocity_local_m_s``.
+    radius_m : (M,) float64
+        Droplet radius (log-normal, :func:`sample_droplet_radii`).
+    n_events : int
+        Number of impacts E (some may have no droplets).
+    n_dropped : int
+        Droplets whose direction still pointed into the surface after resampling.
+    """
+
+    event: np.ndarray
+    droplet: np.ndarray
+    phi_deg: np.ndarray
+    theta_deg: np.ndarray
+    speed_m_s: np.ndarray
+    velocity_local_m_s: np.ndarray
+    velocity_m_s: np.ndarray
+    radius_m: np.ndarray
+    n_events: int
+    n_dropped: int
+
+    @property
+    def n_droplets(self) -> int:
+        """Total number of droplets M."""
+        return int(self.event.size)
+
+    def counts_per_event(self) -> np.ndarray:
+        """(E,) int64 number of droplets of each impact."""
+        return np.bincount(self.event, minlength=self.n_events).astype(np.int64)
+
+
+# ---------------------------------------------------------------------- geometry
+def local_frame(normal, fall_direction):
+    """The EGSR07 local frame of each impact (DESIGN §4).
+
+    Parameters
+    ----------
+    normal : (E, 3) or (3,) array_like
+        Surface normal (any length > 0), oriented out of the surface.
+    fall_direction : (E, 3) or (3,) array_like
+        Velocity direction of the drop relative to the surface (any length > 0); with wind
+        or a moving surface this is the relative impact direction (EGSR07 §6.1).
+
+    Returns
+    -------
+    x_hat : (E, 3) ndarray
+        Unit component of n perpendicular to d: the down-slope direction, phi = 0. For a
+        head-on impact (n parallel to -d) an arbitrary fixed unit vector perpendicular to d.
+    y_hat : (E, 3) ndarray
+        ``(-d) x x_hat``.
+    minus_d : (E, 3) ndarray
+        Unit vector opposite to the fall direction.
+    alpha_deg : (E,) ndarray
+        Inclination, the angle between n and -d, in [0°, 180°].
+    """
+    n = np.atleast_2d(np.asarray(normal, float))
+    d = np.atleast_2d(np.asarray(fall_direction, float))
+    n, d = np.broadcast_arrays(n, d)
+    if n.shape[-1] != 3:
+        raise SettingsError(f"normal and fall_direction must be (E, 3) arrays, got {n.shape}")
+    n_len = np.linalg.norm(n, axis=1)
+    d_len = np.linalg.norm(d, axis=1)
+    if not (np.all(n_len > 0) and np.all(d_len > 0)):
+        raise SettingsError("normal and fall_direction must be non-zero vectors")
+    if not (np.all(np.isfinite(n)) and np.all(np.isfinite(d))):
+        raise SettingsError("normal and fall_direction must be finite")
+    n = n / n_len[:, None]
+    minus_d = -d / d_len[:, None]
+    cos_a = np.clip(np.einsum("ij,ij->i", n, minus_d), -1.0, 1.0)
+    perp = n - cos_a[:, None] * minus_d
+    perp_len = np.linalg.norm(perp, axis=1)
+    head_on = perp_len < _HEAD_ON_EPS
+    x_hat = np.empty_like(n)
+    ok = ~head_on
+    x_hat[ok] = perp[ok] / perp_len[ok, None]
+    if np.any(head_on):
+        # Any perpendicular works (the head-on splash is isotropic); take the world axis
+        # least aligned with d and project it, so the choice is deterministic.
+        md = minus_d[head_on]
+        axis = np.eye(3)[np.argmin(np.abs(md), axis=1)]
+        v = axis - np.einsum("ij,ij->i", axis, md)[:, None] * md
+        x_hat[head_on] = v / np.linalg.norm(v, axis=1)[:, None]
+    y_hat = np.cross(minus_d, x_hat)
+    alpha_deg = np.degrees(np.arctan2(perp_len, cos_a))
+    return x_hat, y_hat, minus_d, alpha_deg
+
+
+def inclination_fade(alpha_deg) -> np.ndarray:
+    """Factor on the droplet count above the measured inclinations.
+
+    1 for alpha <= 50° (EGSR07 §4.3), ``cos^2(pi/2 (alpha - 50) / (90 - 50))`` up to
+    :data:`~compositor._constants.SPLASH_FADE_END_INCLINATION_DEG` (90°), 0 beyond: a
+    smooth fade to grazing incidence. An assumption; the paper measured up to 50° and says
+    only that splashes beyond are "not visually prominent".
+
+    Parameters
+    ----------
+    alpha_deg : array_like
+        Inclination [deg].
+
+    Returns
+    -------
+    ndarray
+        Same shape, in [0, 1].
+    """
+    a = np.asarray(alpha_deg, float)
+    lo, hi = SPLASH_MAX_MEASURED_INCLINATION_DEG, SPLASH_FADE_END_INCLINATION_DEG
+    t = np.clip((a - lo) / (hi - lo), 0.0, 1.0)
+    return np.cos(0.5 * np.pi * t) ** 2 * (a < hi)
+
+
+def sector_centres_deg() -> np.ndarray:
+    """(18,) centres of the 20° count sectors: -170°, -150°, ..., 170°."""
+    return -180.0 + SPLASH_SECTOR_DEG * (np.arange(N_SECTORS) + 0.5)
+
+
+def _subbins_per_sector(subbin_deg: float) -> int:
+    k = SPLASH_SECTOR_DEG / float(subbin_deg)
+    if not (subbin_deg > 0 and abs(k - round(k)) < 1e-9 and round(k) >= 1):
+        raise SettingsError(
+            f"subbin_deg must divide the {SPLASH_SECTOR_DEG:g} deg sector evenly "
+            f"(e.g. 20, 10, 5, 4, 2.5, 1), got {subbin_deg}"
+        )
+    return int(round(k))
+
+
+# ---------------------------------------------------------------------- distributions
+def sample_truncated_normal(mean, std, rng: np.random.Generator) -> np.ndarray:
+    """Gaussian(mean, std) truncated to values > 0, by inversion.
+
+    Parameters
+    ----------
+    mean, std : (M,) array_like
+        Parameters of the untruncated Gaussian (std > 0).
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    (M,) ndarray
+        Samples, all > 0.
+    """
+    mean = np.asarray(mean, float)
+    std = np.asarray(std, float)
+    # Upper-tail inversion v = mu - sigma * ndtri(q), q ~ U(0, P(V > 0)), which stays
+    # accurate when the truncation point is far in the lower tail.
+    p_pos = special.ndtr(mean / std)
+    q = rng.random(mean.shape) * p_pos
+    q = np.maximum(q, np.finfo(float).tiny)
+    v = mean - std * special.ndtri(q)
+    return np.maximum(v, np.finfo(float).tiny)
+
+
+def sample_gev(loc, scale, shape, rng: np.random.Generator) -> np.ndarray:
+    """Generalised extreme value samples, EGSR07 appendix eq. 4, by inversion.
+
+    ``F(x) = exp(-(1 + shape z)^(-1/shape))``, ``z = (x - loc)/scale``; this is scipy's
+    ``genextreme(c=-shape, loc, scale)``; shape -> 0 is the Gumbel limit.
+
+    Parameters
+    ----------
+    loc, scale, shape : (M,) array_like
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    (M,) ndarray
+    """
+    loc = np.asarray(loc, float)
+    scale = np.asarray(scale, float)
+    shape = np.asarray(shape, float)
+    u = rng.random(np.broadcast(loc, scale, shape).shape)
+    y = -np.log(np.maximum(u, np.finfo(float).tiny))  # Exp(1)
+    small = np.abs(shape) < _GUMBEL_EPS
+    safe = np.where(small, 1.0, shape)
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        z = np.where(small, -np.log(y), np.expm1(-safe * np.log(y)) / safe)
+    return loc + scale * z
+
+
+def sample_droplet_radii(drop_radius_m, rng: np.random.Generator) -> np.ndarray:
+    """Log-normal droplet radii whose median scales with the impacting drop's radius.
+
+    median = :data:`~compositor._constants.SPLASH_DROPLET_MEDIAN_RADIUS_RATIO` x a0
+    (0.1 a0), log-sigma :data:`~compositor._constants.SPLASH_DROPLET_LOG_SIGMA` (0.5);
+    see those constants for the sources and the assumption.
+
+    Parameters
+    ----------
+    drop_radius_m : (M,) array_like
+        Radius a0 of the impacting drop of each droplet [m].
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    (M,) ndarray
+        Radii [m].
+    """
+    a0 = np.asarray(drop_radius_m, float)
+    z = rng.standard_normal(a0.shape)
+    return SPLASH_DROPLET_MEDIAN_RADIUS_RATIO * a0 * np.exp(SPLASH_DROPLET_LOG_SIGMA * z)
+
+
+# ---------------------------------------------------------------------- the sampler
+def _per_event(value, n_events: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, float)
+    if arr.ndim == 0:
+        arr = np.full(n_events, float(arr))
+    arr = arr.reshape(-1)
+    if arr.size != n_events:
+        raise SettingsError(f"{name} must be a scalar or have one value per impact ({n_events})")
+    if not np.all(np.isfinite(arr)):
+        raise SettingsError(f"{name} must be finite")
+    return arr
+
+
+def _surfaces_on_grid(material: SplashMaterial, alpha_deg, phi_deg, keys) -> dict:
+    a = np.asarray(alpha_deg, float)[:, None]
+    p = np.asarray(phi_deg, float)[None, :]
+    return {k: material.evaluate(k, a, p) for k in keys}
+
+
+def sample_splashes(
+    material: SplashMaterial,
+    alpha_deg,
+    rng: np.random.Generator,
+    *,
+    n_events: int | None = None,
+    normal=None,
+    fall_direction=None,
+    impact_speed_m_s=REFERENCE_IMPACT_SPEED_M_S,
+    drop_radius_m=REFERENCE_DROP_RADIUS_M,
+    subbin_deg: float = SPLASH_SUBBIN_DEG,
+    density_scale: float = 1.0,
+    max_resample: int = 4,
+) -> SplashSample:
+    """Sample the droplets of E splashes at once (EGSR07 §6.1, DESIGN §5).
+
+    Parameters
+    ----------
+    material : SplashMaterial
+        The splash model.
+    alpha_deg : float or (E,) array_like or None
+        Inclination of each impact [deg]. A scalar needs ``n_events``. May be None when
+        ``normal`` and ``fall_direction`` are given (alpha is then computed from them).
+    rng : numpy.random.Generator
+        The only source of randomness.
+    n_events : int, optional
+        Number of impacts E when ``alpha_deg`` is a scalar.
+    normal, fall_direction : (E, 3) array_like, optional
+        Surface normal and relative fall direction of each impact in the caller's frame
+        (e.g. the camera frame). When given, the local frame comes from
+        :func:`local_frame` and ``velocity_m_s`` is expressed in the caller's frame.
+    impact_speed_m_s : float or (E,) array_like
+        Impact speed V; counts scale with ``(V / V_ref)^2`` (SS77, EGSR07 §3.3).
+    drop_radius_m : float or (E,) array_like
+        Impacting drop radius a0; sets the droplet-radius median.
+    subbin_deg : float
+        Azimuth sub-bin width Δφ (EGSR07 §6.1 uses 5°); must divide 20°.
+    density_scale : float
+        Extra factor on the counts' mean and spread (a render-budget control; 1 = physical).
+    max_resample : int
+        How often a direction into the surface is redrawn before it is dropped.
+
+    Returns
+    -------
+    SplashSample
+
+    Raises
+    ------
+    SettingsError
+        For inconsistent or out-of-range arguments.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise SettingsError("rng must be a numpy.random.Generator")
+    if (normal is None) != (fall_direction is None):
+        raise SettingsError("give both normal and fall_direction, or neither")
+    frame = None
+    if normal is not None:
+        x_hat, y_hat, minus_d, alpha_frame = local_frame(normal, fall_direction)
+        frame = (x_hat, y_hat, minus_d)
+        if n_events is not None and n_events != alpha_frame.size:
+            raise SettingsError("n_events does not match the number of normals")
+        if alpha_deg is not None:
+            given = _per_event(alpha_deg, alpha_frame.size, "alpha_deg")
+            if not np.allclose(given, alpha_frame, atol=1e-6):
+                raise SettingsError("alpha_deg disagrees with normal/fall_direction; omit it")
+        alpha = alpha_frame
+    else:
+        if alpha_deg is None:
+            raise SettingsError("alpha_deg is required without normal/fall_direction")
+        a = np.asarray(alpha_deg, float)
+        if a.ndim == 0:
+            if n_events is None:
+                raise SettingsError("n_events is required when alpha_deg is a scalar")
+            alpha = _per_event(a, int(n_events), "alpha_deg")
+        else:
+            alpha = a.reshape(-1)
+            if n_events is not None and n_events != alpha.size:
+                raise SettingsError("n_events does not match the length of alpha_deg")
+            alpha = _per_event(alpha, alpha.size, "alpha_deg")
+    n_ev = int(alpha.size)
+    if n_ev < 0:
+        raise SettingsError("n_events must be >= 0")
+    if np.any(alpha < 0) or np.any(alpha > 180):
+        raise SettingsError("alpha_deg must lie in [0, 180] deg")
+    speed_in = _per_event(impact_speed_m_s, n_ev, "impact_speed_m_s")
+    a0 = _per_event(drop_radius_m, n_ev, "drop_radius_m")
+    if np.any(speed_in < 0) or np.any(a0 <= 0):
+        raise SettingsError("impact_speed_m_s must be >= 0 and drop_radius_m > 0")
+    if not (np.isfinite(density_scale) and density_scale >= 0):
+        raise SettingsError(f"density_scale must be >= 0, got {density_scale}")
+    if int(max_resample) < 0:
+        raise SettingsError("max_resample must be >= 0")
+    k_sub = _subbins_per_sector(subbin_deg)
+    n_bins = N_SECTORS * k_sub
+
+    # Per-event count scale: impact speed (SS77), user density, fade above 50 deg.
+    count_scale = (speed_in / REFERENCE_IMPACT_SPEED_M_S) ** 2 * density_scale
+    count_scale = count_scale * inclination_fade(alpha)
+    alpha_eval = np.clip(alpha, 0.0, SPLASH_MAX_MEASURED_INCLINATION_DEG)
+    unique_alpha, inv = np.unique(alpha_eval, return_inverse=True)
+    inv = inv.reshape(-1)
+
+    # 1. Per-sector counts at the sector centres.
+    sec = _surfaces_on_grid(material, unique_alpha, sector_centres_deg(), ("mu_N", "sigma_N"))
+    mu_n = sec["mu_N"][inv] * count_scale[:, None]  # (E, 18)
+    sd_n = sec["sigma_N"][inv] * count_scale[:, None]
+    counts = np.rint(mu_n + sd_n * rng.standard_normal(mu_n.shape))
+    counts = np.clip(counts, 0, None).astype(np.int64)
+
+    # 2. Spread each sector's droplets over its sub-bins in proportion to mu_N there.
+    bin_lo = -180.0 + subbin_deg * np.arange(n_bins)
+    bin_centres = bin_lo + 0.5 * subbin_deg
+    w = np.maximum(material.evaluate("mu_N", unique_alpha[:, None], bin_centres[None, :]), 0.0)
+    w = w.reshape(unique_alpha.size, N_SECTORS, k_sub)
+    w_sum = w.sum(axis=2, keepdims=True)
+    w = np.where(w_sum > 0, w / np.where(w_sum > 0, w_sum, 1.0), 1.0 / k_sub)
+    if k_sub == 1:
+        bin_counts = counts[:, :, None]
+    else:
+        # Multinomial as a chain of conditional binomials, vectorised over (E, 18).
+        probs = w[inv]  # (E, 18, K)
+        bin_counts = np.empty(counts.shape + (k_sub,), np.int64)
+        remaining = counts.copy()
+        tail = np.ones(counts.shape)
+        for j in range(k_sub - 1):
+            pj = probs[:, :, j]
+            cond = np.clip(np.divide(pj, tail, out=np.zeros_like(pj), where=tail > 0), 0, 1)
+            nj = rng.binomial(remaining, cond)
+            bin_counts[:, :, j] = nj
+            remaining -= nj
+            tail = tail - pj
+        bin_counts[:, :, -1] = remaining
+    flat_counts = bin_counts.reshape(n_ev * n_bins)
+    cell = np.repeat(np.arange(n_ev * n_bins, dtype=np.int64), flat_counts)
+    event = cell // n_bins
+    b = cell - event * n_bins
+    del cell
+
+    # 3. Speed and elevation at each droplet's sub-bin; uniform phi inside the sub-bin.
+    grid = _surfaces_on_grid(
+        material,
+        unique_alpha,
+        bin_centres,
+        ("mu_v", "sigma_v", "mu_theta", "sigma_theta", "shape_theta"),
+    )
+    flat = inv[event] * n_bins + b  # index into the (U, n_bins) grids
+    speed_mm_s = sample_truncated_normal(
+        np.take(grid["mu_v"], flat), np.take(grid["sigma_v"], flat), rng
+    )
+    th_loc = np.take(grid["mu_theta"], flat)
+    th_scale = np.take(grid["sigma_theta"], flat)
+    th_shape = np.take(grid["shape_theta"], flat)
+    del flat
+    m = event.size
+    phi = bin_lo[b] + subbin_deg * rng.random(m)
+    theta = sample_gev(th_loc, th_scale, th_shape, rng)
+
+    # 4. Directions into the surface: redraw phi (within the sub-bin) and theta, then drop.
+    # n = sin(a) x_hat + cos(a) (-d) in the local frame, so dir . n =
+    # sin(a) cos(th) cos(ph) + cos(a) sin(th).
+    a_rad = np.radians(alpha)
+    sin_a, cos_a = np.sin(a_rad), np.cos(a_rad)
+    cos_p, sin_p = np.cos(np.radians(phi)), np.sin(np.radians(phi))
+    cos_t, sin_t = np.cos(np.radians(theta)), np.sin(np.radians(theta))
+    bad = np.flatnonzero(sin_a[event] * cos_t * cos_p + cos_a[event] * sin_t <= 0)
+    for _ in range(int(max_resample)):
+        if bad.size == 0:
+            break
+        phi[bad] = bin_lo[b[bad]] + subbin_deg * rng.random(bad.size)
+        theta[bad] = sample_gev(th_loc[bad], th_scale[bad], th_shape[bad], rng)
+        pr, tr = np.radians(phi[bad]), np.radians(theta[bad])
+        cos_p[bad], sin_p[bad], cos_t[bad], sin_t[bad] = np.cos(pr), np.sin(pr), np.cos(tr), np.sin(tr)
+        ev = event[bad]
+        bad = bad[sin_a[ev] * cos_t[bad] * cos_p[bad] + cos_a[ev] * sin_t[bad] <= 0]
+    del th_loc, th_scale, th_shape
+    n_dropped = int(bad.size)
+    if n_dropped:
+        keep = np.ones(m, bool)
+        keep[bad] = False
+        event, phi, theta, speed_mm_s, cos_p, sin_p, cos_t, sin_t = (
+            x[keep] for x in (event, phi, theta, speed_mm_s, cos_p, sin_p, cos_t, sin_t)
+        )
+    del b
+    phi[phi <= -180.0] += 360.0  # (-180, 180]
+
+    # Droplet index within its event (event is non-decreasing by construction).
+    per_event = np.bincount(event, minlength=n_ev)
+    starts = np.cumsum(per_event) - per_event
+    droplet = np.arange(event.size, dtype=np.int64) - starts[event]
+
+    speed_m_s = speed_mm_s * 1.0e-3
+    vel_local = np.empty((event.size, 3))
+    horiz = speed_m_s * cos_t
+    vel_local[:, 0] = horiz * cos_p
+    vel_local[:, 1] = horiz * sin_p
+    vel_local[:, 2] = speed_m_s * sin_t
+    del horiz, cos_p, sin_p, cos_t, sin_t
+    if frame is None:
+        vel = vel_local
+    else:
+        x_hat, y_hat, minus_d = frame
+        vel = (
+            vel_local[:, 0:1] * x_hat[event]
+            + vel_local[:, 1:2] * y_hat[event]
+            + vel_local[:, 2:3] * minus_d[event]
+        )
+    radius = sample_droplet_radii(a0[event], rng)
+    return SplashSample(
+        event=event.astype(np.int64, copy=False),
+        droplet=droplet,
+        phi_deg=phi,
+        theta_deg=theta,
+        speed_m_s=speed_m_s,
+        velocity_local_m_s=vel_local,
+        velocity_m_s=vel,
+        radius_m=radius,
+        n_events=n_ev,
+        n_dropped=n_dropped,
+    )
+
+
+def benchmark_sampler(
+    material: SplashMaterial | str = "wood",
+    alpha_deg: float = 30.0,
+    n_events: int = 100_000,
+    seed: int = 0,
+    chunk_events: int | None = None,
+) -> float:
+    """Throughput of :func:`sample_splashes` in impacts per second (one process, one core).
+
+    Parameters
+    ----------
+    material : SplashMaterial or str
+        Material or preset name.
+    alpha_deg : float
+        Inclination of every impact [deg].
+    n_events : int
+        Impacts to sample in total.
+    seed : int
+        Seed of the Generator.
+    chunk_events : int, optional
+        Sample in chunks of this many impacts (bounds memory for many-droplet materials);
+        default all at once.
+
+    Returns
+    -------
+    float
+        Impacts per second (wall clock, including building the output arrays).
+    """
+    from .model import load_material
+
+    mat = load_material(material) if isinstance(material, str) else material
+    rng = np.random.default_rng(seed)
+    chunk = int(chunk_events or n_events)
+    t0 = time.perf_counter()
+    done = 0
+    while done < n_events:
+        n = min(chunk, n_events - done)
+        sample_splashes(mat, alpha_deg, rng, n_events=n)
+        done += n
+    return n_events / (time.perf_counter() - t0)
