@@ -60,8 +60,9 @@ def load_rain_preset(name: str) -> RainPreset:
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
         wind = tuple(float(v) for v in data.get("wind_m_s", (0.0, 0.0, 0.0)))
-        return RainPreset(data.get("name", path.stem), data.get("description", ""),
-                          float(data["rain_rate_mm_h"]), wind)  # type: ignore[arg-type]
+        return RainPreset(
+            data.get("name", path.stem), data.get("description", ""), float(data["rain_rate_mm_h"]), wind
+        )  # type: ignore[arg-type]
     except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
         raise InputError(path, f"is not a valid rain preset ({exc})") from None
 
@@ -76,8 +77,11 @@ def exposure_seconds(job: RenderJob, fps: float) -> float:
 def rain_parameters(job: RenderJob) -> tuple[float, np.ndarray]:
     """(rain rate [mm/h], wind [m/s]) from the preset and explicit flags (flags win)."""
     preset = load_rain_preset(job.rain) if job.rain else None
-    rate = job.rain_rate if job.rain_rate is not None else (
-        preset.rain_rate_mm_h if preset else DEFAULT_RAIN_RATE_MM_H)
+    rate = (
+        job.rain_rate
+        if job.rain_rate is not None
+        else (preset.rain_rate_mm_h if preset else DEFAULT_RAIN_RATE_MM_H)
+    )
     wind = job.wind if job.wind is not None else (preset.wind_m_s if preset else (0.0, 0.0, 0.0))
     return float(rate), np.asarray(wind, np.float64)
 
@@ -132,12 +136,20 @@ class Scene:
         else:
             intrinsics = Intrinsics.from_fov(w, h, job.fov)
         up = up_vector(job)
-        depth = io.read_depth(job.depth, channel=job.depth_channel, scale=job.depth_scale,
-                              kind=job.depth_kind, intrinsics=intrinsics)
+        depth = io.read_depth(
+            job.depth,
+            channel=job.depth_channel,
+            scale=job.depth_scale,
+            kind=job.depth_kind,
+            intrinsics=intrinsics,
+        )
         if (depth.width, depth.height) != (w, h):
             if not job.resize_depth:
-                raise InputError(job.depth, f"is {depth.width}x{depth.height} but the video is {w}x{h} "
-                                 "(pass --resize-depth to resample it)")
+                raise InputError(
+                    job.depth,
+                    f"is {depth.width}x{depth.height} but the video is {w}x{h} "
+                    "(pass --resize-depth to resample it)",
+                )
             depth = _ResizedDepth(depth, w, h)
         labels = None
         material_map: MaterialMap
@@ -157,8 +169,11 @@ class Scene:
         else:
             first = source.read(0)
             envmap = io.estimate_envmap(first, intrinsics, up)
-        numbers = list(source.frame_numbers) if source.frame_numbers else [
-            job.start_frame + i for i in range(source.n_frames)]
+        numbers = (
+            list(source.frame_numbers)
+            if source.frame_numbers
+            else [job.start_frame + i for i in range(source.n_frames)]
+        )
         return cls(job, source, depth, labels, material_map, intrinsics, up, envmap, numbers)
 
     @property
@@ -171,7 +186,8 @@ class Scene:
         except ValueError:
             raise SettingsError(
                 f"frame {frame_number} is outside the input's frames "
-                f"{self.frame_numbers[0]}-{self.frame_numbers[-1]}") from None
+                f"{self.frame_numbers[0]}-{self.frame_numbers[-1]}"
+            ) from None
 
     def geometry(self, index: int) -> SceneGeometry:
         """Scene geometry for input frame ``index`` (cached; a static depth is built once)."""
@@ -184,8 +200,13 @@ class Scene:
             if labels is None:
                 labels = np.full(depth.shape, -1, np.int32)
             geometry = build_scene_geometry(
-                depth, self.intrinsics, self.up_cam, labels=labels, materials=materials,
-                surface_velocity_m_s=self._velocities())
+                depth,
+                self.intrinsics,
+                self.up_cam,
+                labels=labels,
+                materials=materials,
+                surface_velocity_m_s=self._velocities(),
+            )
             self._geometry_cache[key] = (depth, geometry)
         return self._geometry_cache[key][1]
 
@@ -263,11 +284,19 @@ class FrameRenderer:
             from .rain.appearance import build_streak_appearance
             from .rain.field import DropField
 
-            self._field = DropField(scene.intrinsics, scene.up_cam, self.rain_rate_mm_h, seed=job.seed,
-                                    wind_m_s=tuple(self.wind_m_s), near_m=job.near, far_m=job.far,
-                                    max_drops=job.max_drops)
+            self._field = DropField(
+                scene.intrinsics,
+                scene.up_cam,
+                self.rain_rate_mm_h,
+                seed=job.seed,
+                wind_m_s=tuple(self.wind_m_s),
+                near_m=job.near,
+                far_m=job.far,
+                max_drops=job.max_drops,
+            )
             self._appearance = build_streak_appearance(
-                scene.envmap, self.fall_dir_cam, self.exposure_s, cache_dir=_cache_dir())
+                scene.envmap, self.fall_dir_cam, self.exposure_s, cache_dir=_cache_dir()
+            )
             self.renderer.set_streak_textures(self._appearance.textures)
         if job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
             from .optics import sphere_sprite
@@ -289,9 +318,15 @@ class FrameRenderer:
             job = self.scene.job
             drips = load_drips(job.drips) if job.drips else ()
             self._splash = SplashSimulator(
-                geometry, self.rain_rate_mm_h, self.scene.fps, self.exposure_s, seed=job.seed,
-                wind_m_s=self.wind_m_s, settings=SplashSettings(density_scale=job.splash_density),
-                drips=drips)
+                geometry,
+                self.rain_rate_mm_h,
+                self.scene.fps,
+                self.exposure_s,
+                seed=job.seed,
+                wind_m_s=self.wind_m_s,
+                settings=SplashSettings(density_scale=job.splash_density),
+                drips=drips,
+            )
             self._splash_geometry = geometry
         return self._splash
 
@@ -330,7 +365,8 @@ class FrameRenderer:
 
 def _cache_dir() -> Path:
     base = os.environ.get("RAINIFY_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "rainify")
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "rainify"
+    )
     return Path(base)
 
 
@@ -348,7 +384,7 @@ def render(job_or_scene: RenderJob | Scene, frames: Sequence[int] | None = None)
     renderer = FrameRenderer(scene)
     try:
         indices = [scene.index_of(k) for k in numbers]
-        for (index, background), number in zip(scene.source.iter_frames(indices), numbers, strict=True):
+        for (_index, background), number in zip(scene.source.iter_frames(indices), numbers, strict=True):
             yield renderer.render(number, background)
     finally:
         renderer.release()
@@ -366,7 +402,8 @@ def _select_frames(scene: Scene, frames: Sequence[int] | None) -> list[int]:
     if outside:
         raise SettingsError(
             f"--frames: frame {outside[0]} is outside the input's frames "
-            f"{scene.frame_numbers[0]}-{scene.frame_numbers[-1]}")
+            f"{scene.frame_numbers[0]}-{scene.frame_numbers[-1]}"
+        )
     return list(frames)
 
 
@@ -385,7 +422,9 @@ def _is_sequence(path: str) -> bool:
     return is_sequence_pattern(path)
 
 
-def run_job(job: RenderJob, *, frames: Sequence[int] | None = None, progress: bool | None = None) -> JobResult:
+def run_job(
+    job: RenderJob, *, frames: Sequence[int] | None = None, progress: bool | None = None
+) -> JobResult:
     """Render ``job`` in this process and write its outputs (DESIGN §9).
 
     Sequences are written frame by frame, atomically, and frames already written for the same
@@ -412,11 +451,17 @@ def run_job(job: RenderJob, *, frames: Sequence[int] | None = None, progress: bo
         (result.frames_skipped if done else todo).append(k)
     if not todo:
         return result
-    sink = io.open_sink(job.output, width=scene.source.width, height=scene.source.height,
-                        fps=scene.source.fps_fraction, codec=job.codec, crf=job.crf,
-                        audio_from=job.input if not sequence_out and scene.source.has_audio else None,
-                        transfer=scene.source.transfer if scene.source.transfer != "linear" else "srgb",
-                        protect=_inputs(job))
+    sink = io.open_sink(
+        job.output,
+        width=scene.source.width,
+        height=scene.source.height,
+        fps=scene.source.fps_fraction,
+        codec=job.codec,
+        crf=job.crf,
+        audio_from=job.input if not sequence_out and scene.source.has_audio else None,
+        transfer=scene.source.transfer if scene.source.transfer != "linear" else "srgb",
+        protect=_inputs(job),
+    )
     particle_tables = []
     bar = None
     if show:
@@ -429,9 +474,10 @@ def run_job(job: RenderJob, *, frames: Sequence[int] | None = None, progress: bo
         for frame in render(scene, todo):
             sink.write(frame.beauty, frame.number)
             if job.aov:
-                io.write_exr_layers(io.frame_path(job.aov, frame.number),
-                                    {"beauty": frame.beauty, "rain": frame.layers["rain"],
-                                     "splash": frame.layers["splash"]})
+                io.write_exr_layers(
+                    io.frame_path(job.aov, frame.number),
+                    {"beauty": frame.beauty, "rain": frame.layers["rain"], "splash": frame.layers["splash"]},
+                )
                 aov_manifest.mark_done(frame.number, settings_hash, [io.frame_path(job.aov, frame.number)])
             if manifest is not None:
                 manifest.mark_done(frame.number, settings_hash, [io.frame_path(job.output, frame.number)])
@@ -483,7 +529,18 @@ def render_preview(job: RenderJob, frame_number: int, output: str) -> None:
 
 
 __all__ = [
-    "FrameRenderer", "JobResult", "RainPreset", "RenderedFrame", "Scene", "exposure_seconds",
-    "list_rain_presets", "load_rain_preset", "rain_parameters", "render", "render_preview", "run_job",
-    "up_vector", "RainifyError",
+    "FrameRenderer",
+    "JobResult",
+    "RainPreset",
+    "RenderedFrame",
+    "Scene",
+    "exposure_seconds",
+    "list_rain_presets",
+    "load_rain_preset",
+    "rain_parameters",
+    "render",
+    "render_preview",
+    "run_job",
+    "up_vector",
+    "RainifyError",
 ]

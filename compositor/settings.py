@@ -155,7 +155,9 @@ class RenderJob:
             if len(v) != 3 or not all(isinstance(c, int | float) and math.isfinite(c) for c in v):
                 raise SettingsError(f"{_flag(name)} must be three finite numbers X,Y,Z, got {v!r}")
         if self.wind is not None and math.hypot(*self.wind) > 60.0:
-            raise SettingsError(f"--wind of {math.hypot(*self.wind):.1f} m/s is beyond a hurricane (max 60 m/s)")
+            raise SettingsError(
+                f"--wind of {math.hypot(*self.wind):.1f} m/s is beyond a hurricane (max 60 m/s)"
+            )
         if self.up is not None and self.pitch is not None:
             raise SettingsError("give either --up or --pitch, not both")
         if self.up is not None and math.hypot(*self.up) == 0.0:

@@ -35,7 +35,9 @@ def test_absurd_settings_are_refused(changes, message):
 
 
 def test_unknown_and_mistyped_keys_name_the_file():
-    with pytest.raises(SettingsError, match=r"job.toml: unknown key 'rain_rat' \(did you mean 'rain_rate'\?\)"):
+    with pytest.raises(
+        SettingsError, match=r"job.toml: unknown key 'rain_rat' \(did you mean 'rain_rate'\?\)"
+    ):
         RenderJob.from_dict({**BASE, "rain_rat": 3}, "job.toml")
     with pytest.raises(SettingsError, match="job.toml: key 'seed' must be an integer"):
         RenderJob.from_dict({**BASE, "seed": "x"}, "job.toml")

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import click
 
-from ..errors import SettingsError
 from ..settings import RenderJob
 
 
@@ -26,42 +25,178 @@ def _vec3(ctx, param, value):
 
 #: (decorator args, RenderJob field) for every option of the main command.
 _OPTIONS = [
-    (("--depth", "-d"), dict(required=True, metavar="D", help="Depth map: EXR (Z/depth.Z/R/Y), 16-bit PNG or .npy; one file or a per-frame pattern.")),
-    (("--mask", "-m"), dict(default=None, metavar="M", help="Material label mask PNG (integer labels or a colour palette).")),
-    (("--output", "-o"), dict(required=True, metavar="OUT", help="Output video (.mp4/.mov/...) or image sequence (shot.####.exr, %04d.png).")),
+    (
+        ("--depth", "-d"),
+        dict(
+            required=True,
+            metavar="D",
+            help="Depth map: EXR (Z/depth.Z/R/Y), 16-bit PNG or .npy; one file or a per-frame pattern.",
+        ),
+    ),
+    (
+        ("--mask", "-m"),
+        dict(default=None, metavar="M", help="Material label mask PNG (integer labels or a colour palette)."),
+    ),
+    (
+        ("--output", "-o"),
+        dict(
+            required=True,
+            metavar="OUT",
+            help="Output video (.mp4/.mov/...) or image sequence (shot.####.exr, %04d.png).",
+        ),
+    ),
     (("--materials",), dict(default=None, metavar="MAP", help="Material map TOML: mask label -> material.")),
-    (("--env",), dict(default=None, metavar="ENV", help="Lat-long environment map (EXR/.hdr); estimated from the frame when absent.")),
-    (("--aov",), dict(default=None, metavar="PATTERN", help="Also write EXR passes rain.RGBA, splash.RGBA and the beauty, e.g. aov.####.exr.")),
-    (("--rain",), dict(default=None, metavar="NAME", help="Rain preset: drizzle, moderate, heavy, downpour, storm.")),
-    (("--rain-rate",), dict(type=float, default=None, metavar="MM_H", help="Rain rate in mm/h (default 10, or the preset's).")),
-    (("--wind",), dict(default=None, callback=_vec3, metavar="X,Y,Z", help="Wind velocity in m/s, camera frame (x right, y down, z forward).")),
-    (("--fov",), dict(type=float, default=60.0, show_default=True, help="Horizontal field of view in degrees.")),
+    (
+        ("--env",),
+        dict(
+            default=None,
+            metavar="ENV",
+            help="Lat-long environment map (EXR/.hdr); estimated from the frame when absent.",
+        ),
+    ),
+    (
+        ("--aov",),
+        dict(
+            default=None,
+            metavar="PATTERN",
+            help="Also write EXR passes rain.RGBA, splash.RGBA and the beauty, e.g. aov.####.exr.",
+        ),
+    ),
+    (
+        ("--rain",),
+        dict(default=None, metavar="NAME", help="Rain preset: drizzle, moderate, heavy, downpour, storm."),
+    ),
+    (
+        ("--rain-rate",),
+        dict(
+            type=float, default=None, metavar="MM_H", help="Rain rate in mm/h (default 10, or the preset's)."
+        ),
+    ),
+    (
+        ("--wind",),
+        dict(
+            default=None,
+            callback=_vec3,
+            metavar="X,Y,Z",
+            help="Wind velocity in m/s, camera frame (x right, y down, z forward).",
+        ),
+    ),
+    (
+        ("--fov",),
+        dict(type=float, default=60.0, show_default=True, help="Horizontal field of view in degrees."),
+    ),
     (("--focal-px",), dict(type=float, default=None, help="Focal length in pixels (overrides --fov).")),
-    (("--up",), dict(default=None, callback=_vec3, metavar="X,Y,Z", help="World up in camera coordinates (default 0,-1,0).")),
-    (("--pitch",), dict(type=float, default=None, metavar="DEG", help="Camera pitch in degrees, positive looking down (instead of --up).")),
-    (("--shutter",), dict(type=float, default=180.0, show_default=True, metavar="DEG", help="Shutter angle.")),
-    (("--exposure",), dict(type=float, default=None, metavar="S", help="Exposure time in seconds (overrides --shutter).")),
-    (("--frames",), dict(default=None, metavar="SPEC", help="Frames to render: 1-48, 1001-1100x2, 1-10,20-30.")),
-    (("--start-frame",), dict(type=int, default=1, show_default=True, help="Number of the input's first frame.")),
+    (
+        ("--up",),
+        dict(
+            default=None,
+            callback=_vec3,
+            metavar="X,Y,Z",
+            help="World up in camera coordinates (default 0,-1,0).",
+        ),
+    ),
+    (
+        ("--pitch",),
+        dict(
+            type=float,
+            default=None,
+            metavar="DEG",
+            help="Camera pitch in degrees, positive looking down (instead of --up).",
+        ),
+    ),
+    (
+        ("--shutter",),
+        dict(type=float, default=180.0, show_default=True, metavar="DEG", help="Shutter angle."),
+    ),
+    (
+        ("--exposure",),
+        dict(type=float, default=None, metavar="S", help="Exposure time in seconds (overrides --shutter)."),
+    ),
+    (
+        ("--frames",),
+        dict(default=None, metavar="SPEC", help="Frames to render: 1-48, 1001-1100x2, 1-10,20-30."),
+    ),
+    (
+        ("--start-frame",),
+        dict(type=int, default=1, show_default=True, help="Number of the input's first frame."),
+    ),
     (("--seed",), dict(type=int, default=0, show_default=True, help="Random seed.")),
     (("--streaks/--no-streaks",), dict(default=True, help="Render rain streaks.")),
     (("--splashes/--no-splashes",), dict(default=True, help="Render splashes.")),
-    (("--splash-density",), dict(type=float, default=1.0, show_default=True, help="Scale the number of splashes.")),
+    (
+        ("--splash-density",),
+        dict(type=float, default=1.0, show_default=True, help="Scale the number of splashes."),
+    ),
     (("--depth-channel",), dict(default=None, help="EXR channel holding depth.")),
     (("--depth-scale",), dict(type=float, default=None, help="Metres per unit for 16-bit PNG / .npy depth.")),
-    (("--depth-kind",), dict(type=click.Choice(["planar", "radial"]), default="planar", show_default=True, help="Planar z or distance along the ray.")),
-    (("--resize-depth",), dict(is_flag=True, default=False, help="Allow a depth map of another resolution (resampled).")),
+    (
+        ("--depth-kind",),
+        dict(
+            type=click.Choice(["planar", "radial"]),
+            default="planar",
+            show_default=True,
+            help="Planar z or distance along the ray.",
+        ),
+    ),
+    (
+        ("--resize-depth",),
+        dict(is_flag=True, default=False, help="Allow a depth map of another resolution (resampled)."),
+    ),
     (("--near",), dict(type=float, default=0.25, show_default=True, help="Nearest rain drop distance [m].")),
-    (("--far",), dict(type=float, default=40.0, show_default=True, help="Farthest individually drawn rain drop [m]; fog beyond.")),
-    (("--max-drops",), dict(type=int, default=250_000, show_default=True, help="Streak budget per frame (far drops are thinned, energy-preserving).")),
+    (
+        ("--far",),
+        dict(
+            type=float,
+            default=40.0,
+            show_default=True,
+            help="Farthest individually drawn rain drop [m]; fog beyond.",
+        ),
+    ),
+    (
+        ("--max-drops",),
+        dict(
+            type=int,
+            default=250_000,
+            show_default=True,
+            help="Streak budget per frame (far drops are thinned, energy-preserving).",
+        ),
+    ),
     (("--fog/--no-fog",), dict(default=True, help="Rain fog for the drops beyond --far.")),
     (("--defocus/--no-defocus",), dict(default=False, help="Defocus blur for drops near the lens.")),
     (("--codec",), dict(default="libx264", show_default=True, help="Video codec for video outputs.")),
-    (("--crf",), dict(type=int, default=18, show_default=True, help="Constant rate factor for video outputs.")),
-    (("--transfer",), dict(type=click.Choice(["srgb", "rec709", "linear"]), default=None, help="Transfer function of the input (default: sRGB for 8-bit, linear for EXR).")),
-    (("--drips",), dict(default=None, metavar="TOML", help="Drips from heights (windowsills, trees): image point, fall height, rate.")),
-    (("--surface-velocity",), dict(default=None, callback=_vec3, metavar="X,Y,Z", help="Velocity of every surface in m/s (camera frame).")),
-    (("--export-particles",), dict(default=None, metavar="FILE", help="Write splash droplets per frame (.csv, or .ply pattern).")),
+    (
+        ("--crf",),
+        dict(type=int, default=18, show_default=True, help="Constant rate factor for video outputs."),
+    ),
+    (
+        ("--transfer",),
+        dict(
+            type=click.Choice(["srgb", "rec709", "linear"]),
+            default=None,
+            help="Transfer function of the input (default: sRGB for 8-bit, linear for EXR).",
+        ),
+    ),
+    (
+        ("--drips",),
+        dict(
+            default=None,
+            metavar="TOML",
+            help="Drips from heights (windowsills, trees): image point, fall height, rate.",
+        ),
+    ),
+    (
+        ("--surface-velocity",),
+        dict(
+            default=None,
+            callback=_vec3,
+            metavar="X,Y,Z",
+            help="Velocity of every surface in m/s (camera frame).",
+        ),
+    ),
+    (
+        ("--export-particles",),
+        dict(default=None, metavar="FILE", help="Write splash droplets per frame (.csv, or .ply pattern)."),
+    ),
     (("--progress/--no-progress",), dict(default=True, help="Progress bar on stderr.")),
 ]
 
@@ -82,7 +217,9 @@ def job_from_options(input_path: str, options: dict) -> RenderJob:
 @click.command("composite", context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("input_path", metavar="INPUT")
 @main_options
-@click.option("--preview", type=int, default=None, metavar="FRAME", help="Render only FRAME to the still image -o.")
+@click.option(
+    "--preview", type=int, default=None, metavar="FRAME", help="Render only FRAME to the still image -o."
+)
 def composite_cmd(input_path, preview, **options):
     """Add rain streaks and splashes to INPUT (a video or image sequence)."""
     from ..pipeline import render_preview, run_job
@@ -100,3 +237,29 @@ def composite_cmd(input_path, preview, **options):
 
 
 COMMANDS = [composite_cmd]
+
+
+@click.command("bench")
+@click.option("--quick", is_flag=True, help="Fewer frames and no 2160p (a smoke run).")
+@click.option(
+    "--memory-frames",
+    default="48,480",
+    show_default=True,
+    help="Frame counts whose peak RSS is measured, each in its own process ('' to skip).",
+)
+@click.option("--json", "json_path", default=None, help="Also write the figures as JSON to this file.")
+def bench_cmd(quick, memory_frames, json_path):
+    """Benchmark: the video I/O floor, end-to-end fps, scaling, memory, sampler throughput."""
+    import json
+
+    from ..bench import format_results, run_benchmark
+
+    frames = tuple(int(v) for v in memory_frames.split(",") if v.strip())
+    results = run_benchmark(quick=quick, memory_frames=frames)
+    click.echo(format_results(results))
+    if json_path:
+        with open(json_path, "w", encoding="utf-8") as fh:
+            json.dump(results, fh, indent=2)
+
+
+COMMANDS.append(bench_cmd)

@@ -109,7 +109,9 @@ def load_material_map(path: str | os.PathLike) -> MaterialMap:
         raise InputError(path, f"is not valid TOML: {exc}") from None
     unknown = set(data) - {"labels", "colors"}
     if unknown:
-        raise InputError(path, f"unknown table(s) {', '.join(sorted(unknown))}; expected [labels] and [colors]")
+        raise InputError(
+            path, f"unknown table(s) {', '.join(sorted(unknown))}; expected [labels] and [colors]"
+        )
     base = Path(path).resolve().parent
     materials: dict[int, Any] = {}
     velocities: dict[int, np.ndarray] = {}
@@ -124,13 +126,13 @@ def load_material_map(path: str | os.PathLike) -> MaterialMap:
     colors: dict[tuple[int, int, int], int] = {}
     colors_table = data.get("colors", {})
     if not isinstance(colors_table, dict):
-        raise InputError(path, "[colors] must be a table of \"#rrggbb\" = label or material")
+        raise InputError(path, '[colors] must be a table of "#rrggbb" = label or material')
     next_label = max([*materials, 0]) + 1000
     for key, spec in colors_table.items():
         rgb = _parse_colour(key, path)
         if isinstance(spec, int) and not isinstance(spec, bool):
             if spec not in materials:
-                raise InputError(path, f"colors.\"{key}\" refers to label {spec}, which is not in [labels]")
+                raise InputError(path, f'colors."{key}" refers to label {spec}, which is not in [labels]')
             colors[rgb] = spec
         else:
             materials[next_label], vel = _resolve(spec, base, path, f'colors."{key}"')
@@ -188,7 +190,7 @@ def _resolve(spec: Any, base: Path, path: str, where: str):
     if isinstance(spec, str):
         return _load_one(spec, base, path, where), None
     if not isinstance(spec, Mapping):
-        raise InputError(path, f"{where} must be a material name, a file, \"none\" or a table")
+        raise InputError(path, f'{where} must be a material name, a file, "none" or a table')
     allowed = {"material", "blend", "beta", "weights", "bias", "azimuthal_scale", "velocity", "name"}
     unknown = set(spec) - allowed
     if unknown:
@@ -207,7 +209,7 @@ def _resolve(spec: Any, base: Path, path: str, where: str):
             raise InputError(path, f"{where}.blend must list two or more materials")
         parts = [_load_one(n, base, path, where) for n in names]
         if any(p is None for p in parts):
-            raise InputError(path, f"{where}.blend cannot include \"none\"")
+            raise InputError(path, f'{where}.blend cannot include "none"')
         if "weights" in spec:
             weights = spec["weights"]
             if not isinstance(weights, list) or len(weights) != len(parts):

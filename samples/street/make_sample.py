@@ -47,8 +47,14 @@ LABELS = {
 
 
 def _quad(origin, e1, e2, label, albedo, pattern=None):
-    return dict(o=np.array(origin, float), e1=np.array(e1, float), e2=np.array(e2, float),
-                label=label, albedo=np.array(albedo, float), pattern=pattern)
+    return dict(
+        o=np.array(origin, float),
+        e1=np.array(e1, float),
+        e2=np.array(e2, float),
+        label=label,
+        albedo=np.array(albedo, float),
+        pattern=pattern,
+    )
 
 
 def _box(x0, x1, y0, y1, z0, z1, label, albedo, pattern=None):
@@ -66,8 +72,14 @@ def _inclined(x0, x1, y_low, z_low, run_m, angle_deg, label, albedo, pattern=Non
     """A quad rising away from the camera (+z) at ``angle_deg`` from horizontal."""
     a = math.radians(angle_deg)
     length = run_m / math.cos(a)
-    return _quad((x0, y_low, z_low), (x1 - x0, 0, 0), (0, length * math.sin(a), length * math.cos(a)),
-                 label, albedo, pattern)
+    return _quad(
+        (x0, y_low, z_low),
+        (x1 - x0, 0, 0),
+        (0, length * math.sin(a), length * math.cos(a)),
+        label,
+        albedo,
+        pattern,
+    )
 
 
 def scene_quads():
@@ -174,9 +186,11 @@ def make_envmap(height=64):
     elev = (0.5 - rows) * math.pi
     env = np.zeros((height, w, 3), np.float32)
     sky = np.clip(np.sin(elev), 0, 1)[:, None]
-    env[:] = np.where(elev[:, None, None] > 0,
-                      (np.array([0.55, 0.6, 0.7]) + 0.5 * sky[..., None]) * np.ones((1, w, 1)),
-                      np.array([0.05, 0.05, 0.055]))
+    env[:] = np.where(
+        elev[:, None, None] > 0,
+        (np.array([0.55, 0.6, 0.7]) + 0.5 * sky[..., None]) * np.ones((1, w, 1)),
+        np.array([0.05, 0.05, 0.055]),
+    )
     # two street lamps ahead-left and ahead-right, 20° up
     az = ((np.arange(w) + 0.5) / w - 0.5) * 2 * math.pi
     for a0, e0 in ((-0.5, 0.35), (0.7, 0.3)):
@@ -223,7 +237,7 @@ def write_video(path, img_linear, n_frames, fps=24, seed=3):
     pink = np.convolve(white, np.ones(32) / 32, mode="same") * 0.05
     samples = pink.astype(np.float32)[None, :]
     for start in range(0, n, 1024):
-        chunk = np.ascontiguousarray(samples[:, start:start + 1024])
+        chunk = np.ascontiguousarray(samples[:, start : start + 1024])
         af = av.AudioFrame.from_ndarray(chunk, format="fltp", layout="mono")
         af.sample_rate = 44100
         af.pts = start

@@ -12,10 +12,10 @@ from compositor.scene.camera import Intrinsics, normalise_up, up_from_pitch
 from compositor.scene.geometry import build_scene_geometry, inclination_deg
 
 
-def ground_depth(K: Intrinsics, height_m: float, up=np.array([0.0, -1.0, 0.0])) -> np.ndarray:
+def ground_depth(K: Intrinsics, height_m: float, up=(0.0, -1.0, 0.0)) -> np.ndarray:
     """Planar depth of a horizontal ground plane height_m below the camera (analytic)."""
     rays = K.rays()
-    down = -up
+    down = -np.asarray(up)
     # point = z * ray, on plane: (z * ray) . down = height
     with np.errstate(divide="ignore"):
         z = height_m / (rays @ down)
@@ -72,6 +72,7 @@ def test_pixel_areas_sum_to_the_visible_ground_area():
     g = build_scene_geometry(ground_depth(K, h), K, np.array([0.0, -1.0, 0.0]))
     row0, row1 = 40, 55
     area = np.nansum(g.pixel_area_m2[row0:row1])
+
     # analytic: ground between the rays through row edges, width across the image at each depth
     def z_of(row_edge):
         return h * K.fy / (row_edge - K.cy)

@@ -1,0 +1,207 @@
+"""The benchmark: ``rainify bench`` (issue 8). Everything is measured in one run, on one machine.
+
+It prints, as a table and optionally as JSON:
+
+* the floor: decode + encode pass-through of the same video with the same codec settings
+  (PyAV, frames converted to RGB arrays and back, which any pixel-touching tool must do);
+* rainify end to end at 1080p, 48 frames, 25 mm/h, streaks and splashes, on the sample scene
+  rendered at that size: frames/s and the ratio to the floor;
+* scaling with rain rate (1, 10, 25, 100 mm/h) and resolution (720p, 1080p, 2160p);
+* peak memory (RSS) of whole runs of 48 and 480 frames, each in its own process;
+* splash-sampler throughput, streak-appearance build time, first-frame latency.
+
+Scenes are generated into a temporary folder with ``samples/street/make_sample.py`` logic.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+
+RESOLUTIONS = {"720p": (1280, 720), "1080p": (1920, 1080), "2160p": (3840, 2160)}
+
+
+def _make_scene(folder: Path, width: int, height: int, frames: int) -> dict[str, str]:
+    """Write the sample street at the given size; returns the input paths."""
+    import importlib.util
+
+    script = Path(__file__).resolve().parent.parent / "samples" / "street" / "make_sample.py"
+    if not script.is_file():  # installed package: the sample script ships in the sdist only
+        raise FileNotFoundError(f"{script} not found: run the benchmark from a source checkout")
+    spec = importlib.util.spec_from_file_location("_rainify_make_sample", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main(
+        ["--width", str(width), "--height", str(height), "--frames", str(frames), "--out", str(folder)]
+    )
+    return {
+        "input": str(folder / "street.mp4"),
+        "depth": str(folder / "depth.exr"),
+        "mask": str(folder / "mask.png"),
+        "materials": str(folder / "materials.toml"),
+        "env": str(folder / "env.exr"),
+    }
+
+
+def passthrough_floor(video: str, output: str, *, codec: str = "libx264", crf: int = 18) -> float:
+    """Seconds to decode ``video`` and encode every frame again (RGB arrays in between)."""
+    import av
+
+    t0 = time.perf_counter()
+    src = av.open(video)
+    vin = src.streams.video[0]
+    dst = av.open(output, "w")
+    vout = dst.add_stream(codec, rate=vin.average_rate or Fraction(24))
+    vout.width, vout.height, vout.pix_fmt = vin.codec_context.width, vin.codec_context.height, "yuv420p"
+    vout.options = {"crf": str(crf)}
+    for frame in src.decode(video=0):
+        rgb = frame.to_ndarray(format="rgb24")
+        for packet in vout.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):
+            dst.mux(packet)
+    for packet in vout.encode():
+        dst.mux(packet)
+    dst.close()
+    src.close()
+    return time.perf_counter() - t0
+
+
+def _run_job_timed(paths: dict, output: str, **settings) -> tuple[float, int]:
+    from .pipeline import run_job
+    from .settings import RenderJob
+
+    job = RenderJob(output=output, progress=False, **paths, **settings)
+    t0 = time.perf_counter()
+    result = run_job(job)
+    return time.perf_counter() - t0, len(result.frames_written)
+
+
+def _peak_rss_of_run(paths: dict, output: str, frames: int, rain_rate: float) -> float:
+    """Peak RSS [MiB] of a whole render in a fresh process."""
+    code = (
+        "import sys, json, resource\n"
+        "from compositor.pipeline import run_job\n"
+        "from compositor.settings import RenderJob\n"
+        "a = json.loads(sys.argv[1])\n"
+        "run_job(RenderJob(progress=False, **a))\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
+    args = dict(paths, output=output, rain_rate=rain_rate, frames=f"1-{frames}")
+    out = subprocess.run(
+        [sys.executable, "-c", code, json.dumps(args)],
+        check=True,
+        capture_output=True,
+        text=True,
+        env=dict(os.environ),
+    )
+    return int(out.stdout.strip().splitlines()[-1]) / 1024.0
+
+
+def run_benchmark(
+    *, quick: bool = False, memory_frames: tuple[int, ...] = (48, 480), workdir: str | None = None
+) -> dict:
+    """Run every measurement and return them as a dict (see module docstring)."""
+    from .render.context import gl_renderer_name
+    from .splash.sampler import benchmark_sampler
+
+    results: dict = {
+        "machine": {
+            "cpu": platform.processor() or platform.machine(),
+            "cores": os.cpu_count(),
+            "python": platform.python_version(),
+            "gl": gl_renderer_name(),
+        }
+    }
+    tmp = tempfile.TemporaryDirectory(prefix="rainify-bench-", dir=workdir)
+    base = Path(tmp.name)
+    n = 12 if quick else 48
+    w, h = RESOLUTIONS["1080p"]
+    scene = _make_scene(base / "1080p", w, h, max(n, max(memory_frames) if memory_frames else n))
+    floor_s = passthrough_floor(scene["input"], str(base / "floor.mp4"))
+    total_frames = _count_frames(scene["input"])
+    results["floor_fps"] = total_frames / floor_s
+    t, k = _run_job_timed(scene, str(base / "e2e.mp4"), rain_rate=25.0, frames=f"1-{n}")
+    floor_n = floor_s * n / total_frames
+    results["end_to_end_1080p_25mm"] = {
+        "frames": k,
+        "seconds": t,
+        "fps": k / t,
+        "ratio_to_floor": t / floor_n,
+    }
+    # first-frame latency: a whole job of one frame (scene load, appearance, GL setup, one frame)
+    t1, _ = _run_job_timed(scene, str(base / "one.mp4"), rain_rate=25.0, frames="1")
+    results["first_frame_latency_s"] = t1
+    rates = {}
+    m = 4 if quick else 12
+    for rate in (1.0, 10.0, 25.0, 100.0):
+        t, k = _run_job_timed(scene, str(base / f"rate{rate:g}.mp4"), rain_rate=rate, frames=f"1-{m}")
+        rates[f"{rate:g}"] = k / t
+    results["fps_by_rain_rate_1080p"] = rates
+    results["cost_100_over_10"] = rates["10"] / rates["100"]
+    res = {}
+    for name, (rw, rh) in RESOLUTIONS.items():
+        if quick and name == "2160p":
+            continue
+        folder = base / name
+        sc = scene if name == "1080p" else _make_scene(folder, rw, rh, m)
+        t, k = _run_job_timed(sc, str(base / f"res{name}.mp4"), rain_rate=25.0, frames=f"1-{m}")
+        res[name] = k / t
+    results["fps_by_resolution_25mm"] = res
+    results["peak_rss_mib"] = {
+        str(f): _peak_rss_of_run(scene, str(base / f"mem{f}.mp4"), f, 25.0) for f in memory_frames
+    }
+    results["splash_sampler_impacts_per_s"] = benchmark_sampler()
+    results["streak_appearance_build_s"] = _appearance_build_seconds(scene)
+    results["self_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    tmp.cleanup()
+    return results
+
+
+def _count_frames(video: str) -> int:
+    import av
+
+    with av.open(video) as c:
+        return sum(1 for _ in c.decode(video=0))
+
+
+def _appearance_build_seconds(paths: dict) -> float:
+    from . import io
+    from .rain.appearance import build_streak_appearance
+
+    env = io.read_envmap(paths["env"], np.array([0.0, -1.0, 0.0]))
+    t0 = time.perf_counter()
+    build_streak_appearance(env, np.array([0.0, 1.0, 0.0]), 1 / 48, cache_dir=None)
+    return time.perf_counter() - t0
+
+
+def format_results(r: dict) -> str:
+    """The benchmark as a plain-text table."""
+    e = r["end_to_end_1080p_25mm"]
+    lines = [
+        f"machine: {r['machine']['cpu']}, {r['machine']['cores']} cores, GL: {r['machine']['gl']}",
+        f"floor (decode+encode pass-through, 1080p):   {r['floor_fps']:8.2f} frames/s",
+        f"rainify end to end, 1080p, 25 mm/h:           {e['fps']:8.2f} frames/s  "
+        f"({e['ratio_to_floor']:.2f}x the floor's time, {e['frames']} frames)",
+        f"first-frame latency:                          {r['first_frame_latency_s']:8.2f} s",
+        "fps by rain rate (1080p):  "
+        + ", ".join(f"{k} mm/h {v:.2f}" for k, v in r["fps_by_rain_rate_1080p"].items()),
+        f"100 mm/h costs {r['cost_100_over_10']:.2f}x what 10 mm/h costs",
+        "fps by resolution (25 mm/h): "
+        + ", ".join(f"{k} {v:.2f}" for k, v in r["fps_by_resolution_25mm"].items()),
+        "peak RSS: " + ", ".join(f"{k} frames {v:.0f} MiB" for k, v in r["peak_rss_mib"].items()),
+        f"splash sampler: {r['splash_sampler_impacts_per_s']:,.0f} impacts/s (alpha = 30°, one core)",
+        f"streak appearance build: {r['streak_appearance_build_s']:.2f} s",
+    ]
+    if "scaling" in r:
+        s = r["scaling"]
+        lines.append("farm scaling: " + ", ".join(f"{k}: {v}" for k, v in s.items()))
+    return "\n".join(lines)
