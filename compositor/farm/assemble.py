@@ -1,0 +1,127 @@
+"""Turn a finished image sequence into a video (``rainify assemble``).
+
+Farms write frames; a video is made once every chunk is done. The frame rate is taken,
+in this order, from ``--fps``, from the ``--audio`` video (the original plate, whose sound
+is muxed in) or from the sequence reader's default; the transfer function of the frames is
+kept (an sRGB PNG sequence is re-encoded as sRGB, a scene-linear EXR sequence is encoded
+as sRGB, as the main command does for linear inputs).
+"""
+
+from __future__ import annotations
+
+import os
+from fractions import Fraction
+
+from ..errors import InputError, SettingsError
+
+
+def _fps_fraction(fps: float) -> Fraction:
+    """A frame rate as a fraction, recognising the NTSC rates (29.97 -> 30000/1001)."""
+    if not (0.0 < fps <= 1000.0):
+        raise SettingsError(f"--fps must be in (0, 1000], got {fps}")
+    return Fraction(fps).limit_denominator(1001)
+
+
+def _close(source) -> None:
+    close = getattr(source, "close", None)
+    if callable(close):
+        close()
+
+
+def assemble_sequence(
+    sequence: str,
+    output: str,
+    *,
+    audio_from: str | None = None,
+    fps: float | None = None,
+    codec: str = "libx264",
+    crf: int = 18,
+    frames: str | None = None,
+    progress: bool = True,
+) -> int:
+    """Encode the frames of ``sequence`` into the video ``output``.
+
+    Parameters
+    ----------
+    sequence : str
+        Image-sequence pattern (``shot.####.exr``, ``%04d.png``, ``@``).
+    output : str
+        Video to write; written to a temporary file and renamed at the end, removed on error
+        or Ctrl-C.
+    audio_from : str, optional
+        Video whose audio is muxed in; also gives the frame rate unless ``fps`` is set.
+    fps : float, optional
+        Frame rate [frames/s].
+    codec : str
+        FFmpeg encoder name.
+    crf : int
+        Constant rate factor.
+    frames : str, optional
+        Frame spec limiting the frames taken from the sequence.
+    progress : bool
+        Progress bar on stderr.
+
+    Returns
+    -------
+    int
+        Frames written.
+    """
+    from .. import io
+    from .framespec import check_frames_in_range, parse_frame_spec
+
+    if not io.is_sequence_pattern(sequence):
+        raise InputError(sequence, "is not an image-sequence pattern (e.g. shot.####.exr); "
+                         "nothing to assemble")
+    if io.is_sequence_pattern(output):
+        raise SettingsError(f"{output}: assemble writes a video file, not an image sequence")
+    for path in (sequence, audio_from):
+        if path and os.path.abspath(path) == os.path.abspath(output):
+            raise SettingsError(f"{output}: the output path is also an input; refusing to overwrite it")
+    source = io.open_source(sequence)
+    try:
+        numbers = [int(k) for k in source.frame_numbers]
+        wanted = numbers
+        if frames is not None:
+            wanted = parse_frame_spec(frames)
+            check_frames_in_range(wanted, numbers, source=sequence)
+        indices = [numbers.index(k) for k in wanted]
+        rate = None
+        has_audio = False
+        if audio_from is not None:
+            plate = io.open_source(audio_from)
+            try:
+                has_audio = bool(plate.has_audio)
+                if fps is None:
+                    rate = plate.fps_fraction
+            finally:
+                _close(plate)
+            if not has_audio:
+                raise InputError(audio_from, "has no audio track to take (leave out --audio)")
+        if fps is not None:
+            rate = _fps_fraction(fps)
+        if rate is None:
+            rate = source.fps_fraction
+        transfer = source.transfer if source.transfer != "linear" else "srgb"
+        sink = io.open_sink(output, width=source.width, height=source.height, fps=rate, codec=codec, crf=crf,
+                            audio_from=audio_from if has_audio else None, transfer=transfer,
+                            protect=[p for p in (sequence, audio_from) if p])
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(indices), unit="frame", desc="assemble", leave=False)
+        try:
+            for (_index, frame), number in zip(source.iter_frames(indices), wanted, strict=True):
+                sink.write(frame, number)
+                if bar is not None:
+                    bar.update(1)
+            sink.close()
+        except BaseException:
+            sink.abort()
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+    finally:
+        _close(source)
+    return len(indices)
