@@ -5,6 +5,8 @@ sampler (:func:`sample_splashes`), crown scaling (:func:`crown_size_m`) and edit
 (:func:`blend`, :func:`add_bias`, :func:`azimuthal_scale`). Conventions: DESIGN §5.
 """
 
+from .crown import crown_size_m
+from .editing import add_bias, azimuthal_scale, blend
 from .model import (
     SURFACE_KEYS,
     SURFACE_ORDERS,
@@ -15,6 +17,10 @@ from .model import (
 from .sampler import SplashSample, local_frame, sample_splashes
 
 __all__ = [
+    "add_bias",
+    "azimuthal_scale",
+    "blend",
+    "crown_size_m",
     "SURFACE_KEYS",
     "SURFACE_ORDERS",
     "SplashMaterial",
