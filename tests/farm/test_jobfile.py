@@ -124,7 +124,8 @@ def test_job_init_writes_what_the_flags_say(tmp_path, capsys, monkeypatch):
 
 
 def test_every_flag_round_trips_through_a_job_file(tmp_path):
-    job = RenderJob(input=str(tmp_path / "in.mp4"), depth=str(tmp_path / "d.exr"), output=str(tmp_path / "o.mp4"),
+    job = RenderJob(input=str(tmp_path / "in.mp4"), depth=str(tmp_path / "d.exr"),
+                    output=str(tmp_path / "o.mp4"),
                     mask=str(tmp_path / "m.png"), materials=str(tmp_path / "map.toml"), rain="heavy",
                     rain_rate=12.5, wind=(0.5, 0.0, -1.0), fov=45.0, pitch=10.0, shutter=90.0, frames="1-5",
                     start_frame=1001, seed=3, streaks=False, splash_density=0.5, depth_scale=0.001,
