@@ -1,1 +1,11 @@
-"""render stage."""
+"""render stage: moderngl offscreen passes (streaks, droplets, water sheets) and compositing.
+
+``Renderer`` draws the batches of :mod:`compositor.render.batches`; the numpy references of
+every pass live in :mod:`compositor.render.reference`.
+"""
+
+from .batches import DropletBatch, StreakBatch
+from .context import get_context, gl_renderer_name
+from .renderer import Renderer
+
+__all__ = ["DropletBatch", "Renderer", "StreakBatch", "get_context", "gl_renderer_name"]

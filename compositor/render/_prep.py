@@ -1,0 +1,263 @@
+"""Pure-numpy preparation of the renderer's instance data (no GL here).
+
+* near-plane clipping of straight segments in exposure time;
+* the analytic motion-blur path of a sub-sampled droplet (``droplet_segments``);
+* packing of per-instance attributes into the structured arrays the shaders read.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Drops and droplets closer to the camera than this planar depth are not drawn [m]
+#: (renderer convention, task brief E: "z < ~0.05 m are culled"). Segments that cross it
+#: are clipped in time, so the part in front still gets its share of the exposure.
+NEAR_PLANE_M: float = 0.05
+
+#: Smallest projected radius a disc is drawn with [px]. Discs sampled at pixel centres
+#: alias badly below about a pixel; a smaller disc is drawn with this radius and its
+#: weight scaled by (r_px / r_eff)^2, which keeps its on-screen energy w * pi * r_px^2
+#: (renderer convention, task brief E: "r_eff = max(r_px, ~0.75 px)").
+MIN_SPLAT_RADIUS_PX: float = 0.75
+
+#: A segment whose motion relative to the pixel ray is below 1e-4 drop radii over the
+#: exposure is treated as static (|B|^2 < this, in units of the drawn radius squared).
+STATIC_MOTION_SQ: float = 1.0e-8
+
+#: Per-instance attributes of a segment (streak or analytic droplet path); 44 bytes.
+SEGMENT_DTYPE = np.dtype(
+    [
+        ("start", "<f4", (3,)),
+        ("end", "<f4", (3,)),
+        ("radius", "<f4"),
+        ("weight", "<f4"),
+        ("v0", "<f4"),
+        ("v1", "<f4"),
+        ("layer", "<i4"),
+    ]
+)
+#: moderngl buffer format matching :data:`SEGMENT_DTYPE` (per instance).
+SEGMENT_FORMAT = "3f 3f 1f 1f 1f 1f 1i /i"
+SEGMENT_ATTRIBUTES = ("in_start", "in_end", "in_radius", "in_weight", "in_v0", "in_v1", "in_layer")
+
+#: Per-instance attributes of a sprite splat (one droplet at one sub-frame); 20 bytes.
+SPLAT_DTYPE = np.dtype([("centre", "<f4", (3,)), ("radius", "<f4"), ("weight", "<f4")])
+SPLAT_FORMAT = "3f 1f 1f /i"
+SPLAT_ATTRIBUTES = ("in_centre", "in_radius", "in_weight")
+
+#: Per-vertex attributes of a water-sheet triangle; 28 bytes.
+SHEET_DTYPE = np.dtype([("position", "<f4", (3,)), ("colour", "<f4", (3,)), ("alpha", "<f4")])
+SHEET_FORMAT = "3f 3f 1f"
+SHEET_ATTRIBUTES = ("in_position", "in_colour", "in_alpha")
+
+
+def clip_segments(
+    start_cam_m: np.ndarray, end_cam_m: np.ndarray, near_m: float = NEAR_PLANE_M
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Clip straight segments, parametrised by exposure time t in [0, 1], to z >= near.
+
+    Parameters
+    ----------
+    start_cam_m, end_cam_m : (N, 3) ndarray
+        Positions at t = 0 and t = 1 [m, camera frame].
+    near_m : float
+        Near-plane planar depth [m].
+
+    Returns
+    -------
+    start, end : (M, 3) float64
+        The clipped segments (positions at ``t_lo`` and ``t_hi``).
+    t_lo, t_hi : (M,) float64
+        The exposure-time interval kept, 0 <= t_lo <= t_hi <= 1.
+    keep : (N,) bool
+        Which input segments survive (finite, and partly in front of the near plane).
+    """
+    p0 = np.asarray(start_cam_m, np.float64).reshape(-1, 3)
+    p1 = np.asarray(end_cam_m, np.float64).reshape(-1, 3)
+    finite = np.isfinite(p0).all(1) & np.isfinite(p1).all(1)
+    z0 = np.where(finite, p0[:, 2], -np.inf)
+    z1 = np.where(finite, p1[:, 2], -np.inf)
+    keep = finite & ((z0 >= near_m) | (z1 >= near_m))
+    p0, p1, z0, z1 = p0[keep], p1[keep], z0[keep], z1[keep]
+    t_lo = np.zeros(p0.shape[0])
+    t_hi = np.ones(p0.shape[0])
+    crossing = (z0 < near_m) | (z1 < near_m)
+    if np.any(crossing):
+        dz = z1[crossing] - z0[crossing]  # non-zero: exactly one end is behind the plane
+        t_c = (near_m - z0[crossing]) / dz
+        behind_at_start = z0[crossing] < near_m
+        t_lo[crossing] = np.where(behind_at_start, t_c, 0.0)
+        t_hi[crossing] = np.where(behind_at_start, 1.0, t_c)
+    delta = p1 - p0
+    start = p0 + t_lo[:, None] * delta
+    end = p0 + t_hi[:, None] * delta
+    # the clipped end lies on the plane up to rounding; pin it there so it is never behind
+    start[:, 2] = np.maximum(start[:, 2], near_m)
+    end[:, 2] = np.maximum(end[:, 2], near_m)
+    return start, end, t_lo, t_hi, keep
+
+
+def droplet_segments(
+    positions_cam_m: np.ndarray, radius_m: np.ndarray, weight: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The analytic motion-blur path of sub-sampled droplets, as weighted straight segments.
+
+    Sample k of S stands for the k-th of S equal time slots of the exposure, taken at the
+    slot's centre (the same Riemann sum the "subframes" mode draws: each sample weighs
+    1/S). The path through a run of consecutive valid samples is the polyline through them;
+    between two samples the droplet spends 1/S of the exposure (weight w/S), and the half
+    slots before the first and after the last sample of a run are the polyline extended
+    linearly by half a step (weight w/(2S)). A sample with no valid neighbour is a static
+    disc of weight w/S. So a run of m samples carries m/S of the exposure in both modes.
+
+    Parameters
+    ----------
+    positions_cam_m : (S, N, 3) ndarray
+        Droplet centres at the sub-frame times [m]; NaN where the droplet does not exist.
+    radius_m, weight : (N,) ndarray
+        Droplet radius [m] and level-of-detail weight.
+
+    Returns
+    -------
+    start, end : (M, 3) float64
+        Segment end points [m].
+    radius_m, weight : (M,) float64
+        Radius and weight of each segment (the weight includes its share of the exposure).
+    """
+    pos = np.asarray(positions_cam_m, np.float64)
+    if pos.ndim != 3 or pos.shape[2] != 3:
+        raise ValueError(f"positions_cam_m must be (S, N, 3), got {pos.shape}")
+    n_sub, n = pos.shape[:2]
+    radius = np.broadcast_to(np.asarray(radius_m, np.float64), (n,))
+    w = np.broadcast_to(np.asarray(weight, np.float64), (n,))
+    valid = np.isfinite(pos).all(2)
+    prev_ok = np.zeros_like(valid)
+    prev_ok[1:] = valid[:-1]
+    next_ok = np.zeros_like(valid)
+    next_ok[:-1] = valid[1:]
+    starts, ends, radii, weights = [], [], [], []
+
+    def add(k_idx, n_idx, a, b, share):
+        starts.append(a)
+        ends.append(b)
+        radii.append(radius[n_idx])
+        weights.append(w[n_idx] * share)
+
+    # interior segments between consecutive valid samples
+    k, i = np.nonzero(valid & next_ok)
+    add(k, i, pos[k, i], pos[k + 1, i], 1.0 / n_sub)
+    # half-slot extension before the first sample of a run
+    k, i = np.nonzero(valid & ~prev_ok & next_ok)
+    p, q = pos[k, i], pos[k + 1, i]
+    add(k, i, p - 0.5 * (q - p), p, 0.5 / n_sub)
+    # half-slot extension after the last sample of a run
+    k, i = np.nonzero(valid & prev_ok & ~next_ok)
+    p, q = pos[k, i], pos[k - 1, i]
+    add(k, i, p, p + 0.5 * (p - q), 0.5 / n_sub)
+    # isolated samples: a static disc for the whole slot
+    k, i = np.nonzero(valid & ~prev_ok & ~next_ok)
+    add(k, i, pos[k, i], pos[k, i], 1.0 / n_sub)
+    return (
+        np.concatenate(starts).reshape(-1, 3),
+        np.concatenate(ends).reshape(-1, 3),
+        np.concatenate(radii),
+        np.concatenate(weights),
+    )
+
+
+def pack_segments(
+    start_cam_m: np.ndarray,
+    end_cam_m: np.ndarray,
+    radius_m: np.ndarray,
+    weight: np.ndarray,
+    layer: np.ndarray | int = 0,
+    near_m: float = NEAR_PLANE_M,
+) -> np.ndarray:
+    """Near-clip segments and pack them as :data:`SEGMENT_DTYPE` instances.
+
+    Segments with a non-finite end, a radius or weight that is not positive and finite,
+    or entirely behind the near plane are dropped. A clipped segment keeps its share of
+    the exposure in its weight (times ``t_hi - t_lo``) and the exposure times of its ends
+    in ``v0``/``v1`` (the streak texture's "along" coordinate).
+
+    Returns
+    -------
+    (M,) ndarray of SEGMENT_DTYPE
+    """
+    n = np.asarray(radius_m).reshape(-1).shape[0]
+    radius = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
+    w = np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,))
+    lay = np.broadcast_to(np.asarray(layer, np.int64).reshape(-1), (n,))
+    start, end, t_lo, t_hi, keep = clip_segments(start_cam_m, end_cam_m, near_m)
+    radius, w, lay = radius[keep], w[keep], lay[keep]
+    w = w * (t_hi - t_lo)
+    good = np.isfinite(radius) & (radius > 0) & np.isfinite(w) & (w > 0)
+    out = np.empty(int(good.sum()), SEGMENT_DTYPE)
+    out["start"] = start[good]
+    out["end"] = end[good]
+    out["radius"] = radius[good]
+    out["weight"] = w[good]
+    out["v0"] = t_lo[good]
+    out["v1"] = t_hi[good]
+    out["layer"] = lay[good]
+    return out
+
+
+def pack_splats(
+    positions_cam_m: np.ndarray, radius_m: np.ndarray, weight: np.ndarray,
+    near_m: float = NEAR_PLANE_M,
+) -> np.ndarray:
+    """Sprite splats of sub-sampled droplets, each of weight w/S, as :data:`SPLAT_DTYPE`.
+
+    NaN positions (droplet absent), positions in front of the near plane, and droplets
+    with a radius or weight that is not positive and finite are dropped.
+
+    Parameters
+    ----------
+    positions_cam_m : (S, N, 3) ndarray
+    radius_m, weight : (N,) ndarray
+
+    Returns
+    -------
+    (M,) ndarray of SPLAT_DTYPE
+    """
+    pos = np.asarray(positions_cam_m)
+    if pos.ndim != 3 or pos.shape[2] != 3:
+        raise ValueError(f"positions_cam_m must be (S, N, 3), got {pos.shape}")
+    n_sub, n = pos.shape[:2]
+    radius = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
+    w = np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,)) / n_sub
+    ok_droplet = np.isfinite(radius) & (radius > 0) & np.isfinite(w) & (w > 0)
+    ok = np.isfinite(pos).all(2) & (pos[..., 2] >= near_m) & ok_droplet[None, :]
+    k, i = np.nonzero(ok)
+    out = np.empty(k.shape[0], SPLAT_DTYPE)
+    out["centre"] = pos[k, i]
+    out["radius"] = radius[i]
+    out["weight"] = w[i]
+    return out
+
+
+def pack_sheets(vertices_cam_m: np.ndarray, radiance: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """Triangle vertices with their triangle's premultiplied colour, as :data:`SHEET_DTYPE`.
+
+    Parameters
+    ----------
+    vertices_cam_m : (K, 3, 3) ndarray
+    radiance : (K, 3) ndarray
+    alpha : (K,) ndarray
+
+    Returns
+    -------
+    (3 K',) ndarray of SHEET_DTYPE
+        Triangles with a non-finite value or a non-positive opacity are dropped.
+    """
+    v = np.asarray(vertices_cam_m, np.float64)
+    rad = np.asarray(radiance, np.float64)
+    a = np.asarray(alpha, np.float64).reshape(-1)
+    ok = np.isfinite(v).all((1, 2)) & np.isfinite(rad).all(1) & np.isfinite(a) & (a > 0)
+    v, rad, a = v[ok], rad[ok], a[ok]
+    out = np.empty((v.shape[0], 3), SHEET_DTYPE)
+    out["position"] = v
+    out["colour"] = (rad * a[:, None])[:, None, :]
+    out["alpha"] = a[:, None]
+    return out.reshape(-1)

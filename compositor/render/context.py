@@ -1,0 +1,53 @@
+"""The process-wide moderngl context (DESIGN §8).
+
+One offscreen EGL context per process, created on first use and cached: Mesa llvmpipe on
+CPU machines, the GPU's driver where there is one. A context does not survive ``fork``;
+worker processes are started with ``spawn`` (DESIGN §8), and a context found in a
+process other than the one that created it is replaced rather than reused.
+"""
+
+from __future__ import annotations
+
+import os
+
+import moderngl
+
+from ..errors import RainifyError
+
+#: OpenGL version the shaders need (``#version 330``: texelFetch, integer attributes).
+REQUIRED_GL_VERSION: int = 330
+
+_CONTEXT: moderngl.Context | None = None
+_CONTEXT_PID: int | None = None
+
+
+def get_context() -> moderngl.Context:
+    """The cached standalone EGL context of this process.
+
+    Returns
+    -------
+    moderngl.Context
+
+    Raises
+    ------
+    RainifyError
+        If no EGL/OpenGL 3.3 context can be created (no EGL library, no driver).
+    """
+    global _CONTEXT, _CONTEXT_PID
+    if _CONTEXT is not None and _CONTEXT_PID == os.getpid():
+        return _CONTEXT
+    try:
+        ctx = moderngl.create_standalone_context(backend="egl", require=REQUIRED_GL_VERSION)
+    except Exception as exc:  # moderngl raises plain Exception subclasses from glcontext
+        raise RainifyError(
+            "cannot create an offscreen OpenGL context through EGL "
+            f"({type(exc).__name__}: {str(exc).strip() or 'no details'}); install Mesa's EGL and "
+            "DRI drivers (e.g. apt-get install libegl1 libgl1-mesa-dri) or a GPU driver with EGL"
+        ) from exc
+    _CONTEXT, _CONTEXT_PID = ctx, os.getpid()
+    return ctx
+
+
+def gl_renderer_name() -> str:
+    """The ``GL_RENDERER`` string of the process context (e.g. ``"llvmpipe (LLVM 15...)"``)."""
+    return str(get_context().info["GL_RENDERER"])

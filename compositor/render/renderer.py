@@ -1,0 +1,604 @@
+"""The moderngl offscreen renderer: streaks, droplets, water sheets, compositing (DESIGN §8).
+
+Every pass draws into a float32 RGBA framebuffer of the camera's size with additive
+blending and returns a **premultiplied, scene-linear** layer ``(H, W, 4)`` float32 (image
+row 0 at the top, the pixel-centre convention of :mod:`compositor.scene.camera`). The
+numpy module :mod:`compositor.render.reference` computes the same images pixel by pixel;
+the tests hold the two together.
+
+Coverage of a moving drop (streaks, analytic droplets)
+------------------------------------------------------
+A drop of radius r [m] moves in a straight line from ``P(0)`` (shutter open) to ``P(1)``
+(shutter close), t the fraction of the exposure T. Its image is the fronto-parallel disc of
+radius r in its own z-plane (projected radius ``r_px = f r / z``). The pixel centre
+``q`` sees the ray ``d_q = ((q_x - c_x)/f_x, (q_y - c_y)/f_y, 1)``; the disc covers it while
+
+    |P_xy(t) - z(t) d_q| <= r,
+
+and since the left side is linear in t this is a quadratic inequality whose solution is an
+interval of t. **tau/T** is the length of that interval inside [0, 1]: the exact fraction
+of the exposure during which the drop covers the pixel centre. For a drop at constant
+depth this is the brief's "length of the projected segment inside the disc of radius
+r_px around the pixel centre, divided by the segment length"; when z changes during the
+exposure it is still the fraction of *time* (the image of the drop does not move at a
+uniform speed under perspective, and its radius changes), which is what GN06 photometry
+needs. A drop whose segment is shorter than about 1e-4 r is static: tau/T = 1 inside its
+disc, 0 outside.
+
+Each covered pixel gets ``rgb += w' tau/T E(u, v)``, ``a += w' tau/T`` with
+
+* ``E`` the streak texture of the drop's layer, bilinear with clamp-to-edge
+  (``textures[layer]`` has rows along the streak, columns across it);
+* ``t*`` the time of closest approach of the disc centre to the pixel ray (the vertex of
+  the quadratic, clamped to the covered part of the exposure; 0.5 for a static drop);
+* ``v = t*`` (v = 0 at shutter open, row 0 of the texture; v = 1 at shutter close, the
+  last row): the texture's rows are the drop's appearance over the exposure (oscillation);
+* ``u`` in [-1, 1] across the streak: the signed distance of the pixel centre from the
+  disc centre at ``t*``, along ``n = (s_y, -s_x)`` (``s`` the unit image direction of the
+  projected segment, ``(1, 0)`` for a static drop), divided by the projected radius at
+  ``t*``; u = -1 is texture column 0. For a streak falling down the image, u = +1 is on
+  the image's right;
+* ``w' = w / k^2`` where ``k = max(1, r_min / r_px,min)``: a disc whose smallest
+  projected radius over the exposure (``min(f_x, f_y) r / max(z(0), z(1))``) is below
+  ``r_min`` = :data:`MIN_SPLAT_RADIUS_PX` is drawn with radius ``k r``, so pixel-centre
+  sampling does not lose it, and weighted by ``1/k^2``, which keeps its on-screen energy
+  ``sum_pixels a = w pi r_px^2`` (exact for the continuous image, and on average over
+  sub-pixel positions for the sampled one).
+
+Occlusion: the drop's planar depth at ``t*`` is compared with the scene depth of the pixel;
+the contribution is dropped where the drop is behind the surface. Non-finite or
+non-positive scene depth is "no surface" and never occludes. Segments are clipped in time
+at the near plane ``z = NEAR_PLANE_M``; a drop entirely in front of it is not drawn.
+
+Droplet sprites ("subframes", EGSR07 §6.2)
+-------------------------------------------
+Each droplet at each of the S sub-frame positions is a splat of weight ``w/S`` of the
+sprite: the sprite's square ``[-1, 1]^2`` is mapped onto the droplet's projected disc
+``(c_x ± r_x, c_y ± r_y)``, ``r_x = f_x r / z`` (row 0 of the sprite at the top), with the
+same energy-preserving minimum size. The sprite is stored premultiplied (``A RGB``, ``A``)
+and sampled bilinearly; each covered pixel gets ``w/S / k^2`` times that sample, unless the
+droplet's depth is behind the scene. NaN positions are skipped.
+
+"analytic" draws the droplet's path through its samples as segments with the coverage
+above (see :func:`compositor.render._prep.droplet_segments` for how the S time slots map to
+segments) and the sprite's coverage-weighted mean radiance ``sum(A RGB) / sum(A)``. The two
+agree when the sprite's A is the disc's coverage (mean A = pi/4).
+
+Alpha clamp
+-----------
+After accumulation a streak or droplet pixel with ``a > 1`` (several drops covering it for
+more than the whole exposure in total) is scaled by ``1/a``: rgb becomes the weighted mean
+radiance of what covers it and the pixel is opaque. ``render_triangles`` returns the raw
+additive sum (its caller averages sub-frames first); ``composite`` applies the same clamp to
+every layer it is given, so an unclamped layer is never composited with a negative
+``1 - a``.
+
+Compositing
+-----------
+``layers[0]`` over ``layers[1]`` over ... over the background, premultiplied, in
+scene-linear light: ``C = L0 + (1 - a0) (L1 + (1 - a1) (... + (1 - a_n) B))``.
+``composite_encoded`` does the same on 8-bit encoded frames entirely on the GL side:
+decode through the exact table of :mod:`compositor.io._transfer`, over, encode, round.
+
+Buffers, textures, programs and framebuffers are created once per renderer; instance data
+goes into persistent buffers that are orphaned (grown when needed) each frame, and results
+are read with ``Framebuffer.read_into`` (into ``out=`` when given).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import moderngl
+import numpy as np
+
+from ..errors import SettingsError
+from ..scene.camera import Intrinsics
+from ._prep import (
+    MIN_SPLAT_RADIUS_PX,
+    NEAR_PLANE_M,
+    SEGMENT_ATTRIBUTES,
+    SEGMENT_FORMAT,
+    SHEET_ATTRIBUTES,
+    SHEET_FORMAT,
+    SPLAT_ATTRIBUTES,
+    SPLAT_FORMAT,
+    droplet_segments,
+    pack_segments,
+    pack_sheets,
+    pack_splats,
+)
+from ._programs import build_program, set_uniform
+from .batches import DropletBatch, StreakBatch
+from .context import get_context
+
+#: Scene depth stored for "no surface" (finite, so no GL implementation's NaN handling matters).
+NO_SURFACE_DEPTH_M: float = 3.0e38
+
+#: Droplet rendering modes (task brief E / EGSR07 §6.2).
+DROPLET_MODES: tuple[str, ...] = ("subframes", "analytic")
+
+_INITIAL_INSTANCES = 1024
+
+
+class Renderer:
+    """Offscreen GL passes for one camera (see the module docstring for the exact semantics).
+
+    Parameters
+    ----------
+    intrinsics : Intrinsics
+        The camera; every pass renders ``(intrinsics.height, intrinsics.width)`` images.
+    ctx : moderngl.Context, optional
+        Defaults to the process context of :func:`compositor.render.context.get_context`.
+    """
+
+    def __init__(self, intrinsics: Intrinsics, ctx: moderngl.Context | None = None):
+        self.intrinsics = intrinsics
+        self.ctx = ctx if ctx is not None else get_context()
+        w, h = int(intrinsics.width), int(intrinsics.height)
+        max_size = int(self.ctx.info["GL_MAX_TEXTURE_SIZE"])
+        if not (0 < w <= max_size and 0 < h <= max_size):
+            raise SettingsError(f"image size {w}x{h} is outside what OpenGL here allows (1..{max_size})")
+        self.width, self.height = w, h
+        self._released = False
+        ctx = self.ctx
+        self._objects: list = []
+
+        def keep(obj):
+            self._objects.append(obj)
+            return obj
+
+        self._capsule = keep(build_program(ctx, "capsule.vert", "capsule.frag"))
+        self._sprite = keep(build_program(ctx, "sprite.vert", "sprite.frag"))
+        self._sheet = keep(build_program(ctx, "sheet.vert", "sheet.frag"))
+        self._resolve = keep(build_program(ctx, "fullscreen.vert", "resolve.frag"))
+        self._over = keep(build_program(ctx, "fullscreen.vert", "over.frag"))
+        self._decode = keep(build_program(ctx, "fullscreen.vert", "decode.frag"))
+        self._encode = keep(build_program(ctx, "fullscreen.vert", "encode.frag"))
+        for prog in (self._capsule, self._sprite, self._sheet):
+            set_uniform(prog, "u_focal_px", (float(intrinsics.fx), float(intrinsics.fy)))
+            set_uniform(prog, "u_centre_px", (float(intrinsics.cx), float(intrinsics.cy)))
+            set_uniform(prog, "u_size_px", (float(w), float(h)))
+            set_uniform(prog, "u_min_radius_px", MIN_SPLAT_RADIUS_PX)
+            set_uniform(prog, "u_near_m", NEAR_PLANE_M)
+            set_uniform(prog, "u_depth", 0)
+            set_uniform(prog, "u_texture", 1)
+            set_uniform(prog, "u_sprite", 1)
+        set_uniform(self._resolve, "u_accum", 0)
+        set_uniform(self._over, "u_layer", 0)
+        set_uniform(self._decode, "u_background", 0)
+        set_uniform(self._decode, "u_lut", 1)
+        set_uniform(self._encode, "u_linear", 0)
+        self._set_transfer_constants()
+
+        def tex(components, dtype="f4", size=(w, h)):
+            t = keep(ctx.texture(size, components, dtype=dtype))
+            t.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            t.repeat_x = t.repeat_y = False
+            return t
+
+        self._depth_tex = tex(1)
+        self._depth_tex.write(np.full((h, w), NO_SURFACE_DEPTH_M, np.float32))
+        self._accum_tex = tex(4)
+        self._accum_fbo = keep(ctx.framebuffer([self._accum_tex]))
+        self._out_tex = tex(4)
+        self._out_fbo = keep(ctx.framebuffer([self._out_tex]))
+        self._comp_tex = tex(4)
+        self._comp_fbo = keep(ctx.framebuffer([self._comp_tex]))
+        self._enc_tex = tex(4, "f1")
+        self._enc_fbo = keep(ctx.framebuffer([self._enc_tex]))
+        self._layer_tex = tex(4)
+        self._bg_float_tex = tex(3)
+        self._bg_u8_tex = tex(3, "f1")
+        self._luts: dict[str, moderngl.Texture] = {}
+
+        self._streak_tex: moderngl.TextureArray | None = None
+        self._streak_layers = 0
+        self._sprite_tex: moderngl.Texture | None = None
+        self._mean_tex = keep(ctx.texture_array((1, 1, 1), 3, dtype="f4"))
+        self._mean_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+
+        seg_bytes = _INITIAL_INSTANCES * 44
+        self._seg_buf = keep(ctx.buffer(reserve=seg_bytes))
+        self._seg_vao = keep(ctx.vertex_array(
+            self._capsule, [(self._seg_buf, SEGMENT_FORMAT, *SEGMENT_ATTRIBUTES)]))
+        self._splat_buf = keep(ctx.buffer(reserve=_INITIAL_INSTANCES * 20))
+        self._splat_vao = keep(ctx.vertex_array(
+            self._sprite, [(self._splat_buf, SPLAT_FORMAT, *SPLAT_ATTRIBUTES)]))
+        self._sheet_buf = keep(ctx.buffer(reserve=_INITIAL_INSTANCES * 28))
+        self._sheet_vao = keep(ctx.vertex_array(
+            self._sheet, [(self._sheet_buf, SHEET_FORMAT, *SHEET_ATTRIBUTES)]))
+        self._resolve_vao = keep(ctx.vertex_array(self._resolve, []))
+        self._over_vao = keep(ctx.vertex_array(self._over, []))
+        self._decode_vao = keep(ctx.vertex_array(self._decode, []))
+        self._encode_vao = keep(ctx.vertex_array(self._encode, []))
+
+    # ------------------------------------------------------------------ scene inputs
+
+    def set_scene_depth(self, depth_m: np.ndarray) -> None:
+        """Scene planar depth used for occlusion.
+
+        Parameters
+        ----------
+        depth_m : (H, W) ndarray
+            Planar z [m]; NaN, inf and values <= 0 are "no surface" (never occlude).
+        """
+        self._check_alive()
+        d = np.asarray(depth_m)
+        if d.shape != (self.height, self.width):
+            raise SettingsError(
+                f"scene depth is {d.shape[::-1] if d.ndim == 2 else d.shape}, the camera is "
+                f"{self.width}x{self.height}")
+        d = d.astype(np.float32, copy=False)
+        z = np.where(np.isfinite(d) & (d > 0), d, np.float32(NO_SURFACE_DEPTH_M)).astype(np.float32)
+        self._depth_tex.write(z)
+
+    def set_streak_textures(self, textures: np.ndarray) -> None:
+        """The streak-appearance texture array.
+
+        Parameters
+        ----------
+        textures : (L, h, w, 3) ndarray
+            Scene-linear radiance E; rows run along the streak (row 0 = shutter open),
+            columns across it (column 0 = u = -1), one layer per appearance.
+        """
+        self._check_alive()
+        t = np.asarray(textures)
+        if t.ndim != 4 or t.shape[3] != 3 or min(t.shape[:3]) < 1:
+            raise SettingsError(f"streak textures must be (L, h, w, 3), got {t.shape}")
+        if not np.all(np.isfinite(t)):
+            raise SettingsError("streak textures contain non-finite values")
+        t = np.ascontiguousarray(t, np.float32)
+        n_layers, rows, cols = t.shape[:3]
+        if self._streak_tex is None or self._streak_tex.size != (cols, rows, n_layers):
+            if self._streak_tex is not None:
+                self._objects.remove(self._streak_tex)
+                self._streak_tex.release()
+            self._streak_tex = self.ctx.texture_array((cols, rows, n_layers), 3, dtype="f4")
+            self._streak_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self._objects.append(self._streak_tex)
+        self._streak_tex.write(t)
+        self._streak_layers = n_layers
+
+    def set_droplet_sprite(self, sprite: np.ndarray) -> None:
+        """The droplet sprite (one ray-traced transparent sphere, EGSR07 §6.2).
+
+        Parameters
+        ----------
+        sprite : (s, s, 4) ndarray
+            RGB: radiance of the droplet where it covers the texel (straight, not
+            premultiplied); A: the fraction of the texel the disc covers. The square
+            spans the disc's diameter ([-1, 1]^2 of its radius), row 0 at the top.
+        """
+        self._check_alive()
+        s = np.asarray(sprite, np.float64)
+        if s.ndim != 3 or s.shape[2] != 4 or s.shape[0] != s.shape[1] or s.shape[0] < 1:
+            raise SettingsError(f"droplet sprite must be (s, s, 4), got {s.shape}")
+        if not np.all(np.isfinite(s)):
+            raise SettingsError("droplet sprite contains non-finite values")
+        premult = premultiplied_sprite(s)
+        size = s.shape[0]
+        if self._sprite_tex is None or self._sprite_tex.size != (size, size):
+            if self._sprite_tex is not None:
+                self._objects.remove(self._sprite_tex)
+                self._sprite_tex.release()
+            self._sprite_tex = self.ctx.texture((size, size), 4, dtype="f4")
+            self._sprite_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self._objects.append(self._sprite_tex)
+        self._sprite_tex.write(premult.astype(np.float32))
+        self._mean_tex.write(sprite_mean_radiance(s).astype(np.float32).reshape(1, 1, 1, 3))
+
+    # ------------------------------------------------------------------ passes
+
+    def render_streaks(self, batch: StreakBatch, out: np.ndarray | None = None) -> np.ndarray:
+        """GN06 streaks of one exposure.
+
+        Parameters
+        ----------
+        batch : StreakBatch
+        out : (H, W, 4) float32 ndarray, optional
+            Written in place and returned.
+
+        Returns
+        -------
+        (H, W, 4) float32
+            Premultiplied scene-linear rain layer, alpha clamped.
+        """
+        self._check_alive()
+        if self._streak_tex is None:
+            raise SettingsError("set_streak_textures() must be called before render_streaks()")
+        data = pack_segments(batch.start_cam_m, batch.end_cam_m, batch.radius_m, batch.weight,
+                             batch.layer)
+        if data.shape[0] and (data["layer"].min() < 0 or data["layer"].max() >= self._streak_layers):
+            raise SettingsError(
+                f"streak layer {int(data['layer'].min())}..{int(data['layer'].max())} outside "
+                f"the texture array's 0..{self._streak_layers - 1}")
+        self._begin_accumulation()
+        self._draw_segments(data, self._streak_tex)
+        return self._resolve_into(out)
+
+    def render_droplets(self, batch: DropletBatch, mode: str = "subframes",
+                        out: np.ndarray | None = None) -> np.ndarray:
+        """Motion-blurred splash droplets of one exposure.
+
+        Parameters
+        ----------
+        batch : DropletBatch
+        mode : {"subframes", "analytic"}
+            Average of S sprite splats (EGSR07 §6.2) or analytic capsules through them.
+        out : (H, W, 4) float32 ndarray, optional
+
+        Returns
+        -------
+        (H, W, 4) float32
+            Premultiplied scene-linear splash layer, alpha clamped.
+        """
+        self._check_alive()
+        if mode not in DROPLET_MODES:
+            raise SettingsError(f"droplet mode must be one of {', '.join(DROPLET_MODES)}, got {mode!r}")
+        if self._sprite_tex is None:
+            raise SettingsError("set_droplet_sprite() must be called before render_droplets()")
+        self._begin_accumulation()
+        if len(batch) and batch.positions_cam_m.shape[0]:
+            if mode == "subframes":
+                data = pack_splats(batch.positions_cam_m, batch.radius_m, batch.weight)
+                if data.shape[0]:
+                    _upload(self._splat_buf, data)
+                    self._depth_tex.use(0)
+                    self._sprite_tex.use(1)
+                    self._splat_vao.render(moderngl.TRIANGLE_STRIP, vertices=4,
+                                           instances=int(data.shape[0]))
+            else:
+                start, end, radius, weight = droplet_segments(
+                    batch.positions_cam_m, batch.radius_m, batch.weight)
+                self._draw_segments(pack_segments(start, end, radius, weight, 0), self._mean_tex)
+        return self._resolve_into(out)
+
+    def render_triangles(self, vertices_cam_m: np.ndarray, radiance: np.ndarray, alpha: np.ndarray,
+                         out: np.ndarray | None = None) -> np.ndarray:
+        """Thin transparent water sheets (crowns), one sub-frame.
+
+        A pixel whose centre is inside a triangle (GL rasterisation rule) and in front of
+        the scene gets ``rgb += alpha radiance``, ``a += alpha`` from every such triangle
+        (both walls of a crown add). Triangles are clipped at the near plane.
+
+        Parameters
+        ----------
+        vertices_cam_m : (K, 3, 3) ndarray
+            Triangle corners [m, camera frame].
+        radiance : (K, 3) ndarray
+            Scene-linear radiance of each sheet.
+        alpha : (K,) ndarray
+            Opacity of each sheet.
+        out : (H, W, 4) float32 ndarray, optional
+
+        Returns
+        -------
+        (H, W, 4) float32
+            The raw additive premultiplied sum (not alpha-clamped; average sub-frames first).
+        """
+        self._check_alive()
+        v = np.asarray(vertices_cam_m)
+        if v.ndim != 3 or v.shape[1:] != (3, 3):
+            raise SettingsError(f"triangle vertices must be (K, 3, 3), got {v.shape}")
+        if np.shape(radiance) != (v.shape[0], 3) or np.shape(alpha) != (v.shape[0],):
+            raise SettingsError(
+                f"triangle radiance must be ({v.shape[0]}, 3) and alpha ({v.shape[0]},), got "
+                f"{np.shape(radiance)} and {np.shape(alpha)}")
+        data = pack_sheets(v, radiance, alpha)
+        self._begin_accumulation()
+        if data.shape[0]:
+            _upload(self._sheet_buf, data)
+            self._depth_tex.use(0)
+            self._sheet_vao.render(moderngl.TRIANGLES, vertices=int(data.shape[0]))
+        return self._read_rgba(self._accum_fbo, out)
+
+    # ------------------------------------------------------------------ compositing
+
+    def composite(self, background_linear: np.ndarray, layers: Sequence[np.ndarray],
+                  out: np.ndarray | None = None) -> np.ndarray:
+        """Premultiplied "over" in scene-linear light: layers[0] over layers[1] ... over background.
+
+        Parameters
+        ----------
+        background_linear : (H, W, 3) ndarray
+            Scene-linear background.
+        layers : sequence of (H, W, 4) ndarray
+            Premultiplied layers, front first; a layer with a > 1 is normalised first.
+        out : (H, W, 3) float32 ndarray, optional
+
+        Returns
+        -------
+        (H, W, 3) float32
+        """
+        self._check_alive()
+        bg = self._check_image(background_linear, 3, "background")
+        self._bg_float_tex.write(np.ascontiguousarray(bg, np.float32))
+        set_uniform(self._decode, "u_encoded", 0)
+        self._comp_fbo.use()
+        self.ctx.enable_only(moderngl.NOTHING)
+        self._bg_float_tex.use(0)
+        self._decode_vao.render(moderngl.TRIANGLES, vertices=3)
+        self._blend_layers(layers)
+        if out is None:
+            out = np.empty((self.height, self.width, 3), np.float32)
+        self._check_out(out, 3, np.float32)
+        self._comp_fbo.read_into(out, components=3, dtype="f4")
+        return out
+
+    def composite_encoded(self, background_uint8: np.ndarray, layers: Sequence[np.ndarray],
+                          transfer: str = "srgb", out: np.ndarray | None = None) -> np.ndarray:
+        """Decode an 8-bit frame, composite in linear light, encode back, all in shaders.
+
+        Equivalent to ``encode_integers(over(decode_integers(bg), layers), transfer, uint8)``
+        of :mod:`compositor.io._transfer` (up to float32 rounding of the encoding curve:
+        at most one code value, rarely).
+
+        Parameters
+        ----------
+        background_uint8 : (H, W, 3) uint8 ndarray
+            Encoded frame.
+        layers : sequence of (H, W, 4) ndarray
+            Premultiplied scene-linear layers, front first.
+        transfer : {"srgb", "rec709", "linear"}
+        out : (H, W, 3) uint8 ndarray, optional
+
+        Returns
+        -------
+        (H, W, 3) uint8
+        """
+        from ..io._transfer import check_transfer
+
+        self._check_alive()
+        check_transfer(transfer)
+        bg = np.asarray(background_uint8)
+        if bg.dtype != np.uint8:
+            raise SettingsError(f"composite_encoded needs a uint8 background, got {bg.dtype}")
+        bg = self._check_image(bg, 3, "background")
+        self._bg_u8_tex.write(np.ascontiguousarray(bg))
+        set_uniform(self._decode, "u_encoded", 1)
+        self._comp_fbo.use()
+        self.ctx.enable_only(moderngl.NOTHING)
+        self._bg_u8_tex.use(0)
+        self._lut(transfer).use(1)
+        self._decode_vao.render(moderngl.TRIANGLES, vertices=3)
+        self._blend_layers(layers)
+        set_uniform(self._encode, "u_transfer", {"linear": 0, "srgb": 1, "rec709": 2}[transfer])
+        self._enc_fbo.use()
+        self.ctx.enable_only(moderngl.NOTHING)
+        self._comp_tex.use(0)
+        self._encode_vao.render(moderngl.TRIANGLES, vertices=3)
+        if out is None:
+            out = np.empty((self.height, self.width, 3), np.uint8)
+        self._check_out(out, 3, np.uint8)
+        self._enc_fbo.read_into(out, components=3, dtype="f1", alignment=1)
+        return out
+
+    def release(self) -> None:
+        """Free every GL object of this renderer (the shared context stays)."""
+        if self._released:
+            return
+        for obj in reversed(self._objects):
+            obj.release()
+        for lut in self._luts.values():
+            lut.release()
+        self._objects.clear()
+        self._luts.clear()
+        self._released = True
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    # ------------------------------------------------------------------ internals
+
+    def _check_alive(self) -> None:
+        if self._released:
+            raise RuntimeError("this Renderer has been released")
+
+    def _begin_accumulation(self) -> None:
+        self._accum_fbo.use()
+        self._accum_fbo.clear(0.0, 0.0, 0.0, 0.0)
+        self.ctx.enable_only(moderngl.BLEND)
+        self.ctx.blend_equation = moderngl.FUNC_ADD
+        self.ctx.blend_func = moderngl.ONE, moderngl.ONE
+
+    def _draw_segments(self, data: np.ndarray, texture) -> None:
+        if not data.shape[0]:
+            return
+        _upload(self._seg_buf, data)
+        self._depth_tex.use(0)
+        texture.use(1)
+        self._seg_vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=int(data.shape[0]))
+
+    def _resolve_into(self, out: np.ndarray | None) -> np.ndarray:
+        self._out_fbo.use()
+        self.ctx.enable_only(moderngl.NOTHING)
+        self._accum_tex.use(0)
+        self._resolve_vao.render(moderngl.TRIANGLES, vertices=3)
+        return self._read_rgba(self._out_fbo, out)
+
+    def _read_rgba(self, fbo: moderngl.Framebuffer, out: np.ndarray | None) -> np.ndarray:
+        if out is None:
+            out = np.empty((self.height, self.width, 4), np.float32)
+        self._check_out(out, 4, np.float32)
+        fbo.read_into(out, components=4, dtype="f4")
+        return out
+
+    def _blend_layers(self, layers: Sequence[np.ndarray]) -> None:
+        checked = [self._check_image(layer, 4, f"layer {i}") for i, layer in enumerate(layers)]
+        self._comp_fbo.use()
+        self.ctx.enable_only(moderngl.BLEND)
+        self.ctx.blend_equation = moderngl.FUNC_ADD
+        self.ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA
+        for layer in reversed(checked):
+            self._layer_tex.write(np.ascontiguousarray(layer, np.float32))
+            self._layer_tex.use(0)
+            self._over_vao.render(moderngl.TRIANGLES, vertices=3)
+        self.ctx.enable_only(moderngl.NOTHING)
+
+    def _check_image(self, image: np.ndarray, channels: int, what: str) -> np.ndarray:
+        a = np.asarray(image)
+        if a.shape != (self.height, self.width, channels):
+            raise SettingsError(
+                f"{what} must be ({self.height}, {self.width}, {channels}) for this camera, "
+                f"got {a.shape}")
+        return a
+
+    def _check_out(self, out: np.ndarray, channels: int, dtype) -> None:
+        if (out.shape != (self.height, self.width, channels) or out.dtype != dtype
+                or not out.flags.c_contiguous):
+            raise SettingsError(
+                f"out must be a C-contiguous ({self.height}, {self.width}, {channels}) "
+                f"{np.dtype(dtype).name} array, got {out.shape} {out.dtype}")
+
+    def _lut(self, transfer: str) -> moderngl.Texture:
+        if transfer not in self._luts:
+            from ..io._transfer import decode_integers
+
+            table = decode_integers(np.arange(256, dtype=np.uint8), transfer).astype(np.float32)
+            lut = self.ctx.texture((256, 1), 1, dtype="f4")
+            lut.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            lut.write(table)
+            self._luts[transfer] = lut
+        return self._luts[transfer]
+
+    def _set_transfer_constants(self) -> None:
+        from ..io import _transfer as tf
+
+        for name, value in (
+            ("u_srgb_linear_break", tf.SRGB_LINEAR_BREAK), ("u_srgb_slope", tf.SRGB_SLOPE),
+            ("u_srgb_offset", tf.SRGB_OFFSET), ("u_srgb_gamma", tf.SRGB_GAMMA),
+            ("u_rec709_linear_break", tf.REC709_LINEAR_BREAK), ("u_rec709_slope", tf.REC709_SLOPE),
+            ("u_rec709_alpha", tf.REC709_ALPHA), ("u_rec709_exponent", tf.REC709_EXPONENT),
+        ):
+            set_uniform(self._encode, name, float(value))
+
+
+def premultiplied_sprite(sprite: np.ndarray) -> np.ndarray:
+    """``(A RGB, A)`` of a straight-colour sprite ``(s, s, 4)`` (float64)."""
+    s = np.asarray(sprite, np.float64)
+    out = s.copy()
+    out[..., :3] *= s[..., 3:4]
+    return out
+
+
+def sprite_mean_radiance(sprite: np.ndarray) -> np.ndarray:
+    """Coverage-weighted mean radiance ``sum(A RGB) / sum(A)`` of a sprite, shape (3,)."""
+    s = np.asarray(sprite, np.float64)
+    total = float(s[..., 3].sum())
+    if total <= 0.0:
+        return np.zeros(3)
+    return (s[..., :3] * s[..., 3:4]).sum((0, 1)) / total
+
+
+def _upload(buffer: moderngl.Buffer, data: np.ndarray) -> None:
+    """Orphan the persistent buffer (growing it to a power of two if needed) and fill it."""
+    nbytes = int(data.nbytes)
+    if nbytes > buffer.size:
+        buffer.orphan(1 << (nbytes - 1).bit_length())
+    else:
+        buffer.orphan()
+    buffer.write(data)

@@ -1,0 +1,50 @@
+#version 330
+// Streak / analytic-droplet segments: one instance per segment, a 4-vertex strip covering
+// the capsule of the disc's path (radius = the largest projected drawn radius + 1 px).
+#include "camera.glsl"
+
+uniform float u_min_radius_px;
+
+in vec3 in_start;
+in vec3 in_end;
+in float in_radius;
+in float in_weight;
+in float in_v0;
+in float in_v1;
+in int in_layer;
+
+flat out vec3 v_start;
+flat out vec3 v_delta;
+flat out vec2 v_p0;
+flat out vec2 v_dir;
+flat out float v_radius_m;
+flat out float v_weight;
+flat out vec2 v_vrange;
+flat out int v_layer;
+
+void main() {
+    vec2 p0 = project_px(in_start);
+    vec2 p1 = project_px(in_end);
+    float z_far = max(in_start.z, in_end.z);
+    float z_near = min(in_start.z, in_end.z);
+    // energy-preserving minimum size: r_eff = max(r_px, r_min), weight * (r_px / r_eff)^2
+    float r_px_min = min(u_focal_px.x, u_focal_px.y) * in_radius / z_far;
+    float s = max(1.0, u_min_radius_px / r_px_min);
+    float r_draw = in_radius * s;
+    float bound = max(u_focal_px.x, u_focal_px.y) * r_draw / z_near + 1.0;
+    vec2 d = p1 - p0;
+    float len = length(d);
+    vec2 dir = len > 1e-6 ? d / len : vec2(1.0, 0.0);
+    vec2 perp = vec2(-dir.y, dir.x);
+    float along = (gl_VertexID & 1) == 0 ? -bound : len + bound;
+    float across = (gl_VertexID & 2) == 0 ? -bound : bound;
+    gl_Position = px_to_clip(p0 + dir * along + perp * across);
+    v_start = in_start;
+    v_delta = in_end - in_start;
+    v_p0 = p0;
+    v_dir = dir;
+    v_radius_m = r_draw;
+    v_weight = in_weight / (s * s);
+    v_vrange = vec2(in_v0, in_v1);
+    v_layer = in_layer;
+}
