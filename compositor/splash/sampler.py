@@ -30,7 +30,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special
+from scipy import special, stats
 
 from .._constants import (
     REFERENCE_DROP_RADIUS_M,
@@ -557,3 +557,129 @@ def benchmark_sampler(
         sample_splashes(mat, alpha_deg, rng, n_events=n)
         done += n
     return n_events / (time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------- analytic laws
+# The distributions the sampler draws from, for one 20° sector of one half of the splash
+# (|phi| in [phi_lo, phi_lo + 20)), *after* the into-surface resampling. A kept droplet's
+# (phi, theta) is the first draw inside the acceptance region A = {dir . n > 0}, so within a
+# sub-bin it is uniform x GEV restricted to A; a sub-bin keeps a fraction
+# 1 - (1 - P(A))^(1 + max_resample) of its droplets. These are what the plots draw as model
+# curves and what the goodness-of-fit tests compare samples against.
+def _sector_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample, n_phi):
+    k = _subbins_per_sector(subbin_deg)
+    a = float(np.clip(alpha_deg, 0.0, SPLASH_MAX_MEASURED_INCLINATION_DEG))
+    sin_a, cos_a = np.sin(np.radians(alpha_deg)), np.cos(np.radians(alpha_deg))
+    centres = phi_lo_deg + subbin_deg * (np.arange(k) + 0.5)
+    w = np.maximum(material.evaluate("mu_N", a, centres), 0.0)
+    w = w / w.sum() if w.sum() > 0 else np.full(k, 1.0 / k)
+    loc = material.evaluate("mu_theta", a, centres)
+    scale = material.evaluate("sigma_theta", a, centres)
+    c = -material.evaluate("shape_theta", a, centres)
+    # Fine phi grid inside each sub-bin (midpoints): (K, n_phi).
+    phi = phi_lo_deg + subbin_deg * (np.arange(k)[:, None] + (np.arange(n_phi) + 0.5) / n_phi)
+    # dir . n = sin(a) cos(ph) cos(th) + cos(a) sin(th) = R sin(th + beta): accept th in
+    # (-beta, 180 - beta) (GEV mass beyond one turn is negligible for elevation laws).
+    beta = np.degrees(np.arctan2(sin_a * np.cos(np.radians(phi)), cos_a))
+    lo, hi = -beta, 180.0 - beta
+    gev = stats.genextreme
+    p_acc = (
+        gev.cdf(hi, c[:, None], loc[:, None], scale[:, None])
+        - gev.cdf(lo, c[:, None], loc[:, None], scale[:, None])
+    ).mean(axis=1)
+    p_keep = 1.0 - (1.0 - p_acc) ** (1 + int(max_resample))
+    wk = w * p_keep
+    wk = wk / wk.sum() if wk.sum() > 0 else w
+    return dict(centres=centres, weights=wk, loc=loc, scale=scale, c=c, lo=lo, hi=hi,
+                p_acc=p_acc, p_keep=p_keep, alpha_eval=a)
+
+
+def sector_theta_cdf(material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=SPLASH_SUBBIN_DEG,
+                     max_resample=4, n_phi=32):
+    """CDF of the elevation of kept droplets in the sector ``|phi| in [lo, lo + 20)``.
+
+    Parameters
+    ----------
+    material : SplashMaterial
+    alpha_deg : float
+        Inclination [deg].
+    phi_lo_deg : float
+        Lower edge of the 20° sector in [0, 160], a multiple of 20.
+    theta_deg : array_like
+        Where to evaluate [deg].
+
+    Returns
+    -------
+    ndarray
+        Same shape as ``theta_deg``.
+    """
+    mix = _sector_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample, n_phi)
+    x = np.asarray(theta_deg, float)
+    flat = x.reshape(-1)[:, None, None]
+    c, loc, scale = (mix[k][None, :, None] for k in ("c", "loc", "scale"))
+    lo, hi = mix["lo"][None], mix["hi"][None]
+    g = stats.genextreme
+    inside = g.cdf(np.clip(flat, lo, hi), c, loc, scale) - g.cdf(lo, c, loc, scale)
+    per_bin = inside.mean(axis=2) / np.maximum(mix["p_acc"], 1e-300)[None, :]
+    return (per_bin @ mix["weights"]).reshape(x.shape)
+
+
+def sector_theta_pdf(material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=SPLASH_SUBBIN_DEG,
+                     max_resample=4, n_phi=32):
+    """Density [1/deg] matching :func:`sector_theta_cdf`."""
+    mix = _sector_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample, n_phi)
+    x = np.asarray(theta_deg, float)
+    flat = x.reshape(-1)[:, None, None]
+    c, loc, scale = (mix[k][None, :, None] for k in ("c", "loc", "scale"))
+    lo, hi = mix["lo"][None], mix["hi"][None]
+    dens = stats.genextreme.pdf(flat, c, loc, scale) * ((flat > lo) & (flat < hi))
+    per_bin = dens.mean(axis=2) / np.maximum(mix["p_acc"], 1e-300)[None, :]
+    return (per_bin @ mix["weights"]).reshape(x.shape)
+
+
+def _speed_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample):
+    mix = _sector_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample, 8)
+    a, centres = mix["alpha_eval"], mix["centres"]
+    return mix["weights"], material.evaluate("mu_v", a, centres), material.evaluate(
+        "sigma_v", a, centres)
+
+
+def sector_speed_cdf(material, alpha_deg, phi_lo_deg, speed_m_s, *, subbin_deg=SPLASH_SUBBIN_DEG,
+                     max_resample=4):
+    """CDF of kept droplets' speed [m/s] in a 20° sector: mixture of truncated Gaussians."""
+    w, mu, sd = _speed_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample)
+    v = np.asarray(speed_m_s, float).reshape(-1)[:, None] * 1e3
+    p0 = stats.norm.cdf(0.0, mu, sd)
+    cdf = np.clip((stats.norm.cdf(v, mu, sd) - p0) / (1.0 - p0), 0.0, 1.0)
+    return (cdf @ w).reshape(np.shape(speed_m_s))
+
+
+def sector_speed_pdf(material, alpha_deg, phi_lo_deg, speed_m_s, *, subbin_deg=SPLASH_SUBBIN_DEG,
+                     max_resample=4):
+    """Density [1/(m/s)] matching :func:`sector_speed_cdf`."""
+    w, mu, sd = _speed_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample)
+    v = np.asarray(speed_m_s, float).reshape(-1)[:, None] * 1e3
+    pdf = stats.norm.pdf(v, mu, sd) / stats.norm.sf(0.0, mu, sd) * (v > 0) * 1e3
+    return (pdf @ w).reshape(np.shape(speed_m_s))
+
+
+def sector_count_pmf(material, alpha_deg, phi_deg, k) -> np.ndarray:
+    """P(N = k) of one sector's drawn count, ``round(Gaussian)`` clipped at 0 (before drops).
+
+    Parameters
+    ----------
+    material : SplashMaterial
+    alpha_deg : float
+        Inclination [deg] (no fade or speed scaling applied).
+    phi_deg : float
+        Sector centre [deg].
+    k : array_like of int
+        Counts >= 0.
+    """
+    a = float(np.clip(alpha_deg, 0.0, SPLASH_MAX_MEASURED_INCLINATION_DEG))
+    mu = float(material.evaluate("mu_N", a, phi_deg))
+    sd = float(material.evaluate("sigma_N", a, phi_deg))
+    k = np.asarray(k, float)
+    upper = stats.norm.cdf(k + 0.5, mu, sd)
+    lower = np.where(k <= 0, 0.0, stats.norm.cdf(k - 0.5, mu, sd))
+    return upper - lower
