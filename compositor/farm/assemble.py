@@ -70,8 +70,9 @@ def assemble_sequence(
     from .framespec import check_frames_in_range, parse_frame_spec
 
     if not io.is_sequence_pattern(sequence):
-        raise InputError(sequence, "is not an image-sequence pattern (e.g. shot.####.exr); "
-                         "nothing to assemble")
+        raise InputError(
+            sequence, "is not an image-sequence pattern (e.g. shot.####.exr); nothing to assemble"
+        )
     if io.is_sequence_pattern(output):
         raise SettingsError(f"{output}: assemble writes a video file, not an image sequence")
     for path in (sequence, audio_from):
@@ -102,9 +103,17 @@ def assemble_sequence(
         if rate is None:
             rate = source.fps_fraction
         transfer = source.transfer if source.transfer != "linear" else "srgb"
-        sink = io.open_sink(output, width=source.width, height=source.height, fps=rate, codec=codec, crf=crf,
-                            audio_from=audio_from if has_audio else None, transfer=transfer,
-                            protect=[p for p in (sequence, audio_from) if p])
+        sink = io.open_sink(
+            output,
+            width=source.width,
+            height=source.height,
+            fps=rate,
+            codec=codec,
+            crf=crf,
+            audio_from=audio_from if has_audio else None,
+            transfer=transfer,
+            protect=[p for p in (sequence, audio_from) if p],
+        )
         bar = None
         if progress:
             from tqdm import tqdm

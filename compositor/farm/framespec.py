@@ -197,6 +197,4 @@ def check_frames_in_range(frames: Iterable[int], available: Iterable[int], *, so
         exists = f"it has frames {format_frame_spec(have)}"
     else:
         exists = "it has no frames"
-    raise SettingsError(
-        f"{source}: frames {format_frame_spec(missing)} requested but {exists}"
-    )
+    raise SettingsError(f"{source}: frames {format_frame_spec(missing)} requested but {exists}")

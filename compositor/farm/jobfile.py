@@ -144,7 +144,9 @@ def write_job_file(job: RenderJob, path: str | os.PathLike) -> str:
     text = tomli_w.dumps(job_to_toml_dict(job, path))
     with atomic_target(path) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write("# rainify job file: the settings of `rainify INPUT ... -o OUT`"
-                     " (paths relative to this file)\n")
+            fh.write(
+                "# rainify job file: the settings of `rainify INPUT ... -o OUT`"
+                " (paths relative to this file)\n"
+            )
             fh.write(text)
     return path

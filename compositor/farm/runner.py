@@ -118,9 +118,17 @@ def render_frames(
     if backend == "ray":
         from .ray_backend import render_with_ray
 
-        return render_with_ray(job, frames, chunk_size=size, address=address, num_workers=workers,
-                               max_retries=max_retries, progress=show)
+        return render_with_ray(
+            job,
+            frames,
+            chunk_size=size,
+            address=address,
+            num_workers=workers,
+            max_retries=max_retries,
+            progress=show,
+        )
     from .local_backend import render_with_processes
 
-    return render_with_processes(job, frames, chunk_size=size, num_workers=workers,
-                                 max_retries=max_retries, progress=show)
+    return render_with_processes(
+        job, frames, chunk_size=size, num_workers=workers, max_retries=max_retries, progress=show
+    )

@@ -19,8 +19,9 @@ def _sequence_output(job: RenderJob, folder: str, name: str) -> str:
     return os.path.join(folder, f"{name}.####.exr")
 
 
-def measure_scaling(job: RenderJob, frames: list[int], workers: tuple[int, ...] = (1, 2), *,
-                    chunk_size: int | None = None) -> dict:
+def measure_scaling(
+    job: RenderJob, frames: list[int], workers: tuple[int, ...] = (1, 2), *, chunk_size: int | None = None
+) -> dict:
     """Render ``frames`` with each worker count and report throughput and speed-up.
 
     Every run renders into a fresh temporary folder (so no frame is skipped as already
@@ -54,8 +55,12 @@ def measure_scaling(job: RenderJob, frames: list[int], workers: tuple[int, ...] 
     for n in workers:
         folder = tempfile.mkdtemp(prefix="rainify-scaling-")
         try:
-            run_job = job.replace(output=_sequence_output(job, folder, "beauty"), aov=None,
-                                  export_particles=None, progress=False)
+            run_job = job.replace(
+                output=_sequence_output(job, folder, "beauty"),
+                aov=None,
+                export_particles=None,
+                progress=False,
+            )
             size = chunk_size or max(1, -(-len(frames) // n))
             t0 = time.perf_counter()
             result = render_with_processes(run_job, frames, chunk_size=size, num_workers=n, progress=False)

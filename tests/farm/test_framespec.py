@@ -37,8 +37,26 @@ def test_parse_farm_specs(spec, expected):
 
 @pytest.mark.parametrize(
     "spec",
-    ["", "   ", "abc", "1-", "-", "1x2", "1-10x0", "1-10x-2", "1,,2", "1.5", "1-10#", "1-10@",
-     "1-10x", "--1", "1;2", "1-1y1", f"1-{MAX_FRAMES_PER_SPEC + 1}", "1-99999999999999999999"],
+    [
+        "",
+        "   ",
+        "abc",
+        "1-",
+        "-",
+        "1x2",
+        "1-10x0",
+        "1-10x-2",
+        "1,,2",
+        "1.5",
+        "1-10#",
+        "1-10@",
+        "1-10x",
+        "--1",
+        "1;2",
+        "1-1y1",
+        f"1-{MAX_FRAMES_PER_SPEC + 1}",
+        "1-99999999999999999999",
+    ],
 )
 def test_garbage_is_a_one_line_settings_error(spec):
     with pytest.raises(SettingsError) as info:

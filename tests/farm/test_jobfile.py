@@ -105,9 +105,26 @@ def test_job_init_writes_what_the_flags_say(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "jobs").mkdir()
     code, err = _run(
-        ["job", "init", "plate.mp4", "--depth", "depth.exr", "--mask", "mask.png", "--rain-rate", "25",
-         "--wind", "1,0,0.5", "--no-splashes", "--seed", "7", "--output", "renders/rain.####.exr",
-         "-o", "jobs/job.toml"],
+        [
+            "job",
+            "init",
+            "plate.mp4",
+            "--depth",
+            "depth.exr",
+            "--mask",
+            "mask.png",
+            "--rain-rate",
+            "25",
+            "--wind",
+            "1,0,0.5",
+            "--no-splashes",
+            "--seed",
+            "7",
+            "--output",
+            "renders/rain.####.exr",
+            "-o",
+            "jobs/job.toml",
+        ],
         capsys,
     )
     assert code == 0, err
@@ -117,20 +134,49 @@ def test_job_init_writes_what_the_flags_say(tmp_path, capsys, monkeypatch):
     assert data["splashes"] is False and data["seed"] == 7
     assert "env" not in data  # None is left out
     job = load_job_file(tmp_path / "jobs" / "job.toml")
-    expected = RenderJob(input=str(tmp_path / "plate.mp4"), depth=str(tmp_path / "depth.exr"),
-                         mask=str(tmp_path / "mask.png"), output=str(tmp_path / "renders/rain.####.exr"),
-                         rain_rate=25.0, wind=(1.0, 0.0, 0.5), splashes=False, seed=7)
+    expected = RenderJob(
+        input=str(tmp_path / "plate.mp4"),
+        depth=str(tmp_path / "depth.exr"),
+        mask=str(tmp_path / "mask.png"),
+        output=str(tmp_path / "renders/rain.####.exr"),
+        rain_rate=25.0,
+        wind=(1.0, 0.0, 0.5),
+        splashes=False,
+        seed=7,
+    )
     assert job == expected
 
 
 def test_every_flag_round_trips_through_a_job_file(tmp_path):
-    job = RenderJob(input=str(tmp_path / "in.mp4"), depth=str(tmp_path / "d.exr"),
-                    output=str(tmp_path / "o.mp4"),
-                    mask=str(tmp_path / "m.png"), materials=str(tmp_path / "map.toml"), rain="heavy",
-                    rain_rate=12.5, wind=(0.5, 0.0, -1.0), fov=45.0, pitch=10.0, shutter=90.0, frames="1-5",
-                    start_frame=1001, seed=3, streaks=False, splash_density=0.5, depth_scale=0.001,
-                    resize_depth=True, near=0.5, far=30.0, max_drops=1000, fog=False, defocus=True,
-                    codec="libx265", crf=20, transfer="rec709", surface_velocity=(0.0, 0.0, 1.0))
+    job = RenderJob(
+        input=str(tmp_path / "in.mp4"),
+        depth=str(tmp_path / "d.exr"),
+        output=str(tmp_path / "o.mp4"),
+        mask=str(tmp_path / "m.png"),
+        materials=str(tmp_path / "map.toml"),
+        rain="heavy",
+        rain_rate=12.5,
+        wind=(0.5, 0.0, -1.0),
+        fov=45.0,
+        pitch=10.0,
+        shutter=90.0,
+        frames="1-5",
+        start_frame=1001,
+        seed=3,
+        streaks=False,
+        splash_density=0.5,
+        depth_scale=0.001,
+        resize_depth=True,
+        near=0.5,
+        far=30.0,
+        max_drops=1000,
+        fog=False,
+        defocus=True,
+        codec="libx265",
+        crf=20,
+        transfer="rec709",
+        surface_velocity=(0.0, 0.0, 1.0),
+    )
     path = write_job_file(job, tmp_path / "job.toml")
     assert load_job_file(path) == job
     assert load_job_file(path).pixel_hash() == job.pixel_hash()
@@ -139,8 +185,9 @@ def test_every_flag_round_trips_through_a_job_file(tmp_path):
 def test_job_init_refuses_to_overwrite_an_input(tmp_path, capsys):
     plate = tmp_path / "plate.mp4"
     plate.write_bytes(b"not really a video")
-    code, err = _run(["job", "init", str(plate), "--depth", "d.exr", "--output", "o.mp4", "-o", str(plate)],
-                     capsys)
+    code, err = _run(
+        ["job", "init", str(plate), "--depth", "d.exr", "--output", "o.mp4", "-o", str(plate)], capsys
+    )
     assert code == 2 and "overwrite" in err
     assert plate.read_bytes() == b"not really a video"
     with pytest.raises(SettingsError):
@@ -148,8 +195,22 @@ def test_job_init_refuses_to_overwrite_an_input(tmp_path, capsys):
 
 
 def test_job_init_keeps_main_command_validation(tmp_path, capsys):
-    code, err = _run(["job", "init", "a.mp4", "--depth", "d.exr", "--output", "o.mp4", "--rain-rate", "-1",
-                      "-o", str(tmp_path / "job.toml")], capsys)
+    code, err = _run(
+        [
+            "job",
+            "init",
+            "a.mp4",
+            "--depth",
+            "d.exr",
+            "--output",
+            "o.mp4",
+            "--rain-rate",
+            "-1",
+            "-o",
+            str(tmp_path / "job.toml"),
+        ],
+        capsys,
+    )
     assert code == 2 and "--rain-rate" in err
     assert not (tmp_path / "job.toml").exists()
 
@@ -157,7 +218,12 @@ def test_job_init_keeps_main_command_validation(tmp_path, capsys):
 def test_cli_as_a_user_runs_it(tmp_path):
     job = tmp_path / "job.toml"
     job.write_text(_job_text(rain_rat="3.0"))
-    proc = subprocess.run([sys.executable, "-m", "compositor", "render", str(job)], cwd=REPO,
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "compositor", "render", str(job)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip() == f"rainify: error: {job}: unknown key 'rain_rat' (did you mean 'rain_rate'?)"

@@ -1,0 +1,163 @@
+"""Ctrl-C and SIGKILL: finished frames kept, nothing half-written left, a re-run resumes.
+
+A ``sitecustomize`` module put on the PYTHONPATH of the render process (and so of its spawned
+workers) makes the interruption deterministic: it holds frame 3 in the renderer (so the
+test's SIGINT arrives mid-frame), or SIGKILLs the process at a chosen point of writing
+frame 4, the worst moments for a sequence on disk.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from compositor.farm.manifest import FrameManifest
+
+from .conftest import REPO, assert_same_frames, frame_files, rainify, subprocess_env, temp_files, write_job
+
+SITECUSTOMIZE = """
+import os, signal, time
+_hang = os.environ.get("RAINIFY_TEST_HANG_FRAME")
+_kill = os.environ.get("RAINIFY_TEST_KILL")
+if _hang or _kill:
+    import compositor.pipeline as _pipeline
+    from compositor.farm import manifest as _manifest
+if _hang:
+    _render = _pipeline.FrameRenderer.render
+    def render(self, frame_number, background):
+        if frame_number == int(_hang):
+            with open(os.environ["RAINIFY_TEST_READY"], "w") as fh:
+                fh.write(str(os.getpid()))
+            time.sleep(120)  # a very long frame; SIGINT interrupts it
+        return _render(self, frame_number, background)
+    _pipeline.FrameRenderer.render = render
+if _kill:
+    _where, _frame = _kill.split(":")
+    _tag = "rain.%04d.exr" % int(_frame)
+    if _where == "before-rename":  # the frame's temporary file is written, not yet renamed
+        _replace = os.replace
+        def replace(src, dst, *a, **k):
+            if os.fspath(dst).endswith(_tag):
+                os.kill(os.getpid(), signal.SIGKILL)
+            return _replace(src, dst, *a, **k)
+        os.replace = replace
+    elif _where == "before-record":  # renamed into place, manifest record not yet written
+        _mark = _manifest.FrameManifest.mark_done
+        def mark_done(self, frame_number, settings_hash, paths):
+            if frame_number == int(_frame):
+                os.kill(os.getpid(), signal.SIGKILL)
+            return _mark(self, frame_number, settings_hash, paths)
+        _manifest.FrameManifest.mark_done = mark_done
+"""
+
+
+@pytest.fixture
+def hooks(tmp_path):
+    folder = tmp_path / "hooks"
+    folder.mkdir()
+    (folder / "sitecustomize.py").write_text(SITECUSTOMIZE)
+    return folder
+
+
+def _start(job, hooks, cache, *args, **env):
+    environment = subprocess_env(cache, **env)
+    environment["PYTHONPATH"] = os.pathsep.join([str(hooks), environment["PYTHONPATH"]])
+    return subprocess.Popen(
+        [sys.executable, "-m", "compositor", "render", str(job), "--frames", "1-8", *args],
+        cwd=REPO,
+        env=environment,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _wait_for(path, proc, timeout_s=120.0):
+    deadline = time.monotonic() + timeout_s
+    while not os.path.exists(path):
+        if proc.poll() is not None:
+            raise AssertionError(f"render ended ({proc.returncode}) before frame 3:\n{proc.stderr.read()}")
+        assert time.monotonic() < deadline, "render never reached frame 3"
+        time.sleep(0.02)
+
+
+def _interrupt(proc) -> float:
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=30)
+    return time.monotonic() - t0
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_sigint_keeps_finished_frames_and_a_rerun_resumes(
+    tiny_scene, reference, cache_dir, tmp_path, hooks, workers
+):
+    out = tmp_path / "out"
+    job = write_job(tiny_scene, out / "rain.####.exr", tmp_path / "job.toml")
+    ready = tmp_path / "ready"
+    args = ["--workers", "2", "--chunk", "4"] if workers == 2 else []
+    proc = _start(job, hooks, cache_dir, *args, RAINIFY_TEST_HANG_FRAME="3", RAINIFY_TEST_READY=str(ready))
+    _wait_for(ready, proc)
+    stop_s = _interrupt(proc)
+    stderr = proc.stderr.read()
+    assert proc.returncode == 130, stderr
+    assert "rainify: interrupted" in stderr and "Traceback" not in stderr
+    assert stop_s < 10.0, f"took {stop_s:.1f} s to stop"  # the promise is 1-2 s; 10 s is a hang guard
+    kept = frame_files(out)
+    assert "rain.0001.exr" in kept and "rain.0002.exr" in kept and "rain.0003.exr" not in kept
+    assert temp_files(out) == []
+    done = FrameManifest(out / "rain.####.exr").done_frames(_hash(job))
+    assert done == sorted(int(n.split(".")[1]) for n in kept)
+    assert_same_frames(out, reference["beauty"], done)
+    again = rainify("render", job, "--frames", "1-8", cache=cache_dir)
+    assert f"({len(done)} already done, skipped)" in again.stderr
+    assert_same_frames(out, reference["beauty"], range(1, 9))
+    assert temp_files(out) == []
+
+
+def test_sigint_removes_a_half_written_video(tiny_scene, cache_dir, tmp_path, hooks):
+    video = tmp_path / "out" / "rain.mp4"
+    job = write_job(tiny_scene, video, tmp_path / "job.toml")
+    ready = tmp_path / "ready"
+    proc = _start(job, hooks, cache_dir, RAINIFY_TEST_HANG_FRAME="3", RAINIFY_TEST_READY=str(ready))
+    _wait_for(ready, proc)
+    _interrupt(proc)
+    assert proc.returncode == 130
+    folder = video.parent
+    assert not folder.exists() or os.listdir(folder) == []
+    again = rainify("render", job, "--frames", "1-8", cache=cache_dir)
+    assert "wrote 8 frame(s)" in again.stderr and video.stat().st_size > 0
+
+
+@pytest.mark.parametrize("where", ["before-rename", "before-record"])
+def test_sigkill_mid_frame_then_rerun_equals_an_uninterrupted_run(
+    tiny_scene, reference, cache_dir, tmp_path, hooks, where
+):
+    out = tmp_path / "out"
+    job = write_job(tiny_scene, out / "rain.####.exr", tmp_path / "job.toml")
+    proc = _start(job, hooks, cache_dir, RAINIFY_TEST_KILL=f"{where}:4")
+    proc.wait(timeout=120)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read()
+    manifest = FrameManifest(out / "rain.####.exr")
+    assert manifest.done_frames(_hash(job)) == [1, 2, 3]
+    if where == "before-record":
+        assert "rain.0004.exr" in frame_files(out)  # complete, but not recorded: rendered again
+    else:
+        assert "rain.0004.exr" not in frame_files(out) and temp_files(out)  # only the temporary
+    assert_same_frames(out, reference["beauty"], [1, 2, 3])
+    again = rainify("render", job, "--frames", "1-8", cache=cache_dir)
+    assert "wrote 5 frame(s)" in again.stderr and "(3 already done, skipped)" in again.stderr
+    assert frame_files(out) == [f"rain.{k:04d}.exr" for k in range(1, 9)]
+    assert_same_frames(out, reference["beauty"], range(1, 9))
+    assert manifest.done_frames(_hash(job)) == list(range(1, 9))
+
+
+def _hash(job_path) -> str:
+    from compositor.farm.jobfile import load_job_file
+
+    return load_job_file(job_path).pixel_hash()
