@@ -1,0 +1,35 @@
+"""Fixtures of the render tests: one EGL context per session (as moderngl's own tests do) and
+one renderer for the tiny test camera, reset before each test."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compositor.render import Renderer, get_context
+from compositor.scene.camera import Intrinsics
+
+
+@pytest.fixture(scope="session")
+def ctx():
+    return get_context()
+
+
+@pytest.fixture(scope="session")
+def camera() -> Intrinsics:
+    """64x48, 60 deg horizontal field of view (fx = fy = 55.43 px)."""
+    return Intrinsics.from_fov(64, 48, 60.0)
+
+
+@pytest.fixture(scope="session")
+def _session_renderer(ctx, camera):
+    r = Renderer(camera, ctx)
+    yield r
+    r.release()
+
+
+@pytest.fixture()
+def renderer(_session_renderer, camera):
+    """The session renderer with no scene surface (every test sets what it needs)."""
+    _session_renderer.set_scene_depth(np.full((camera.height, camera.width), np.nan))
+    return _session_renderer

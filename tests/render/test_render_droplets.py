@@ -1,0 +1,134 @@
+"""Droplet pass: sub-frame sprites and analytic paths vs numpy, and against each other."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from render_helpers import assert_pass_close, ballistic_droplets, disc_sprite
+from scipy.ndimage import gaussian_filter
+
+from compositor.errors import SettingsError
+from compositor.render import DropletBatch, Renderer
+from compositor.render._prep import droplet_segments
+from compositor.render.reference import droplets_numpy
+
+
+def _textured_sprite(rng, size=12):
+    sprite = disc_sprite(size, 1.0)
+    sprite[..., :3] = rng.uniform(0.3, 2.5, (size, size, 3))
+    return sprite
+
+
+@pytest.mark.parametrize("mode", ["subframes", "analytic"])
+def test_droplets_match_numpy_reference(renderer, camera, mode):
+    rng = np.random.default_rng(62)
+    sprite = _textured_sprite(rng)
+    batch = ballistic_droplets(rng, 40, 6, speed_m_s=3.0)
+    batch.positions_cam_m[:2, 0] = np.nan  # born during the exposure
+    batch.positions_cam_m[4:, 1] = np.nan  # landed during the exposure
+    batch.positions_cam_m[::2, 2] = np.nan  # a gappy one
+    depth = np.full((camera.height, camera.width), 2.0)
+    depth[:, :16] = np.inf
+    depth[:10] = 0.0
+    renderer.set_droplet_sprite(sprite)
+    renderer.set_scene_depth(depth)
+    gl = renderer.render_droplets(batch, mode)
+    ref = droplets_numpy(batch, camera, depth, sprite, mode)
+    assert ref[..., 3].sum() > 3.0
+    assert_pass_close("droplets", gl, ref)
+
+
+def test_subframes_and_analytic_agree(renderer, camera):
+    """Same total energy, and the same image once blurred by ~ the sub-frame spacing."""
+    rng = np.random.default_rng(2007)
+    renderer.set_droplet_sprite(disc_sprite(16, [1.2, 0.9, 0.6]))
+    batch = ballistic_droplets(rng, 12, 24, radius_m=(0.01, 0.025), speed_m_s=2.5)
+    sub = renderer.render_droplets(batch, "subframes").astype(np.float64)
+    ana = renderer.render_droplets(batch, "analytic").astype(np.float64)
+    e_sub, e_ana = sub[..., :4].sum((0, 1)), ana[..., :4].sum((0, 1))
+    assert e_sub[3] > 10.0
+    np.testing.assert_allclose(e_ana, e_sub, rtol=0.03)
+    blur_sub = gaussian_filter(sub[..., 3], 1.5)
+    blur_ana = gaussian_filter(ana[..., 3], 1.5)
+    assert np.abs(blur_ana - blur_sub).max() < 0.05 * blur_sub.max()
+    # the check has teeth: droplets 5 % larger in one mode break the energy agreement
+    bigger = DropletBatch(batch.positions_cam_m, batch.radius_m * 1.05, batch.weight)
+    e_big = renderer.render_droplets(bigger, "analytic")[..., 3].sum()
+    assert abs(e_big / e_sub[3] - 1.0) > 0.05
+
+
+def test_nan_positions_are_skipped(renderer, camera):
+    renderer.set_droplet_sprite(disc_sprite(16, 1.0))
+    pos = np.full((8, 2, 3), np.nan, np.float32)
+    pos[:, 1] = [0.1, 0.0, 1.5]  # a static droplet present for the whole exposure
+    batch = DropletBatch(pos, np.array([0.02, 0.02], np.float32), np.ones(2, np.float32))
+    full = renderer.render_droplets(batch)[..., 3].sum()
+    pos[5:, 1] = np.nan  # now present for 5 of 8 sub-frames
+    partial = renderer.render_droplets(DropletBatch(pos, batch.radius_m, batch.weight))
+    assert partial[..., 3].sum() == pytest.approx(full * 5 / 8, rel=1e-5)
+    analytic = renderer.render_droplets(DropletBatch(pos, batch.radius_m, batch.weight), "analytic")
+    assert analytic[..., 3].sum() == pytest.approx(full * 5 / 8, rel=0.02)
+    pos[:] = np.nan
+    assert not renderer.render_droplets(DropletBatch(pos, batch.radius_m, batch.weight)).any()
+
+
+def test_droplets_behind_the_scene_are_hidden(renderer, camera):
+    rng = np.random.default_rng(4)
+    renderer.set_droplet_sprite(disc_sprite(16, 1.0))
+    batch = ballistic_droplets(rng, 30, 8)
+    depth = np.full((camera.height, camera.width), 0.6)  # a surface in front of all droplets
+    depth[:, 40:] = np.nan
+    renderer.set_scene_depth(depth)
+    for mode in ("subframes", "analytic"):
+        alpha = renderer.render_droplets(batch, mode)[..., 3]
+        assert alpha[:, :40].max() == 0.0
+        assert alpha[:, 40:].sum() > 0.5
+
+
+def test_subpixel_droplets_keep_their_energy(renderer, camera):
+    """Static sub-pixel droplets (r_px 0.1..0.45) at random positions: sum a = sum w pi r_px^2."""
+    rng = np.random.default_rng(31)
+    n, z = 1200, 4.0
+    xy_px = rng.uniform(3, [61, 45], (n, 2))
+    pos = np.c_[(xy_px - [camera.cx, camera.cy]) / camera.fx * z, np.full(n, z)][None]
+    radius = rng.uniform(0.007, 0.032, n)
+    weight = rng.uniform(0.5, 1.0, n)
+    sprite = disc_sprite(16, 1.0)
+    renderer.set_droplet_sprite(sprite)
+    batch = DropletBatch(np.repeat(pos, 2, axis=0).astype(np.float32), radius.astype(np.float32),
+                         weight.astype(np.float32))
+    expected = float(np.sum(weight * np.pi * (camera.fx * radius / z) ** 2))
+    sprite_area = 4.0 * sprite[..., 3].mean() / np.pi  # 1 for an exact disc
+    for mode in ("subframes", "analytic"):
+        total = float(renderer.render_droplets(batch, mode)[..., 3].sum())
+        area = sprite_area if mode == "subframes" else 1.0
+        assert total == pytest.approx(expected * area, rel=0.03), mode
+        assert abs(total / (expected * area * 1.05**2) - 1.0) > 0.05  # 5 % larger radius fails
+
+
+def test_analytic_segments_carry_each_sample_s_share_of_the_exposure():
+    rng = np.random.default_rng(8)
+    pos = rng.normal(0, 1, (10, 5, 3))
+    pos[:3, 0] = np.nan
+    pos[[1, 4, 5, 6], 1] = np.nan
+    pos[:, 2] = np.nan
+    pos[[0, 2, 4, 6, 8], 3] = np.nan
+    weight = np.array([1.0, 0.5, 2.0, 1.0, 0.25])
+    start, end, radius, w = droplet_segments(pos, np.full(5, 0.01), weight)
+    valid_per_droplet = np.isfinite(pos).all(2).sum(0)
+    # total share of each droplet = (valid samples) / S, times its weight
+    assert w.sum() == pytest.approx(float((weight * valid_per_droplet / 10).sum()))
+    assert np.isfinite(start).all() and np.isfinite(end).all()
+    assert radius.shape == w.shape == (start.shape[0],)
+
+
+def test_droplet_mode_and_sprite_checks(renderer, ctx, camera):
+    renderer.set_droplet_sprite(disc_sprite(8, 1.0))
+    batch = DropletBatch(np.zeros((1, 1, 3), np.float32) + [0, 0, 1], np.ones(1, np.float32) * 0.01,
+                         np.ones(1, np.float32))
+    with pytest.raises(SettingsError, match="droplet mode"):
+        renderer.render_droplets(batch, "motion")
+    with pytest.raises(SettingsError, match=r"\(s, s, 4\)"):
+        renderer.set_droplet_sprite(np.ones((8, 6, 4)))
+    with Renderer(camera, ctx) as fresh, pytest.raises(SettingsError, match="set_droplet_sprite"):
+        fresh.render_droplets(batch)
