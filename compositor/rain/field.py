@@ -231,6 +231,8 @@ class DropField:
             if np.linalg.norm(h) < 1e-6:  # looking straight up or down: slice along the fall
                 h, moves = u.copy(), True
             n_s = h / np.linalg.norm(h)
+            if n_s @ z < 0:  # q grows away from the camera, so slabs are thin near it
+                n_s = -n_s
             moves = moves or np.linalg.norm(w_perp) > 1e-6 or abs(self.wind_m_s @ n_s) > 1e-9
         a1 = -u - (-u @ n_s) * n_s
         if np.linalg.norm(a1) < 1e-6:
