@@ -24,6 +24,10 @@ down the image, +c = image right).
    phase (``phase / n_phases`` of the (2, 0) period), interpolating bilinearly between the
    traced states.
 
+As in GN06, one drop size (1.6 mm by default) stands for all: a drop's appearance is
+dominated by the environment it refracts, which does not depend on its size, and its
+oscillation only modulates it.
+
 Photometry for the renderer (GN06): a pixel the drop covers for τ of the exposure T gets
 ``C = C_bg (1 - τ/T) + E τ/T``. ``textures`` hold ``E``. A renderer that draws the streak as a
 rectangle ``2r`` wide (τ = 2r / v_px) should scale τ/T by ``coverage`` (mean π/4 for a sphere)

@@ -189,3 +189,27 @@ def test_bad_settings_raise():
         DropField(K, LEVEL_UP, 10.0, wind_m_s=(float("nan"), 0, 0))
     with pytest.raises(SettingsError, match="exposure"):
         DropField(K, LEVEL_UP, 10.0, far_m=5.0, max_drops=100).batch(0.0, -1.0)
+
+
+def test_oscillation_phase_advances_with_time():
+    from scipy.spatial import cKDTree
+
+    class Fake:
+        n_phases = 8
+        oscillation_period_s = 0.006
+
+        def layer_for(self, dirs, phase):
+            return phase.astype(np.int32)
+
+    f = DropField(K, LEVEL_UP, 10.0, seed=5, far_m=8.0, max_drops=2000)
+    step = Fake.oscillation_period_s / Fake.n_phases
+    exposure = 1e-3
+    a = f.batch(1.0, exposure, Fake())
+    vel = (a.end_cam_m - a.start_cam_m).astype(np.float64) / exposure
+    for dt, shift in ((step, 1), (Fake.oscillation_period_s, 0)):
+        b = f.batch(1.0 + dt, exposure, Fake())
+        predicted = a.start_cam_m + vel * dt
+        dist, j = cKDTree(b.start_cam_m).query(predicted)
+        match = dist < 1e-5  # the same drop, moved on (a few leave the view)
+        assert match.mean() > 0.9
+        np.testing.assert_array_equal((b.layer[j[match]] - a.layer[match]) % 8, shift)
