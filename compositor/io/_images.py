@@ -17,7 +17,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from ..errors import InputError, SettingsError
-from ._paths import atomic_target, check_input_file, one_line
+from ._paths import atomic_target, check_input_file, library_reason, one_line
 from ._transfer import check_transfer, decode_integers
 
 #: JPEG quality rainify writes (OpenImageIO "Compression" = "jpeg:<q>").
@@ -81,7 +81,7 @@ def _open(path: str | os.PathLike, what: str) -> oiio.ImageInput:
     path = check_input_file(path, what)
     inp = oiio.ImageInput.open(path, _config())
     if inp is None:
-        raise InputError(path, f"cannot read {what}: {one_line(oiio.geterror())}")
+        raise InputError(path, f"cannot read {what}: {library_reason(oiio.geterror(), path)}")
     return inp
 
 
@@ -162,7 +162,7 @@ def read_image_raw(
         stored = _STORED_AS.get(spec.format.basetype, "float")
         pixels = inp.read_image(stored)
         if pixels is None:
-            raise InputError(path, f"cannot read {what}: {one_line(inp.geterror())}")
+            raise InputError(path, f"cannot read {what}: {library_reason(inp.geterror(), path)}")
     finally:
         inp.close()
     pixels = np.asarray(pixels)

@@ -24,6 +24,15 @@ def one_line(message: object) -> str:
     return "unknown error"
 
 
+def library_reason(message: object, path: str | os.PathLike) -> str:
+    """A library's error message as one line, without the file name it repeats."""
+    text = one_line(message)
+    p = os.fspath(path)
+    for form in (f' "{p}"', f" '{p}'", f" ({p})", f'"{p}"', f"'{p}'", f"({p})", p):
+        text = text.replace(form, "")
+    return " ".join(text.split()).strip(" :") or "unknown error"
+
+
 def check_input_file(path: str | os.PathLike, what: str = "file") -> str:
     """Validate that ``path`` is an existing, readable, non-empty regular file.
 

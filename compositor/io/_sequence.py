@@ -101,13 +101,15 @@ class ImageSequenceSource(FrameSource):
         *,
         transfer: str | None,
         fps: Fraction | None,
+        what: str = "frame",
     ):
         self.path = path
+        self._what = what
         self._files = files
         self.frame_numbers = frame_numbers
         self.n_frames = len(files)
         self.has_audio = False
-        first: ImageInfo = image_info(files[0], what="frame")
+        first: ImageInfo = image_info(files[0], what=what)
         self.width, self.height = first.width, first.height
         self._first = first
         self.transfer = check_transfer(transfer) if transfer else (
@@ -148,7 +150,7 @@ class ImageSequenceSource(FrameSource):
     ) -> ImageSequenceSource:
         """One image as a one-frame source (``frame_numbers`` is None)."""
         check_input_file(path, "image")
-        return cls(path, [path], None, transfer=transfer, fps=fps)
+        return cls(path, [path], None, transfer=transfer, fps=fps, what="image")
 
     def frame_path(self, index: int) -> str:
         """The file of frame ``index``."""
@@ -157,14 +159,14 @@ class ImageSequenceSource(FrameSource):
     def read(self, index: int) -> np.ndarray:
         """Frame ``index`` as (H, W, 3) float32 scene-linear."""
         path = self.frame_path(index)
-        info = image_info(path, what="frame") if index else self._first
+        info = image_info(path, what=self._what) if index else self._first
         if (info.width, info.height) != (self.width, self.height):
             raise InputError(
                 path,
                 f"frame is {info.width}x{info.height} but the sequence is "
                 f"{self.width}x{self.height}",
             )
-        raw = read_image_raw(path, what="frame")
+        raw = read_image_raw(path, what=self._what)
         rgb = rgb_of(raw, info.channels)
         if rgb.dtype in (np.uint8, np.uint16):
             return np.ascontiguousarray(decode_integers(rgb, self.transfer))

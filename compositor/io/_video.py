@@ -34,6 +34,7 @@ from ..errors import InputError, SettingsError
 from ._frames import FrameSink, FrameSource
 from ._paths import (
     check_input_file,
+    library_reason,
     one_line,
     prepare_output_folder,
     remove_empty_folders,
@@ -49,6 +50,12 @@ CRF_CODECS: frozenset[str] = frozenset({"libx264", "libx264rgb", "libx265", "lib
 #: FFmpeg colour tags for what rainify writes (values of the AVCOL_* enums).
 _AVCOL_PRI_BT709 = 1
 _AVCOL_SPC_BT709 = 1
+#: FFmpeg AVCOL_SPC_* matrix tags -> the swscale matrix PyAV names (BT.470BG and
+#: SMPTE 170M are both the BT.601 matrix).
+_SWS_MATRIX = {1: "ITU709", 4: "FCC", 5: "ITU601", 6: "ITU601", 7: "SMPTE240M", 9: "BT2020",
+               10: "BT2020"}
+#: Untagged video at least this tall is taken as HD (BT.709 matrix), else SD (BT.601).
+_HD_MIN_HEIGHT_PX = 720
 _AVCOL_RANGE_MPEG = 1
 _AVCOL_TRC = {"rec709": 1, "linear": 8, "srgb": 13}
 
@@ -56,6 +63,15 @@ _AVCOL_TRC = {"rec709": 1, "linear": 8, "srgb": 13}
 _SEEK_AHEAD_S = 2.0
 
 _FFMPEG_ERRORS = (av.FFmpegError, OSError, ValueError, UnicodeDecodeError)
+
+
+def _reason(exc: BaseException) -> str:
+    """FFmpeg's own words for an error, without the errno and the repeated file name."""
+    strerror = getattr(exc, "strerror", None)
+    if strerror:
+        return one_line(strerror)
+    filename = getattr(exc, "filename", None)
+    return library_reason(exc, filename) if filename else one_line(exc)
 
 
 def _subsampled(pix_fmt: str, width: int, height: int) -> bool:
@@ -69,6 +85,18 @@ def _bits(pix_fmt: str) -> int:
 
 def _is_rgb(pix_fmt: str) -> bool:
     return pix_fmt.startswith(("gbr", "rgb", "bgr", "argb", "abgr", "0rgb", "0bgr"))
+
+
+def _matrix_of(frame) -> str:
+    """YUV matrix of a decoded frame: its tag, else BT.709 for HD and BT.601 for SD.
+
+    Untagged video is common; the HD/SD rule is what players (mpv, browsers) assume,
+    whereas FFmpeg's own default would decode untagged HD with the BT.601 matrix.
+    """
+    tagged = int(frame.colorspace or 0)
+    if tagged in _SWS_MATRIX:
+        return _SWS_MATRIX[tagged]
+    return "ITU709" if frame.height >= _HD_MIN_HEIGHT_PX else "ITU601"
 
 
 def choose_pix_fmt(codec: str, width: int, height: int, pix_fmt: str | None = None) -> str:
@@ -122,7 +150,9 @@ def _open_input(path: str, what: str = "video"):
     try:
         return av.open(path, "r")
     except _FFMPEG_ERRORS as exc:
-        raise InputError(path, f"cannot read {what}: {one_line(exc)}") from None
+        raise InputError(
+            path, f"cannot read {what} ({_reason(exc)}): not a video FFmpeg reads, or corrupt"
+        ) from None
 
 
 class VideoSource(FrameSource):
@@ -187,7 +217,7 @@ class VideoSource(FrameSource):
             count = sum(1 for p in self._container.demux(self._stream) if p.size > 0)
             self._container.seek(0, stream=self._stream, backward=True)
         except _FFMPEG_ERRORS as exc:
-            raise InputError(self.path, f"cannot read video: {one_line(exc)}") from None
+            raise InputError(self.path, f"cannot read video: {_reason(exc)}") from None
         self._decoder = None
         return count
 
@@ -201,7 +231,7 @@ class VideoSource(FrameSource):
             return None
         except _FFMPEG_ERRORS as exc:
             raise InputError(
-                self.path, f"corrupt video data near frame {index}: {one_line(exc)}"
+                self.path, f"corrupt video data near frame {index}: {_reason(exc)}"
             ) from None
 
     def _index_of(self, frame) -> int | None:
@@ -217,7 +247,7 @@ class VideoSource(FrameSource):
         try:
             self._container.seek(ts, stream=stream, backward=True, any_frame=False)
         except _FFMPEG_ERRORS as exc:
-            raise InputError(self.path, f"cannot seek to frame {index}: {one_line(exc)}") from None
+            raise InputError(self.path, f"cannot seek to frame {index}: {_reason(exc)}") from None
         self._decoder = None
         self._pending = None
         self._next_index = None  # known again from the first decoded frame's timestamp
@@ -262,7 +292,7 @@ class VideoSource(FrameSource):
         try:
             self._container.seek(0, stream=self._stream, backward=True)
         except _FFMPEG_ERRORS as exc:
-            raise InputError(self.path, f"cannot seek: {one_line(exc)}") from None
+            raise InputError(self.path, f"cannot seek: {_reason(exc)}") from None
         self._decoder = None
         self._pending = None
         self._next_index = 0
@@ -276,12 +306,14 @@ class VideoSource(FrameSource):
     def _to_linear(self, frame) -> np.ndarray:
         deep = _bits(frame.format.name) > 8
         kwargs = {"format": "rgb48le" if deep else "rgb24"}
-        if frame.color_range:
-            kwargs["src_color_range"] = frame.color_range
+        if not _is_rgb(frame.format.name):
+            kwargs["src_colorspace"] = _matrix_of(frame)
+            if frame.color_range:
+                kwargs["src_color_range"] = frame.color_range
         try:
             codes = frame.to_ndarray(**kwargs)
         except _FFMPEG_ERRORS as exc:
-            raise InputError(self.path, f"cannot convert a frame to RGB: {one_line(exc)}") from None
+            raise InputError(self.path, f"cannot convert a frame to RGB: {_reason(exc)}") from None
         return decode_integers(codes, self.transfer)
 
     def close(self) -> None:
@@ -336,7 +368,7 @@ class _AudioCopier:
             except StopIteration:
                 self._done = True
             except _FFMPEG_ERRORS as exc:
-                raise InputError(self.path, f"cannot read its audio: {one_line(exc)}") from None
+                raise InputError(self.path, f"cannot read its audio: {_reason(exc)}") from None
         return self._peek
 
     def mux_until(self, t_s: float | None) -> None:
@@ -359,7 +391,7 @@ class _AudioCopier:
                 try:
                     frames = packet.decode()
                 except _FFMPEG_ERRORS as exc:
-                    raise InputError(self.path, f"cannot decode its audio: {one_line(exc)}") from None
+                    raise InputError(self.path, f"cannot decode its audio: {_reason(exc)}") from None
                 for frame in frames:
                     frame.pts = None
                     self._out.mux(out_stream.encode(frame))
@@ -417,7 +449,7 @@ class VideoSink(FrameSink):
             remove_quietly(self._tmp)
             remove_empty_folders(self._created)
             raise SettingsError(
-                f"{self.path}: FFmpeg cannot write this kind of file ({one_line(exc)}); "
+                f"{self.path}: FFmpeg cannot write this kind of file ({_reason(exc)}); "
                 "use .mp4, .mov or .mkv, or a sequence pattern such as out.####.exr"
             ) from None
         try:
