@@ -17,9 +17,11 @@ from ..errors import InputError, SettingsError
 
 def _fps_fraction(fps: float) -> Fraction:
     """A frame rate as a fraction, recognising the NTSC rates (29.97 -> 30000/1001)."""
+    from .. import io
+
     if not (0.0 < fps <= 1000.0):
         raise SettingsError(f"--fps must be in (0, 1000], got {fps}")
-    return Fraction(fps).limit_denominator(1001)
+    return io.fps_fraction(fps)
 
 
 def _close(source) -> None:
@@ -69,11 +71,11 @@ def assemble_sequence(
     from .. import io
     from .framespec import check_frames_in_range, parse_frame_spec
 
-    if not io.is_sequence_pattern(sequence):
+    if not io.is_pattern(sequence):
         raise InputError(
             sequence, "is not an image-sequence pattern (e.g. shot.####.exr); nothing to assemble"
         )
-    if io.is_sequence_pattern(output):
+    if io.is_pattern(output):
         raise SettingsError(f"{output}: assemble writes a video file, not an image sequence")
     for path in (sequence, audio_from):
         if path and os.path.abspath(path) == os.path.abspath(output):

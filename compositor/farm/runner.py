@@ -105,7 +105,7 @@ def render_frames(
 
     from .. import io
 
-    if not io.is_sequence_pattern(job.output):
+    if not io.is_pattern(job.output):
         raise SettingsError(
             f"{job.output}: several workers need an image-sequence output (e.g. out.####.exr); "
             "render the sequence, then `rainify assemble` it into a video"

@@ -14,7 +14,7 @@ def _sequence_output(job: RenderJob, folder: str, name: str) -> str:
     """An image-sequence output in ``folder`` with the job's format (EXR for a video output)."""
     from .. import io
 
-    if io.is_sequence_pattern(job.output):
+    if io.is_pattern(job.output):
         return os.path.join(folder, os.path.basename(job.output))
     return os.path.join(folder, f"{name}.####.exr")
 

@@ -98,8 +98,16 @@ def tractor_job_script(
     for chunk in chunk_frames(list(frames), chunk_size):
         argv = expand_command("tractor", job_path, chunk)
         spec = format_frame_spec(chunk)
-        lines.append(
-            f"    Task -title {{frames {spec}}} -cmds {{ RemoteCmd {{{shlex.join(argv)}}} -service {{{service}}} }}"
-        )
+        command = f"RemoteCmd {{{' '.join(_tcl_word(a) for a in argv)}}} -service {{{service}}}"
+        lines.append(f"    Task -title {{frames {spec}}} -cmds {{ {command} }}")
     lines.append("}")
     return "\n".join(lines) + "\n"
+
+
+def _tcl_word(word: str) -> str:
+    """One word of a Tcl list: braced when it holds blanks or Tcl's special characters."""
+    if word and not any(c in word for c in ' \t\n{}[]$"\\;'):
+        return word
+    if "{" in word or "}" in word or "\\" in word:
+        raise ValueError(f"cannot write {word!r} into a Tractor job script; rename the path")
+    return "{" + word + "}"

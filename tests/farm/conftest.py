@@ -76,9 +76,15 @@ def tiny_scene(tmp_path_factory) -> dict[str, Path]:
 
 
 @pytest.fixture(scope="session")
-def cache_dir(tmp_path_factory) -> Path:
-    """One streak-database cache for every render of the session (RAINIFY_CACHE)."""
-    return tmp_path_factory.mktemp("rainify_cache")
+def cache_dir() -> Path | None:
+    """The streak-database cache the renders use: RAINIFY_CACHE if set, else rainify's default.
+
+    The database is content-addressed (its file name is a hash of everything it depends on)
+    and written atomically, so sharing the user's cache between test sessions is safe, and
+    saves building it (about a minute on two cores) in every session.
+    """
+    value = os.environ.get("RAINIFY_CACHE")
+    return Path(value) if value else None
 
 
 def job_settings(scene: dict[str, Path], output: Path, **extra) -> dict:
@@ -107,9 +113,10 @@ def write_job(scene: dict[str, Path], output: Path, job_path: Path, **extra) -> 
     return job_path
 
 
-def subprocess_env(cache: Path, **extra: str) -> dict[str, str]:
+def subprocess_env(cache: Path | None, **extra: str) -> dict[str, str]:
     env = dict(os.environ)
-    env["RAINIFY_CACHE"] = str(cache)
+    if cache is not None:
+        env["RAINIFY_CACHE"] = str(cache)
     env["PYTHONPATH"] = os.pathsep.join(
         [str(REPO), *[p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]]
     )
@@ -118,7 +125,7 @@ def subprocess_env(cache: Path, **extra: str) -> dict[str, str]:
 
 
 def rainify(
-    *args, cache: Path, check: bool = True, timeout: float = 120, **env_extra
+    *args, cache: Path | None, check: bool = True, timeout: float = 600, **env_extra
 ) -> subprocess.CompletedProcess:
     """Run the CLI in a fresh process, as a user (or a farm node) does."""
     proc = subprocess.run(

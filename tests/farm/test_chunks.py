@@ -49,7 +49,6 @@ def test_rerun_skips_done_frames_and_a_changed_setting_rerenders(tiny_scene, ref
 
 
 def test_local_backend_two_spawned_workers(tiny_scene, reference, cache_dir, tmp_path, monkeypatch):
-    monkeypatch.setenv("RAINIFY_CACHE", str(cache_dir))
     job = load_job_file(write_job(tiny_scene, tmp_path / "rain.####.exr", tmp_path / "job.toml"))
     result = render_with_processes(job, list(range(1, 9)), chunk_size=3, num_workers=2, progress=False)
     assert result.frames_written == list(range(1, 9)) and result.frames_skipped == []
@@ -65,7 +64,6 @@ def test_local_backend_two_spawned_workers(tiny_scene, reference, cache_dir, tmp
 def test_local_backend_retries_a_chunk_whose_worker_died(
     tiny_scene, reference, cache_dir, tmp_path, monkeypatch
 ):
-    monkeypatch.setenv("RAINIFY_CACHE", str(cache_dir))
     marker = tmp_path / "fault.marker"
     monkeypatch.setenv("RAINIFY_FARM_FAULT", f"exit:{marker}")  # the first chunk task kills its worker
     job = load_job_file(write_job(tiny_scene, tmp_path / "rain.####.exr", tmp_path / "job.toml"))

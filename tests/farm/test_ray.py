@@ -24,7 +24,9 @@ pytestmark = pytest.mark.ray
 def local_ray(cache_dir, monkeypatch, tmp_path):
     marker = tmp_path / "fault.marker"
     # The first task raises once (fault injection); Ray must retry it.
-    env = {"RAINIFY_CACHE": str(cache_dir), "RAINIFY_FARM_FAULT": f"raise:{marker}", "PYTHONPATH": str(REPO)}
+    env = {"RAINIFY_FARM_FAULT": f"raise:{marker}", "PYTHONPATH": str(REPO)}
+    if cache_dir is not None:
+        env["RAINIFY_CACHE"] = str(cache_dir)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})
     try:
         yield marker
