@@ -10,7 +10,8 @@ pixels the renderer leaves untouched round-trip to the same code values.
   sRGB/BT.1886 power law, and treating video as sRGB is what most compositors do by
   default (Nuke's default viewer/Read LUT for 8-bit files).
 * ``"rec709"`` — ITU-R BT.709-6 item 1.2 OETF, ``V = 1.099 L^0.45 - 0.099`` above
-  ``L = 0.018`` and ``4.5 L`` below; decode uses its exact inverse.
+  ``L = 0.018`` and ``4.5 L`` below (with the unrounded constants, see below); decode
+  uses its exact inverse.
 * ``"linear"`` — identity (EXR, Radiance .hdr and other float formats are linear).
 
 The curves are applied *mirrored* about zero (``f(-x) = -f(x)``), as OpenColorIO's
@@ -35,12 +36,15 @@ SRGB_SLOPE: float = 12.92
 SRGB_OFFSET: float = 0.055
 SRGB_GAMMA: float = 2.4
 
-#: BT.709 OETF constants (ITU-R BT.709-6 item 1.2).
-REC709_LINEAR_BREAK: float = 0.018
+#: BT.709 OETF constants. BT.709-6 prints them rounded (1.099, 0.018), which leaves a
+#: 2e-4 jump at the breakpoint so that codes inside it cannot round-trip; these are
+#: the exact values that make the two segments meet with equal slope (ITU-R BT.2020-2
+#: Table 4, "alpha = 1.09929682680944, beta = 0.018053968510807", the same curve).
+REC709_ALPHA: float = 1.09929682680944
+REC709_LINEAR_BREAK: float = 0.018053968510807
 REC709_SLOPE: float = 4.5
-REC709_ALPHA: float = 1.099
 REC709_EXPONENT: float = 0.45
-#: Encoded value at the BT.709 breakpoint: 4.5 * 0.018.
+#: Encoded value at the BT.709 breakpoint: 4.5 * beta.
 REC709_ENCODED_BREAK: float = REC709_SLOPE * REC709_LINEAR_BREAK
 
 
@@ -54,7 +58,7 @@ def check_transfer(transfer: str) -> str:
 
 
 def _mirrored(x: np.ndarray, fn) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float32) if not isinstance(x, np.ndarray) else x
+    x = np.asarray(x)
     if not np.issubdtype(x.dtype, np.floating):
         x = x.astype(np.float32)
     a = np.abs(x)
