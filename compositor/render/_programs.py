@@ -19,9 +19,19 @@ def shader_source(name: str, _depth: int = 0) -> str:
     return _INCLUDE.sub(lambda m: shader_source(m.group(1), _depth + 1), text)
 
 
-def build_program(ctx: moderngl.Context, vertex: str, fragment: str) -> moderngl.Program:
-    """Compile and link ``shaders/<vertex>`` + ``shaders/<fragment>``."""
-    return ctx.program(vertex_shader=shader_source(vertex), fragment_shader=shader_source(fragment))
+def build_program(ctx: moderngl.Context, vertex: str, fragment: str,
+                  defines: dict[str, int] | None = None) -> moderngl.Program:
+    """Compile and link ``shaders/<vertex>`` + ``shaders/<fragment>``.
+
+    ``defines`` become ``#define NAME VALUE`` lines right after the fragment shader's
+    ``#version`` line (compile-time specialisation).
+    """
+    fragment_src = shader_source(fragment)
+    if defines:
+        version, _, rest = fragment_src.partition("\n")
+        lines = "".join(f"#define {k} {int(v)}\n" for k, v in defines.items())
+        fragment_src = f"{version}\n{lines}{rest}"
+    return ctx.program(vertex_shader=shader_source(vertex), fragment_shader=fragment_src)
 
 
 def set_uniform(program: moderngl.Program, name: str, value) -> None:

@@ -118,6 +118,10 @@ NO_SURFACE_DEPTH_M: float = 3.0e38
 #: Droplet rendering modes (task brief E / EGSR07 §6.2).
 DROPLET_MODES: tuple[str, ...] = ("subframes", "analytic")
 
+#: Layers the composite shader takes at once (more are merged in numpy first).
+MAX_GL_LAYERS: int = 4
+
+_TRANSFER_CODES = {"linear": 0, "srgb": 1, "rec709": 2}
 _INITIAL_INSTANCES = 1024
 
 
@@ -151,10 +155,7 @@ class Renderer:
         self._capsule = keep(build_program(ctx, "capsule.vert", "capsule.frag"))
         self._sprite = keep(build_program(ctx, "sprite.vert", "sprite.frag"))
         self._sheet = keep(build_program(ctx, "sheet.vert", "sheet.frag"))
-        self._resolve = keep(build_program(ctx, "fullscreen.vert", "resolve.frag"))
-        self._over = keep(build_program(ctx, "fullscreen.vert", "over.frag"))
-        self._decode = keep(build_program(ctx, "fullscreen.vert", "decode.frag"))
-        self._encode = keep(build_program(ctx, "fullscreen.vert", "encode.frag"))
+        self._composites: dict[tuple[int, int, int], tuple[moderngl.Program, moderngl.VertexArray]] = {}
         for prog in (self._capsule, self._sprite, self._sheet):
             set_uniform(prog, "u_focal_px", (float(intrinsics.fx), float(intrinsics.fy)))
             set_uniform(prog, "u_centre_px", (float(intrinsics.cx), float(intrinsics.cy)))
@@ -164,12 +165,6 @@ class Renderer:
             set_uniform(prog, "u_depth", 0)
             set_uniform(prog, "u_texture", 1)
             set_uniform(prog, "u_sprite", 1)
-        set_uniform(self._resolve, "u_accum", 0)
-        set_uniform(self._over, "u_layer", 0)
-        set_uniform(self._decode, "u_background", 0)
-        set_uniform(self._decode, "u_lut", 1)
-        set_uniform(self._encode, "u_linear", 0)
-        self._set_transfer_constants()
 
         def tex(components, dtype="f4", size=(w, h)):
             t = keep(ctx.texture(size, components, dtype=dtype))
@@ -181,13 +176,11 @@ class Renderer:
         self._depth_tex.write(np.full((h, w), NO_SURFACE_DEPTH_M, np.float32))
         self._accum_tex = tex(4)
         self._accum_fbo = keep(ctx.framebuffer([self._accum_tex]))
-        self._out_tex = tex(4)
-        self._out_fbo = keep(ctx.framebuffer([self._out_tex]))
         self._comp_tex = tex(4)
         self._comp_fbo = keep(ctx.framebuffer([self._comp_tex]))
         self._enc_tex = tex(4, "f1")
         self._enc_fbo = keep(ctx.framebuffer([self._enc_tex]))
-        self._layer_tex = tex(4)
+        self._layer_texs = [tex(4) for _ in range(MAX_GL_LAYERS)]
         self._bg_float_tex = tex(3)
         self._bg_u8_tex = tex(3, "f1")
         self._luts: dict[str, moderngl.Texture] = {}
@@ -208,10 +201,6 @@ class Renderer:
         self._sheet_buf = keep(ctx.buffer(reserve=_INITIAL_INSTANCES * 28))
         self._sheet_vao = keep(ctx.vertex_array(
             self._sheet, [(self._sheet_buf, SHEET_FORMAT, *SHEET_ATTRIBUTES)]))
-        self._resolve_vao = keep(ctx.vertex_array(self._resolve, []))
-        self._over_vao = keep(ctx.vertex_array(self._over, []))
-        self._decode_vao = keep(ctx.vertex_array(self._decode, []))
-        self._encode_vao = keep(ctx.vertex_array(self._encode, []))
 
     # ------------------------------------------------------------------ scene inputs
 
@@ -399,6 +388,9 @@ class Renderer:
                   out: np.ndarray | None = None) -> np.ndarray:
         """Premultiplied "over" in scene-linear light: layers[0] over layers[1] ... over background.
 
+        One full-screen pass on the GL side (layers beyond the fourth are merged with
+        ``over`` in numpy first, which is exact: "over" is associative).
+
         Parameters
         ----------
         background_linear : (H, W, 3) ndarray
@@ -413,13 +405,10 @@ class Renderer:
         """
         self._check_alive()
         bg = self._check_image(background_linear, 3, "background")
+        gl_layers = self._upload_layers(layers)
         self._bg_float_tex.write(np.ascontiguousarray(bg, np.float32))
-        set_uniform(self._decode, "u_encoded", 0)
-        self._comp_fbo.use()
-        self.ctx.enable_only(moderngl.NOTHING)
         self._bg_float_tex.use(0)
-        self._decode_vao.render(moderngl.TRIANGLES, vertices=3)
-        self._blend_layers(layers)
+        self._run_composite(gl_layers, encoded_in=False, transfer_out=-1, fbo=self._comp_fbo)
         if out is None:
             out = np.empty((self.height, self.width, 3), np.float32)
         self._check_out(out, 3, np.float32)
@@ -428,11 +417,11 @@ class Renderer:
 
     def composite_encoded(self, background_uint8: np.ndarray, layers: Sequence[np.ndarray],
                           transfer: str = "srgb", out: np.ndarray | None = None) -> np.ndarray:
-        """Decode an 8-bit frame, composite in linear light, encode back, all in shaders.
+        """Decode an 8-bit frame, composite in linear light, encode back: one shader pass.
 
         Equivalent to ``encode_integers(over(decode_integers(bg), layers), transfer, uint8)``
         of :mod:`compositor.io._transfer` (up to float32 rounding of the encoding curve:
-        at most one code value, rarely).
+        at most one code value, rarely). Pixels no layer touches keep their code values.
 
         Parameters
         ----------
@@ -455,19 +444,12 @@ class Renderer:
         if bg.dtype != np.uint8:
             raise SettingsError(f"composite_encoded needs a uint8 background, got {bg.dtype}")
         bg = self._check_image(bg, 3, "background")
+        gl_layers = self._upload_layers(layers)
         self._bg_u8_tex.write(np.ascontiguousarray(bg))
-        set_uniform(self._decode, "u_encoded", 1)
-        self._comp_fbo.use()
-        self.ctx.enable_only(moderngl.NOTHING)
         self._bg_u8_tex.use(0)
         self._lut(transfer).use(1)
-        self._decode_vao.render(moderngl.TRIANGLES, vertices=3)
-        self._blend_layers(layers)
-        set_uniform(self._encode, "u_transfer", {"linear": 0, "srgb": 1, "rec709": 2}[transfer])
-        self._enc_fbo.use()
-        self.ctx.enable_only(moderngl.NOTHING)
-        self._comp_tex.use(0)
-        self._encode_vao.render(moderngl.TRIANGLES, vertices=3)
+        self._run_composite(gl_layers, encoded_in=True, transfer_out=_TRANSFER_CODES[transfer],
+                            fbo=self._enc_fbo)
         if out is None:
             out = np.empty((self.height, self.width, 3), np.uint8)
         self._check_out(out, 3, np.uint8)
@@ -482,8 +464,12 @@ class Renderer:
             obj.release()
         for lut in self._luts.values():
             lut.release()
+        for prog, vao in self._composites.values():
+            vao.release()
+            prog.release()
         self._objects.clear()
         self._luts.clear()
+        self._composites.clear()
         self._released = True
 
     def __enter__(self) -> Renderer:
@@ -514,11 +500,11 @@ class Renderer:
         self._seg_vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=int(data.shape[0]))
 
     def _resolve_into(self, out: np.ndarray | None) -> np.ndarray:
-        self._out_fbo.use()
-        self.ctx.enable_only(moderngl.NOTHING)
-        self._accum_tex.use(0)
-        self._resolve_vao.render(moderngl.TRIANGLES, vertices=3)
-        return self._read_rgba(self._out_fbo, out)
+        # the alpha clamp touches few pixels: a sparse numpy pass after read-back is far
+        # cheaper than another full-screen GL pass over an RGBA32F target
+        out = self._read_rgba(self._accum_fbo, out)
+        clamp_alpha_inplace(out)
+        return out
 
     def _read_rgba(self, fbo: moderngl.Framebuffer, out: np.ndarray | None) -> np.ndarray:
         if out is None:
@@ -527,17 +513,44 @@ class Renderer:
         fbo.read_into(out, components=4, dtype="f4")
         return out
 
-    def _blend_layers(self, layers: Sequence[np.ndarray]) -> None:
+    def _upload_layers(self, layers: Sequence[np.ndarray]) -> int:
         checked = [self._check_image(layer, 4, f"layer {i}") for i, layer in enumerate(layers)]
-        self._comp_fbo.use()
-        self.ctx.enable_only(moderngl.BLEND)
-        self.ctx.blend_equation = moderngl.FUNC_ADD
-        self.ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA
-        for layer in reversed(checked):
-            self._layer_tex.write(np.ascontiguousarray(layer, np.float32))
-            self._layer_tex.use(0)
-            self._over_vao.render(moderngl.TRIANGLES, vertices=3)
+        if len(checked) > MAX_GL_LAYERS:
+            checked = checked[: MAX_GL_LAYERS - 1] + [merge_over(checked[MAX_GL_LAYERS - 1 :])]
+        for i, layer in enumerate(checked):
+            self._layer_texs[i].write(np.ascontiguousarray(layer, np.float32))
+            self._layer_texs[i].use(2 + i)
+        return len(checked)
+
+    def _run_composite(self, n_layers: int, encoded_in: bool, transfer_out: int,
+                       fbo: moderngl.Framebuffer) -> None:
+        _, vao = self._composite_program(n_layers, int(encoded_in), transfer_out)
+        fbo.use()
         self.ctx.enable_only(moderngl.NOTHING)
+        vao.render(moderngl.TRIANGLES, vertices=3)
+
+    def _composite_program(self, n_layers: int, encoded_in: int, transfer_out: int):
+        """The composite shader specialised for one configuration (compiled on first use)."""
+        key = (n_layers, encoded_in, transfer_out)
+        if key not in self._composites:
+            from ..io import _transfer as tf
+
+            prog = build_program(self.ctx, "fullscreen.vert", "composite.frag", {
+                "N_LAYERS": n_layers, "ENCODED_IN": encoded_in, "TRANSFER_OUT": transfer_out})
+            set_uniform(prog, "u_background", 0)
+            set_uniform(prog, "u_lut", 1)
+            for i in range(MAX_GL_LAYERS):
+                set_uniform(prog, f"u_layer{i}", 2 + i)
+            for name, value in (
+                ("u_srgb_linear_break", tf.SRGB_LINEAR_BREAK), ("u_srgb_slope", tf.SRGB_SLOPE),
+                ("u_srgb_offset", tf.SRGB_OFFSET), ("u_srgb_gamma", tf.SRGB_GAMMA),
+                ("u_rec709_linear_break", tf.REC709_LINEAR_BREAK),
+                ("u_rec709_slope", tf.REC709_SLOPE), ("u_rec709_alpha", tf.REC709_ALPHA),
+                ("u_rec709_exponent", tf.REC709_EXPONENT),
+            ):
+                set_uniform(prog, name, float(value))
+            self._composites[key] = (prog, self.ctx.vertex_array(prog, []))
+        return self._composites[key]
 
     def _check_image(self, image: np.ndarray, channels: int, what: str) -> np.ndarray:
         a = np.asarray(image)
@@ -565,17 +578,6 @@ class Renderer:
             self._luts[transfer] = lut
         return self._luts[transfer]
 
-    def _set_transfer_constants(self) -> None:
-        from ..io import _transfer as tf
-
-        for name, value in (
-            ("u_srgb_linear_break", tf.SRGB_LINEAR_BREAK), ("u_srgb_slope", tf.SRGB_SLOPE),
-            ("u_srgb_offset", tf.SRGB_OFFSET), ("u_srgb_gamma", tf.SRGB_GAMMA),
-            ("u_rec709_linear_break", tf.REC709_LINEAR_BREAK), ("u_rec709_slope", tf.REC709_SLOPE),
-            ("u_rec709_alpha", tf.REC709_ALPHA), ("u_rec709_exponent", tf.REC709_EXPONENT),
-        ):
-            set_uniform(self._encode, name, float(value))
-
 
 def premultiplied_sprite(sprite: np.ndarray) -> np.ndarray:
     """``(A RGB, A)`` of a straight-colour sprite ``(s, s, 4)`` (float64)."""
@@ -592,6 +594,27 @@ def sprite_mean_radiance(sprite: np.ndarray) -> np.ndarray:
     if total <= 0.0:
         return np.zeros(3)
     return (s[..., :3] * s[..., 3:4]).sum((0, 1)) / total
+
+
+def clamp_alpha_inplace(layer: np.ndarray) -> None:
+    """Scale the pixels of a premultiplied (H, W, 4) layer with a > 1 by 1/a, in place."""
+    alpha = layer[..., 3]
+    if alpha.size and float(alpha.max()) > 1.0:
+        hot = alpha > 1.0
+        layer[hot] /= alpha[hot][:, None]
+
+
+def merge_over(layers: Sequence[np.ndarray]) -> np.ndarray:
+    """One premultiplied layer equal to ``layers[0] over layers[1] over ...`` (float32).
+
+    Each layer is normalised first where a > 1, as the composite shader does.
+    """
+    merged = None
+    for layer in reversed(list(layers)):
+        lay = np.array(layer, np.float32)
+        clamp_alpha_inplace(lay)
+        merged = lay if merged is None else lay + (1.0 - lay[..., 3:4]) * merged
+    return merged
 
 
 def _upload(buffer: moderngl.Buffer, data: np.ndarray) -> None:

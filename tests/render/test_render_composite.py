@@ -93,3 +93,11 @@ def test_composite_checks_shapes_and_out(renderer, camera):
     assert renderer.composite(np.ones((h, w, 3)), [], out=out) is out
     with pytest.raises(SettingsError, match="out must be"):
         renderer.composite(np.ones((h, w, 3)), [], out=np.empty((h, w, 3)))
+
+
+def test_more_layers_than_the_shader_takes_at_once(renderer, camera):
+    rng = np.random.default_rng(3)
+    background = rng.uniform(0, 2, (camera.height, camera.width, 3)).astype(np.float32)
+    layers = _layers(rng, camera, 7)
+    assert_pass_close("composite", renderer.composite(background, layers),
+                      over_numpy(background, layers))

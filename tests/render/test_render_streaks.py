@@ -207,7 +207,7 @@ def test_instance_buffer_grows_and_results_are_written_into_out(renderer, camera
     textures = rng.uniform(0.2, 2.0, (2, 8, 5, 3)).astype(np.float32)
     renderer.set_streak_textures(textures)
     small = random_streaks(rng, 5, layers=2)
-    big = random_streaks(rng, 3000, layers=2)
+    big = random_streaks(rng, 1100, layers=2)  # more than the initial 1024 instances
     renderer.render_streaks(small)
     out = np.zeros((camera.height, camera.width, 4), np.float32)
     result = renderer.render_streaks(big, out=out)

@@ -1,0 +1,82 @@
+#version 330
+// The whole composite in one full-screen pass: background (linear float, or 8-bit codes
+// decoded through the exact table of compositor/io/_transfer.py), then up to four
+// premultiplied layers "over" it (layer 0 in front; a layer with a > 1 is normalised
+// first), then either linear float out or 8-bit codes: encode (sRGB / BT.709 / identity),
+// clip to [0, 1], round half up, as encode_integers does. The output q / 255 is exactly
+// representable, so the unorm8 conversion of any GL implementation stores q.
+// Specialised at compile time (the renderer prepends the #defines): N_LAYERS 0..4,
+// ENCODED_IN 0/1 (linear float or unorm8 background), TRANSFER_OUT -1 (linear float out),
+// 0 linear, 1 sRGB, 2 BT.709 codes. Software GL runs both sides of run-time branches.
+#ifndef N_LAYERS
+#define N_LAYERS 0
+#endif
+#ifndef ENCODED_IN
+#define ENCODED_IN 0
+#endif
+#ifndef TRANSFER_OUT
+#define TRANSFER_OUT -1
+#endif
+uniform sampler2D u_background;
+uniform sampler2D u_lut;        // (256, 1) R32F: code -> linear
+uniform sampler2D u_layer0;
+uniform sampler2D u_layer1;
+uniform sampler2D u_layer2;
+uniform sampler2D u_layer3;
+uniform float u_srgb_linear_break;
+uniform float u_srgb_slope;
+uniform float u_srgb_offset;
+uniform float u_srgb_gamma;
+uniform float u_rec709_linear_break;
+uniform float u_rec709_slope;
+uniform float u_rec709_alpha;
+uniform float u_rec709_exponent;
+
+out vec4 f_colour;
+
+vec3 over(sampler2D layer, vec3 behind) {
+    vec4 c = texelFetch(layer, ivec2(gl_FragCoord.xy), 0);
+    if (c.a > 1.0) c /= c.a;
+    return c.rgb + (1.0 - c.a) * behind;
+}
+
+float encode(float x) {
+    float a = max(x, 0.0);  // the curve is mirrored below zero, then clipped: 0 either way
+#if TRANSFER_OUT == 1
+    a = a <= u_srgb_linear_break
+        ? a * u_srgb_slope
+        : (1.0 + u_srgb_offset) * pow(a, 1.0 / u_srgb_gamma) - u_srgb_offset;
+#elif TRANSFER_OUT == 2
+    a = a < u_rec709_linear_break
+        ? a * u_rec709_slope
+        : u_rec709_alpha * pow(a, u_rec709_exponent) - (u_rec709_alpha - 1.0);
+#endif
+    return floor(clamp(a, 0.0, 1.0) * 255.0 + 0.5) / 255.0;
+}
+
+void main() {
+    vec3 c = texelFetch(u_background, ivec2(gl_FragCoord.xy), 0).rgb;
+#if ENCODED_IN == 1
+    ivec3 code = ivec3(floor(c * 255.0 + 0.5));
+    c = vec3(texelFetch(u_lut, ivec2(code.r, 0), 0).r,
+             texelFetch(u_lut, ivec2(code.g, 0), 0).r,
+             texelFetch(u_lut, ivec2(code.b, 0), 0).r);
+#endif
+#if N_LAYERS > 3
+    c = over(u_layer3, c);
+#endif
+#if N_LAYERS > 2
+    c = over(u_layer2, c);
+#endif
+#if N_LAYERS > 1
+    c = over(u_layer1, c);
+#endif
+#if N_LAYERS > 0
+    c = over(u_layer0, c);
+#endif
+#if TRANSFER_OUT < 0
+    f_colour = vec4(c, 1.0);
+#else
+    f_colour = vec4(encode(c.r), encode(c.g), encode(c.b), 1.0);
+#endif
+}
