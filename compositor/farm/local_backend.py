@@ -33,7 +33,7 @@ from .framespec import chunk_frames, format_frame_spec
 #: forwards SIGINT, and then before it terminates them. Small against the "stops within a
 #: second or two" promise of the CLI, large against the time a worker needs to discard
 #: a half-written temporary file.
-_INTERRUPT_GRACE_S = 1.0
+_INTERRUPT_GRACE_S = 0.5
 _TERMINATE_GRACE_S = 3.0
 
 

@@ -12,6 +12,7 @@ raised, so they fail at once instead of being retried.
 
 from __future__ import annotations
 
+import logging
 import os
 import time
 
@@ -92,11 +93,12 @@ def render_with_ray(
                 num_cpus=num_workers,
                 include_dashboard=False,
                 log_to_driver=False,
+                logging_level=logging.WARNING,
                 # Workers of a local instance find the package where the driver found it.
                 runtime_env={"env_vars": _worker_env()},
             )
         else:
-            ray.init(address=address, log_to_driver=False)
+            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
         started_here = True
     t0 = time.perf_counter()
     task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=True)(render_chunk)
