@@ -174,11 +174,12 @@ def _trajectory_panel(
     for pane in (ax.xaxis.pane, ax.yaxis.pane, ax.zaxis.pane):
         pane.set_facecolor((0, 0, 0, 1))
         pane.set_edgecolor((0.25, 0.25, 0.25, 1))
-    ext = 0.0
-    for pth in paths:
-        ext = max(ext, float(np.abs(pth[:, :2]).max()))
-        ax.plot(pth[:, 0] * 1e3, pth[:, 1] * 1e3, pth[:, 2] * 1e3, color="white",
-                lw=0.5 if small else 0.7, alpha=0.8)
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    ext = max((float(np.abs(pth[:, :2]).max()) for pth in paths), default=0.0)
+    segments = [pth * 1e3 for pth in paths]
+    ax.add_collection3d(Line3DCollection(segments, colors="white", linewidths=0.5 if small else 0.7,
+                                         alpha=0.8))
     ext = float(extent_mm) if extent_mm else max(ext * 1e3, 20.0)
     # The inclined surface patch: plane n . p = 0 through the impact point.
     ta = np.tan(np.radians(min(alpha_deg, 80.0)))

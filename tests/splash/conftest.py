@@ -13,7 +13,7 @@ _REPO = Path(__file__).resolve().parents[2]
 if str(_REPO) not in sys.path:
     sys.path.insert(0, str(_REPO))
 
-from compositor.splash import SURFACE_KEYS, SURFACE_ORDERS, SplashMaterial, load_material
+from compositor.splash import SURFACE_KEYS, SURFACE_ORDERS, SplashMaterial, load_material  # noqa: E402
 
 
 @pytest.fixture(scope="session")
