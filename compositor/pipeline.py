@@ -417,9 +417,15 @@ class JobResult:
 
 
 def _is_sequence(path: str) -> bool:
-    from .io import is_sequence_pattern
+    from .io import is_pattern
 
-    return is_sequence_pattern(path)
+    return is_pattern(path)
+
+
+def _frame_path(pattern: str, number: int) -> str:
+    from .io import parse_pattern
+
+    return parse_pattern(pattern).format(number)
 
 
 def run_job(
@@ -445,9 +451,9 @@ def run_job(
     aov_manifest = FrameManifest(job.aov) if job.aov else None
     todo = []
     for k in numbers:
-        done = manifest is not None and manifest.is_done(k, settings_hash, [io.frame_path(job.output, k)])
+        done = manifest is not None and manifest.is_done(k, settings_hash, [_frame_path(job.output, k)])
         if done and aov_manifest is not None:
-            done = aov_manifest.is_done(k, settings_hash, [io.frame_path(job.aov, k)])
+            done = aov_manifest.is_done(k, settings_hash, [_frame_path(job.aov, k)])
         (result.frames_skipped if done else todo).append(k)
     if not todo:
         return result
@@ -475,12 +481,12 @@ def run_job(
             sink.write(frame.beauty, frame.number)
             if job.aov:
                 io.write_exr_layers(
-                    io.frame_path(job.aov, frame.number),
+                    _frame_path(job.aov, frame.number),
                     {"beauty": frame.beauty, "rain": frame.layers["rain"], "splash": frame.layers["splash"]},
                 )
-                aov_manifest.mark_done(frame.number, settings_hash, [io.frame_path(job.aov, frame.number)])
+                aov_manifest.mark_done(frame.number, settings_hash, [_frame_path(job.aov, frame.number)])
             if manifest is not None:
-                manifest.mark_done(frame.number, settings_hash, [io.frame_path(job.output, frame.number)])
+                manifest.mark_done(frame.number, settings_hash, [_frame_path(job.output, frame.number)])
             if job.export_particles and frame.particles is not None:
                 particle_tables.append(frame.particles)
             result.frames_written.append(frame.number)
