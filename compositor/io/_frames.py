@@ -282,6 +282,7 @@ def open_sink(
     crf: int | None = 18,
     pix_fmt: str | None = None,
     audio_from: str | os.PathLike | None = None,
+    audio_span_s: tuple[float, float] | None = None,
     transfer: str = "srgb",
     protect: Iterable[str | os.PathLike | None] | None = None,
     image_dtype: str | None = None,
@@ -306,6 +307,9 @@ def open_sink(
     audio_from : str or PathLike, optional
         A video whose audio streams are copied (remuxed without re-encoding when the
         output container accepts the codec, else re-encoded).
+    audio_span_s : (float, float), optional
+        Copy only the audio starting in ``[start, end)`` seconds of ``audio_from``,
+        moved to 0 (for a render of part of a clip). Default: all of it.
     transfer : {"srgb", "rec709", "linear"}
         Encoding of integer outputs (video, PNG, JPEG, TIFF); float outputs (EXR, .hdr)
         are always linear.
@@ -358,6 +362,7 @@ def open_sink(
         crf=crf,
         pix_fmt=pix_fmt,
         audio_from=audio_from,
+        audio_span_s=audio_span_s,
         transfer=transfer,
     )
 

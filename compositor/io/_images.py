@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 import OpenImageIO as oiio
@@ -145,6 +146,38 @@ def read_image_raw(
     Returns
     -------
     (H, W, C) ndarray
+        uint8, uint16, float16 or float32 (other stored types are read as float32),
+        alpha as stored (never premultiplied).
+
+    Raises
+    ------
+    InputError
+        The file is missing, unreadable, corrupt, or lacks a requested channel.
+    """
+    return read_image_with_info(path, channels=channels, what=what)[1]
+
+
+def read_image_with_info(
+    path: str | os.PathLike,
+    *,
+    channels: Sequence[str] | None = None,
+    what: str = "image",
+) -> tuple[ImageInfo, np.ndarray]:
+    """Read an image and its header in one open (see :func:`read_image_raw`).
+
+    Parameters
+    ----------
+    path : str or PathLike
+    channels : sequence of str, optional
+        Channel names to return, in this order (default: all, as stored).
+    what : str
+        What the file is, for error messages.
+
+    Returns
+    -------
+    info : ImageInfo
+        The header (all stored channels, also when ``channels`` picks some).
+    pixels : (H, W, C) ndarray
         uint8, uint16, float16 or float32 (other stored types are read as float32).
         Alpha is returned as stored (never premultiplied).
 
@@ -172,7 +205,7 @@ def read_image_raw(
         raise InputError(path, f"cannot read {what}: unexpected pixel layout {pixels.shape}")
     if channels is not None:
         pixels = pixels[:, :, idx]
-    return np.ascontiguousarray(pixels)
+    return info, np.ascontiguousarray(pixels)
 
 
 def read_image(
@@ -269,6 +302,7 @@ def write_image(
     *,
     channels: Sequence[str] | None = None,
     dtype: str | None = None,
+    attributes: Mapping[str, object] | None = None,
 ) -> None:
     """Write an image atomically (temporary file in the same folder, then rename).
 
@@ -287,6 +321,9 @@ def write_image(
     dtype : {"uint8", "uint16", "half", "float"}, optional
         Stored pixel type (default: the array's own where the format allows it;
         float -> "float" in EXR, "uint16" in PNG, "uint8" in JPEG).
+    attributes : mapping, optional
+        Extra metadata for the header; a :class:`fractions.Fraction` is stored as a
+        rational (e.g. ``{"FramesPerSecond": Fraction(24000, 1001)}``).
 
     Raises
     ------
@@ -308,6 +345,11 @@ def write_image(
     spec.attribute("oiio:UnassociatedAlpha", 1)
     if "A" in names:
         spec.alpha_channel = names.index("A")
+    for key, value in (attributes or {}).items():
+        if isinstance(value, Fraction):
+            spec.attribute(key, oiio.TypeDesc("rational2i"), (value.numerator, value.denominator))
+        else:
+            spec.attribute(key, value)
     if fmt == "jpeg":
         spec.attribute("Compression", f"jpeg:{JPEG_QUALITY}")
     elif fmt == "openexr":

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import secrets
 from collections.abc import Iterable, Iterator
 
@@ -75,6 +76,49 @@ def temp_path_for(final: str | os.PathLike) -> str:
     stem, ext = os.path.splitext(name)
     token = f"{os.getpid()}-{secrets.token_hex(4)}"
     return os.path.join(folder, f".{stem}.rainify-tmp-{token}{ext}")
+
+
+def remove_stale_temps(final: str | os.PathLike) -> list[str]:
+    """Delete temporary files of ``final`` left by processes that no longer run.
+
+    A killed render (SIGKILL, power loss) cannot clean up after itself; its hidden
+    ``.<name>.rainify-tmp-<pid>-<token><ext>`` stays beside the output. The next
+    writer of the same output removes those whose pid is gone (never a live one).
+
+    Returns
+    -------
+    list of str
+        The files removed.
+    """
+    final = os.fspath(final)
+    folder, name = os.path.split(final)
+    stem, ext = os.path.splitext(name)
+    pattern = re.compile(re.escape(f".{stem}.rainify-tmp-") + r"(\d+)-[0-9a-f]+" + re.escape(ext)
+                         + r"\Z")
+    removed = []
+    try:
+        names = os.listdir(folder or ".")
+    except OSError:
+        return removed
+    for n in names:
+        m = pattern.match(n)
+        if m and not _pid_alive(int(m.group(1))):
+            path = os.path.join(folder, n)
+            remove_quietly(path)
+            removed.append(path)
+    return removed
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def remove_quietly(path: str | os.PathLike) -> None:

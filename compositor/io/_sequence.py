@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import InputError, SettingsError
 from ._frames import DEFAULT_SEQUENCE_FPS, FrameSink, FrameSource, fps_fraction
-from ._images import ImageInfo, _format_name, image_info, read_image_raw, write_image
+from ._images import ImageInfo, _format_name, image_info, read_image_with_info, write_image
 from ._paths import check_input_file, remove_empty_folders
 from ._patterns import frame_set_text, parse_pattern
 from ._transfer import check_transfer, decode, decode_integers, encode_integers
@@ -24,6 +24,10 @@ DEFAULT_IMAGE_DTYPE: dict[str, str] = {
 }
 
 _FLOAT_TYPES = ("half", "float")
+
+#: Formats without an alpha channel: RGBA frames are stored over black (their
+#: premultiplied colour).
+_NO_ALPHA = ("jpeg", "hdr")
 
 
 def rgb_of(pixels: np.ndarray, channels: tuple[str, ...]) -> np.ndarray:
@@ -159,14 +163,13 @@ class ImageSequenceSource(FrameSource):
     def read(self, index: int) -> np.ndarray:
         """Frame ``index`` as (H, W, 3) float32 scene-linear."""
         path = self.frame_path(index)
-        info = image_info(path, what=self._what) if index else self._first
+        info, raw = read_image_with_info(path, what=self._what)
         if (info.width, info.height) != (self.width, self.height):
             raise InputError(
                 path,
                 f"frame is {info.width}x{info.height} but the sequence is "
                 f"{self.width}x{self.height}",
             )
-        raw = read_image_raw(path, what=self._what)
         rgb = rgb_of(raw, info.channels)
         if rgb.dtype in (np.uint8, np.uint16):
             return np.ascontiguousarray(decode_integers(rgb, self.transfer))
@@ -177,11 +180,12 @@ class ImageSequenceSource(FrameSource):
 class ImageSequenceSink(FrameSink):
     """Writes each frame to its own file, atomically (temporary file, then rename).
 
-    EXR/.hdr get linear float (half by default for EXR); PNG/JPEG/TIFF get code values
-    encoded with ``transfer``. RGBA frames are premultiplied: EXR stores them as they
-    are (what Nuke expects); PNG/TIFF, whose alpha is straight, get the colour
-    un-premultiplied (in linear light, before encoding); JPEG has no alpha, so the
-    frame is stored composited over black (= its premultiplied colour).
+    EXR/.hdr get linear float (half by default for EXR, with the frame rate in the EXR
+    ``FramesPerSecond`` attribute); PNG/JPEG/TIFF get code values encoded with
+    ``transfer``. RGBA frames are premultiplied: EXR stores them as they are (what Nuke
+    expects); integer PNG/TIFF, whose alpha is straight, get the colour un-premultiplied
+    (in linear light, before encoding); JPEG and .hdr have no alpha, so the frame is
+    stored composited over black (= its premultiplied colour).
     """
 
     def __init__(
@@ -224,14 +228,12 @@ class ImageSequenceSink(FrameSink):
                 "out.####.exr"
             )
         frame = self._check_frame(frame_linear)
-        has_alpha = frame.shape[2] == 4
+        has_alpha = frame.shape[2] == 4 and self._format not in _NO_ALPHA
         if self.image_dtype in _FLOAT_TYPES:
-            pixels = np.nan_to_num(frame, nan=0.0)
+            pixels = np.nan_to_num(frame if has_alpha else frame[:, :, :3], nan=0.0)
         else:
             dtype = np.uint16 if self.image_dtype == "uint16" else np.uint8
             rgb = frame[:, :, :3]
-            if has_alpha and self._format == "jpeg":
-                has_alpha = False
             if has_alpha:
                 alpha = np.clip(np.nan_to_num(frame[:, :, 3:4]), 0.0, 1.0)
                 with np.errstate(divide="ignore", invalid="ignore"):
@@ -243,7 +245,9 @@ class ImageSequenceSink(FrameSink):
                 pixels = encode_integers(rgb, self.transfer, dtype)
         channels = ["R", "G", "B", "A"] if has_alpha else ["R", "G", "B"]
         target = self.frame_path(frame_number)
-        write_image(target, pixels, channels=channels, dtype=self.image_dtype)
+        attributes = {"FramesPerSecond": self.fps_fraction} if self._format == "openexr" else None
+        write_image(target, pixels, channels=channels, dtype=self.image_dtype,
+                    attributes=attributes)
         self.written.append(target)
 
     def close(self) -> None:

@@ -39,6 +39,7 @@ from ._paths import (
     prepare_output_folder,
     remove_empty_folders,
     remove_quietly,
+    remove_stale_temps,
     temp_path_for,
 )
 from ._transfer import check_transfer, decode_integers, encode_integers
@@ -337,8 +338,15 @@ class _AudioCopier:
     buffered beyond one packet.
     """
 
-    def __init__(self, source_path: str, output):
+    def __init__(self, source_path: str, output, span_s: tuple[float, float] | None = None):
         self.path = source_path
+        if span_s is not None:
+            start, end = (float(v) for v in span_s)
+            if not (math.isfinite(start) and start >= 0 and end > start):
+                raise SettingsError(f"the audio span must be 0 <= start < end, got {span_s}")
+            self._span = (start, end)
+        else:
+            self._span = None
         self._src = _open_input(source_path, "video")
         self._out = output
         self._map = {}
@@ -372,19 +380,35 @@ class _AudioCopier:
         return self._peek
 
     def mux_until(self, t_s: float | None) -> None:
-        """Write the source's audio packets that start before ``t_s`` (None: all)."""
+        """Write the audio packets that start before output time ``t_s`` (None: all).
+
+        With a span ``(start, end)``, only source packets starting in ``[start, end)``
+        are written, moved earlier by ``start``.
+        """
+        start, end = self._span if self._span is not None else (-math.inf, math.inf)
         while True:
             packet = self._next()
             if packet is None:
                 break
-            if t_s is not None and packet.pts is not None and packet.time_base is not None:
-                if float(packet.pts * packet.time_base) >= t_s:
-                    break
+            timed = packet.pts is not None and packet.time_base is not None
+            src_t = float(packet.pts * packet.time_base) if timed else None
+            if src_t is not None and src_t >= end:
+                self._done, self._peek = True, None  # past the span: nothing more to copy
+                break
+            offset = start if self._span is not None else 0.0
+            if t_s is not None and src_t is not None and src_t - offset >= t_s:
+                break
             self._peek = None
+            if src_t is not None and src_t < start - 1e-9:
+                continue
             out_stream, transcode_from = self._map[packet.stream.index]
             if transcode_from is None:
                 if packet.dts is None or packet.size == 0:
                     continue  # demuxer's end-of-stream marker
+                if self._span is not None and start > 0:
+                    shift = int(round(start / float(packet.time_base)))
+                    packet.pts -= shift
+                    packet.dts -= shift
                 packet.stream = out_stream
                 self._out.mux(packet)
             else:
@@ -411,6 +435,12 @@ class VideoSink(FrameSink):
     ``frame_number`` is not stored in the video: frames are placed one after another
     at the exact frame rate in the order they are written. RGBA frames are written
     as their (premultiplied) colour, i.e. over black.
+
+    Audio from ``audio_from`` is copied whole at its own timing by default (a render
+    of the full clip keeps the audio as it was); ``audio_span_s = (start, end)`` copies
+    only the packets starting in that span of the source, moved to start at 0 — for a
+    render of frames ``a..b`` pass ``(a / fps, (b + 1) / fps)``. Packets are whole
+    (about 21 ms for AAC), so the cut is exact to one packet.
     """
 
     def __init__(
@@ -424,6 +454,7 @@ class VideoSink(FrameSink):
         crf: int | None = 18,
         pix_fmt: str | None = None,
         audio_from: str | os.PathLike | None = None,
+        audio_span_s: tuple[float, float] | None = None,
         transfer: str = "srgb",
     ):
         self.path = os.fspath(path)
@@ -442,6 +473,7 @@ class VideoSink(FrameSink):
         self._audio = None
         self._container = None
         self._created = prepare_output_folder(self.path)
+        remove_stale_temps(self.path)
         self._tmp = temp_path_for(self.path)
         try:
             self._container = av.open(self._tmp, "w")
@@ -455,7 +487,7 @@ class VideoSink(FrameSink):
         try:
             self._setup_video(crf)
             if audio_from is not None:
-                self._audio = _AudioCopier(os.fspath(audio_from), self._container)
+                self._audio = _AudioCopier(os.fspath(audio_from), self._container, audio_span_s)
         except BaseException:
             self.abort()
             raise

@@ -297,3 +297,10 @@ def test_sequence_output_over_its_input_is_refused(tmp_path):
 def test_exr_sequence_refuses_integer_pixel_types(tmp_path):
     with pytest.raises(SettingsError, match="EXR frames"):
         open_sink(tmp_path / "x.####.exr", width=2, height=2, fps=24, image_dtype="uint8")
+
+
+def test_exr_sequence_carries_its_frame_rate(tmp_path):
+    with open_sink(tmp_path / "r.####.exr", width=2, height=2, fps=Fraction(24000, 1001)) as s:
+        s.write(np.zeros((2, 2, 3), np.float32), 1)
+    with open_source(tmp_path / "r.####.exr") as src:
+        assert src.fps_fraction == Fraction(24000, 1001)

@@ -407,3 +407,38 @@ def test_video_sink_class_is_what_open_sink_returns(tmp_path):
     assert isinstance(sink, VideoSink)
     sink.abort()
     assert os.listdir(tmp_path) == []
+
+
+def test_audio_span_copies_only_that_part_moved_to_zero(tmp_path):
+    src_path = tmp_path / "long.mp4"
+    make_clip(src_path, n_frames=24, audio="aac")  # 1 s of video and audio
+    out = tmp_path / "part.mp4"
+    with open_source(src_path) as src, open_sink(
+        out, width=32, height=18, fps=24, audio_from=src_path, audio_span_s=(0.5, 0.75)
+    ) as sink:
+        for i in range(12, 18):
+            sink.write(src.read(i), i)
+    source = {payload: pts for pts, payload in _audio_packets(src_path)}
+    copied = _audio_packets(out)
+    assert copied and all(payload in source for _, payload in copied)  # remuxed, not re-encoded
+    starts_s = [source[payload] / 48000 for _, payload in copied]
+    assert min(starts_s) >= 0.5 - 1e-9 and max(starts_s) < 0.75
+    assert len(copied) == sum(1 for t in source.values() if 0.5 <= t / 48000 < 0.75)
+    assert copied[0][0] == source[copied[0][1]] - 24000  # moved earlier by 0.5 s
+    with pytest.raises(SettingsError, match="audio span"):
+        open_sink(tmp_path / "x.mp4", width=32, height=18, fps=24, audio_from=src_path,
+                  audio_span_s=(0.5, 0.2))
+
+
+def test_stale_temp_files_of_dead_renders_are_removed(tmp_path):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    stale = tmp_path / f".out.rainify-tmp-{dead.stdout.strip()}-0123abcd.mp4"
+    live = tmp_path / f".out.rainify-tmp-{os.getpid()}-89abcdef.mp4"
+    other = tmp_path / ".other.rainify-tmp-1-0123abcd.mp4"
+    for p in (stale, live, other):
+        p.write_bytes(b"partial")
+    sink = open_sink(tmp_path / "out.mp4", width=16, height=8, fps=24)
+    sink.write(np.zeros((8, 16, 3), np.float32), 1)
+    sink.close()
+    assert not stale.exists() and live.exists() and other.exists()
