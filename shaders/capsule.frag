@@ -6,27 +6,26 @@
 #include "camera.glsl"
 #include "fragment.glsl"
 
-uniform sampler2DArray u_texture;  // (L, h, w) RGB: v along (rows), u across (columns)
+uniform sampler2DArray u_texture;  // (L, h, w) RGB, LINEAR, clamp-to-edge: v along (rows), u across
 
-flat in vec3 v_start;
-flat in vec3 v_delta;
 flat in vec2 v_p0;
-flat in vec2 v_dir;
-flat in float v_radius_m;
+flat in vec2 v_normal;
+flat in vec2 v_b0;
+flat in vec2 v_z;
+flat in float v_inv_r;
 flat in float v_weight;
 flat in vec2 v_vrange;
-flat in int v_layer;
+flat in float v_layer;
 
 out vec4 f_colour;
 
 void main() {
     vec2 q = gl_FragCoord.xy;
-    // d_q - P_xy(0)/z(0), from pixel differences (no cancellation of large numbers)
+    // d_q - P_xy(0)/z(0) from pixel differences (no cancellation of large numbers), so
+    // D(t) / r = A + B t with A = -z(0) ddir / r and B = b0 - dz ddir / r
     vec2 ddir = (q - v_p0) / u_focal_px;
-    vec2 dir0 = (v_p0 - u_centre_px) / u_focal_px;
-    float inv_r = 1.0 / v_radius_m;
-    vec2 A = -v_start.z * ddir * inv_r;
-    vec2 B = (v_delta.xy - v_delta.z * (dir0 + ddir)) * inv_r;
+    vec2 A = (-v_z.x * v_inv_r) * ddir;
+    vec2 B = v_b0 - (v_z.y * v_inv_r) * ddir;
     float a = dot(B, B);
     float b = dot(A, B);
     float c = dot(A, A) - 1.0;
@@ -40,31 +39,23 @@ void main() {
         float disc = b * b - a * c;
         if (disc <= 0.0) discard;
         float sq = sqrt(disc);
-        float t1;
-        float t2;
-        if (b >= 0.0) {
-            float qq = -(b + sq);
-            t1 = qq / a;
-            t2 = c / qq;
-        } else {
-            float qq = sq - b;
-            t2 = qq / a;
-            t1 = c / qq;
-        }
-        cover = min(t2, 1.0) - max(t1, 0.0);
+        // numerically stable roots of a t^2 + 2 b t + c
+        float qq = b >= 0.0 ? -(b + sq) : sq - b;
+        float r1 = qq / a;
+        float r2 = c / qq;
+        cover = min(max(r1, r2), 1.0) - max(min(r1, r2), 0.0);
         if (cover <= 0.0) discard;
         tstar = clamp(-b / a, 0.0, 1.0);
     }
-    vec3 p = v_start + tstar * v_delta;
-    if (occluded(p.z)) discard;
-    vec2 c_px = project_px(p);
-    float r_px = u_focal_px.x * v_radius_m / p.z;
-    vec2 n = vec2(v_dir.y, -v_dir.x);
-    float u = clamp(dot(q - c_px, n) / r_px, -1.0, 1.0);
+    float z = v_z.x + tstar * v_z.y;
+    if (occluded(z)) discard;
+    // the disc centre at t* lies on the image path, so its offset across the path is
+    // that of P(0): u = (q - p0) . n / r_px(t*)
+    float u = clamp(dot(q - v_p0, v_normal) * z * v_inv_r / u_focal_px.x, -1.0, 1.0);
     float v = mix(v_vrange.x, v_vrange.y, tstar);
-    ivec2 size = textureSize(u_texture, 0).xy;
-    vec3 radiance = bilinear_array(u_texture, v_layer,
-                                   vec2((u + 1.0) * 0.5 * float(size.x), v * float(size.y))).rgb;
+    // hardware bilinear, clamp-to-edge (one filtered fetch is much cheaper than four
+    // texelFetch on software GL; GPUs filter with 8-bit weights, see the test tolerances)
+    vec3 radiance = texture(u_texture, vec3((u + 1.0) * 0.5, v, v_layer)).rgb;
     float k = cover * v_weight;
     f_colour = vec4(radiance * k, k);
 }

@@ -1,6 +1,6 @@
 #version 330
 // Streak / analytic-droplet segments: one instance per segment, a 4-vertex strip covering
-// the capsule of the disc's path (radius = the largest projected drawn radius + 1 px).
+// the capsule of the disc's path (half-width = the largest projected drawn radius + 0.05 px).
 #include "camera.glsl"
 
 uniform float u_min_radius_px;
@@ -13,14 +13,14 @@ in float in_v0;
 in float in_v1;
 in int in_layer;
 
-flat out vec3 v_start;
-flat out vec3 v_delta;
-flat out vec2 v_p0;
-flat out vec2 v_dir;
-flat out float v_radius_m;
-flat out float v_weight;
+flat out vec2 v_p0;        // projected start [px]
+flat out vec2 v_normal;    // unit normal of the image path, (s_y, -s_x)
+flat out vec2 v_b0;        // (dP_xy - dz P_xy(0)/z(0)) / r: the motion relative to the ray to P(0)
+flat out vec2 v_z;         // (z(0), dz) [m]
+flat out float v_inv_r;    // 1 / drawn radius [1/m]
+flat out float v_weight;   // w / k^2
 flat out vec2 v_vrange;
-flat out int v_layer;
+flat out float v_layer;
 
 void main() {
     vec2 p0 = project_px(in_start);
@@ -31,7 +31,9 @@ void main() {
     float r_px_min = min(u_focal_px.x, u_focal_px.y) * in_radius / z_far;
     float s = max(1.0, u_min_radius_px / r_px_min);
     float r_draw = in_radius * s;
-    float bound = max(u_focal_px.x, u_focal_px.y) * r_draw / z_near + 1.0;
+    // pixel centres more than r from the path get no coverage; 0.05 px covers GL's vertex
+    // snapping (1/256 px on llvmpipe and NVIDIA) so no covered centre falls outside
+    float bound = max(u_focal_px.x, u_focal_px.y) * r_draw / z_near + 0.05;
     vec2 d = p1 - p0;
     float len = length(d);
     vec2 dir = len > 1e-6 ? d / len : vec2(1.0, 0.0);
@@ -39,12 +41,13 @@ void main() {
     float along = (gl_VertexID & 1) == 0 ? -bound : len + bound;
     float across = (gl_VertexID & 2) == 0 ? -bound : bound;
     gl_Position = px_to_clip(p0 + dir * along + perp * across);
-    v_start = in_start;
-    v_delta = in_end - in_start;
+    vec3 delta = in_end - in_start;
     v_p0 = p0;
-    v_dir = dir;
-    v_radius_m = r_draw;
+    v_normal = vec2(dir.y, -dir.x);
+    v_b0 = (delta.xy - delta.z * in_start.xy / in_start.z) / r_draw;
+    v_z = vec2(in_start.z, delta.z);
+    v_inv_r = 1.0 / r_draw;
     v_weight = in_weight / (s * s);
     v_vrange = vec2(in_v0, in_v1);
-    v_layer = in_layer;
+    v_layer = float(in_layer);
 }

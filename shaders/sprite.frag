@@ -2,7 +2,7 @@
 #include "camera.glsl"
 #include "fragment.glsl"
 
-uniform sampler2D u_sprite;  // (s, s) premultiplied RGBA over [-1, 1]^2 of the drawn radius
+uniform sampler2D u_sprite;  // (s, s) premultiplied RGBA over [-1, 1]^2 of the drawn radius, LINEAR
 
 flat in vec2 v_centre_px;
 flat in vec2 v_half_px;
@@ -15,6 +15,5 @@ void main() {
     vec2 off = (gl_FragCoord.xy - v_centre_px) / v_half_px;
     if (abs(off.x) > 1.0 || abs(off.y) > 1.0) discard;
     if (occluded(v_z)) discard;
-    vec2 size = vec2(textureSize(u_sprite, 0));
-    f_colour = v_weight * bilinear_2d(u_sprite, (off + 1.0) * 0.5 * size);
+    f_colour = v_weight * texture(u_sprite, (off + 1.0) * 0.5);  // bilinear, clamp-to-edge
 }

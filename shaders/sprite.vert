@@ -19,7 +19,7 @@ void main() {
     float s = max(1.0, u_min_radius_px / min(r_px.x, r_px.y));
     vec2 half_px = r_px * s;
     vec2 corner = vec2((gl_VertexID & 1) == 0 ? -1.0 : 1.0, (gl_VertexID & 2) == 0 ? -1.0 : 1.0);
-    gl_Position = px_to_clip(c + corner * (half_px + 1.0));
+    gl_Position = px_to_clip(c + corner * (half_px + 0.05));  // 0.05 px: see capsule.vert
     v_centre_px = c;
     v_half_px = half_px;
     v_z = in_centre.z;

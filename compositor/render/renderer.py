@@ -244,7 +244,8 @@ class Renderer:
                 self._objects.remove(self._streak_tex)
                 self._streak_tex.release()
             self._streak_tex = self.ctx.texture_array((cols, rows, n_layers), 3, dtype="f4")
-            self._streak_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self._streak_tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            self._streak_tex.repeat_x = self._streak_tex.repeat_y = False
             self._objects.append(self._streak_tex)
         self._streak_tex.write(t)
         self._streak_layers = n_layers
@@ -272,7 +273,8 @@ class Renderer:
                 self._objects.remove(self._sprite_tex)
                 self._sprite_tex.release()
             self._sprite_tex = self.ctx.texture((size, size), 4, dtype="f4")
-            self._sprite_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self._sprite_tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            self._sprite_tex.repeat_x = self._sprite_tex.repeat_y = False
             self._objects.append(self._sprite_tex)
         self._sprite_tex.write(premult.astype(np.float32))
         self._mean_tex.write(sprite_mean_radiance(s).astype(np.float32).reshape(1, 1, 1, 3))

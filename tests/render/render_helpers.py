@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 #: GL (float32, any driver) vs numpy (float64) reference, per pass: (atol, rtol) on the
-#: premultiplied layers, whose values are O(1). The GL side differs only by float32
-#: rounding (measured on llvmpipe: <= 2e-6), the margin leaves room for other drivers.
+#: premultiplied layers, whose values are O(1). Software GL (llvmpipe) differs only by
+#: float32 rounding (measured: <= 2e-6); the margin leaves room for other drivers.
 TOLERANCES: dict[str, tuple[float, float]] = {
     "streaks": (5e-5, 1e-4),
     "droplets": (5e-5, 1e-4),
@@ -14,9 +14,25 @@ TOLERANCES: dict[str, tuple[float, float]] = {
     "composite": (1e-5, 1e-5),
 }
 
+#: Hardware texture filtering on GPUs interpolates with 8-bit weights (an error up to 1/512
+#: of the difference between neighbouring texels): the textured passes (streak texture,
+#: droplet sprite) get this relative tolerance there. The test textures vary by at most
+#: 10x between neighbours, so 2 % bounds it.
+GPU_FILTER_RTOL: float = 2e-2
+_TEXTURED = ("streaks", "droplets")
+
+
+def _software_gl() -> bool:
+    from compositor.render import gl_renderer_name
+
+    name = gl_renderer_name().lower()
+    return "llvmpipe" in name or "softpipe" in name
+
 
 def assert_pass_close(kind: str, actual: np.ndarray, expected: np.ndarray) -> None:
     atol, rtol = TOLERANCES[kind]
+    if kind in _TEXTURED and not _software_gl():
+        rtol = GPU_FILTER_RTOL
     np.testing.assert_allclose(actual, expected, atol=atol, rtol=rtol)
 
 
