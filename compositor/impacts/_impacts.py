@@ -1,0 +1,406 @@
+"""Where and when raindrops (and drips) hit the visible surfaces (DESIGN §4, §7; issue 5 §1).
+
+Rain. The drops crossing a horizontal square metre per second are F = ∫ n(D) v(D) dD
+(``drop_flux_per_m2_s``). A surface element of area A with unit normal n receives the drops whose
+velocity relative to it, v_rel = -u v_T + w_h - v_surface, points into it, at the rate
+
+    rate = F / v_rep * max(0, -n . v_rel,rep) * A,
+
+which is F max(0, n . u) A (the brief's F max(0, n . (-d)) A) in still air over a still surface,
+and counts the extra drops a wind-tilted fall or a moving surface sweeps up otherwise. v_rep is
+the number-weighted mean terminal speed (∫ n v dD / ∫ n dD), so F / v_rep is the number density of
+drops in the air. w_h is the wind's horizontal part (the drops drift with it; an updraft is not
+modelled). Rain occlusion by overhangs is ignored: every pixel whose surface faces the rain gets
+rain, also under a roof (the depth map does not say what is above the visible surface).
+
+Impacts are Poisson per pixel per frame interval ``[k/fps, (k+1)/fps)``, drawn per tile of
+:data:`TILE_PX` x :data:`TILE_PX` pixels from a generator keyed by (seed, frame, tile), so a frame
+always gets the same impacts whatever else is rendered. Inside a pixel the position is uniform in
+the image footprint, mapped to the pixel's tangent plane; the time is uniform in the interval; the
+drop diameter follows the flux-weighted size distribution (drops that hit are weighted by their
+fall speed); the impact velocity is v_rel of that drop. An impact whose own v_rel does not enter
+the surface (possible only with wind or motion) is discarded.
+
+Drips (EGSR07 abstract: windowsills, trees, rooftops) fall regularly at their rate, with a phase
+keyed by (seed, drip index), from their height straight down onto their image point; their impact
+speed follows from the height with quadratic drag toward the terminal speed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SettingsError
+from ._ballistics import drop_speed_after_fall_m_s
+
+#: Side of the square pixel tiles that own an independent random stream [px]. Changing it
+#: changes the realisation (not the statistics).
+TILE_PX: int = 64
+
+#: Stream identifiers mixed into the seed sequences (distinct random streams of this stage).
+STREAM_RAIN_IMPACTS: int = 0x5E1A5401
+STREAM_DRIPS: int = 0x5E1A5402
+STREAM_SPLASHES: int = 0x5E1A5403
+
+#: Impacts per frame are numbered with ``event = frame * EVENT_STRIDE + index``.
+EVENT_STRIDE: int = 1_000_000_000
+
+#: Sample size of the fixed-seed quadrature of the number-weighted mean fall speed.
+_MEAN_SPEED_SAMPLES: int = 20_000
+
+
+def _u64(value: int) -> int:
+    return int(value) & 0xFFFF_FFFF_FFFF_FFFF
+
+
+def keyed_rng(seed: int, *key: int) -> np.random.Generator:
+    """A Generator that is a pure function of ``(seed, *key)`` (negative ints allowed)."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([_u64(seed), *map(_u64, key)])))
+
+
+@dataclass(frozen=True)
+class Impacts:
+    """The impacts of one frame interval.
+
+    Attributes
+    ----------
+    frame : int
+    event : (E,) int64
+        Global impact key ``frame * EVENT_STRIDE + index``.
+    time_s : (E,) float64
+        Impact time (frame k covers ``[k/fps, (k+1)/fps)``).
+    position_cam_m : (E, 3) float64
+        Impact point on the surface.
+    pixel_xy : (E, 2) float64
+        Its continuous image coordinates.
+    label : (E,) int32
+        Mask label of the impact pixel.
+    material_id : (E,) int32
+        Key of the splash material (the label, or a drip's named material).
+    normal_cam : (E, 3) float64
+        Unit surface normal.
+    fall_direction_cam : (E, 3) float64
+        Unit direction of the drop's velocity relative to the surface.
+    impact_speed_m_s : (E,) float64
+        Relative impact speed.
+    drop_diameter_mm : (E,) float64
+    alpha_deg : (E,) float64
+        Inclination of the relative impact direction (0 = head-on).
+    lod_uniform : (E,) float64
+        The event's uniform variate for the level-of-detail decision.
+    crown_life_s : (E,) float64
+        Life of the crown, if the splash forms one (10-20 ms, EGSR07 §6.2).
+    is_drip : (E,) bool
+    """
+
+    frame: int
+    event: np.ndarray
+    time_s: np.ndarray
+    position_cam_m: np.ndarray
+    pixel_xy: np.ndarray
+    label: np.ndarray
+    material_id: np.ndarray
+    normal_cam: np.ndarray
+    fall_direction_cam: np.ndarray
+    impact_speed_m_s: np.ndarray
+    drop_diameter_mm: np.ndarray
+    alpha_deg: np.ndarray
+    lod_uniform: np.ndarray
+    crown_life_s: np.ndarray
+    is_drip: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.event.shape[0])
+
+    @property
+    def drop_radius_m(self) -> np.ndarray:
+        return self.drop_diameter_mm * 0.5e-3
+
+    @staticmethod
+    def from_columns(frame: int, parts: list[dict]) -> Impacts:
+        """Join column dicts (rain first, then drips) into the frame's impacts and number them."""
+        from ._crowns import CROWN_LIFE_RANGE_S
+
+        parts = [p for p in parts if len(p["time_s"])] or [_empty_columns()]
+        cols = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+        u = cols.pop("crown_life_u")
+        lo, hi = CROWN_LIFE_RANGE_S
+        cols["crown_life_s"] = lo + (hi - lo) * u
+        cos_a = np.clip(-np.sum(cols["normal_cam"] * cols["fall_direction_cam"], axis=-1), -1.0, 1.0)
+        cols["alpha_deg"] = np.degrees(np.arccos(cos_a))
+        e = cols["time_s"].shape[0]
+        event = np.int64(frame) * EVENT_STRIDE + np.arange(e, dtype=np.int64)
+        return Impacts(frame=int(frame), event=event, **cols)
+
+    def subset(self, index: np.ndarray) -> Impacts:
+        """The impacts at ``index`` (keeping their event keys)."""
+        kw = {f: getattr(self, f)[index] for f in self.__dataclass_fields__ if f != "frame"}
+        return Impacts(frame=self.frame, **kw)
+
+
+def tangent_plane_points(geometry, pixel_xy: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Points where the rays through ``pixel_xy`` meet the tangent planes of pixels (rows, cols).
+
+    Parameters
+    ----------
+    geometry : SceneGeometry
+    pixel_xy : (E, 2) ndarray
+        Continuous image coordinates of the rays.
+    rows, cols : (E,) int ndarray
+        The pixel whose surface point and normal define the plane.
+
+    Returns
+    -------
+    (E, 3) float64
+        Camera-frame points; the pixel's own surface point where the ray grazes the plane.
+    """
+    intr = geometry.intrinsics
+    ray = np.stack(
+        [(pixel_xy[:, 0] - intr.cx) / intr.fx, (pixel_xy[:, 1] - intr.cy) / intr.fy, np.ones(len(rows))],
+        axis=-1,
+    )
+    n = geometry.normals_cam[rows, cols].astype(np.float64)
+    p = geometry.points_cam_m[rows, cols].astype(np.float64)
+    n_dot_r = np.sum(n * ray, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.sum(n * p, axis=-1) / n_dot_r
+    cos = np.abs(n_dot_r) / np.linalg.norm(ray, axis=-1)
+    ok = np.isfinite(t) & (t > 0) & (cos > 0.05)
+    return np.where(ok[:, None], ray * np.where(ok, t, 0.0)[:, None], p)
+
+
+class RainImpactField:
+    """Expected impact rates of a static scene and their per-frame Poisson realisation.
+
+    Parameters
+    ----------
+    geometry : SceneGeometry
+    rain_rate_mm_h : float
+        Rain rate R (0 = no rain impacts).
+    fps : float
+    wind_m_s : (3,) ndarray
+        Wind velocity, camera frame [m/s].
+    seed : int
+    splash_labels : set of int
+        Labels that splash (their material is not None).
+    """
+
+    def __init__(self, geometry, rain_rate_mm_h: float, fps: float, wind_m_s, seed: int, splash_labels):
+        from ..rain.drops import drop_flux_per_m2_s, sample_diameters_mm, terminal_speed_m_s
+
+        self._sample_diameters_mm = sample_diameters_mm
+        self._terminal_speed_m_s = terminal_speed_m_s
+        self.geometry = geometry
+        self.rain_rate_mm_h = float(rain_rate_mm_h)
+        self.fps = float(fps)
+        self.seed = int(seed)
+        up = np.asarray(geometry.up_cam, np.float64)
+        self.up = up / np.linalg.norm(up)
+        w = np.zeros(3) if wind_m_s is None else np.asarray(wind_m_s, np.float64).reshape(3)
+        self.wind_horizontal_m_s = w - np.dot(w, self.up) * self.up
+        h, wdt = geometry.depth_m.shape
+        labels = np.asarray(geometry.labels)
+        v_surf = np.zeros((h, wdt, 3))
+        for label, vel in geometry.surface_velocity_m_s.items():
+            v_surf[labels == label] = np.asarray(vel, np.float64).reshape(3)
+        self.surface_velocity_map = v_surf
+        normals = geometry.normals_cam.astype(np.float64)
+        area = geometry.pixel_area_m2.astype(np.float64)
+        usable = np.isfinite(area) & np.all(np.isfinite(normals), axis=-1)
+        usable &= np.isin(labels, np.fromiter(splash_labels, np.int64, len(splash_labels)))
+        rate = np.zeros((h, wdt))
+        if self.rain_rate_mm_h > 0 and usable.any():
+            flux = drop_flux_per_m2_s(self.rain_rate_mm_h)
+            rng = keyed_rng(0, STREAM_RAIN_IMPACTS)  # a fixed quadrature, not a realisation
+            v_rep = float(
+                np.mean(
+                    terminal_speed_m_s(
+                        sample_diameters_mm(
+                            rng, _MEAN_SPEED_SAMPLES, self.rain_rate_mm_h, flux_weighted=False
+                        )
+                    )
+                )
+            )
+            v_rel = -self.up * v_rep + self.wind_horizontal_m_s - v_surf
+            into = -np.sum(np.where(usable[..., None], normals, 0.0) * v_rel, axis=-1)
+            rate = np.where(usable, flux / v_rep * np.maximum(into, 0.0) * np.where(usable, area, 0.0), 0.0)
+        self.rate_per_s = rate
+        self.tiles = []
+        for y0 in range(0, h, TILE_PX):
+            for x0 in range(0, wdt, TILE_PX):
+                if rate[y0 : y0 + TILE_PX, x0 : x0 + TILE_PX].sum() > 0:
+                    self.tiles.append((y0 // TILE_PX, x0 // TILE_PX))
+
+    def expected_impacts_per_frame(self) -> float:
+        return float(self.rate_per_s.sum() / self.fps)
+
+    def sample(self, frame: int) -> dict:
+        """The rain impacts of one frame as columns (see :class:`Impacts`), in tile order."""
+        g = self.geometry
+        dt = 1.0 / self.fps
+        t_start = frame * dt
+        rows_all, cols_all, uv_all, t_all, d_all, lod_all, life_all = [], [], [], [], [], [], []
+        for ty, tx in self.tiles:
+            y0, x0 = ty * TILE_PX, tx * TILE_PX
+            tile_rate = self.rate_per_s[y0 : y0 + TILE_PX, x0 : x0 + TILE_PX]
+            rng = keyed_rng(self.seed, STREAM_RAIN_IMPACTS, frame, ty, tx)
+            counts = rng.poisson(tile_rate * dt)
+            n = int(counts.sum())
+            if n == 0:
+                continue
+            r, c = np.nonzero(counts)
+            reps = counts[r, c]
+            rows_all.append(np.repeat(r + y0, reps))
+            cols_all.append(np.repeat(c + x0, reps))
+            uv_all.append(rng.random((n, 2)))
+            t_all.append(t_start + dt * rng.random(n))
+            d_all.append(
+                np.asarray(self._sample_diameters_mm(rng, n, self.rain_rate_mm_h, flux_weighted=True))
+            )
+            lod_all.append(rng.random(n))
+            life_all.append(rng.random(n))
+        if not rows_all:
+            return _empty_columns()
+        rows = np.concatenate(rows_all)
+        cols = np.concatenate(cols_all)
+        pixel_xy = np.stack([cols, rows], axis=-1) + np.concatenate(uv_all)
+        diam = np.concatenate(d_all)
+        v_t = self._terminal_speed_m_s(diam)
+        v_rel = -v_t[:, None] * self.up + self.wind_horizontal_m_s - self.surface_velocity_map[rows, cols]
+        normal = g.normals_cam[rows, cols].astype(np.float64)
+        speed = np.linalg.norm(v_rel, axis=-1)
+        keep = (speed > 0) & (np.sum(normal * v_rel, axis=-1) < 0)
+        direction = v_rel / np.where(speed > 0, speed, 1.0)[:, None]
+        cols_out = {
+            "time_s": np.concatenate(t_all),
+            "position_cam_m": tangent_plane_points(g, pixel_xy, rows, cols),
+            "pixel_xy": pixel_xy,
+            "label": np.asarray(g.labels)[rows, cols].astype(np.int32),
+            "normal_cam": normal,
+            "fall_direction_cam": direction,
+            "impact_speed_m_s": speed,
+            "drop_diameter_mm": diam,
+            "lod_uniform": np.concatenate(lod_all),
+            "crown_life_u": np.concatenate(life_all),
+            "is_drip": np.zeros(rows.size, bool),
+        }
+        cols_out["material_id"] = cols_out["label"].copy()
+        return {k: v[keep] for k, v in cols_out.items()}
+
+
+def _empty_columns() -> dict:
+    return {
+        "time_s": np.zeros(0),
+        "position_cam_m": np.zeros((0, 3)),
+        "pixel_xy": np.zeros((0, 2)),
+        "label": np.zeros(0, np.int32),
+        "material_id": np.zeros(0, np.int32),
+        "normal_cam": np.zeros((0, 3)),
+        "fall_direction_cam": np.zeros((0, 3)),
+        "impact_speed_m_s": np.zeros(0),
+        "drop_diameter_mm": np.zeros(0),
+        "lod_uniform": np.zeros(0),
+        "crown_life_u": np.zeros(0),
+        "is_drip": np.zeros(0, bool),
+    }
+
+
+class DripSources:
+    """Regular drips onto image points (see the module docstring).
+
+    Parameters
+    ----------
+    geometry : SceneGeometry
+    drips : sequence of Drip
+    fps : float
+    seed : int
+    material_ids : sequence of int
+        Material key of each drip (its named material's key, or the landing pixel's label).
+    """
+
+    def __init__(self, geometry, drips, fps: float, seed: int, material_ids):
+        from ..rain.drops import terminal_speed_m_s
+
+        self.geometry = geometry
+        self.drips = list(drips)
+        self.fps = float(fps)
+        up = np.asarray(geometry.up_cam, np.float64)
+        self.up = up / np.linalg.norm(up)
+        h, w = geometry.depth_m.shape
+        n = len(self.drips)
+        self.pixel_xy = np.array([d.pixel_xy for d in self.drips], np.float64).reshape(n, 2)
+        self.cols = np.floor(self.pixel_xy[:, 0]).astype(np.int64)
+        self.rows = np.floor(self.pixel_xy[:, 1]).astype(np.int64)
+        for i, d in enumerate(self.drips):
+            x, y = d.pixel_xy
+            if not (0 <= x < w and 0 <= y < h):
+                raise SettingsError(f"drip {i} at pixel ({x:g}, {y:g}) is outside the {w}x{h} image")
+            if not np.all(np.isfinite(geometry.normals_cam[self.rows[i], self.cols[i]])):
+                raise SettingsError(
+                    f"drip {i} at pixel ({x:g}, {y:g}) lands where the depth map has no usable surface"
+                )
+        self.position_cam_m = tangent_plane_points(geometry, self.pixel_xy, self.rows, self.cols)
+        self.normal_cam = geometry.normals_cam[self.rows, self.cols].astype(np.float64).reshape(n, 3)
+        self.label = np.asarray(geometry.labels)[self.rows, self.cols].astype(np.int32).reshape(n)
+        self.material_id = np.asarray(material_ids, np.int32).reshape(n)
+        self.diameter_mm = np.array([d.drop_diameter_mm for d in self.drips], np.float64)
+        vt = terminal_speed_m_s(self.diameter_mm)
+        self.fall_speed_m_s = drop_speed_after_fall_m_s(np.array([d.fall_height_m for d in self.drips]), vt)
+        self.period_s = np.array([1.0 / d.rate_hz for d in self.drips], np.float64)
+        self.phase_s = np.array(
+            [keyed_rng(seed, STREAM_DRIPS, i).random() * self.period_s[i] for i in range(n)], np.float64
+        )
+        v_surf = np.zeros((n, 3))
+        for i in range(n):
+            v = geometry.surface_velocity_m_s.get(int(self.label[i]))
+            if v is not None:
+                v_surf[i] = np.asarray(v, np.float64).reshape(3)
+        self.surface_velocity_m_s = v_surf
+        self.seed = int(seed)
+
+    def impact_times_s(self, i: int, t0: float, t1: float) -> np.ndarray:
+        """Impact times of drip ``i`` in ``[t0, t1)``: ``phase + j * period``."""
+        period, phase = self.period_s[i], self.phase_s[i]
+        j0 = math.ceil((t0 - phase) / period)
+        j1 = math.ceil((t1 - phase) / period)
+        return phase + period * np.arange(j0, j1, dtype=np.float64)
+
+    def sample(self, frame: int) -> dict:
+        """The drip impacts of one frame as columns (see :class:`Impacts`)."""
+        if not self.drips:
+            return _empty_columns()
+        dt = 1.0 / self.fps
+        parts = []
+        for i in range(len(self.drips)):
+            times = self.impact_times_s(i, frame * dt, (frame + 1) * dt)
+            if times.size == 0:
+                continue
+            k = len(times)
+            j = np.rint((times - self.phase_s[i]) / self.period_s[i]).astype(np.int64)
+            u = np.array([keyed_rng(self.seed, STREAM_DRIPS, i, int(jj)).random(2) for jj in j]).reshape(k, 2)
+            v_rel = -self.fall_speed_m_s[i] * self.up - self.surface_velocity_m_s[i]
+            speed = float(np.linalg.norm(v_rel))
+            if speed <= 0 or float(np.dot(self.normal_cam[i], v_rel)) >= 0:
+                continue
+            parts.append(
+                {
+                    "time_s": times,
+                    "position_cam_m": np.repeat(self.position_cam_m[i : i + 1], k, axis=0),
+                    "pixel_xy": np.repeat(self.pixel_xy[i : i + 1], k, axis=0),
+                    "label": np.full(k, self.label[i], np.int32),
+                    "material_id": np.full(k, self.material_id[i], np.int32),
+                    "normal_cam": np.repeat(self.normal_cam[i : i + 1], k, axis=0),
+                    "fall_direction_cam": np.repeat((v_rel / speed)[None], k, axis=0),
+                    "impact_speed_m_s": np.full(k, speed),
+                    "drop_diameter_mm": np.full(k, self.diameter_mm[i]),
+                    "lod_uniform": u[:, 0],
+                    "crown_life_u": u[:, 1],
+                    "is_drip": np.ones(k, bool),
+                }
+            )
+        if not parts:
+            return _empty_columns()
+        return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}

@@ -1,0 +1,462 @@
+"""The splash simulator: impacts -> EGSR07 splashes -> droplet flights and crowns, per exposure.
+
+Frame k is a pure function of (geometry, settings, seed, k) (DESIGN §9): the impacts of any frame
+are regenerated from their (seed, frame, tile) key, the splash droplets of a frame's impacts from
+(seed, frame, material), so the droplets still flying from impacts of earlier frames are drawn
+by regenerating those frames. Consecutive frames reuse a small cache of regenerated frames.
+
+Time convention: frame k's interval is ``[k/fps, (k+1)/fps)``, its shutter opens at ``k/fps`` and
+stays open ``exposure_s``; the ``S`` sub-frame times are the midpoints ``k/fps + (s + 1/2)/S
+exposure_s``. Splash droplets leave with the sampler's velocity relative to the surface plus the
+surface's own velocity, from one droplet radius above the impact point along the normal.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._constants import SPLASH_DROPLET_LOG_SIGMA, SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
+from ..errors import SettingsError
+from ..render.batches import DropletBatch
+from ._ballistics import ballistic_state, drag_constant_per_m, landing_age_s, surface_relation
+from ._crowns import (
+    CROWN_LIFE_RANGE_S,
+    CROWN_SHEET_OPACITY,
+    TRIANGLES_PER_CROWN,
+    crown_scale,
+    crown_triangles,
+    perpendicular_unit,
+)
+from ._export import ParticleTable
+from ._impacts import STREAM_SPLASHES, DripSources, Impacts, RainImpactField, keyed_rng
+from ._lod import lod_weights
+from ._settings import SplashSettings
+
+#: Material ids given to drips' named materials (mask labels stay below this).
+DRIP_MATERIAL_ID_BASE: int = 1_000_000
+
+
+@dataclass(frozen=True)
+class CrownBatch:
+    """Crown triangles at the sub-frame times of one exposure.
+
+    The renderer draws the triangles of each sub-frame and averages the S images (EGSR07 §6.2);
+    equivalently it draws all triangles with their opacity times ``weight / n_subframes``.
+
+    Attributes
+    ----------
+    vertices_cam_m : (K, 3, 3) float32
+        Triangle vertices, camera frame [m].
+    opacity : (K,) float32
+        Opacity of the water sheet (radiance comes from the renderer's appearance).
+    weight : (K,) float32
+        Level-of-detail weight of the crown's splash.
+    subframe : (K,) int32
+        Sub-frame index of each triangle.
+    times_s : (S,) float64
+        The sub-frame times.
+    """
+
+    vertices_cam_m: np.ndarray
+    opacity: np.ndarray
+    weight: np.ndarray
+    subframe: np.ndarray
+    times_s: np.ndarray
+
+    @property
+    def n_subframes(self) -> int:
+        return int(self.times_s.shape[0])
+
+    def __len__(self) -> int:
+        return int(self.opacity.shape[0])
+
+    def frame_opacity(self) -> np.ndarray:
+        """(K,) opacity of each triangle in the time-averaged frame: opacity x weight / S."""
+        return (self.opacity * self.weight / max(self.n_subframes, 1)).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class _Born:
+    """The splashes of the impacts of one frame, with their flights."""
+
+    impacts: Impacts
+    event_index: np.ndarray  # (M,) index into impacts
+    droplet: np.ndarray  # (M,)
+    origin_cam_m: np.ndarray  # (M, 3)
+    velocity_m_s: np.ndarray  # (M, 3)
+    radius_m: np.ndarray  # (M,)
+    birth_s: np.ndarray  # (M,)
+    landing_age_s: np.ndarray  # (M,)
+    drag_per_m: np.ndarray | None  # (M,)
+    event_weight: np.ndarray  # (E,)
+    n_dropped: int
+
+
+class SplashSimulator:
+    """Splashes of rain (and drips) on a scene's depth surface (issue 5).
+
+    Parameters
+    ----------
+    geometry : SceneGeometry
+        The visible surfaces, their materials and velocities.
+    rain_rate_mm_h : float
+        Rain rate [mm/h]; 0 = only drips.
+    fps : float
+        Frame rate [1/s].
+    exposure_s : float
+        Shutter-open time per frame [s].
+    seed : int
+        Seed of every random choice.
+    wind_m_s : (3,) array_like, optional
+        Wind velocity, camera frame [m/s]; tilts the fall (its horizontal part) and, with
+        ``settings.drag and settings.wind_drift``, drifts the droplets.
+    settings : SplashSettings
+    drips : sequence of Drip
+    export_particles : bool
+        Also simulate the splashes the level of detail thins out, for the particle table
+        (``--export-particles``); False returns empty tables and skips that work. The drawn
+        droplets are the same either way.
+    """
+
+    def __init__(
+        self,
+        geometry,
+        rain_rate_mm_h: float,
+        fps: float,
+        exposure_s: float,
+        *,
+        seed: int = 0,
+        wind_m_s=None,
+        settings: SplashSettings | None = None,
+        drips=(),
+        export_particles: bool = True,
+    ):
+        from ..splash import load_material
+
+        for name, value in (("fps", fps), ("exposure", exposure_s)):
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise SettingsError(f"{name} must be a positive number, got {value!r}")
+        if not (math.isfinite(rain_rate_mm_h) and rain_rate_mm_h >= 0):
+            raise SettingsError(f"--rain-rate must be >= 0 mm/h, got {rain_rate_mm_h!r}")
+        self.geometry = geometry
+        self.rain_rate_mm_h = float(rain_rate_mm_h)
+        self.fps = float(fps)
+        self.exposure_s = float(exposure_s)
+        self.seed = int(seed)
+        self.export_particles = bool(export_particles)
+        self.settings = settings if settings is not None else SplashSettings()
+        self.wind_m_s = np.zeros(3) if wind_m_s is None else np.asarray(wind_m_s, np.float64).reshape(3)
+        self.materials: dict[int, object] = {
+            int(k): m for k, m in geometry.materials.items() if m is not None
+        }
+        drip_ids = []
+        by_name: dict[str, int] = {}
+        for drip in drips:
+            if drip.material is None:
+                x, y = drip.pixel_xy
+                h, w = geometry.depth_m.shape
+                inside = 0 <= x < w and 0 <= y < h
+                drip_ids.append(int(geometry.labels[int(y), int(x)]) if inside else -1)
+                continue
+            if drip.material not in by_name:
+                by_name[drip.material] = DRIP_MATERIAL_ID_BASE + len(by_name)
+                self.materials[by_name[drip.material]] = load_material(drip.material)
+            drip_ids.append(by_name[drip.material])
+        self.material_names = {k: m.name for k, m in self.materials.items()}
+        labels_with_material = {k for k in self.materials if k < DRIP_MATERIAL_ID_BASE}
+        self._rain = RainImpactField(
+            geometry, self.rain_rate_mm_h, self.fps, self.wind_m_s, self.seed, labels_with_material
+        )
+        self._drips = DripSources(geometry, drips, self.fps, self.seed, drip_ids)
+        self._cache: OrderedDict[int, _Born] = OrderedDict()
+        self._cache_size = int(math.ceil(self.settings.max_droplet_age_s * self.fps)) + 4
+
+    # ------------------------------------------------------------------ impacts
+    def impacts_for_frame(self, frame_number: int) -> Impacts:
+        """The impacts (rain, then drips) in frame ``frame_number``'s interval, on splashing materials."""
+        f = int(frame_number)
+        impacts = Impacts.from_columns(f, [self._rain.sample(f), self._drips.sample(f)])
+        ok = np.isin(impacts.material_id, np.fromiter(self.materials, np.int64, len(self.materials)))
+        return impacts if ok.all() else impacts.subset(np.flatnonzero(ok))
+
+    def expected_rain_impacts_per_s(self) -> float:
+        """Expected rain impacts per second over the whole view."""
+        return float(self._rain.rate_per_s.sum())
+
+    def _born(self, frame: int) -> _Born:
+        if frame in self._cache:
+            self._cache.move_to_end(frame)
+            return self._cache[frame]
+        born = self._simulate_births(frame)
+        self._cache[frame] = born
+        while len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return born
+
+    def _event_weights(self, imp: Impacts) -> np.ndarray:
+        """Level-of-detail weight of each impact's splash (see :mod:`compositor.impacts._lod`).
+
+        The projected radius is the expected droplet radius of the splash sampler's log-normal,
+        median x exp(sigma^2 / 2), at the impact depth: known before sampling, so thinned splashes
+        need not be sampled at all unless particles are exported.
+        """
+        if not self.settings.lod or not len(imp):
+            return np.ones(len(imp))
+        mean_r = (
+            SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
+            * imp.drop_radius_m
+            * math.exp(0.5 * SPLASH_DROPLET_LOG_SIGMA**2)
+        )
+        radius_px = self.geometry.intrinsics.fx * mean_r / imp.position_cam_m[:, 2]
+        return lod_weights(
+            radius_px, imp.lod_uniform, self.settings.lod_min_radius_px, self.settings.lod_min_keep_fraction
+        )
+
+    def _sample(self, imp: Impacts, frame: int, events: np.ndarray, stream: int):
+        """Splash droplets of the impacts ``events``, one sampler call per material."""
+        from ..splash import sample_splashes
+
+        parts = []
+        n_dropped = 0
+        for mid in np.unique(imp.material_id[events]):
+            idx = events[imp.material_id[events] == mid]
+            sample = sample_splashes(
+                self.materials[int(mid)],
+                None,
+                keyed_rng(self.seed, STREAM_SPLASHES, frame, int(mid), stream),
+                normal=imp.normal_cam[idx],
+                fall_direction=imp.fall_direction_cam[idx],
+                impact_speed_m_s=imp.impact_speed_m_s[idx],
+                drop_radius_m=imp.drop_radius_m[idx],
+                density_scale=self.settings.density_scale,
+            )
+            n_dropped += int(sample.n_dropped)
+            parts.append((idx[sample.event], sample.droplet, sample.velocity_m_s, sample.radius_m))
+        return parts, n_dropped
+
+    def _simulate_births(self, frame: int) -> _Born:
+        imp = self.impacts_for_frame(frame)
+        weight = self._event_weights(imp)
+        # Splashes kept by the level of detail and thinned ones come from separate random
+        # streams, so the drawn droplets do not depend on whether particles are exported.
+        parts, n_dropped = self._sample(imp, frame, np.flatnonzero(weight > 0), 0)
+        if self.export_particles:
+            more, dropped = self._sample(imp, frame, np.flatnonzero(weight <= 0), 1)
+            parts += more
+            n_dropped += dropped
+        if parts:
+            ev = np.concatenate([p[0] for p in parts])
+            order = np.argsort(ev, kind="stable")
+            ev = ev[order]
+            droplet = np.concatenate([p[1] for p in parts])[order].astype(np.int32)
+            vel = np.concatenate([p[2] for p in parts])[order]
+            radius = np.concatenate([p[3] for p in parts])[order]
+        else:
+            ev = np.zeros(0, np.int64)
+            droplet = np.zeros(0, np.int32)
+            vel = np.zeros((0, 3))
+            radius = np.zeros(0)
+        v_surf = np.zeros((len(imp), 3))
+        for label, v in self.geometry.surface_velocity_m_s.items():
+            v_surf[imp.label == label] = np.asarray(v, np.float64).reshape(3)
+        vel = vel + v_surf[ev]
+        origin = imp.position_cam_m[ev] + imp.normal_cam[ev] * radius[:, None]
+        drag = drag_constant_per_m(radius) if self.settings.drag else None
+        wind = self.wind_m_s if (self.settings.drag and self.settings.wind_drift) else None
+        landing = landing_age_s(
+            origin, vel, self.geometry, self.settings.max_droplet_age_s, drag_per_m=drag, wind_m_s=wind
+        )
+        return _Born(
+            impacts=imp,
+            event_index=ev,
+            droplet=droplet,
+            origin_cam_m=origin,
+            velocity_m_s=vel,
+            radius_m=radius,
+            birth_s=imp.time_s[ev],
+            landing_age_s=landing,
+            drag_per_m=drag,
+            event_weight=weight,
+            n_dropped=n_dropped,
+        )
+
+    # ------------------------------------------------------------------ exposure
+    def subframe_times_s(self, frame_number: int) -> np.ndarray:
+        """(S,) sub-frame times of frame ``frame_number``'s exposure [s]."""
+        s = self.settings.subframes
+        return frame_number / self.fps + (np.arange(s) + 0.5) / s * self.exposure_s
+
+    def _birth_frames(self, frame_number: int, lifetime_s: float) -> range:
+        k = int(frame_number)
+        lo = int(math.floor(k - lifetime_s * self.fps)) - 1
+        hi = k + int(math.ceil(self.exposure_s * self.fps))
+        return range(lo, hi + 1)
+
+    def _state(self, born: _Born, sel: np.ndarray, ages: np.ndarray):
+        wind = self.wind_m_s if (self.settings.drag and self.settings.wind_drift) else None
+        return ballistic_state(
+            born.origin_cam_m[sel],
+            born.velocity_m_s[sel],
+            ages,
+            self.geometry.up_cam,
+            drag_per_m=None if born.drag_per_m is None else born.drag_per_m[sel],
+            wind_m_s=wind,
+        )
+
+    def droplets_for_exposure(self, frame_number: int) -> tuple[DropletBatch, ParticleTable]:
+        """Droplets to draw in frame ``frame_number`` and the frame's particle table.
+
+        Returns
+        -------
+        DropletBatch
+            Droplets visible at any sub-frame time (after level of detail), positions NaN where
+            a droplet does not exist (unborn, landed, behind the surface, out of view).
+        ParticleTable
+            Every droplet alive in the frame's interval, before level of detail.
+        """
+        k = int(frame_number)
+        times = self.subframe_times_s(k)
+        t0, t1 = k / self.fps, (k + 1) / self.fps
+        pos_parts, rad_parts, w_parts = [], [], []
+        rows = []
+        for f in self._birth_frames(k, self.settings.max_droplet_age_s):
+            born = self._born(f)
+            if born.event_index.size == 0:
+                continue
+            end = born.birth_s + born.landing_age_s
+            # drawn droplets: alive at some sub-frame time, kept by the level of detail
+            weight = born.event_weight[born.event_index]
+            ages = times[:, None] - born.birth_s[None, :]
+            alive = (ages >= 0) & (ages < born.landing_age_s[None, :])
+            sel = np.flatnonzero(alive.any(axis=0) & (weight > 0))
+            if sel.size:
+                pos, _ = self._state(born, sel, ages[:, sel])
+                behind, outside = surface_relation(pos, self.geometry)
+                exist = alive[:, sel] & ~behind & ~outside
+                pos[~exist] = np.nan
+                pos_parts.append(pos.astype(np.float32))
+                rad_parts.append(born.radius_m[sel].astype(np.float32))
+                w_parts.append(weight[sel].astype(np.float32))
+            # exported droplets: alive inside the frame interval, no level of detail
+            sel = np.flatnonzero((born.birth_s < t1) & (end > t0))
+            if sel.size and self.export_particles:
+                t_row = np.maximum(t0, born.birth_s[sel])
+                age = t_row - born.birth_s[sel]
+                p, v = self._state(born, sel, age[None, :])
+                ev = born.event_index[sel]
+                rows.append(
+                    (
+                        born.impacts.event[ev],
+                        np.full(sel.size, f, np.int64),
+                        born.droplet[sel],
+                        born.impacts.material_id[ev],
+                        p[0],
+                        v[0],
+                        born.radius_m[sel],
+                        age,
+                        t_row,
+                    )
+                )
+        s = times.size
+        if pos_parts:
+            batch = DropletBatch(
+                np.concatenate(pos_parts, axis=1), np.concatenate(rad_parts), np.concatenate(w_parts)
+            )
+        else:
+            batch = DropletBatch(
+                np.zeros((s, 0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
+            )
+        if rows:
+            c = [np.concatenate([r[i] for r in rows]) for i in range(9)]
+            table = ParticleTable(
+                frame=k,
+                event=c[0].astype(np.int64),
+                birth_frame=c[1],
+                droplet=c[2].astype(np.int32),
+                material_id=c[3].astype(np.int32),
+                position_cam_m=c[4],
+                velocity_m_s=c[5],
+                radius_m=c[6],
+                age_s=c[7],
+                time_s=c[8],
+                material_names=dict(self.material_names),
+            )
+        else:
+            table = ParticleTable.empty(k, self.material_names)
+        return batch, table
+
+    def crowns_for_exposure(self, frame_number: int) -> CrownBatch:
+        """Crowns of corona splashes at the sub-frame times of frame ``frame_number``'s exposure.
+
+        Only materials that form a corona, at inclinations below
+        ``settings.crown_max_inclination_deg``, with ``settings.crowns``; each crown stands on its
+        impact point along the normal, scaled by ``crown_size_m`` to its drop, and grows linearly
+        over its 10-20 ms life (EGSR07 §6.2).
+        """
+        from ..splash import crown_size_m
+
+        k = int(frame_number)
+        times = self.subframe_times_s(k)
+        verts, opac, wts, subs = [], [], [], []
+        if self.settings.crowns:
+            for f in self._birth_frames(k, CROWN_LIFE_RANGE_S[1]):
+                born = self._born(f)
+                imp = born.impacts
+                if not len(imp):
+                    continue
+                corona = np.array(
+                    [bool(getattr(self.materials[int(m)], "forms_corona", False)) for m in imp.material_id]
+                )
+                sel = np.flatnonzero(
+                    corona
+                    & (imp.alpha_deg < self.settings.crown_max_inclination_deg)
+                    & (born.event_weight > 0)
+                )
+                if sel.size == 0:
+                    continue
+                ages = times[:, None] - imp.time_s[None, sel]
+                scale = crown_scale(ages, imp.crown_life_s[None, sel])
+                live = np.isfinite(scale)
+                if not live.any():
+                    continue
+                height = np.empty(sel.size)
+                radius = np.empty(sel.size)
+                for mid in np.unique(imp.material_id[sel]):
+                    g = imp.material_id[sel] == mid
+                    h_m, r_m = crown_size_m(
+                        self.materials[int(mid)], imp.drop_radius_m[sel][g], imp.impact_speed_m_s[sel][g]
+                    )
+                    height[g], radius[g] = h_m, r_m
+                si, ci = np.nonzero(live)
+                e = sel[ci]
+                axis_x = perpendicular_unit(imp.normal_cam[e], imp.fall_direction_cam[e])
+                tris = crown_triangles(
+                    imp.position_cam_m[e],
+                    imp.normal_cam[e],
+                    axis_x,
+                    height[ci] * scale[si, ci],
+                    radius[ci] * scale[si, ci],
+                )
+                verts.append(tris.reshape(-1, 3, 3))
+                opac.append(np.full(tris.shape[0] * TRIANGLES_PER_CROWN, CROWN_SHEET_OPACITY))
+                wts.append(np.repeat(born.event_weight[e], TRIANGLES_PER_CROWN))
+                subs.append(np.repeat(si, TRIANGLES_PER_CROWN))
+        if verts:
+            return CrownBatch(
+                np.concatenate(verts).astype(np.float32),
+                np.concatenate(opac).astype(np.float32),
+                np.concatenate(wts).astype(np.float32),
+                np.concatenate(subs).astype(np.int32),
+                times,
+            )
+        return CrownBatch(
+            np.zeros((0, 3, 3), np.float32),
+            np.zeros(0, np.float32),
+            np.zeros(0, np.float32),
+            np.zeros(0, np.int32),
+            times,
+        )
