@@ -184,22 +184,37 @@ def pack_segments(
     -------
     (M,) ndarray of SEGMENT_DTYPE
     """
-    n = np.asarray(radius_m).reshape(-1).shape[0]
-    radius = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
-    w = np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,))
-    lay = np.broadcast_to(np.asarray(layer, np.int64).reshape(-1), (n,))
-    start, end, t_lo, t_hi, keep = clip_segments(start_cam_m, end_cam_m, near_m)
-    radius, w, lay = radius[keep], w[keep], lay[keep]
-    w = w * (t_hi - t_lo)
-    good = np.isfinite(radius) & (radius > 0) & np.isfinite(w) & (w > 0)
-    out = np.empty(int(good.sum()), SEGMENT_DTYPE)
-    out["start"] = start[good]
-    out["end"] = end[good]
-    out["radius"] = radius[good]
-    out["weight"] = w[good]
-    out["v0"] = t_lo[good]
-    out["v1"] = t_hi[good]
-    out["layer"] = lay[good]
+    p0 = np.asarray(start_cam_m, np.float32).reshape(-1, 3)
+    p1 = np.asarray(end_cam_m, np.float32).reshape(-1, 3)
+    n = p0.shape[0]
+    radius = np.broadcast_to(np.asarray(radius_m, np.float32).reshape(-1), (n,))
+    w = np.broadcast_to(np.asarray(weight, np.float32).reshape(-1), (n,))
+    lay = np.broadcast_to(np.asarray(layer, np.int32).reshape(-1), (n,))
+    # NaN compares false, so one test per column rejects non-finite values as well
+    z_min = np.minimum(p0[:, 2], p1[:, 2])
+    good = (radius > 0) & (radius < np.inf) & (w > 0) & (w < np.inf)
+    good &= (np.abs(p0[:, 0]) < np.inf) & (np.abs(p0[:, 1]) < np.inf) & (p0[:, 2] < np.inf)
+    good &= (np.abs(p1[:, 0]) < np.inf) & (np.abs(p1[:, 1]) < np.inf) & (p1[:, 2] < np.inf)
+    in_front = good & (z_min >= near_m)
+    crossing = good & ~in_front & (np.maximum(p0[:, 2], p1[:, 2]) >= near_m)
+    m_front = int(np.count_nonzero(in_front))
+    out = np.empty(m_front + int(np.count_nonzero(crossing)), SEGMENT_DTYPE)
+    if m_front == n:  # the common case: every drop in front of the near plane
+        out["start"], out["end"] = p0, p1
+        out["radius"], out["weight"], out["layer"] = radius, w, lay
+        out["v0"], out["v1"] = 0.0, 1.0
+        return out
+    head = out[:m_front]
+    head["start"], head["end"] = p0[in_front], p1[in_front]
+    head["radius"], head["weight"], head["layer"] = radius[in_front], w[in_front], lay[in_front]
+    head["v0"], head["v1"] = 0.0, 1.0
+    if m_front < out.shape[0]:
+        start, end, t_lo, t_hi, _ = clip_segments(p0[crossing], p1[crossing], near_m)
+        tail = out[m_front:]
+        tail["start"], tail["end"] = start, end
+        tail["radius"], tail["layer"] = radius[crossing], lay[crossing]
+        tail["weight"] = w[crossing] * (t_hi - t_lo)
+        tail["v0"], tail["v1"] = t_lo, t_hi
     return out
 
 
