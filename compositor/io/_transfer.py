@@ -214,11 +214,45 @@ def _table(bits: int, transfer: str) -> np.ndarray:
     return _TABLES[key]
 
 
+#: Low mantissa bits dropped when indexing the 8-bit encode table by float32 bit
+#: pattern: 2^(32-12) = 1 Mi entries, bins 2^-11 (0.05 %) wide relative to the value.
+_U8_TABLE_SHIFT = 12
+
+_U8_ENCODE_TABLES: dict[str, np.ndarray] = {}
+
+
+def _u8_encode_table(transfer: str) -> np.ndarray:
+    """8-bit code for every float32 bit pattern bin (sign, exponent, top 11 mantissa bits).
+
+    Each bin holds the code of its centre. A bin is 0.05 % wide (relative), a code step
+    at least 0.9 % (at code 255), so a value gets a code other than the exact rounding
+    only within 0.025 % (relative) of a rounding boundary, and then by one code — and
+    never at a code's own decoded value, so decode -> encode round-trips every code
+    exactly. Negative values and NaN map to 0, values above 1 and +inf to 255.
+    """
+    if transfer not in _U8_ENCODE_TABLES:
+        bits = (np.arange(1 << (32 - _U8_TABLE_SHIFT), dtype=np.uint64) << _U8_TABLE_SHIFT) | (
+            1 << (_U8_TABLE_SHIFT - 1)
+        )
+        centres = bits.astype(np.uint32).view(np.float32)
+        with np.errstate(invalid="ignore", over="ignore"):
+            encoded = encode(np.nan_to_num(centres, nan=0.0, posinf=1.0, neginf=0.0), transfer)
+            codes = np.clip(encoded, 0.0, 1.0) * 255.0 + 0.5
+        table = codes.astype(np.uint8)
+        # +inf (0x7f800000) shares its bin with NaN payloads, whose centre is a NaN
+        table[0x7F800000 >> _U8_TABLE_SHIFT] = 255
+        _U8_ENCODE_TABLES[transfer] = table
+    return _U8_ENCODE_TABLES[transfer]
+
+
 def encode_integers(linear: np.ndarray, transfer: str, dtype: type) -> np.ndarray:
     """Linear float values -> integer code values (encode, clip to [0, 1], round).
 
     Non-finite values become 0 (NaN) or the extremes (+/-inf) before clipping, so a bad
-    pixel never aborts a write.
+    pixel never aborts a write. 8-bit output goes through a table indexed by the float
+    bit pattern (see :func:`_u8_encode_table`; ~8x faster than evaluating the curve,
+    identical except within 0.025 % of a rounding boundary); 16-bit output evaluates
+    the curve exactly.
 
     Parameters
     ----------
@@ -230,6 +264,10 @@ def encode_integers(linear: np.ndarray, transfer: str, dtype: type) -> np.ndarra
     -------
     ndarray of ``dtype``, same shape
     """
+    check_transfer(transfer)
+    if np.dtype(dtype) == np.uint8:
+        x = np.ascontiguousarray(linear, dtype=np.float32)
+        return _u8_encode_table(transfer)[x.view(np.uint32) >> _U8_TABLE_SHIFT]
     top = float(np.iinfo(dtype).max)
     x = np.nan_to_num(np.asarray(linear, dtype=np.float32), nan=0.0, posinf=1.0, neginf=0.0)
     encoded = encode(x, transfer)

@@ -218,3 +218,23 @@ def test_missing_and_corrupt_masks(tmp_path):
     with pytest.raises(InputError, match="cannot read mask") as e:
         read_mask_rgb(tmp_path / "bad.png")
     assert_one_line_naming(e, tmp_path / "bad.png")
+
+
+@pytest.mark.parametrize("transfer", ["srgb", "rec709", "linear"])
+def test_fast_8_bit_encoding_is_the_exact_rounding_up_to_boundary_ties(transfer):
+    from compositor.io._transfer import encode
+
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.uniform(0.0, 1.0, 200_000), rng.uniform(0.0, 0.01, 50_000)])
+    x = x.astype(np.float32)
+    fast = encode_integers(x, transfer, np.uint8).astype(np.int64)
+    exact_real = np.clip(encode(x.astype(np.float64), transfer), 0, 1) * 255
+    # never more than half a code (plus half a bin) from the exact encoded value
+    assert np.abs(fast - exact_real).max() <= 0.5 + 255 * 2.0**-12
+    exact = np.floor(exact_real + 0.5).astype(np.int64)
+    off = fast != exact
+    assert off.mean() < 0.02
+    # where they differ, the exact value is within half a table bin (2^-12 relative,
+    # <= 255 * 2^-12 codes since d code / d ln x <= 255) of a rounding boundary
+    frac = exact_real[off] - np.floor(exact_real[off])
+    assert np.all(np.abs(frac - 0.5) <= 255 * 2.0**-12)
