@@ -203,7 +203,10 @@ def _subbins_per_sector(subbin_deg: float) -> int:
 
 # ---------------------------------------------------------------------- distributions
 def sample_truncated_normal(mean, std, rng: np.random.Generator) -> np.ndarray:
-    """Gaussian(mean, std) truncated to values > 0, by inversion.
+    """Gaussian(mean, std) truncated to values > 0.
+
+    Rejection (redraw the few values <= 0) while it is cheap, then inversion for whatever
+    is left, so it is exact for any mean/std and fast for splash speeds (mean/std ~ 4).
 
     Parameters
     ----------
@@ -218,13 +221,20 @@ def sample_truncated_normal(mean, std, rng: np.random.Generator) -> np.ndarray:
     """
     mean = np.asarray(mean, float)
     std = np.asarray(std, float)
-    # Upper-tail inversion v = mu - sigma * ndtri(q), q ~ U(0, P(V > 0)), which stays
-    # accurate when the truncation point is far in the lower tail.
-    p_pos = special.ndtr(mean / std)
-    q = rng.random(mean.shape) * p_pos
-    q = np.maximum(q, np.finfo(float).tiny)
-    v = mean - std * special.ndtri(q)
-    return np.maximum(v, np.finfo(float).tiny)
+    v = mean + std * rng.standard_normal(mean.shape)
+    bad = np.flatnonzero(v <= 0)
+    for _ in range(3):
+        if bad.size == 0:
+            return v
+        v[bad] = mean[bad] + std[bad] * rng.standard_normal(bad.size)
+        bad = bad[v[bad] <= 0]
+    if bad.size:
+        # Upper-tail inversion v = mu - sigma ndtri(q), q ~ U(0, P(V > 0)): accurate even when
+        # the truncation point lies far in the lower tail.
+        mu, sd = mean[bad], std[bad]
+        q = np.maximum(rng.random(bad.size) * special.ndtr(mu / sd), np.finfo(float).tiny)
+        v[bad] = np.maximum(mu - sd * special.ndtri(q), np.finfo(float).tiny)
+    return v
 
 
 def sample_gev(loc, scale, shape, rng: np.random.Generator) -> np.ndarray:
@@ -429,10 +439,8 @@ def sample_splashes(
             tail = tail - pj
         bin_counts[:, :, -1] = remaining
     flat_counts = bin_counts.reshape(n_ev * n_bins)
-    cell = np.repeat(np.arange(n_ev * n_bins, dtype=np.int64), flat_counts)
-    event = cell // n_bins
-    b = cell - event * n_bins
-    del cell
+    event = np.repeat(np.arange(n_ev, dtype=np.int64), counts.sum(axis=1))
+    b = np.repeat(np.tile(np.arange(n_bins, dtype=np.int64), n_ev), flat_counts)
 
     # 3. Speed and elevation at each droplet's sub-bin; uniform phi inside the sub-bin.
     grid = _surfaces_on_grid(
@@ -441,7 +449,10 @@ def sample_splashes(
         bin_centres,
         ("mu_v", "sigma_v", "mu_theta", "sigma_theta", "shape_theta"),
     )
-    flat = inv[event] * n_bins + b  # index into the (U, n_bins) grids
+    if unique_alpha.size == 1:
+        flat = b  # one inclination: index the single grid row directly
+    else:
+        flat = inv[event] * n_bins + b  # index into the (U, n_bins) grids
     speed_mm_s = sample_truncated_normal(
         np.take(grid["mu_v"], flat), np.take(grid["sigma_v"], flat), rng
     )
@@ -450,35 +461,61 @@ def sample_splashes(
     th_shape = np.take(grid["shape_theta"], flat)
     del flat
     m = event.size
-    phi = bin_lo[b] + subbin_deg * rng.random(m)
+    deg = np.pi / 180.0
+    bin_lo_rad = bin_lo * deg
+    sub_rad = subbin_deg * deg
+    phi_r = np.take(bin_lo_rad, b) + sub_rad * rng.random(m)
     theta = sample_gev(th_loc, th_scale, th_shape, rng)
 
     # 4. Directions into the surface: redraw phi (within the sub-bin) and theta, then drop.
     # n = sin(a) x_hat + cos(a) (-d) in the local frame, so dir . n =
     # sin(a) cos(th) cos(ph) + cos(a) sin(th).
-    a_rad = np.radians(alpha)
-    sin_a, cos_a = np.sin(a_rad), np.cos(a_rad)
-    cos_p, sin_p = np.cos(np.radians(phi)), np.sin(np.radians(phi))
-    cos_t, sin_t = np.cos(np.radians(theta)), np.sin(np.radians(theta))
-    bad = np.flatnonzero(sin_a[event] * cos_t * cos_p + cos_a[event] * sin_t <= 0)
+    a_rad = alpha * deg
+    if unique_alpha.size == 1 and np.all(alpha == alpha[0]):
+        sin_a, cos_a = np.sin(a_rad[:1]), np.cos(a_rad[:1])  # broadcast scalars
+
+        def per(x, idx):
+            return x[0]
+    else:
+        sin_a, cos_a = np.sin(a_rad), np.cos(a_rad)
+
+        def per(x, idx):
+            return x[idx]
+
+    cos_p, sin_p = np.cos(phi_r), np.sin(phi_r)
+    th_r = theta * deg
+    cos_t, sin_t = np.cos(th_r), np.sin(th_r)
+    del th_r
+    bad = np.flatnonzero(per(sin_a, event) * cos_t * cos_p + per(cos_a, event) * sin_t <= 0)
     for _ in range(int(max_resample)):
         if bad.size == 0:
             break
-        phi[bad] = bin_lo[b[bad]] + subbin_deg * rng.random(bad.size)
+        pr = bin_lo_rad[b[bad]] + sub_rad * rng.random(bad.size)
         theta[bad] = sample_gev(th_loc[bad], th_scale[bad], th_shape[bad], rng)
-        pr, tr = np.radians(phi[bad]), np.radians(theta[bad])
+        tr = theta[bad] * deg
+        phi_r[bad] = pr
         cos_p[bad], sin_p[bad], cos_t[bad], sin_t[bad] = np.cos(pr), np.sin(pr), np.cos(tr), np.sin(tr)
         ev = event[bad]
-        bad = bad[sin_a[ev] * cos_t[bad] * cos_p[bad] + cos_a[ev] * sin_t[bad] <= 0]
-    del th_loc, th_scale, th_shape
+        bad = bad[per(sin_a, ev) * cos_t[bad] * cos_p[bad] + per(cos_a, ev) * sin_t[bad] <= 0]
+    del th_loc, th_scale, th_shape, b
+
+    speed_m_s = speed_mm_s * 1.0e-3
+    del speed_mm_s
+    vel_local = np.empty((m, 3))
+    horiz = speed_m_s * cos_t
+    np.multiply(horiz, cos_p, out=vel_local[:, 0])
+    np.multiply(horiz, sin_p, out=vel_local[:, 1])
+    np.multiply(speed_m_s, sin_t, out=vel_local[:, 2])
+    del horiz, cos_p, sin_p, cos_t, sin_t
     n_dropped = int(bad.size)
     if n_dropped:
         keep = np.ones(m, bool)
         keep[bad] = False
-        event, phi, theta, speed_mm_s, cos_p, sin_p, cos_t, sin_t = (
-            x[keep] for x in (event, phi, theta, speed_mm_s, cos_p, sin_p, cos_t, sin_t)
+        event, phi_r, theta, speed_m_s, vel_local = (
+            x[keep] for x in (event, phi_r, theta, speed_m_s, vel_local)
         )
-    del b
+    phi = phi_r * (180.0 / np.pi)
+    del phi_r
     phi[phi <= -180.0] += 360.0  # (-180, 180]
 
     # Droplet index within its event (event is non-decreasing by construction).
@@ -486,13 +523,6 @@ def sample_splashes(
     starts = np.cumsum(per_event) - per_event
     droplet = np.arange(event.size, dtype=np.int64) - starts[event]
 
-    speed_m_s = speed_mm_s * 1.0e-3
-    vel_local = np.empty((event.size, 3))
-    horiz = speed_m_s * cos_t
-    vel_local[:, 0] = horiz * cos_p
-    vel_local[:, 1] = horiz * sin_p
-    vel_local[:, 2] = speed_m_s * sin_t
-    del horiz, cos_p, sin_p, cos_t, sin_t
     if frame is None:
         vel = vel_local
     else:
@@ -522,9 +552,15 @@ def benchmark_sampler(
     alpha_deg: float = 30.0,
     n_events: int = 100_000,
     seed: int = 0,
-    chunk_events: int | None = None,
+    chunk_events: int | None = 10_000,
+    repeats: int = 1,
 ) -> float:
     """Throughput of :func:`sample_splashes` in impacts per second (one process, one core).
+
+    Cost is proportional to the droplets made: about 1.1 M droplets per 100,000 impacts
+    per droplet-per-splash, so a 100,000-impact run of a rough material (wood: ~360
+    droplets per splash at 30°, 36 M droplets) takes far longer than a smooth one (plastic:
+    ~56 per splash).
 
     Parameters
     ----------
@@ -536,9 +572,11 @@ def benchmark_sampler(
         Impacts to sample in total.
     seed : int
         Seed of the Generator.
-    chunk_events : int, optional
-        Sample in chunks of this many impacts (bounds memory for many-droplet materials);
-        default all at once.
+    chunk_events : int or None
+        Sample in chunks of this many impacts (bounds memory: ~100 bytes per droplet);
+        None samples all at once.
+    repeats : int
+        Run this many times and report the fastest (less sensitive to a busy machine).
 
     Returns
     -------
@@ -548,15 +586,18 @@ def benchmark_sampler(
     from .model import load_material
 
     mat = load_material(material) if isinstance(material, str) else material
-    rng = np.random.default_rng(seed)
     chunk = int(chunk_events or n_events)
-    t0 = time.perf_counter()
-    done = 0
-    while done < n_events:
-        n = min(chunk, n_events - done)
-        sample_splashes(mat, alpha_deg, rng, n_events=n)
-        done += n
-    return n_events / (time.perf_counter() - t0)
+    best = np.inf
+    for r in range(max(1, int(repeats))):
+        rng = np.random.default_rng(seed + r)
+        t0 = time.perf_counter()
+        done = 0
+        while done < n_events:
+            n = min(chunk, n_events - done)
+            sample_splashes(mat, alpha_deg, rng, n_events=n)
+            done += n
+        best = min(best, time.perf_counter() - t0)
+    return n_events / best
 
 
 # ---------------------------------------------------------------------- analytic laws
@@ -566,6 +607,38 @@ def benchmark_sampler(
 # sub-bin it is uniform x GEV restricted to A; a sub-bin keeps a fraction
 # 1 - (1 - P(A))^(1 + max_resample) of its droplets. These are what the plots draw as model
 # curves and what the goodness-of-fit tests compare samples against.
+def gev_cdf(x, loc, scale, shape):
+    """GEV CDF of EGSR07 eq. 4 (scipy ``genextreme.cdf(x, -shape, loc, scale)``), vectorised.
+
+    ``F = exp(-(1 + shape z)^(-1/shape))`` with ``z = (x - loc)/scale``; 0 / 1 outside the
+    support; the Gumbel limit ``exp(-exp(-z))`` for shape -> 0.
+    """
+    z = (np.asarray(x, float) - loc) / scale
+    shape = np.asarray(shape, float)
+    small = np.abs(shape) < _GUMBEL_EPS
+    safe = np.where(small, 1.0, shape)
+    t = 1.0 + safe * z
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        general = np.exp(-np.power(np.maximum(t, 0.0), -1.0 / safe))
+        general = np.where(t > 0, general, np.where(safe > 0, 0.0, 1.0))
+        gumbel = np.exp(-np.exp(-z))
+    return np.where(small, gumbel, general)
+
+
+def gev_pdf(x, loc, scale, shape):
+    """GEV density matching :func:`gev_cdf` [1/unit of x]."""
+    z = (np.asarray(x, float) - loc) / scale
+    shape = np.asarray(shape, float)
+    small = np.abs(shape) < _GUMBEL_EPS
+    safe = np.where(small, 1.0, shape)
+    t = 1.0 + safe * z
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        tp = np.power(np.maximum(t, 1e-300), -1.0 / safe)
+        general = np.where(t > 0, tp * np.exp(-tp) / np.maximum(t, 1e-300), 0.0) / scale
+        gumbel = np.exp(-z - np.exp(-z)) / scale
+    return np.where(small, gumbel, general)
+
+
 def _sector_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample, n_phi):
     k = _subbins_per_sector(subbin_deg)
     a = float(np.clip(alpha_deg, 0.0, SPLASH_MAX_MEASURED_INCLINATION_DEG))
@@ -582,10 +655,10 @@ def _sector_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample, n
     # (-beta, 180 - beta) (GEV mass beyond one turn is negligible for elevation laws).
     beta = np.degrees(np.arctan2(sin_a * np.cos(np.radians(phi)), cos_a))
     lo, hi = -beta, 180.0 - beta
-    gev = stats.genextreme
+    xi = -c
     p_acc = (
-        gev.cdf(hi, c[:, None], loc[:, None], scale[:, None])
-        - gev.cdf(lo, c[:, None], loc[:, None], scale[:, None])
+        gev_cdf(hi, loc[:, None], scale[:, None], xi[:, None])
+        - gev_cdf(lo, loc[:, None], scale[:, None], xi[:, None])
     ).mean(axis=1)
     p_keep = 1.0 - (1.0 - p_acc) ** (1 + int(max_resample))
     wk = w * p_keep
@@ -618,8 +691,7 @@ def sector_theta_cdf(material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=S
     flat = x.reshape(-1)[:, None, None]
     c, loc, scale = (mix[k][None, :, None] for k in ("c", "loc", "scale"))
     lo, hi = mix["lo"][None], mix["hi"][None]
-    g = stats.genextreme
-    inside = g.cdf(np.clip(flat, lo, hi), c, loc, scale) - g.cdf(lo, c, loc, scale)
+    inside = gev_cdf(np.clip(flat, lo, hi), loc, scale, -c) - gev_cdf(lo, loc, scale, -c)
     per_bin = inside.mean(axis=2) / np.maximum(mix["p_acc"], 1e-300)[None, :]
     return (per_bin @ mix["weights"]).reshape(x.shape)
 
@@ -632,7 +704,7 @@ def sector_theta_pdf(material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=S
     flat = x.reshape(-1)[:, None, None]
     c, loc, scale = (mix[k][None, :, None] for k in ("c", "loc", "scale"))
     lo, hi = mix["lo"][None], mix["hi"][None]
-    dens = stats.genextreme.pdf(flat, c, loc, scale) * ((flat > lo) & (flat < hi))
+    dens = gev_pdf(flat, loc, scale, -c) * ((flat > lo) & (flat < hi))
     per_bin = dens.mean(axis=2) / np.maximum(mix["p_acc"], 1e-300)[None, :]
     return (per_bin @ mix["weights"]).reshape(x.shape)
 

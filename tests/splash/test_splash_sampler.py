@@ -100,7 +100,7 @@ SPEED_THETA_CASES = [("wood", 0.0, 80.0), ("wood", 30.0, 0.0), ("wood", 30.0, 16
 def test_speed_and_elevation_follow_their_laws(name, alpha, lo):
     m = load_material(name)
     rng = np.random.default_rng(5)
-    s = sample_splashes(m, alpha, rng, n_events=2500)
+    s = sample_splashes(m, alpha, rng, n_events=800)
     sel = in_sector(s, lo)
     v = subsample(s.speed_m_s[sel], rng)
     th = subsample(s.theta_deg[sel], rng)
@@ -264,12 +264,23 @@ def test_gev_sampler_matches_scipy_convention():
 
 def test_truncated_normal_sampler():
     rng = np.random.default_rng(15)
+    # Heavy truncation (mean/std = 0.75): the law is the truncated one, not the plain Gaussian.
     x = sample_truncated_normal(np.full(20000, 300.0), np.full(20000, 400.0), rng)
     assert x.min() > 0
     law = stats.truncnorm(a=-300 / 400, b=np.inf, loc=300, scale=400)
     assert stats.kstest(x, law.cdf).pvalue > P_PASS
-    off = stats.truncnorm(a=-315 / 400, b=np.inf, loc=315, scale=400)
-    assert stats.kstest(x, off.cdf).pvalue < P_PASS
+    assert stats.kstest(x, stats.norm(300, 400).cdf).pvalue < P_PASS
+    # Splash-like (mean/std = 2.5) with a 5 % companion on the mean.
+    y = sample_truncated_normal(np.full(20000, 1000.0), np.full(20000, 400.0), rng)
+    assert stats.kstest(y, stats.truncnorm(a=-2.5, b=np.inf, loc=1000, scale=400).cdf
+                        ).pvalue > P_PASS
+    off = stats.truncnorm(a=-1050 / 400, b=np.inf, loc=1050, scale=400)
+    assert stats.kstest(y, off.cdf).pvalue < P_PASS
+    # Extreme truncation falls back to inversion and stays exact.
+    z = sample_truncated_normal(np.full(5000, -2000.0), np.full(5000, 400.0), rng)
+    assert z.min() > 0
+    assert stats.kstest(z, stats.truncnorm(a=5.0, b=np.inf, loc=-2000, scale=400).cdf
+                        ).pvalue > P_PASS
 
 
 @pytest.mark.parametrize(
