@@ -77,21 +77,33 @@ def timings(n: int = 6) -> None:
         print(f"{name:48s} {1000 * t:8.1f} ms")
 
 
+def _vm(field: str) -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
 def rss(n_frames: int) -> None:
-    """Transcode an n-frame 1080p video through the interface; print the peak RSS."""
+    """Transcode an n-frame 1080p video through the interface, printing the resident
+    memory every 24 frames: it levels off once x264's look-ahead (40 frames at the
+    default preset) is full, instead of growing with the length."""
     with tempfile.TemporaryDirectory() as d:
         src_path = os.path.join(d, "in.mp4")
         base = _frame(0)
         with open_sink(src_path, width=W, height=H, fps=24) as sink:
             for i in range(n_frames):
                 sink.write(np.roll(base, 8 * i, axis=1), i)
+        print(f"after writing the {n_frames}-frame input: RSS {_vm('VmRSS'):.0f} MB")
         with open_source(src_path) as src, open_sink(
             os.path.join(d, "out.mp4"), width=W, height=H, fps=24
         ) as sink:
             for i, frame in src.iter_frames():
                 sink.write(frame, i)
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"{n_frames} frames 1080p encode + decode + re-encode: peak RSS {peak_mb:.0f} MB")
+                if (i + 1) % 24 == 0:
+                    print(f"transcoded {i + 1:4d} frames: RSS {_vm('VmRSS'):.0f} MB")
+    print(f"{n_frames} frames 1080p: peak RSS {_vm('VmHWM'):.0f} MB")
 
 
 if __name__ == "__main__":
