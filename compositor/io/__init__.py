@@ -14,10 +14,24 @@ User errors raise :class:`compositor.errors.InputError` (naming the file) or
 :class:`compositor.errors.SettingsError`.
 """
 
-from ._depth import DepthSource, load_depth_values, mark_holes, radial_to_planar, read_depth
+from ._depth import (
+    DepthSource,
+    load_depth_values,
+    mark_holes,
+    radial_to_planar,
+    read_depth,
+    resize_depth_nearest,
+)
 from ._envmap import estimate_envmap, read_envmap
 from ._frames import FrameSink, FrameSource, fps_fraction, is_image_path, open_sink, open_source
-from ._images import ImageInfo, image_info, read_image, read_image_raw, write_exr_layers, write_image
+from ._images import (
+    ImageInfo,
+    image_info,
+    read_image,
+    read_image_raw,
+    write_exr_layers,
+    write_image,
+)
 from ._masks import read_mask_labels, read_mask_rgb
 from ._patterns import SequencePattern, is_pattern, parse_pattern
 from ._sequence import ImageSequenceSink, ImageSequenceSource, find_sequence
@@ -62,6 +76,7 @@ __all__ = [
     "read_image_raw",
     "read_mask_labels",
     "read_mask_rgb",
+    "resize_depth_nearest",
     "rec709_to_linear",
     "srgb_to_linear",
     "write_exr_layers",

@@ -190,6 +190,29 @@ def radial_to_planar(distance_m: np.ndarray, intrinsics) -> np.ndarray:
     return (np.asarray(distance_m, np.float64) / ray_len).astype(np.float32)
 
 
+def resize_depth_nearest(depth_m: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Resample a depth map to ``width`` x ``height`` by nearest pixel centre.
+
+    Nearest sampling never blends a foreground and a background depth into a surface
+    that does not exist (as bilinear or area filters would at every depth edge), and
+    holes stay holes.
+
+    Parameters
+    ----------
+    depth_m : (H, W) float
+    width, height : int
+        Target size in pixels.
+
+    Returns
+    -------
+    (height, width) float32
+    """
+    h, w = depth_m.shape
+    rows = np.minimum(((np.arange(height) + 0.5) * h / height).astype(np.int64), h - 1)
+    cols = np.minimum(((np.arange(width) + 0.5) * w / width).astype(np.int64), w - 1)
+    return np.ascontiguousarray(np.asarray(depth_m, np.float32)[rows[:, None], cols[None, :]])
+
+
 class DepthSource:
     """Per-frame planar depth; use :func:`read_depth`.
 
@@ -214,8 +237,12 @@ class DepthSource:
     static depth is cached, a sequence keeps only its last frame.
     """
 
-    def __init__(self, path, files, frame_numbers, *, channel, scale, kind, far_m, intrinsics):
+    def __init__(
+        self, path, files, frame_numbers, *, channel, scale, kind, far_m, intrinsics,
+        resize_to=None,
+    ):
         self.path = path
+        self._resize_to = resize_to
         self._files = files
         self.frame_numbers = frame_numbers
         self.n_frames = len(files)
@@ -226,6 +253,7 @@ class DepthSource:
         self._scale = scale
         self._intrinsics = intrinsics
         self._cache: tuple[int, np.ndarray] | None = None
+        self._native_size: tuple[int, int] | None = None
         first = self._load(0)
         self.height, self.width = first.shape
 
@@ -234,15 +262,19 @@ class DepthSource:
             return self._cache[1]
         path = self._files[file_index]
         values = load_depth_values(path, channel=self._channel, scale=self._scale)
-        if self._cache is not None and values.shape != (self.height, self.width):
+        if self._native_size is None:
+            self._native_size = values.shape
+        elif values.shape != self._native_size:
             raise InputError(
                 path,
                 f"depth is {values.shape[1]}x{values.shape[0]} but the first depth frame is "
-                f"{self.width}x{self.height}",
+                f"{self._native_size[1]}x{self._native_size[0]}",
             )
         z = mark_holes(values, self.far_m)
         if self.kind == "radial":
             z = mark_holes(radial_to_planar(z, self._intrinsics), self.far_m)
+        if self._resize_to is not None and (z.shape[1], z.shape[0]) != self._resize_to:
+            z = resize_depth_nearest(z, *self._resize_to)
         if np.isnan(z).all():
             raise InputError(
                 path,
@@ -282,6 +314,7 @@ def read_depth(
     kind: str = "planar",
     far_m: float = DEFAULT_FAR_M,
     intrinsics=None,
+    resize_to: tuple[int, int] | None = None,
 ) -> DepthSource:
     """Open a depth map (one file: static camera) or a depth sequence (a pattern).
 
@@ -299,6 +332,9 @@ def read_depth(
         Depths at or beyond this [m] are holes.
     intrinsics : compositor.scene.camera.Intrinsics, optional
         Needed for ``kind="radial"``.
+    resize_to : (int, int), optional
+        ``(width, height)`` to resample every depth frame to, by nearest pixel centre
+        (for ``--resize-depth``; radial conversion happens before, at the file's size).
 
     Returns
     -------
@@ -319,7 +355,9 @@ def read_depth(
     try:
         far = float(far_m)
     except (TypeError, ValueError):
-        raise SettingsError(f"the depth far limit must be a positive number, got {far_m!r}") from None
+        raise SettingsError(
+            f"the depth far limit must be a positive number, got {far_m!r}"
+        ) from None
     if not far > 0:
         raise SettingsError(f"the depth far limit must be a positive number, got {far_m!r}")
     scale = _check_scale(scale)
@@ -329,7 +367,17 @@ def read_depth(
     else:
         check_input_file(path, "depth")
         frames, files = None, [path]
+    if resize_to is not None:
+        try:
+            rw, rh = (int(v) for v in resize_to)
+        except (TypeError, ValueError):
+            raise SettingsError(
+                f"depth resize size must be (width, height), got {resize_to!r}"
+            ) from None
+        if rw <= 0 or rh <= 0:
+            raise SettingsError(f"depth resize size must be positive, got {resize_to!r}")
+        resize_to = (rw, rh)
     return DepthSource(
         path, files, frames, channel=channel, scale=scale, kind=kind, far_m=far,
-        intrinsics=intrinsics,
+        intrinsics=intrinsics, resize_to=resize_to,
     )

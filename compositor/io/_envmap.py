@@ -156,7 +156,9 @@ def estimate_envmap(
     texel_rad = math.pi / he
     factor = max(1.0, texel_rad * intrinsics.fx)
     sw, sh = max(1, round(w / factor)), max(1, round(h / factor))
-    small = cv2.resize(frame, (sw, sh), interpolation=cv2.INTER_AREA) if (sw, sh) != (w, h) else frame
+    small = frame
+    if (sw, sh) != (w, h):
+        small = cv2.resize(frame, (sw, sh), interpolation=cv2.INTER_AREA)
     small = small.reshape(sh, sw, 3)
     k = intrinsics.scaled(sw, sh)
 

@@ -45,8 +45,9 @@ from ._paths import (
 from ._transfer import check_transfer, decode_integers, encode_integers
 
 #: Encoders that take a constant-rate-factor option.
-CRF_CODECS: frozenset[str] = frozenset({"libx264", "libx264rgb", "libx265", "libvpx-vp9", "libaom-av1",
-                                        "libsvtav1"})
+CRF_CODECS: frozenset[str] = frozenset(
+    {"libx264", "libx264rgb", "libx265", "libvpx-vp9", "libaom-av1", "libsvtav1"}
+)
 
 #: FFmpeg colour tags for what rainify writes (values of the AVCOL_* enums).
 _AVCOL_PRI_BT709 = 1
@@ -415,7 +416,9 @@ class _AudioCopier:
                 try:
                     frames = packet.decode()
                 except _FFMPEG_ERRORS as exc:
-                    raise InputError(self.path, f"cannot decode its audio: {_reason(exc)}") from None
+                    raise InputError(
+                        self.path, f"cannot decode its audio: {_reason(exc)}"
+                    ) from None
                 for frame in frames:
                     frame.pts = None
                     self._out.mux(out_stream.encode(frame))

@@ -50,7 +50,8 @@ def test_exr_explicit_channel(tmp_path):
 def test_exr_without_a_depth_channel_lists_its_channels(tmp_path):
     path = tmp_path / "d.exr"
     write_raw(path, np.ones((4, 6, 2), np.float32), channels=["G", "A"])
-    with pytest.raises(InputError, match=r"looked for Z, depth.Z, R, Y.*it has G, A.*--depth-ch") as e:
+    expected = r"looked for Z, depth.Z, R, Y.*it has G, A.*--depth-channel"
+    with pytest.raises(InputError, match=expected) as e:
         read_depth(path)
     assert_one_line_naming(e, path)
 
@@ -198,3 +199,19 @@ def test_missing_and_empty_depth(tmp_path):
         read_depth(tmp_path / "empty.exr")
     with pytest.raises(InputError, match="no files match"):
         read_depth(tmp_path / "none.####.exr")
+
+
+def test_resize_to_uses_nearest_pixel_and_keeps_edges_and_holes(tmp_path):
+    z = np.full((4, 6), 1.0, np.float32)
+    z[:, 3:] = 30.0  # a wall at 1 m on the left, 30 m on the right
+    z[0, 0] = np.nan
+    path = tmp_path / "d.exr"
+    write_raw(path, z, channels=["Z"])
+    depth = read_depth(path, resize_to=(12, 8))
+    out = depth.for_index(0)
+    assert (depth.width, depth.height) == (12, 8) and out.shape == (8, 12)
+    assert set(np.unique(out[np.isfinite(out)])) == {1.0, 30.0}  # no blended 15.5 m surface
+    assert np.isnan(out[:2, :2]).all() and np.isfinite(out).sum() == 96 - 4
+    np.testing.assert_array_equal(out[:, 6:], 30.0)
+    with pytest.raises(SettingsError, match="resize"):
+        read_depth(path, resize_to=(0, 8))

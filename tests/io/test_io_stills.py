@@ -43,7 +43,8 @@ def test_rec709_reference_values():
 
 
 @pytest.mark.parametrize(
-    "to_linear, from_linear", [(srgb_to_linear, linear_to_srgb), (rec709_to_linear, linear_to_rec709)]
+    "to_linear, from_linear",
+    [(srgb_to_linear, linear_to_srgb), (rec709_to_linear, linear_to_rec709)],
 )
 def test_curves_invert_each_other_and_mirror_negatives(to_linear, from_linear):
     x = np.linspace(-0.2, 1.5, 4001)

@@ -442,3 +442,61 @@ def test_stale_temp_files_of_dead_renders_are_removed(tmp_path):
     sink.write(np.zeros((8, 16, 3), np.float32), 1)
     sink.close()
     assert not stale.exists() and live.exists() and other.exists()
+
+
+def test_output_folder_that_is_not_writable(tmp_path, monkeypatch):
+    import compositor.io._paths as paths
+
+    def denied(folder):
+        raise PermissionError(13, "Permission denied")
+
+    # as root, chmod cannot make a folder unwritable; the probe write is what fails
+    monkeypatch.setattr(paths, "_mkstemp_in", denied)
+    target = tmp_path / "out.mp4"
+    with pytest.raises(InputError, match="is not writable") as e:
+        open_sink(target, width=16, height=8, fps=24)
+    assert_one_line_naming(e, target)
+    with pytest.raises(InputError, match="is not writable"):
+        open_sink(tmp_path / "new" / "f.####.exr", width=16, height=8, fps=24)
+    assert os.listdir(tmp_path) == []  # the folder it had created is gone again
+
+
+def test_ctrl_c_while_writing_removes_the_half_written_video(tmp_path):
+    out = tmp_path / "out.mp4"
+    with pytest.raises(KeyboardInterrupt), open_sink(out, width=16, height=8, fps=24) as sink:
+        for i in range(3):
+            sink.write(np.zeros((8, 16, 3), np.float32), i)
+        raise KeyboardInterrupt
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_full_disk_leaves_no_sequence_frame_half_written(tmp_path):
+    """RLIMIT_FSIZE again: the first frames fit, a later one does not."""
+    script = textwrap.dedent(
+        f"""
+        import resource, signal, sys
+        import numpy as np
+        sys.path.insert(0, {ROOT!r})
+        from compositor.errors import InputError
+        from compositor.io import open_sink
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        rng = np.random.default_rng(0)
+        small = np.full((64, 64, 3), 0.5, np.float32)       # compresses to almost nothing
+        noisy = rng.random((64, 64, 3), dtype=np.float32)   # ~100 kB as float EXR
+        try:
+            with open_sink({str(tmp_path / "f.####.exr")!r}, width=64, height=64, fps=24,
+                           image_dtype="float") as sink:
+                sink.write(small, 1)
+                resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))
+                sink.write(noisy, 2)
+        except InputError as exc:
+            print("ERR", exc)
+            sys.exit(3)
+        """
+    )
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    line = proc.stdout.strip().splitlines()[-1]
+    assert "f.0002.exr" in line and "cannot write" in line, line
+    assert os.listdir(tmp_path) == ["f.0001.exr"]  # the finished frame stays, nothing else
