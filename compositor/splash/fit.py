@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy import optimize, special
+from scipy import linalg, optimize, special
 
 from .._constants import SPLASH_MAX_MEASURED_INCLINATION_DEG, SPLASH_SECTOR_DEG
 from ..errors import InputError, SettingsError
@@ -663,6 +663,9 @@ def fit_surface(
     order: int,
     weights: np.ndarray | None = None,
     fixed_constant: float | None = None,
+    isotropic_head_on: bool = False,
+    positive_floor: float | None = None,
+    fixed_points: Sequence[tuple[float, float, float]] = (),
 ) -> np.ndarray:
     """Weighted least-squares EGSR07 polynomial surface through (alpha, phi, value) points.
 
@@ -680,6 +683,18 @@ def fit_surface(
         Least-squares weights (inverse variances); default 1.
     fixed_constant : float, optional
         Value of the constant coefficient, held fixed.
+    isotropic_head_on : bool
+        Hold the pure-phi terms (p, p², p³) at 0, so the surface does not depend on phi at
+        alpha = 0 (a head-on splash is isotropic, EGSR07 §5.1).
+    positive_floor : float, optional
+        Keep the surface at or above this value over alpha ∈ [0°, 50°] × phi ∈ [0°, 180°]
+        (for a spread or a mean speed, which must be > 0, DESIGN §5). Only when the plain
+        solution dips below it is the fit re-solved as a least-squares problem with those
+        linear inequality constraints (SLSQP on a 2.5° × 5° grid); a noisy up-slope sector
+        of a material whose counts nearly vanish there otherwise drives σN below 0.
+    fixed_points : sequence of (alpha_deg, phi_deg, value)
+        Points the surface must pass through exactly (equality constraints, e.g. a
+        published value away from the head-on constant).
 
     Returns
     -------
@@ -703,11 +718,46 @@ def fit_surface(
     n_alpha = np.unique(a).size
     n_phi = np.unique(p).size
     free = np.array([i < n_alpha and j < n_phi for i, j in _TERM_POWERS[:n_terms]])
+    if isotropic_head_on:
+        free &= np.array([not (i == 0 and j > 0) for i, j in _TERM_POWERS[:n_terms]])
     if fixed_constant is not None:
         free[0] = False
         y = y - fixed_constant
     sqrt_w = np.sqrt(w)
-    sol, *_ = np.linalg.lstsq(x[:, free] * sqrt_w[:, None], y * sqrt_w, rcond=None)
+    xw = x[:, free] * sqrt_w[:, None]
+    yw = y * sqrt_w
+    offset = fixed_constant if fixed_constant is not None else 0.0
+    # Equality constraints (fixed points) by the null-space method: c = c_p + B z.
+    n_free = int(free.sum())
+    c_p, basis = np.zeros(n_free), np.eye(n_free)
+    if fixed_points:
+        fa = np.array([pt[0] for pt in fixed_points], float)
+        fp = np.array([pt[1] for pt in fixed_points], float)
+        fv = np.array([pt[2] for pt in fixed_points], float)
+        e = design_matrix(fa / _ALPHA_SCALE_DEG, fp / _PHI_SCALE_DEG, order)[:, free]
+        c_p = np.linalg.lstsq(e, fv - offset, rcond=None)[0]
+        basis = linalg.null_space(e)
+    xz, yz = xw @ basis, yw - xw @ c_p
+    z = np.linalg.lstsq(xz, yz, rcond=None)[0] if basis.shape[1] else np.zeros(0)
+    sol = c_p + basis @ z
+    if positive_floor is not None and basis.shape[1]:
+        ga, gp = surface_grid_deg(21, 37)
+        g = design_matrix(ga.ravel() / _ALPHA_SCALE_DEG, gp.ravel() / _PHI_SCALE_DEG, order)[:, free]
+        fine_a, fine_p = surface_grid_deg()
+        fine = design_matrix(fine_a.ravel() / _ALPHA_SCALE_DEG, fine_p.ravel() / _PHI_SCALE_DEG, order)
+        if np.min(fine[:, free] @ sol) + offset < positive_floor:
+            # Constraints a little above the floor so that the fine grid clears it too.
+            margin = 1.5 * positive_floor - offset
+            gz, g0 = g @ basis, g @ c_p
+            res = optimize.minimize(
+                lambda zz: float(np.sum((xz @ zz - yz) ** 2)),
+                z,
+                jac=lambda zz: 2.0 * xz.T @ (xz @ zz - yz),
+                constraints=[{"type": "ineq", "fun": lambda zz: gz @ zz + g0 - margin, "jac": lambda zz: gz}],
+                method="SLSQP",
+                options={"maxiter": 500, "ftol": 1e-12},
+            )
+            sol = c_p + basis @ res.x
     scaled = np.zeros(n_terms)
     scaled[free] = sol
     coeffs = scaled / scales
@@ -797,12 +847,29 @@ _SPREAD_OF = {
 }
 
 
+#: Surfaces that must stay > 0 over the measured range (DESIGN §5; SplashMaterial.validate).
+_POSITIVE_KEYS = ("sigma_N", "mu_v", "sigma_v", "sigma_theta")
+
+#: Floor of a positive surface, as a fraction of the largest of its sector estimates.
+_POSITIVE_FLOOR_FRACTION = 0.01
+
+
+def _positive_floor(values: np.ndarray) -> float | None:
+    finite = values[np.isfinite(values)]
+    if finite.size == 0 or finite.max() <= 0:
+        return None
+    return _POSITIVE_FLOOR_FRACTION * float(finite.max())
+
+
 def _sample_sizes(table: SectorTable, key: str) -> np.ndarray:
     return (table.n_events if key in ("mu_N", "sigma_N") else table.n_droplets).astype(float)
 
 
 def fit_coefficients(
-    table: SectorTable, fixed_constants: Mapping[str, float] | None = None
+    table: SectorTable,
+    fixed_constants: Mapping[str, float] | None = None,
+    isotropic_head_on: bool = False,
+    fixed_points: Mapping[str, Sequence[tuple[float, float, float]]] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, float]]:
     """The seven weighted least-squares surfaces through a :class:`SectorTable`.
 
@@ -817,12 +884,22 @@ def fit_coefficients(
     rms_percent, rms_abs : dict[str, float]
     """
     fixed_constants = dict(fixed_constants or {})
+    fixed_points = dict(fixed_points or {})
     a, p = table.alpha_deg, table.phi_deg
     smooth_spread = {}
     for key in ("sigma_N", "sigma_v", "sigma_theta"):
         y = table.values[key]
         n = _sample_sizes(table, key)
-        c = fit_surface(a, p, y, _SURFACE_ORDERS[key], n, fixed_constants.get(key))
+        c = fit_surface(
+            a,
+            p,
+            y,
+            _SURFACE_ORDERS[key],
+            n,
+            fixed_constants.get(key),
+            isotropic_head_on,
+            fixed_points=fixed_points.get(key, ()),
+        )
         s = design_matrix(a, p, _SURFACE_ORDERS[key]) @ c
         finite = np.isfinite(y)
         typical = float(np.sqrt(np.mean(y[finite] ** 2))) if finite.any() else 1.0
@@ -832,9 +909,24 @@ def fit_coefficients(
         y = table.values[key]
         n = _sample_sizes(table, key)
         spread = smooth_spread[_SPREAD_OF[key]] if _SPREAD_OF[key] else np.ones_like(y)
+        if key in ("mu_N", "sigma_N"):
+            # Integer counts carry rounding noise 1/sqrt(12) however small σN is; without
+            # it the nearly-empty up-slope sectors of a hydrophobic material (σN → 0)
+            # would take all the weight.
+            spread = np.sqrt(spread**2 + 1.0 / 12.0)
         dof = 2.0 * np.maximum(n - 1.0, 1.0) if key.startswith("sigma_") else n
         w = dof / spread**2
-        c = fit_surface(a, p, y, _SURFACE_ORDERS[key], w, fixed_constants.get(key))
+        c = fit_surface(
+            a,
+            p,
+            y,
+            _SURFACE_ORDERS[key],
+            w,
+            fixed_constants.get(key),
+            isotropic_head_on,
+            positive_floor=_positive_floor(y) if key in _POSITIVE_KEYS else None,
+            fixed_points=fixed_points.get(key, ()),
+        )
         coeffs[key] = c
         finite = np.isfinite(y)
         fitted = design_matrix(a, p, _SURFACE_ORDERS[key]) @ c
@@ -856,6 +948,8 @@ def fit_material(
     provenance: str | None = None,
     description: str = "",
     fixed_constants: Mapping[str, float] | None = None,
+    isotropic_head_on: bool = False,
+    fixed_points: Mapping[str, Sequence[tuple[float, float, float]]] | None = None,
 ) -> FitResult:
     """Fit a :class:`~compositor.splash.model.SplashMaterial` to measurement rows.
 
@@ -873,6 +967,10 @@ def fit_material(
         Default: "fitted by rainify fit (EGSR07 §5.2) to N droplets of K events at α = …".
     fixed_constants : Mapping[str, float], optional
         Constant coefficients to hold fixed (e.g. published head-on values).
+    isotropic_head_on : bool
+        Hold every surface's pure-phi terms at 0 (see :func:`fit_surface`).
+    fixed_points : Mapping[str, sequence of (alpha_deg, phi_deg, value)], optional
+        Per surface, points it must pass through exactly (:func:`fit_surface`).
 
     Returns
     -------
@@ -891,7 +989,7 @@ def fit_material(
     if alphas.size and (alphas.min() < 0.0 or alphas.max() > 90.0):
         raise SettingsError(f"inclinations must be within 0-90 degrees, got {alphas.tolist()}")
     table = sector_statistics(rows)
-    coeffs, rms_pct, rms_abs = fit_coefficients(table, fixed_constants)
+    coeffs, rms_pct, rms_abs = fit_coefficients(table, fixed_constants, isotropic_head_on, fixed_points)
     if provenance is None:
         provenance = (
             f"fitted by rainify fit (EGSR07 §5.2: per-20°-sector Gaussian N and v, GEV θ, "
