@@ -102,3 +102,10 @@ def wood_like():
 @pytest.fixture
 def plastic_like():
     return simple_material("plasticish", 2.57, 1.73)
+
+
+def patch_geometry(**kwargs):
+    """A narrow view (10° field of view) of about 0.3 m^2 of the plane: few impacts per frame."""
+    kwargs.setdefault("fov_deg", 10.0)
+    kwargs.setdefault("pitch_deg", 40.0)
+    return plane_geometry(**kwargs)
