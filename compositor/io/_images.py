@@ -18,7 +18,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from ..errors import InputError, SettingsError
-from ._paths import atomic_target, check_input_file, library_reason, one_line
+from ._paths import atomic_target, check_input_file, library_reason
 from ._transfer import check_transfer, decode_integers
 
 #: JPEG quality rainify writes (OpenImageIO "Compression" = "jpeg:<q>").
@@ -357,15 +357,15 @@ def write_image(
     with atomic_target(path) as tmp:
         out = oiio.ImageOutput.create(path)
         if out is None or not out.open(tmp, spec):
-            message = one_line(out.geterror() if out is not None else oiio.geterror())
-            raise OSError(0, message)
+            message = out.geterror() if out is not None else oiio.geterror()
+            raise OSError(0, library_reason(message, tmp))
         try:
             ok = out.write_image(a)
-            message = "" if ok else one_line(out.geterror())
+            message = "" if ok else out.geterror()
         finally:
             closed = out.close()
         if not ok or not closed:
-            raise OSError(0, message or one_line(out.geterror()))
+            raise OSError(0, library_reason(message or out.geterror(), tmp))
 
 
 def layer_channel_names(key: str, n_channels: int) -> list[str]:

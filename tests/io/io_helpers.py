@@ -10,18 +10,24 @@ import OpenImageIO as oiio
 
 
 def frame_codes(index: int, width: int, height: int) -> np.ndarray:
-    """An 8-bit RGB test frame that identifies its index: flat level 20 + 25 * index in
-    R, a horizontal ramp in G, constant B."""
+    """An 8-bit RGB test frame that identifies its index (0..80): flat levels
+    20 + 25 * (index % 9) in R and 20 + 25 * (index // 9) in B, a horizontal ramp in G."""
+    if not 0 <= index < 81:
+        raise ValueError("test frames identify indices 0..80")
     img = np.empty((height, width, 3), np.uint8)
-    img[..., 0] = min(255, 20 + 25 * index)
+    img[..., 0] = 20 + 25 * (index % 9)
     img[..., 1] = np.linspace(16, 235, width, dtype=np.float64).round().astype(np.uint8)[None, :]
-    img[..., 2] = 128
+    img[..., 2] = 20 + 25 * (index // 9)
     return img
 
 
-def index_of_codes(red_mean: float) -> int:
-    """Inverse of :func:`frame_codes`' red level."""
-    return int(round((red_mean - 20) / 25))
+def index_of_frame(frame_linear: np.ndarray) -> int:
+    """Inverse of :func:`frame_codes` on a decoded (linear) frame."""
+    from compositor.io import linear_to_srgb
+
+    red = float(linear_to_srgb(frame_linear[..., 0]).mean() * 255)
+    blue = float(linear_to_srgb(frame_linear[..., 2]).mean() * 255)
+    return int(round((red - 20) / 25)) + 9 * int(round((blue - 20) / 25))
 
 
 def make_clip(

@@ -12,7 +12,7 @@ from fractions import Fraction
 import av
 import numpy as np
 import pytest
-from io_helpers import assert_one_line_naming, frame_codes, index_of_codes, make_clip
+from io_helpers import assert_one_line_naming, frame_codes, index_of_frame, make_clip
 
 from compositor.errors import InputError, SettingsError
 from compositor.io import (
@@ -25,10 +25,6 @@ from compositor.io import (
 )
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-
-def _red_code(frame_linear: np.ndarray) -> float:
-    return float(linear_to_srgb(frame_linear[..., 0]).mean() * 255)
 
 
 def _audio_packets(path) -> list[tuple[int, bytes]]:
@@ -58,7 +54,7 @@ def test_frames_decode_to_linear_with_the_srgb_curve(tmp_path):
                                        atol=0.02)
             code_error = np.abs(linear_to_srgb(frame) * 255 - codes).max()
             assert code_error <= 2.5, (i, code_error)
-            assert index_of_codes(_red_code(frame)) == i
+            assert index_of_frame(frame) == i
 
 
 def test_untagged_sd_video_is_decoded_with_the_bt601_matrix(tmp_path):
@@ -86,6 +82,14 @@ def test_random_access_matches_sequential_decode(tmp_path):
             np.testing.assert_array_equal(src.read(i), sequential[i])
 
 
+def test_seeking_far_ahead_and_back_in_a_longer_video(tmp_path):
+    path = tmp_path / "long.mkv"
+    make_clip(path, n_frames=72, gop=10, audio=None)  # 3 s: jumps > 2 s seek
+    with open_source(path) as src:
+        for i in [60, 5, 71, 30, 31, 0, 70]:
+            assert index_of_frame(src.read(i)) == i
+
+
 def test_roundtrip_keeps_fps_size_count_and_audio(clip_with_audio, tmp_path):
     out = tmp_path / "out.mp4"
     with open_source(clip_with_audio) as src:
@@ -98,7 +102,7 @@ def test_roundtrip_keeps_fps_size_count_and_audio(clip_with_audio, tmp_path):
         assert (back.width, back.height, back.n_frames) == (32, 18, 8)
         assert back.fps_fraction == Fraction(24) and back.has_audio
         for i, frame in back.iter_frames():
-            assert index_of_codes(_red_code(frame)) == i
+            assert index_of_frame(frame) == i
     # the audio is remuxed, not re-encoded: the very same packets
     assert _audio_packets(out) == _audio_packets(clip_with_audio)
     with av.open(str(out)) as c:
