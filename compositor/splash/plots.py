@@ -15,6 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from .._constants import GRAVITY_M_S2, SPLASH_SECTOR_DEG
 from .model import SURFACE_KEYS, SURFACE_UNITS, SplashMaterial, atomic_write_bytes
@@ -77,7 +78,8 @@ def _hist_panels(axes, m: SplashMaterial, s: SplashSample, alpha_deg: float, phi
     k = np.arange(kmax + 1)
     ax_n.hist(counts, bins=np.arange(kmax + 2) - 0.5, density=True, color=_HIST_COLOUR,
               alpha=0.75, edgecolor="white", linewidth=0.4)
-    ax_n.plot(k, sector_count_pmf(m, alpha_deg, centre, k), color=_MODEL_COLOUR, lw=1.6)
+    ax_n.plot(k, sector_count_pmf(m, alpha_deg, centre, k), color=_MODEL_COLOUR, lw=1.2,
+              marker="o", ms=3)
     ax_n.set_xlabel("number of droplets N (per 20° sector)")
     ax_n.set_ylabel(r"$P_N$")
     ax_n.set_title(rf"$P_N$   $\phi$ = {centre:.0f}°", fontsize=10)
@@ -174,20 +176,27 @@ def _trajectory_panel(
     for pane in (ax.xaxis.pane, ax.yaxis.pane, ax.zaxis.pane):
         pane.set_facecolor((0, 0, 0, 1))
         pane.set_edgecolor((0.25, 0.25, 0.25, 1))
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection
-
-    ext = max((float(np.abs(pth[:, :2]).max()) for pth in paths), default=0.0)
-    segments = [pth * 1e3 for pth in paths]
+    reach = [float(np.abs(pth[:, :2]).max()) for pth in paths]
+    ext = float(np.percentile(reach, 90)) * 1e3 if reach else 0.0  # frame most of the splash
+    ext = float(extent_mm) if extent_mm else max(ext, 20.0)
+    ta = np.tan(np.radians(min(alpha_deg, 80.0)))
+    z_lo = -max(0.5, ta) * ext
+    segments = []
+    for pth in paths:
+        mm = pth * 1e3
+        outside = (np.abs(mm[:, 0]) > ext) | (np.abs(mm[:, 1]) > ext) | (mm[:, 2] > ext)
+        outside |= mm[:, 2] < z_lo
+        end = int(np.argmax(outside)) if outside.any() else mm.shape[0]
+        if end >= 2:
+            segments.append(mm[:end])
     ax.add_collection3d(Line3DCollection(segments, colors="white", linewidths=0.5 if small else 0.7,
                                          alpha=0.8))
-    ext = float(extent_mm) if extent_mm else max(ext * 1e3, 20.0)
     # The inclined surface patch: plane n . p = 0 through the impact point.
-    ta = np.tan(np.radians(min(alpha_deg, 80.0)))
     gx, gy = np.meshgrid(np.linspace(-ext, ext, 2), np.linspace(-ext, ext, 2))
     ax.plot_surface(gx, gy, -ta * gx, color="#8c6d46", alpha=0.45, linewidth=0)
     ax.set_xlim(-ext, ext)
     ax.set_ylim(-ext, ext)
-    ax.set_zlim(-ext * 0.5, ext)
+    ax.set_zlim(z_lo, ext)
     ax.set_title(title, fontsize=8 if small else 10, color="black")
     ax.view_init(elev=18, azim=-60)
     if small:
@@ -310,5 +319,5 @@ def contact_sheet(
         s = sample_splashes(m, alpha_deg, rng, n_events=1)
         _trajectory_panel(ax, m, s, alpha_deg,
                           f"{m.name} [{m.category}] N={s.n_droplets}", small=True,
-                          extent_mm=120.0)
+                          extent_mm=100.0)
     return fig
