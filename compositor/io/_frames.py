@@ -340,7 +340,8 @@ def open_sink(
     width, height = _check_size(width, height)
     fps_exact = fps_fraction(fps)
     check_transfer(transfer)
-    check_not_protected(path, protect)
+    # the audio source is an input too, whether or not the caller listed it
+    check_not_protected(path, [*(protect or ()), audio_from])
     if is_pattern(path) or is_image_path(path):
         created = prepare_output_folder(path)
         return ImageSequenceSink(

@@ -78,12 +78,20 @@ def temp_path_for(final: str | os.PathLike) -> str:
     return os.path.join(folder, f".{stem}.rainify-tmp-{token}{ext}")
 
 
-def remove_stale_temps(final: str | os.PathLike) -> list[str]:
+def remove_stale_temps(final: str | os.PathLike, stem_regex: str | None = None) -> list[str]:
     """Delete temporary files of ``final`` left by processes that no longer run.
 
     A killed render (SIGKILL, power loss) cannot clean up after itself; its hidden
     ``.<name>.rainify-tmp-<pid>-<token><ext>`` stays beside the output. The next
     writer of the same output removes those whose pid is gone (never a live one).
+
+    Parameters
+    ----------
+    final : str or PathLike
+        The output path (for a sequence: any one frame's path).
+    stem_regex : str, optional
+        Regular expression for the file stem instead of ``final``'s own (a sequence
+        passes one matching every frame number).
 
     Returns
     -------
@@ -93,8 +101,10 @@ def remove_stale_temps(final: str | os.PathLike) -> list[str]:
     final = os.fspath(final)
     folder, name = os.path.split(final)
     stem, ext = os.path.splitext(name)
-    pattern = re.compile(re.escape(f".{stem}.rainify-tmp-") + r"(\d+)-[0-9a-f]+" + re.escape(ext)
-                         + r"\Z")
+    stem_re = stem_regex if stem_regex is not None else re.escape(stem)
+    pattern = re.compile(
+        r"\." + stem_re + re.escape(".rainify-tmp-") + r"(\d+)-[0-9a-f]+" + re.escape(ext) + r"\Z"
+    )
     removed = []
     try:
         names = os.listdir(folder or ".")
@@ -237,7 +247,10 @@ def check_not_protected(
         if item is None:
             continue
         src = os.fspath(item)
-        src_pattern = parse_pattern(src) if is_pattern(src) else None
+        try:
+            src_pattern = parse_pattern(src) if is_pattern(src) else None
+        except SettingsError:  # not a pattern we can parse: compare it as a plain path
+            src_pattern = None
         if out_pattern is None and src_pattern is None:
             same = canonical(src) == canonical(out)
             if not same and os.path.exists(src) and os.path.exists(out):

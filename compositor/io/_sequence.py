@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 from fractions import Fraction
 
 import numpy as np
@@ -10,7 +11,7 @@ import numpy as np
 from ..errors import InputError, SettingsError
 from ._frames import DEFAULT_SEQUENCE_FPS, FrameSink, FrameSource, fps_fraction
 from ._images import ImageInfo, _format_name, image_info, read_image_with_info, write_image
-from ._paths import check_input_file, remove_empty_folders
+from ._paths import check_input_file, remove_empty_folders, remove_stale_temps
 from ._patterns import frame_set_text, parse_pattern
 from ._transfer import check_transfer, decode, decode_integers, encode_integers
 
@@ -211,6 +212,15 @@ class ImageSequenceSink(FrameSink):
         if self._format == "openexr" and self.image_dtype not in _FLOAT_TYPES:
             raise SettingsError(f"{path}: EXR frames are 'half' or 'float', not {image_dtype!r}")
         self._created = created_folders
+        if self._pattern is not None:
+            p = self._pattern
+            ext = os.path.splitext(p.format(1))[1]  # not of the suffix: ".exr" has no ext
+            stem_tail = p.suffix[: len(p.suffix) - len(ext)]
+            remove_stale_temps(
+                p.format(1), re.escape(p.prefix) + r"-?\d+" + re.escape(stem_tail)
+            )
+        else:
+            remove_stale_temps(path)
         self.written: list[str] = []
         self._closed = False
 

@@ -304,3 +304,26 @@ def test_exr_sequence_carries_its_frame_rate(tmp_path):
         s.write(np.zeros((2, 2, 3), np.float32), 1)
     with open_source(tmp_path / "r.####.exr") as src:
         assert src.fps_fraction == Fraction(24000, 1001)
+
+
+def test_stale_frame_temps_of_dead_renders_are_removed(tmp_path):
+    import subprocess
+    import sys
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    stale = [tmp_path / f".f.{n:04d}.rainify-tmp-{dead}-0a1b2c3d.exr" for n in (3, 17)]
+    keep = [tmp_path / f".g.0003.rainify-tmp-{dead}-0a1b2c3d.exr",
+            tmp_path / f".f.0003.rainify-tmp-{os.getpid()}-0a1b2c3d.exr"]
+    for p in stale + keep:
+        p.write_bytes(b"partial")
+    open_sink(tmp_path / "f.####.exr", width=2, height=2, fps=24).close()
+    assert not any(p.exists() for p in stale) and all(p.exists() for p in keep)
+
+
+def test_audio_source_is_protected_too(tmp_path):
+    src = tmp_path / "in.mov"
+    src.write_bytes(b"pretend video")
+    with pytest.raises(SettingsError, match="is also an input"):
+        open_sink(src, width=2, height=2, fps=24, audio_from=src)
+    assert src.read_bytes() == b"pretend video"
