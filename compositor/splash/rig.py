@@ -534,11 +534,14 @@ def simulate_lightsheet(
         + ramp[None, :]
         + rendering.background_pattern_sigma * (rng.standard_normal((h, w)))
     )
-    signal = np.zeros((n_frames, h, w), np.float32)
+    # What each frame shows, as (u, v, sigma, flux) blobs; frames are then drawn one by one
+    # so memory stays at one float frame plus the uint8 video.
+    blobs: dict[int, list[tuple[float, float, float, float]]] = {}
     flash_flux = rendering.flash_peak * 2.0 * math.pi * rendering.flash_sigma_px**2
     for e in range(n_events):
-        draw_gaussian(signal[impact_frame[e]], centre[0], centre[1], rendering.flash_sigma_px, flash_flux)
-
+        blobs.setdefault(int(impact_frame[e]), []).append(
+            (centre[0], centre[1], rendering.flash_sigma_px, flash_flux)
+        )
     dot_flux = rendering.dot_peak * 2.0 * math.pi * rendering.dot_sigma_px**2
     candidates = np.flatnonzero(lit & inside)
     visible = np.zeros(sample.n_droplets, bool)
@@ -550,14 +553,19 @@ def simulate_lightsheet(
             overlap = min(t1, n / omega + expo) - max(t0, n / omega)
             if overlap <= 0 or not 0 <= n < n_frames:
                 continue
-            draw_gaussian(
-                signal[n], u[i], v[i], rendering.dot_sigma_px, dot_flux * brightness[i] * overlap / dwell[i]
-            )
+            flux = dot_flux * brightness[i] * overlap / dwell[i]
+            blobs.setdefault(n, []).append((u[i], v[i], rendering.dot_sigma_px, flux))
             visible[i] = True
             n_frames_shown[i] += 1
-    noise = rng.standard_normal(signal.shape, dtype=np.float32) * rendering.noise_sigma
-    frames = np.clip(np.rint(signal + background[None].astype(np.float32) + noise), 0, 255).astype(np.uint8)
-    del signal, noise
+    frames = np.empty((n_frames, h, w), np.uint8)
+    background = background.astype(np.float32)
+    for n in range(n_frames):
+        image = rng.standard_normal((h, w), dtype=np.float32) * np.float32(rendering.noise_sigma)
+        image += background
+        for bu, bv, bs, bf in blobs.get(n, ()):
+            draw_gaussian(image, bu, bv, bs, bf)
+        np.clip(np.rint(image), 0, 255, out=image)
+        frames[n] = image.astype(np.uint8)
 
     rho = np.hypot(u - centre[0], v - centre[1])
     truth = {
