@@ -302,6 +302,8 @@ class VideoSource(FrameSource):
     def read(self, index: int) -> np.ndarray:
         """Frame ``index`` as (H, W, 3) float32 scene-linear."""
         i = self._check_index(index)
+        if self._container is None:
+            raise RuntimeError(f"{self.path}: the video source is closed")
         frame = self._frame_at(i)
         return self._to_linear(frame)
 

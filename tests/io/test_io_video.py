@@ -504,3 +504,11 @@ def test_a_full_disk_leaves_no_sequence_frame_half_written(tmp_path):
     line = proc.stdout.strip().splitlines()[-1]
     assert "f.0002.exr" in line and "cannot write" in line, line
     assert os.listdir(tmp_path) == ["f.0001.exr"]  # the finished frame stays, nothing else
+
+
+def test_reading_after_close_is_a_programming_error(clip_with_audio):
+    src = open_source(clip_with_audio)
+    src.close()
+    src.close()  # idempotent
+    with pytest.raises(RuntimeError, match="closed"):
+        src.read(0)
