@@ -823,6 +823,12 @@ class FitResult:
     def summary_lines(self) -> list[str]:
         """A plain-text report: RMS per surface and the sectors left out."""
         lines = [f"fitted {self.n_droplets} droplets from {self.n_events} events"]
+        n_alpha = np.unique(self.table.alpha_deg).size
+        if n_alpha < 4:
+            lines.append(
+                f"  note: {n_alpha} inclination(s) only; terms in alpha^k with k >= {n_alpha} cannot "
+                "be determined and are 0 (a 3rd-order surface needs 4 inclinations)"
+            )
         for k in _SURFACE_KEYS:
             fixed = " (constant fixed)" if k in self.fixed_constants else ""
             lines.append(f"  {k:<12s} RMS {self.rms_percent[k]:6.2f} %  ({self.rms_abs[k]:.4g} abs){fixed}")
