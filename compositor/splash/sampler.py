@@ -257,10 +257,14 @@ def sample_gev(loc, scale, shape, rng: np.random.Generator) -> np.ndarray:
     shape = np.asarray(shape, float)
     u = rng.random(np.broadcast(loc, scale, shape).shape)
     y = -np.log(np.maximum(u, np.finfo(float).tiny))  # Exp(1)
+    log_y = np.log(y)
     small = np.abs(shape) < _GUMBEL_EPS
-    safe = np.where(small, 1.0, shape)
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-        z = np.where(small, -np.log(y), np.expm1(-safe * np.log(y)) / safe)
+        if not small.any():
+            z = np.expm1(-shape * log_y) / shape
+        else:
+            safe = np.where(small, 1.0, shape)
+            z = np.where(small, -log_y, np.expm1(-safe * log_y) / safe)
     return loc + scale * z
 
 
@@ -284,7 +288,11 @@ def sample_droplet_radii(drop_radius_m, rng: np.random.Generator) -> np.ndarray:
     """
     a0 = np.asarray(drop_radius_m, float)
     z = rng.standard_normal(a0.shape)
-    return SPLASH_DROPLET_MEDIAN_RADIUS_RATIO * a0 * np.exp(SPLASH_DROPLET_LOG_SIGMA * z)
+    z *= SPLASH_DROPLET_LOG_SIGMA
+    np.exp(z, out=z)
+    z *= a0
+    z *= SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
+    return z
 
 
 # ---------------------------------------------------------------------- the sampler
@@ -487,16 +495,28 @@ def sample_splashes(
     cos_t, sin_t = np.cos(th_r), np.sin(th_r)
     del th_r
     bad = np.flatnonzero(per(sin_a, event) * cos_t * cos_p + per(cos_a, event) * sin_t <= 0)
-    for _ in range(int(max_resample)):
-        if bad.size == 0:
-            break
-        pr = bin_lo_rad[b[bad]] + sub_rad * rng.random(bad.size)
-        theta[bad] = sample_gev(th_loc[bad], th_scale[bad], th_shape[bad], rng)
-        tr = theta[bad] * deg
-        phi_r[bad] = pr
-        cos_p[bad], sin_p[bad], cos_t[bad], sin_t[bad] = np.cos(pr), np.sin(pr), np.cos(tr), np.sin(tr)
-        ev = event[bad]
-        bad = bad[per(sin_a, ev) * cos_t[bad] * cos_p[bad] + per(cos_a, ev) * sin_t[bad] <= 0]
+    if bad.size and int(max_resample) > 0:
+        # Redraw on compact copies of the offending droplets; write back once.
+        ev, lo_b = event[bad], bin_lo_rad[b[bad]]
+        loc_b, scale_b, shape_b = th_loc[bad], th_scale[bad], th_shape[bad]
+        pr, tb = phi_r[bad], theta[bad]
+        cp_b, sp_b, ct_b, st_b = cos_p[bad], sin_p[bad], cos_t[bad], sin_t[bad]
+        pending = np.arange(bad.size)
+        for _ in range(int(max_resample)):
+            if pending.size == 0:
+                break
+            p_new = lo_b[pending] + sub_rad * rng.random(pending.size)
+            t_new = sample_gev(loc_b[pending], scale_b[pending], shape_b[pending], rng)
+            tr = t_new * deg
+            pr[pending], tb[pending] = p_new, t_new
+            cp_b[pending], sp_b[pending] = np.cos(p_new), np.sin(p_new)
+            ct_b[pending], st_b[pending] = np.cos(tr), np.sin(tr)
+            e = ev[pending]
+            ok = per(sin_a, e) * ct_b[pending] * cp_b[pending] + per(cos_a, e) * st_b[pending] > 0
+            pending = pending[~ok]
+        phi_r[bad], theta[bad] = pr, tb
+        cos_p[bad], sin_p[bad], cos_t[bad], sin_t[bad] = cp_b, sp_b, ct_b, st_b
+        bad = bad[pending]
     del th_loc, th_scale, th_shape, b
 
     speed_m_s = speed_mm_s * 1.0e-3
@@ -511,9 +531,11 @@ def sample_splashes(
     if n_dropped:
         keep = np.ones(m, bool)
         keep[bad] = False
+        idx = np.flatnonzero(keep)  # integer take is several times faster than a mask
         event, phi_r, theta, speed_m_s, vel_local = (
-            x[keep] for x in (event, phi_r, theta, speed_m_s, vel_local)
+            np.take(x, idx, axis=0) for x in (event, phi_r, theta, speed_m_s, vel_local)
         )
+        del keep, idx
     phi = phi_r * (180.0 / np.pi)
     del phi_r
     phi[phi <= -180.0] += 360.0  # (-180, 180]
@@ -532,7 +554,10 @@ def sample_splashes(
             + vel_local[:, 1:2] * y_hat[event]
             + vel_local[:, 2:3] * minus_d[event]
         )
-    radius = sample_droplet_radii(a0[event], rng)
+    if np.all(a0 == a0[0]):
+        radius = sample_droplet_radii(np.full(event.size, a0[0]), rng)
+    else:
+        radius = sample_droplet_radii(a0[event], rng)
     return SplashSample(
         event=event.astype(np.int64, copy=False),
         droplet=droplet,
