@@ -25,6 +25,14 @@ def one_line(message: object) -> str:
     return "unknown error"
 
 
+def printable(text: object) -> str:
+    """``text`` with control characters escaped, so a message stays on one line."""
+    s = str(text)
+    if s.isprintable():
+        return s
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in s)
+
+
 def library_reason(message: object, path: str | os.PathLike) -> str:
     """A library's error message as one line, without the file name it repeats."""
     text = one_line(message)
@@ -264,6 +272,6 @@ def check_not_protected(
             same = out_pattern.overlaps(src_pattern)
         if same:
             raise SettingsError(
-                f"the output {out} is also an input ({src}); "
+                f"the output {printable(out)} is also an input ({printable(src)}); "
                 "choose another output path (inputs are never overwritten)"
             )

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import fileseq
 
 from ..errors import SettingsError
-from ._paths import canonical
+from ._paths import canonical, printable
 
 _TOKEN = re.compile(r"#+|@+|%0?(\d*)d")
 
@@ -124,11 +124,11 @@ def parse_pattern(text: str | os.PathLike) -> SequencePattern:
     tokens = list(_TOKEN.finditer(name))
     if not tokens:
         raise SettingsError(
-            f"{text}: not a sequence pattern (use ####, %04d or @ for the frame number)"
+            f"{printable(text)}: not a sequence pattern (use ####, %04d or @ for the frame number)"
         )
     if len(tokens) > 1:
         raise SettingsError(
-            f"{text}: more than one frame-number placeholder in the file name"
+            f"{printable(text)}: more than one frame-number placeholder in the file name"
         )
     tok = tokens[0]
     t = tok.group(0)

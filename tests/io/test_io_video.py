@@ -512,3 +512,17 @@ def test_reading_after_close_is_a_programming_error(clip_with_audio):
     src.close()  # idempotent
     with pytest.raises(RuntimeError, match="closed"):
         src.read(0)
+
+
+def test_10_bit_video_out_and_in_keeps_more_than_8_bits(tmp_path):
+    out = tmp_path / "deep.mov"
+    ramp = np.linspace(0.0, 1.0, 64, dtype=np.float32)
+    frame = np.repeat(np.repeat(ramp[None, :, None], 8, axis=0), 3, axis=2)
+    with open_sink(out, width=64, height=8, fps=24, crf=0, pix_fmt="yuv444p10le") as sink:
+        sink.write(frame, 1)
+    with av.open(str(out)) as c:
+        assert c.streams.video[0].codec_context.pix_fmt == "yuv444p10le"
+    with open_source(out) as back:
+        got = linear_to_srgb(back.read(0))
+    err_codes_10bit = np.abs(got - linear_to_srgb(frame)).max() * 1023
+    assert err_codes_10bit < 3.0, err_codes_10bit  # an 8-bit path would be ~2 codes of 255
