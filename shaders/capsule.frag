@@ -6,6 +6,7 @@
 #include "camera.glsl"
 #include "fragment.glsl"
 
+uniform vec2 u_inv_focal_px;  // (1/fx, 1/fy)
 uniform sampler2DArray u_texture;  // (L, h, w) RGB, LINEAR, clamp-to-edge: v along (rows), u across
 
 flat in vec2 v_p0;
@@ -23,7 +24,7 @@ void main() {
     vec2 q = gl_FragCoord.xy;
     // d_q - P_xy(0)/z(0) from pixel differences (no cancellation of large numbers), so
     // D(t) / r = A + B t with A = -z(0) ddir / r and B = b0 - dz ddir / r
-    vec2 ddir = (q - v_p0) / u_focal_px;
+    vec2 ddir = (q - v_p0) * u_inv_focal_px;
     vec2 A = (-v_z.x * v_inv_r) * ddir;
     vec2 B = v_b0 - (v_z.y * v_inv_r) * ddir;
     float a = dot(B, B);
@@ -41,17 +42,18 @@ void main() {
         float sq = sqrt(disc);
         // numerically stable roots of a t^2 + 2 b t + c
         float qq = b >= 0.0 ? -(b + sq) : sq - b;
-        float r1 = qq / a;
+        float inv_a = 1.0 / a;
+        float r1 = qq * inv_a;
         float r2 = c / qq;
         cover = min(max(r1, r2), 1.0) - max(min(r1, r2), 0.0);
         if (cover <= 0.0) discard;
-        tstar = clamp(-b / a, 0.0, 1.0);
+        tstar = clamp(-b * inv_a, 0.0, 1.0);
     }
     float z = v_z.x + tstar * v_z.y;
     if (occluded(z)) discard;
     // the disc centre at t* lies on the image path, so its offset across the path is
     // that of P(0): u = (q - p0) . n / r_px(t*)
-    float u = clamp(dot(q - v_p0, v_normal) * z * v_inv_r / u_focal_px.x, -1.0, 1.0);
+    float u = clamp(dot(q - v_p0, v_normal) * z * v_inv_r * u_inv_focal_px.x, -1.0, 1.0);
     float v = mix(v_vrange.x, v_vrange.y, tstar);
     // hardware bilinear, clamp-to-edge (one filtered fetch is much cheaper than four
     // texelFetch on software GL; GPUs filter with 8-bit weights, see the test tolerances)

@@ -158,6 +158,7 @@ class Renderer:
         self._composites: dict[tuple[int, int, int], tuple[moderngl.Program, moderngl.VertexArray]] = {}
         for prog in (self._capsule, self._sprite, self._sheet):
             set_uniform(prog, "u_focal_px", (float(intrinsics.fx), float(intrinsics.fy)))
+            set_uniform(prog, "u_inv_focal_px", (1.0 / intrinsics.fx, 1.0 / intrinsics.fy))
             set_uniform(prog, "u_centre_px", (float(intrinsics.cx), float(intrinsics.cy)))
             set_uniform(prog, "u_size_px", (float(w), float(h)))
             set_uniform(prog, "u_min_radius_px", MIN_SPLAT_RADIUS_PX)
