@@ -61,6 +61,11 @@ _HD_MIN_HEIGHT_PX = 720
 _AVCOL_RANGE_MPEG = 1
 _AVCOL_TRC = {"rec709": 1, "linear": 8, "srgb": 13}
 
+#: Containers whose header frame count is the number of coded frames (the MP4/MOV
+#: sample table). Elsewhere it is absent (Matroska, WebM) or counts time slots (AVI),
+#: so frames are counted from the demuxed packets instead.
+_EXACT_FRAME_COUNT_FORMATS = frozenset({"mov", "mp4", "m4a", "3gp", "3g2", "mj2"})
+
 #: Jumping ahead by more than this many seconds seeks instead of decoding through.
 _SEEK_AHEAD_S = 2.0
 
@@ -165,10 +170,10 @@ class VideoSource(FrameSource):
 
     Notes
     -----
-    ``n_frames`` comes from the container header; where the container does not
-    record it (Matroska, WebM) it is the number of video packets, counted by demuxing
-    without decoding. Rotation metadata and non-square pixels are ignored (frames are
-    returned as stored).
+    ``n_frames`` comes from the MP4/MOV sample table; for other containers, whose
+    headers lack it (Matroska, WebM) or count time slots rather than frames (AVI), it
+    is the number of video packets, counted on open by demuxing without decoding.
+    Rotation metadata and non-square pixels are ignored (frames are returned as stored).
     """
 
     def __init__(self, path: str | os.PathLike, *, transfer: str | None = None):
@@ -195,7 +200,8 @@ class VideoSource(FrameSource):
             raise InputError(self.path, "the video has no frame rate")
         self.fps_fraction = Fraction(rate)
         n = int(stream.frames or 0)
-        if n <= 0:
+        format_names = set((c.format.name or "").split(","))
+        if n <= 0 or not format_names & _EXACT_FRAME_COUNT_FORMATS:
             n = self._count_packets()
         if n <= 0:
             raise InputError(self.path, "the video has zero frames")

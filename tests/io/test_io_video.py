@@ -526,3 +526,20 @@ def test_10_bit_video_out_and_in_keeps_more_than_8_bits(tmp_path):
         got = linear_to_srgb(back.read(0))
     err_codes_10bit = np.abs(got - linear_to_srgb(frame)).max() * 1023
     assert err_codes_10bit < 3.0, err_codes_10bit  # an 8-bit path would be ~2 codes of 255
+
+
+def test_avi_frame_count_comes_from_packets_not_the_header(clip_with_audio, tmp_path):
+    # with AAC's negative-time priming packet, the AVI muxer shifts the video by one time
+    # slot and its header then counts 9 slots for 8 frames
+    out = tmp_path / "legacy.avi"
+    with open_source(clip_with_audio) as src, open_sink(
+        out, width=32, height=18, fps=24, codec="mpeg4", audio_from=clip_with_audio
+    ) as sink:
+        for i, frame in src.iter_frames():
+            sink.write(frame, i)
+    with av.open(str(out)) as c:
+        header_count = c.streams.video[0].frames
+    with open_source(out) as back:
+        assert back.n_frames == 8, header_count
+        frames = [f for _, f in back.iter_frames()]  # every index decodes
+    assert len(frames) == 8
