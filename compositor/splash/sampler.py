@@ -434,14 +434,14 @@ def sample_splashes(
         bin_counts = counts[:, :, None]
     else:
         # Multinomial as a chain of conditional binomials, vectorised over (E, 18).
-        probs = w[inv]  # (E, 18, K)
+        probs = w[:1] if unique_alpha.size == 1 else w[inv]  # (E or 1, 18, K)
         bin_counts = np.empty(counts.shape + (k_sub,), np.int64)
         remaining = counts.copy()
-        tail = np.ones(counts.shape)
+        tail = np.ones(probs.shape[:2])
         for j in range(k_sub - 1):
             pj = probs[:, :, j]
             cond = np.clip(np.divide(pj, tail, out=np.zeros_like(pj), where=tail > 0), 0, 1)
-            nj = rng.binomial(remaining, cond)
+            nj = rng.binomial(remaining, cond)  # p broadcasts over events for one alpha
             bin_counts[:, :, j] = nj
             remaining -= nj
             tail = tail - pj
@@ -554,7 +554,7 @@ def sample_splashes(
             + vel_local[:, 1:2] * y_hat[event]
             + vel_local[:, 2:3] * minus_d[event]
         )
-    if np.all(a0 == a0[0]):
+    if a0.size and np.all(a0 == a0[0]):
         radius = sample_droplet_radii(np.full(event.size, a0[0]), rng)
     else:
         radius = sample_droplet_radii(a0[event], rng)

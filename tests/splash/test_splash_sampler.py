@@ -297,3 +297,18 @@ def test_bad_arguments_raise_settings_error(wood, kwargs):
     alpha = kwargs.pop("alpha_deg")
     with pytest.raises(SettingsError):
         sample_splashes(wood, alpha, np.random.default_rng(0), **kwargs)
+
+
+def test_mixed_inclinations_in_one_call_match_separate_calls(wood):
+    rng = np.random.default_rng(16)
+    alpha = np.tile([0.0, 30.0, 70.0], 600)
+    s = sample_splashes(wood, alpha, rng)
+    c = s.counts_per_event()
+    for a in (0.0, 30.0, 70.0):
+        alone = sample_splashes(wood, a, rng, n_events=600).counts_per_event()
+        assert c[alpha == a].mean() == pytest.approx(alone.mean(), rel=0.03)
+        ks = stats.ks_2samp(s.theta_deg[alpha[s.event] == a], sample_splashes(
+            wood, a, rng, n_events=200).theta_deg)
+        assert ks.pvalue > P_PASS
+    empty = sample_splashes(wood, 10.0, rng, n_events=0)
+    assert empty.n_droplets == 0 and empty.velocity_local_m_s.shape == (0, 3)
