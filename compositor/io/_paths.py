@@ -65,7 +65,10 @@ def check_input_file(path: str | os.PathLike, what: str = "file") -> str:
     if not os.path.exists(p):
         raise InputError(p, f"{what} not found")
     if os.path.isdir(p):
-        raise InputError(p, f"is a folder, not a {what}")
+        hint = " (for an image sequence give a pattern such as shot.####.exr)" if (
+            what == "video"
+        ) else ""
+        raise InputError(p, f"is a folder, not a {what}{hint}")
     if not os.access(p, os.R_OK):
         raise InputError(p, f"{what} is not readable (check its permissions)")
     if os.path.getsize(p) == 0:
