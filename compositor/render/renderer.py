@@ -80,9 +80,21 @@ scene-linear light: ``C = L0 + (1 - a0) (L1 + (1 - a1) (... + (1 - a_n) B))``.
 ``composite_encoded`` does the same on 8-bit encoded frames entirely on the GL side:
 decode through the exact table of :mod:`compositor.io._transfer`, over, encode, round.
 
-Buffers, textures, programs and framebuffers are created once per renderer; instance data
+Texture lookups (streak textures, sprite) use the GL's bilinear filter with clamp-to-edge
+and texel centres at (i + 0.5) / n; software GL (llvmpipe) filters in float and matches the
+numpy reference to float32 rounding, GPUs interpolate with 8-bit weights (an error of at most
+1/512 of the difference between neighbouring texels).
+
+Buffers, textures, programs and framebuffers are created once per renderer (the composite
+shader once per configuration of layer count and transfer, on first use); instance data
 goes into persistent buffers that are orphaned (grown when needed) each frame, and results
 are read with ``Framebuffer.read_into`` (into ``out=`` when given).
+
+Cost (``python -m compositor.render.bench``; Mesa llvmpipe on 2 shared cores, 1080p): a
+streak costs about 1 microsecond of set-up plus the shading of its quad, ``(L + 2 r_eff)
+x 2 r_eff`` pixels; 100 000 drops spread through a 0.25-40 m frustum take ~0.5 s, the
+sample scene's 250 000 (``max_drops``) at 640x360 ~1.3 s. The number of instances, i.e.
+the drop field's level-of-detail budget, is what sets the time on software GL.
 """
 
 from __future__ import annotations
