@@ -6,7 +6,6 @@ Outputs are written atomically (temp file + rename) and never over an input file
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import click
@@ -21,12 +20,26 @@ def _load(name_or_path: str):
     return load_material(name_or_path)
 
 
+def _input_files(arg: str) -> list[Path]:
+    """The file(s) a NAME|PATH argument reads: the path itself, or the shipped preset."""
+    from .._resources import presets_dir
+    from ..splash.model import canonical_name
+
+    p = Path(arg)
+    if p.is_file():
+        return [p]
+    preset = presets_dir("materials") / f"{canonical_name(arg)}.toml"
+    return [preset] if preset.is_file() else []
+
+
 def _guard_output(out: Path, inputs: list[str]) -> None:
-    """Refuse to write over an input file."""
+    """Refuse to write over an input file (a given path or a shipped preset it names)."""
+    if not out.exists():
+        return
     for src in inputs:
-        p = Path(src)
-        if p.is_file() and out.exists() and p.resolve() == out.resolve():
-            raise InputError(out, "output would overwrite an input file; choose another -o")
+        for p in _input_files(src):
+            if p.resolve() == out.resolve():
+                raise InputError(out, "output would overwrite an input file; choose another -o")
 
 
 def _write(out: str | None, text: str, inputs: list[str] = ()) -> None:
@@ -222,8 +235,7 @@ def splash_sample(material, alpha_deg, events, seed, impact_speed, drop_radius_m
                 ],
             }
         )
-    inputs = [material] if os.path.isfile(material) else []
-    _write(output, text, inputs)
+    _write(output, text, [material])
 
 
 @splash_group.command("plot")
@@ -238,8 +250,7 @@ def splash_plot(material, alpha_deg, events, seed, output):
 
     m = _load(material)
     fig = material_figure(m, alpha_deg, np.random.default_rng(seed), n_events=events)
-    inputs = [material] if os.path.isfile(material) else []
-    _guard_output(Path(output), inputs)
+    _guard_output(Path(output), [material])
     save_figure(fig, output)
     click.echo(f"wrote {output}", err=True)
 

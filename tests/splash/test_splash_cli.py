@@ -116,3 +116,13 @@ def test_splash_sample_json_to_file_with_drop_options(capsys, tmp_path):
     d = json.loads(out_path.read_text())
     assert d["n_events"] == 5 and d["drop_radius_m"] == pytest.approx(2e-3)
     assert d["droplets"] and {"event", "phi_deg", "speed_m_s"} <= set(d["droplets"][0])
+
+
+def test_output_never_overwrites_a_shipped_preset(capsys):
+    from compositor._resources import presets_dir
+
+    preset = presets_dir("materials") / "wood.toml"
+    before = preset.read_bytes()
+    code, _, err = run(capsys, "materials", "edit", "wood", "--bias", "mu_N=1", "-o", str(preset))
+    assert code == 2 and "overwrite an input" in err
+    assert preset.read_bytes() == before
