@@ -132,3 +132,21 @@ def test_droplet_mode_and_sprite_checks(renderer, ctx, camera):
         renderer.set_droplet_sprite(np.ones((8, 6, 4)))
     with Renderer(camera, ctx) as fresh, pytest.raises(SettingsError, match="set_droplet_sprite"):
         fresh.render_droplets(batch)
+
+
+def test_sprite_rows_run_down_the_image_and_columns_to_the_right(renderer, camera):
+    sprite = disc_sprite(16, 0.0)
+    sprite[:8, :, 0] = 1.0  # top half red
+    sprite[8:, :, 2] = 1.0  # bottom half blue
+    sprite[:, 8:, 1] = 1.0  # right half green
+    renderer.set_droplet_sprite(sprite)
+    z = 1.0
+    r = 6.0 / camera.fx * z  # 6 px
+    pos = np.array([[[0.0, 0.0, z]]], np.float32)
+    layer = renderer.render_droplets(DropletBatch(pos, np.array([r], np.float32),
+                                                  np.ones(1, np.float32)))
+    cx, cy = int(camera.cx), int(camera.cy)
+    above, below = layer[cy - 4, cx - 1], layer[cy + 3, cx - 1]
+    assert above[0] > 0.5 and above[2] == 0.0
+    assert below[2] > 0.5 and below[0] == 0.0
+    assert layer[cy - 1, cx + 3, 1] > 0.5 and layer[cy - 1, cx - 4, 1] == 0.0

@@ -215,3 +215,25 @@ def test_instance_buffer_grows_and_results_are_written_into_out(renderer, camera
     assert_pass_close("streaks", out, streaks_numpy(big, camera, None, textures))
     again = renderer.render_streaks(small)
     assert_pass_close("streaks", again, streaks_numpy(small, camera, None, textures))
+
+
+def test_texture_rows_run_along_the_exposure_and_columns_across(renderer, camera):
+    """Row 0 = shutter open, last row = shutter close; column 0 = u = -1, which for a streak
+    falling down the image is on the image's left (the appearance module's convention)."""
+    textures = np.zeros((1, 2, 2, 3), np.float32)
+    textures[0, 0, :, 0] = 1.0  # red at shutter open
+    textures[0, 1, :, 2] = 1.0  # blue at shutter close
+    textures[0, :, 0, 1] = 0.2  # dim green on the u = -1 side
+    textures[0, :, 1, 1] = 1.0  # bright green on the u = +1 side
+    renderer.set_streak_textures(textures)
+    z, r = 2.0, 0.08  # r_px = 2.2 px
+    layer = renderer.render_streaks(streak_batch([0.0, -0.6, z], [0.0, 0.6, z], r))
+    colour = layer[..., :3] / np.maximum(layer[..., 3:4], 1e-12)
+    covered = layer[..., 3] > 0.01
+    cx = int(camera.cx)
+    top, bottom = slice(6, 14), slice(34, 42)
+    assert colour[top, cx - 1 : cx + 1, 0][covered[top, cx - 1 : cx + 1]].mean() > 0.7
+    assert colour[bottom, cx - 1 : cx + 1, 2][covered[bottom, cx - 1 : cx + 1]].mean() > 0.7
+    left = colour[16:32, cx - 2, 1][covered[16:32, cx - 2]]
+    right = colour[16:32, cx + 1, 1][covered[16:32, cx + 1]]
+    assert left.size and right.size and right.mean() > left.mean() + 0.3
