@@ -17,6 +17,15 @@ A measurement is a table of droplets, one row each::
 3. a :class:`~compositor.splash.model.SplashMaterial` with the 54 coefficients and each
    surface's RMS error.
 
+Two departures from a plain reading of the paper, both to stay faithful to the model the
+sampler draws from (DESIGN §5): counts are fitted as rounded, clipped Gaussians and speeds
+as Gaussians truncated to v > 0 (maximum likelihood, not sample moments); and on an
+inclined sample the elevations are fitted as a GEV truncated at the surface (a droplet
+cannot leave into it), with sectors that lose more than :data:`MAX_TRUNCATED_FRACTION` of
+their elevations left out. Surfaces that must be positive (σN, μv, σv, σθ) are held above
+a small floor by a constrained solve when the plain one dips below it; constant terms,
+single points and the pure-φ terms can be held fixed (:func:`fit_surface`).
+
 An event with no droplet at all still counts (zeros in every sector) when the rows carry a
 *marker row* for it: ``event`` and ``alpha_deg`` given, ``phi_deg``, ``theta_deg`` and
 ``speed_m_s`` all empty. :func:`write_rows_csv` writes such markers for empty events.
