@@ -113,6 +113,12 @@ def _hydrophobic(**kw) -> dict:
 
 _FIG12 = "EGSR07 Fig. 12"
 
+#: The fifteen materials EGSR07 names (Fig. 6 text, Fig. 14, Fig. 15; figure12.md).
+PAPER_MATERIALS = frozenset({
+    "wood", "brick", "concrete", "rusted_iron", "marble", "glass", "plastic", "metal", "paper",
+    "silk", "umbrella_cloth", "water", "moss", "mud", "leather",
+})
+
 #: Every preset's target, by name.
 TARGETS: dict[str, MaterialTarget] = {
     t.name: t
@@ -346,10 +352,16 @@ def _provenance(t: MaterialTarget) -> str:
             f"Reconstructed (not the paper's measured coefficients). Head-on constants of "
             f"{', '.join(t.published)} copied exactly from {_FIG12} (figure12.md readings); "
         )
+    elif t.name in PAPER_MATERIALS:
+        head = (
+            "Reconstructed, not measured data: EGSR07 measured this material but its "
+            "coefficients are not published ([Web07] is unreachable). Head-on constants chosen "
+            "to be consistent with the paper's statements; "
+        )
     else:
         head = (
-            "Reconstructed (not measured; EGSR07 does not tabulate this material). Head-on "
-            "constants chosen to be consistent with the paper's statements; "
+            "Reconstructed, not measured data: the material is not in EGSR07. Head-on "
+            "constants chosen by analogy with the paper's materials and statements; "
         )
     return (
         head

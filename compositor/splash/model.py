@@ -561,8 +561,8 @@ def load_material(name_or_path: str | os.PathLike) -> SplashMaterial:
     if key in names:
         return SplashMaterial.load(presets_dir("materials") / f"{key}.toml")
     near = difflib.get_close_matches(key, names, n=3, cutoff=0.5)
-    hint = f"did you mean {', '.join(repr(n) for n in near)}? " if near else ""
-    raise InputError(text, f"unknown material; {hint}(see `rainify materials list`)")
+    hint = f"; did you mean {', '.join(repr(n) for n in near)}?" if near else ""
+    raise InputError(text, f"unknown material{hint} (see `rainify materials list`)")
 
 
 def list_materials() -> list[SplashMaterial]:
