@@ -89,6 +89,7 @@ def crown_triangles(
         ``T = TRIANGLES_PER_CROWN`` triangles per crown, vertices in the camera frame [m].
     """
     n = np.asarray(normal_cam, np.float64)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
     x = np.asarray(azimuth_x_cam, np.float64)
     y = np.cross(n, x)
     t = _TEMPLATE  # (T, 3, 3)
@@ -107,12 +108,17 @@ def crown_triangles(
 
 
 def perpendicular_unit(normal: np.ndarray, hint: np.ndarray) -> np.ndarray:
-    """Unit vectors perpendicular to ``normal`` (K, 3): ``hint``'s perpendicular part where it has one."""
+    """Unit vectors perpendicular to ``normal`` (K, 3): ``hint``'s perpendicular part where it has one.
+
+    Where ``hint`` is within ~0.06° of the normal (a head-on impact: the azimuth is free) a fixed
+    axis is used instead, so rounding in a nearly vanishing perpendicular part cannot tilt it.
+    """
     n = np.asarray(normal, np.float64)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
     h = np.broadcast_to(np.asarray(hint, np.float64), n.shape)
     v = h - np.sum(h * n, axis=-1, keepdims=True) * n
     norm = np.linalg.norm(v, axis=-1, keepdims=True)
     alt = np.where(np.abs(n[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
-    alt = alt - np.sum(alt * n, axis=-1, keepdims=True) * n
-    v = np.where(norm > 1e-6, v, alt)
+    v = np.where(norm > 1e-3, v, alt)
+    v = v - np.sum(v * n, axis=-1, keepdims=True) * n  # exactly perpendicular to the unit normal
     return v / np.linalg.norm(v, axis=-1, keepdims=True)

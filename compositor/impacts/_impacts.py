@@ -271,6 +271,7 @@ class RainImpactField:
         v_t = self._terminal_speed_m_s(diam)
         v_rel = -v_t[:, None] * self.up + self.wind_horizontal_m_s - self.surface_velocity_map[rows, cols]
         normal = g.normals_cam[rows, cols].astype(np.float64)
+        normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
         speed = np.linalg.norm(v_rel, axis=-1)
         keep = (speed > 0) & (np.sum(normal * v_rel, axis=-1) < 0)
         direction = v_rel / np.where(speed > 0, speed, 1.0)[:, None]
@@ -343,7 +344,8 @@ class DripSources:
                     f"drip {i} at pixel ({x:g}, {y:g}) lands where the depth map has no usable surface"
                 )
         self.position_cam_m = tangent_plane_points(geometry, self.pixel_xy, self.rows, self.cols)
-        self.normal_cam = geometry.normals_cam[self.rows, self.cols].astype(np.float64).reshape(n, 3)
+        normal = geometry.normals_cam[self.rows, self.cols].astype(np.float64).reshape(n, 3)
+        self.normal_cam = normal / np.linalg.norm(normal, axis=-1, keepdims=True)
         self.label = np.asarray(geometry.labels)[self.rows, self.cols].astype(np.int32).reshape(n)
         self.material_id = np.asarray(material_ids, np.int32).reshape(n)
         self.diameter_mm = np.array([d.drop_diameter_mm for d in self.drips], np.float64)

@@ -69,19 +69,26 @@ def plane_geometry(
     materials=None,
     surface_velocity=None,
     far_m: float = 12.0,
+    tilt_about: str = "x",
 ):
     """A plane under a camera pitched down by ``pitch_deg``.
 
     The plane passes ``camera_height_m`` below the camera; its normal is world up tilted by
-    ``plane_tilt_deg`` about the camera's x axis (positive: the plane rises away from the camera,
-    so its down-slope direction points toward the camera and down the image).
+    ``plane_tilt_deg`` about the camera's x axis (``tilt_about="x"``; positive: the plane rises away
+    from the camera, its down-slope points toward the camera) or about the horizontal forward
+    axis (``tilt_about="forward"``; positive: down-slope points to the image's right).
     """
     intr = Intrinsics.from_fov(width, height, fov_deg)
     up = up_from_pitch(pitch_deg)
     t = np.radians(plane_tilt_deg)
     # rotate up about the camera x axis, toward the camera (-z)
-    rot = np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]])
-    normal = rot @ up
+    if tilt_about == "x":
+        axis = np.array([1.0, 0.0, 0.0])
+    else:
+        axis = np.array([0.0, 0.0, 1.0]) - up[2] * up
+        axis = axis / np.linalg.norm(axis)
+    # Rodrigues rotation of up about the axis
+    normal = up * np.cos(t) + np.cross(axis, up) * np.sin(t) + axis * np.dot(axis, up) * (1 - np.cos(t))
     rays = intr.rays()
     denom = rays @ normal
     with np.errstate(divide="ignore", invalid="ignore"):
