@@ -182,3 +182,20 @@ def test_sample_rows_keep_the_measured_half_and_empty_events(wood):
     # Head-on wood: 17.02 droplets per 20° sector, 9 sectors on the half.
     head_on = rows.alpha_deg == 0.0
     assert abs(head_on.sum() / 4 - 9 * 17.02) < 4 * math.sqrt(9 * 6.08**2 / 4)
+
+
+def test_video_to_material(wood):
+    """The whole apparatus: films at two inclinations → measure → fit (EGSR07 §4–5)."""
+    from compositor.splash.fit import concat_rows, fit_material
+
+    parts = []
+    for k, alpha in enumerate((0.0, 30.0)):
+        vid = simulate_lightsheet(wood, alpha, 3, np.random.default_rng(100 + k))
+        parts.append(measure_frames(vid.frames, vid.rig, alpha).rows)
+    result = fit_material(concat_rows(parts), "wood_from_video", "rough")
+    head_on = result.material.head_on()
+    # Three splashes per inclination: the head-on speed to a few percent, the count to ~15 %
+    # (droplets leaving the 640x480 frame are lost, as in the paper's rig).
+    assert head_on["mu_v"] == pytest.approx(wood.head_on()["mu_v"], rel=0.05)
+    assert head_on["mu_N"] == pytest.approx(wood.head_on()["mu_N"], rel=0.15)
+    assert head_on["mu_theta"] == pytest.approx(wood.head_on()["mu_theta"], rel=0.1)
