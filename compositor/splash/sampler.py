@@ -681,15 +681,15 @@ def _sector_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample, n
     beta = np.degrees(np.arctan2(sin_a * np.cos(np.radians(phi)), cos_a))
     lo, hi = -beta, 180.0 - beta
     xi = -c
-    p_acc = (
-        gev_cdf(hi, loc[:, None], scale[:, None], xi[:, None])
-        - gev_cdf(lo, loc[:, None], scale[:, None], xi[:, None])
-    ).mean(axis=1)
+    p_acc_phi = gev_cdf(hi, loc[:, None], scale[:, None], xi[:, None]) - gev_cdf(
+        lo, loc[:, None], scale[:, None], xi[:, None]
+    )  # (K, n_phi) P(accept | phi)
+    p_acc = p_acc_phi.mean(axis=1)
     p_keep = 1.0 - (1.0 - p_acc) ** (1 + int(max_resample))
     wk = w * p_keep
     wk = wk / wk.sum() if wk.sum() > 0 else w
     return dict(centres=centres, weights=wk, loc=loc, scale=scale, c=c, lo=lo, hi=hi,
-                p_acc=p_acc, p_keep=p_keep, alpha_eval=a)
+                p_acc=p_acc, p_acc_phi=p_acc_phi, phi=phi, p_keep=p_keep, alpha_eval=a)
 
 
 def sector_theta_cdf(material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=SPLASH_SUBBIN_DEG,
@@ -718,6 +718,24 @@ def sector_theta_cdf(material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=S
     lo, hi = mix["lo"][None], mix["hi"][None]
     inside = gev_cdf(np.clip(flat, lo, hi), loc, scale, -c) - gev_cdf(lo, loc, scale, -c)
     per_bin = inside.mean(axis=2) / np.maximum(mix["p_acc"], 1e-300)[None, :]
+    return (per_bin @ mix["weights"]).reshape(x.shape)
+
+
+def sector_phi_cdf(material, alpha_deg, phi_lo_deg, phi_deg, *, subbin_deg=SPLASH_SUBBIN_DEG,
+                   max_resample=4, n_phi=32):
+    """CDF of ``|phi|`` of kept droplets inside the sector ``[lo, lo + 20)`` [deg].
+
+    Piecewise over the sub-bins (weights ``mu_N`` at their centres times the kept
+    fraction); inside a sub-bin the density is proportional to the acceptance
+    probability P(dir . n > 0 | phi) (uniform at alpha = 0).
+    """
+    mix = _sector_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample, n_phi)
+    x = np.asarray(phi_deg, float)
+    cell = subbin_deg / n_phi
+    cell_lo = mix["phi"] - 0.5 * cell  # (K, n_phi)
+    pa = mix["p_acc_phi"]
+    frac = np.clip((x.reshape(-1)[:, None, None] - cell_lo[None]) / cell, 0.0, 1.0)
+    per_bin = (frac * pa[None]).sum(axis=2) / np.maximum(pa.sum(axis=1), 1e-300)[None]
     return (per_bin @ mix["weights"]).reshape(x.shape)
 
 

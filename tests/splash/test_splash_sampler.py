@@ -18,6 +18,7 @@ from compositor.splash.sampler import (
     sample_gev,
     sample_truncated_normal,
     sector_count_pmf,
+    sector_phi_cdf,
     sector_speed_cdf,
     sector_theta_cdf,
 )
@@ -312,3 +313,17 @@ def test_mixed_inclinations_in_one_call_match_separate_calls(wood):
         assert ks.pvalue > P_PASS
     empty = sample_splashes(wood, 10.0, rng, n_events=0)
     assert empty.n_droplets == 0 and empty.velocity_local_m_s.shape == (0, 3)
+
+
+@pytest.mark.parametrize(("name", "alpha", "lo"), [("wood", 30.0, 0.0), ("paper", 45.0, 160.0),
+                                                   ("metal", 20.0, 80.0)])
+def test_azimuth_inside_a_sector_follows_its_law(name, alpha, lo):
+    m = load_material(name)
+    rng = np.random.default_rng(17)
+    s = sample_splashes(m, alpha, rng, n_events=800)
+    phi = subsample(np.abs(s.phi_deg[in_sector(s, lo)]), rng)
+    assert phi.size >= 5000
+    assert stats.kstest(phi, lambda x: sector_phi_cdf(m, alpha, lo, x)).pvalue > P_PASS
+    # Companion: the sector's azimuth range 5 % off (sub-bins of 5.25 deg instead of 5).
+    assert stats.kstest(phi, lambda x: sector_phi_cdf(m, alpha, lo, lo + (x - lo) / 1.05)
+                        ).pvalue < P_PASS
