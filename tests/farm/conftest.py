@@ -1,8 +1,9 @@
 """A tiny synthetic shot for the farm tests, made on the fly.
 
 64x36 px, 24 frames of a textured PNG plate, a depth EXR (ground plane 1.5 m below a level
-camera with a 60 deg field of view, a wall at 30 m above the horizon), and a label mask
-(1 = ground, so splashes land on it). Renders of it take a fraction of a second per frame.
+camera with a 60 deg field of view, a wall at 12 m above the horizon), and a label mask
+(1 = ground, so splashes land on it). About 30 m² of ground is in view, so at 10 mm/h a
+frame holds a few hundred impacts: small enough to render in a fraction of a second.
 """
 
 from __future__ import annotations
@@ -19,8 +20,9 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 WIDTH, HEIGHT, N_FRAMES = 64, 36, 24
-FOV_DEG, CAMERA_HEIGHT_M, WALL_M = 60.0, 1.5, 30.0
-RAIN_RATE_MM_H = 60.0
+FOV_DEG, CAMERA_HEIGHT_M, WALL_M = 60.0, 1.5, 12.0
+RAIN_RATE_MM_H = 10.0
+GROUND_MASK_MAX_M = 6.0  # splashes only on the near ground: keeps the impact count small
 
 
 def write_image(path: Path, pixels: np.ndarray, fmt, channels: list[str] | None = None) -> None:
@@ -55,7 +57,7 @@ def make_scene(folder: Path) -> dict[str, Path]:
     depth_col = np.minimum(ground_z, WALL_M)
     depth = np.repeat(depth_col[:, None], WIDTH, axis=1).astype(np.float32)
     write_image(folder / "depth.exr", depth, oiio.FLOAT, ["Z"])
-    labels = (depth < WALL_M).astype(np.uint8)
+    labels = (depth < GROUND_MASK_MAX_M).astype(np.uint8)
     write_image(folder / "mask.png", labels, oiio.UINT8)
     base = rng.uniform(40, 200, size=(HEIGHT, WIDTH, 3))
     for k in range(1, N_FRAMES + 1):
@@ -96,6 +98,7 @@ def job_settings(scene: dict[str, Path], output: Path, **extra) -> dict:
         "fov": FOV_DEG,
         "rain_rate": RAIN_RATE_MM_H,
         "seed": 11,
+        "far": WALL_M,
         "progress": False,
     }
     settings.update(extra)
