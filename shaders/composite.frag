@@ -1,13 +1,13 @@
 #version 330
-// The whole composite in one full-screen pass: background (linear float, or 8-bit codes
+// The whole composite in one full-screen pass: background (linear float, or integer codes
 // decoded through the exact table of compositor/io/_transfer.py), then up to four
 // premultiplied layers "over" it (layer 0 in front; a layer with a > 1 is normalised
-// first), then either linear float out or 8-bit codes: encode (sRGB / BT.709 / identity),
-// clip to [0, 1], round half up, as encode_integers does. The output q / 255 is exactly
-// representable, so the unorm8 conversion of any GL implementation stores q.
+// first), then either linear float out or integer codes: encode (sRGB / BT.709 / identity),
+// clip to [0, 1], round half up, as encode_integers does, written to an integer target.
 // Specialised at compile time (the renderer prepends the #defines): N_LAYERS 0..4,
-// ENCODED_IN 0/1 (linear float or unorm8 background), TRANSFER_OUT -1 (linear float out),
-// 0 linear, 1 sRGB, 2 BT.709 codes. Software GL runs both sides of run-time branches.
+// ENCODED_IN 0/1 (linear float or integer-code background), TRANSFER_OUT -1 (linear float
+// out), 0 linear, 1 sRGB, 2 BT.709 codes; CODE_MAX 255 or 65535 (8- or 16-bit codes).
+// Software GL runs both sides of run-time branches, hence the specialisation.
 #ifndef N_LAYERS
 #define N_LAYERS 0
 #endif
@@ -17,8 +17,16 @@
 #ifndef TRANSFER_OUT
 #define TRANSFER_OUT -1
 #endif
-uniform sampler2D u_background;
-uniform sampler2D u_lut;        // (256, 1) R32F: code -> linear
+#ifndef CODE_MAX
+#define CODE_MAX 255
+#endif
+#if ENCODED_IN == 1
+uniform usampler2D u_background;  // RGB8UI / RGB16UI codes
+uniform sampler2D u_lut;          // R32F, 256 x (CODE_MAX + 1) / 256: linear of code
+                                  // at texel (code & 255, code >> 8)
+#else
+uniform sampler2D u_background;   // RGB32F linear
+#endif
 uniform sampler2D u_layer0;
 uniform sampler2D u_layer1;
 uniform sampler2D u_layer2;
@@ -32,7 +40,11 @@ uniform float u_rec709_slope;
 uniform float u_rec709_alpha;
 uniform float u_rec709_exponent;
 
+#if TRANSFER_OUT < 0
 out vec4 f_colour;
+#else
+out uvec4 f_codes;
+#endif
 
 vec3 over(sampler2D layer, vec3 behind) {
     vec4 c = texelFetch(layer, ivec2(gl_FragCoord.xy), 0);
@@ -40,7 +52,7 @@ vec3 over(sampler2D layer, vec3 behind) {
     return c.rgb + (1.0 - c.a) * behind;
 }
 
-float encode(float x) {
+uint encode(float x) {
     float a = max(x, 0.0);  // the curve is mirrored below zero, then clipped: 0 either way
 #if TRANSFER_OUT == 1
     a = a <= u_srgb_linear_break
@@ -51,16 +63,21 @@ float encode(float x) {
         ? a * u_rec709_slope
         : u_rec709_alpha * pow(a, u_rec709_exponent) - (u_rec709_alpha - 1.0);
 #endif
-    return floor(clamp(a, 0.0, 1.0) * 255.0 + 0.5) / 255.0;
+    return uint(floor(clamp(a, 0.0, 1.0) * float(CODE_MAX) + 0.5));
 }
 
-void main() {
-    vec3 c = texelFetch(u_background, ivec2(gl_FragCoord.xy), 0).rgb;
 #if ENCODED_IN == 1
-    ivec3 code = ivec3(floor(c * 255.0 + 0.5));
-    c = vec3(texelFetch(u_lut, ivec2(code.r, 0), 0).r,
-             texelFetch(u_lut, ivec2(code.g, 0), 0).r,
-             texelFetch(u_lut, ivec2(code.b, 0), 0).r);
+float decode(uint code) {
+    return texelFetch(u_lut, ivec2(int(code & 255u), int(code >> 8u)), 0).r;
+}
+#endif
+
+void main() {
+#if ENCODED_IN == 1
+    uvec3 code = texelFetch(u_background, ivec2(gl_FragCoord.xy), 0).rgb;
+    vec3 c = vec3(decode(code.r), decode(code.g), decode(code.b));
+#else
+    vec3 c = texelFetch(u_background, ivec2(gl_FragCoord.xy), 0).rgb;
 #endif
 #if N_LAYERS > 3
     c = over(u_layer3, c);
@@ -77,6 +94,6 @@ void main() {
 #if TRANSFER_OUT < 0
     f_colour = vec4(c, 1.0);
 #else
-    f_colour = vec4(encode(c.r), encode(c.g), encode(c.b), 1.0);
+    f_codes = uvec4(encode(c.r), encode(c.g), encode(c.b), uint(CODE_MAX));
 #endif
 }

@@ -320,10 +320,11 @@ def over_numpy(background: np.ndarray, layers: Sequence[np.ndarray]) -> np.ndarr
 
 
 def composite_encoded_numpy(
-    background_uint8: np.ndarray, layers: Sequence[np.ndarray], transfer: str = "srgb"
+    background_codes: np.ndarray, layers: Sequence[np.ndarray], transfer: str = "srgb"
 ) -> np.ndarray:
-    """Reference of :meth:`Renderer.composite_encoded`: decode, over, encode to uint8."""
+    """Reference of :meth:`Renderer.composite_encoded`: decode, over, encode (uint8 / uint16)."""
     from ..io._transfer import decode_integers, encode_integers
 
-    linear = decode_integers(np.asarray(background_uint8), transfer).astype(np.float64)
-    return encode_integers(over_numpy(linear, layers).astype(np.float32), transfer, np.uint8)
+    codes = np.asarray(background_codes)
+    linear = decode_integers(codes, transfer).astype(np.float64)
+    return encode_integers(over_numpy(linear, layers).astype(np.float32), transfer, codes.dtype.type)

@@ -167,7 +167,7 @@ class Renderer:
         self._capsule = keep(build_program(ctx, "capsule.vert", "capsule.frag"))
         self._sprite = keep(build_program(ctx, "sprite.vert", "sprite.frag"))
         self._sheet = keep(build_program(ctx, "sheet.vert", "sheet.frag"))
-        self._composites: dict[tuple[int, int, int], tuple[moderngl.Program, moderngl.VertexArray]] = {}
+        self._composites: dict[tuple, tuple[moderngl.Program, moderngl.VertexArray]] = {}
         for prog in (self._capsule, self._sprite, self._sheet):
             set_uniform(prog, "u_focal_px", (float(intrinsics.fx), float(intrinsics.fy)))
             set_uniform(prog, "u_inv_focal_px", (1.0 / intrinsics.fx, 1.0 / intrinsics.fy))
@@ -191,12 +191,13 @@ class Renderer:
         self._accum_fbo = keep(ctx.framebuffer([self._accum_tex]))
         self._comp_tex = tex(4)
         self._comp_fbo = keep(ctx.framebuffer([self._comp_tex]))
-        self._enc_tex = tex(4, "f1")
-        self._enc_fbo = keep(ctx.framebuffer([self._enc_tex]))
+        # integer-code background textures and targets, per code width, made on first use
+        self._code_bg: dict[str, moderngl.Texture] = {}
+        self._code_fbo: dict[str, moderngl.Framebuffer] = {}
         self._layer_texs = [tex(4) for _ in range(MAX_GL_LAYERS)]
         self._bg_float_tex = tex(3)
-        self._bg_u8_tex = tex(3, "f1")
-        self._luts: dict[str, moderngl.Texture] = {}
+        self._luts: dict[tuple[str, int], moderngl.Texture] = {}
+        self._tex = tex
 
         self._streak_tex: moderngl.TextureArray | None = None
         self._streak_layers = 0
@@ -430,45 +431,54 @@ class Renderer:
         self._comp_fbo.read_into(out, components=3, dtype="f4")
         return out
 
-    def composite_encoded(self, background_uint8: np.ndarray, layers: Sequence[np.ndarray],
+    def composite_encoded(self, background_codes: np.ndarray, layers: Sequence[np.ndarray],
                           transfer: str = "srgb", out: np.ndarray | None = None) -> np.ndarray:
-        """Decode an 8-bit frame, composite in linear light, encode back: one shader pass.
+        """Decode an 8- or 16-bit frame, composite in linear light, encode back: one shader pass.
 
-        Equivalent to ``encode_integers(over(decode_integers(bg), layers), transfer, uint8)``
-        of :mod:`compositor.io._transfer` (up to float32 rounding of the encoding curve:
-        at most one code value, rarely). Pixels no layer touches keep their code values.
+        Equivalent to ``encode_integers(over(decode_integers(bg), layers), transfer,
+        bg.dtype)`` of :mod:`compositor.io._transfer`: decoding uses the same table, so pixels
+        no layer touches keep their code values exactly; encoding evaluates the curve in
+        float32 (a code value off by one at most, rarely, at rounding boundaries).
 
         Parameters
         ----------
-        background_uint8 : (H, W, 3) uint8 ndarray
+        background_codes : (H, W, 3) uint8 or uint16 ndarray
             Encoded frame.
         layers : sequence of (H, W, 4) ndarray
             Premultiplied scene-linear layers, front first.
         transfer : {"srgb", "rec709", "linear"}
-        out : (H, W, 3) uint8 ndarray, optional
+        out : (H, W, 3) ndarray of the background's dtype, optional
 
         Returns
         -------
-        (H, W, 3) uint8
+        (H, W, 3) ndarray, the background's dtype
         """
         from ..io._transfer import check_transfer
 
         self._check_alive()
         check_transfer(transfer)
-        bg = np.asarray(background_uint8)
-        if bg.dtype != np.uint8:
-            raise SettingsError(f"composite_encoded needs a uint8 background, got {bg.dtype}")
+        bg = np.asarray(background_codes)
+        if bg.dtype not in (np.uint8, np.uint16):
+            raise SettingsError(
+                f"composite_encoded needs a uint8 or uint16 background, got {bg.dtype}")
         bg = self._check_image(bg, 3, "background")
+        kind = "u1" if bg.dtype == np.uint8 else "u2"
+        bits = 8 if kind == "u1" else 16
         gl_layers = self._upload_layers(layers)
-        self._bg_u8_tex.write(np.ascontiguousarray(bg))
-        self._bg_u8_tex.use(0)
-        self._lut(transfer).use(1)
+        if kind not in self._code_bg:
+            self._code_bg[kind] = self._tex(3, kind)
+            self._code_fbo[kind] = self.ctx.framebuffer([self._tex(4, kind)])
+            self._objects.append(self._code_fbo[kind])
+        self._code_bg[kind].write(np.ascontiguousarray(bg))
+        self._code_bg[kind].use(0)
+        self._lut(transfer, bits).use(1)
+        fbo = self._code_fbo[kind]
         self._run_composite(gl_layers, encoded_in=True, transfer_out=_TRANSFER_CODES[transfer],
-                            fbo=self._enc_fbo)
+                            fbo=fbo, code_max=(1 << bits) - 1)
         if out is None:
-            out = np.empty((self.height, self.width, 3), np.uint8)
-        self._check_out(out, 3, np.uint8)
-        self._enc_fbo.read_into(out, components=3, dtype="f1", alignment=1)
+            out = np.empty((self.height, self.width, 3), bg.dtype)
+        self._check_out(out, 3, bg.dtype)
+        fbo.read_into(out, components=3, dtype=kind, alignment=1)
         return out
 
     def release(self) -> None:
@@ -538,20 +548,22 @@ class Renderer:
         return len(checked)
 
     def _run_composite(self, n_layers: int, encoded_in: bool, transfer_out: int,
-                       fbo: moderngl.Framebuffer) -> None:
-        _, vao = self._composite_program(n_layers, int(encoded_in), transfer_out)
+                       fbo: moderngl.Framebuffer, code_max: int = 255) -> None:
+        _, vao = self._composite_program(n_layers, int(encoded_in), transfer_out, code_max)
         fbo.use()
         self.ctx.enable_only(moderngl.NOTHING)
         vao.render(moderngl.TRIANGLES, vertices=3)
 
-    def _composite_program(self, n_layers: int, encoded_in: int, transfer_out: int):
+    def _composite_program(self, n_layers: int, encoded_in: int, transfer_out: int,
+                           code_max: int):
         """The composite shader specialised for one configuration (compiled on first use)."""
-        key = (n_layers, encoded_in, transfer_out)
+        key = (n_layers, encoded_in, transfer_out, code_max)
         if key not in self._composites:
             from ..io import _transfer as tf
 
             prog = build_program(self.ctx, "fullscreen.vert", "composite.frag", {
-                "N_LAYERS": n_layers, "ENCODED_IN": encoded_in, "TRANSFER_OUT": transfer_out})
+                "N_LAYERS": n_layers, "ENCODED_IN": encoded_in, "TRANSFER_OUT": transfer_out,
+                "CODE_MAX": code_max})
             set_uniform(prog, "u_background", 0)
             set_uniform(prog, "u_lut", 1)
             for i in range(MAX_GL_LAYERS):
@@ -582,16 +594,20 @@ class Renderer:
                 f"out must be a C-contiguous ({self.height}, {self.width}, {channels}) "
                 f"{np.dtype(dtype).name} array, got {out.shape} {out.dtype}")
 
-    def _lut(self, transfer: str) -> moderngl.Texture:
-        if transfer not in self._luts:
+    def _lut(self, transfer: str, bits: int) -> moderngl.Texture:
+        """Decode table of ``bits``-bit codes: texel (code & 255, code >> 8) = linear value."""
+        key = (transfer, bits)
+        if key not in self._luts:
             from ..io._transfer import decode_integers
 
-            table = decode_integers(np.arange(256, dtype=np.uint8), transfer).astype(np.float32)
-            lut = self.ctx.texture((256, 1), 1, dtype="f4")
+            dtype = np.uint8 if bits == 8 else np.uint16
+            codes = np.arange(1 << bits, dtype=np.int64).astype(dtype)
+            table = decode_integers(codes, transfer).astype(np.float32)
+            lut = self.ctx.texture((256, (1 << bits) // 256), 1, dtype="f4")
             lut.filter = (moderngl.NEAREST, moderngl.NEAREST)
             lut.write(table)
-            self._luts[transfer] = lut
-        return self._luts[transfer]
+            self._luts[key] = lut
+        return self._luts[key]
 
 
 def premultiplied_sprite(sprite: np.ndarray) -> np.ndarray:

@@ -44,23 +44,29 @@ def test_composite_by_hand_for_one_pixel(renderer, camera):
     np.testing.assert_array_equal(out[1:], background[1:])
 
 
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
 @pytest.mark.parametrize("transfer", ["srgb", "rec709", "linear"])
-def test_composite_encoded_matches_numpy(renderer, camera, transfer):
+def test_composite_encoded_matches_numpy(renderer, camera, transfer, dtype):
     rng = np.random.default_rng(2)
-    background = rng.integers(0, 256, (camera.height, camera.width, 3), dtype=np.uint8)
+    top = np.iinfo(dtype).max
+    background = rng.integers(0, top + 1, (camera.height, camera.width, 3)).astype(dtype)
     layers = _layers(rng, camera, 2)
     gl = renderer.composite_encoded(background, layers, transfer)
     ref = composite_encoded_numpy(background, layers, transfer)
     diff = np.abs(gl.astype(int) - ref.astype(int))
-    assert gl.dtype == np.uint8 and gl.shape == background.shape
+    assert gl.dtype == dtype and gl.shape == background.shape
     assert diff.max() <= 1  # float32 pow in the shader vs numpy, at rounding boundaries
     assert np.count_nonzero(diff) <= 0.01 * diff.size
+    # layers really change the frame (the check above is not trivially met)
+    assert np.abs(ref.astype(int) - background.astype(int)).max() > top // 10
 
 
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
 @pytest.mark.parametrize("transfer", ["srgb", "rec709", "linear"])
-def test_untouched_pixels_round_trip_exactly(renderer, camera, transfer):
-    codes = np.arange(camera.height * camera.width * 3) % 256
-    background = codes.reshape(camera.height, camera.width, 3).astype(np.uint8)
+def test_untouched_pixels_round_trip_exactly(renderer, camera, transfer, dtype):
+    n = camera.height * camera.width * 3
+    codes = np.linspace(0, np.iinfo(dtype).max, n).round() if dtype == np.uint16 else np.arange(n) % 256
+    background = codes.reshape(camera.height, camera.width, 3).astype(dtype)
     empty = np.zeros((camera.height, camera.width, 4), np.float32)
     np.testing.assert_array_equal(renderer.composite_encoded(background, [empty], transfer),
                                   background)
@@ -85,7 +91,7 @@ def test_composite_checks_shapes_and_out(renderer, camera):
         renderer.composite(np.zeros((h, w + 1, 3)), [])
     with pytest.raises(SettingsError, match="layer 1"):
         renderer.composite(np.zeros((h, w, 3)), [np.zeros((h, w, 4)), np.zeros((h, w, 3))])
-    with pytest.raises(SettingsError, match="uint8"):
+    with pytest.raises(SettingsError, match="uint8 or uint16"):
         renderer.composite_encoded(np.zeros((h, w, 3), np.float32), [])
     with pytest.raises(SettingsError, match="transfer"):
         renderer.composite_encoded(np.zeros((h, w, 3), np.uint8), [], "gamma22")
