@@ -388,6 +388,16 @@ class SplashMaterial:
         """
         if not isinstance(data, Mapping):
             raise InputError(source, "expected a table of material fields")
+        top_level = [k for k in SURFACE_KEYS if k in data]
+        if top_level:
+            # Also accept the seven surfaces as top-level keys (a flat hand-written file).
+            if "coefficients" in data:
+                raise InputError(
+                    source, f"{top_level[0]}: give the surfaces either in [coefficients] or at "
+                    "the top level, not both"
+                )
+            data = dict(data)
+            data["coefficients"] = {k: data.pop(k) for k in top_level}
         unknown = sorted(set(data) - _TOP_LEVEL_KEYS)
         if unknown:
             raise InputError(

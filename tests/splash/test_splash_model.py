@@ -159,3 +159,13 @@ def test_material_is_immutable(wood):
         wood.coefficients["mu_N"][0] = 1.0
     with pytest.raises(TypeError):
         wood.coefficients["mu_N"] = np.zeros(6)
+
+
+def test_flat_layout_with_top_level_surfaces_is_accepted(wood, tmp_path):
+    import tomli_w
+
+    d = wood.to_dict()
+    d.update(d.pop("coefficients"))
+    path = tmp_path / "flat.toml"
+    path.write_text(tomli_w.dumps(d))
+    assert SplashMaterial.load(path) == wood
