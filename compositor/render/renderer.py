@@ -77,8 +77,9 @@ Compositing
 -----------
 ``layers[0]`` over ``layers[1]`` over ... over the background, premultiplied, in
 scene-linear light: ``C = L0 + (1 - a0) (L1 + (1 - a1) (... + (1 - a_n) B))``.
-``composite_encoded`` does the same on 8-bit encoded frames entirely on the GL side:
-decode through the exact table of :mod:`compositor.io._transfer`, over, encode, round.
+``composite_encoded`` does the same on 8- or 16-bit encoded frames in one full-screen
+shader pass: decode through the exact table of :mod:`compositor.io._transfer`, over,
+encode, clip and round into an integer target.
 
 Texture lookups (streak textures, sprite) use the GL's bilinear filter with clamp-to-edge
 and texel centres at (i + 0.5) / n; software GL (llvmpipe) filters in float and matches the
