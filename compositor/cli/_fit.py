@@ -38,15 +38,28 @@ def _check_folder(out: Path) -> None:
 
 
 def _parse_alphas(text: str) -> list[float]:
-    values = []
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
+    """Inclinations from ``0,10,20`` or an arithmetic progression ``0,10,...,50``."""
+    tokens = [t.strip() for t in text.split(",") if t.strip()]
+    values: list[float] = []
+    progression = "..." in tokens
+    if progression and not (len(tokens) == 4 and tokens[2] == "..."):
+        raise SettingsError("--alphas: write a progression as FIRST,SECOND,...,LAST (e.g. 0,10,...,50)")
+    for part in tokens:
+        if part == "...":
             continue
         try:
             values.append(float(part))
         except ValueError:
             raise SettingsError(f"--alphas: {part!r} is not a number (give e.g. 0,10,20,30,40,50)") from None
+    if progression:
+        first, second, last = values
+        step = second - first
+        if not step > 0 or last < second:
+            raise SettingsError("--alphas: FIRST,SECOND,...,LAST needs FIRST < SECOND <= LAST")
+        count = int(round((last - first) / step))
+        if abs(first + count * step - last) > 1e-9 * max(1.0, abs(last)):
+            raise SettingsError(f"--alphas: {last:g} is not reached in steps of {step:g} from {first:g}")
+        values = [first + k * step for k in range(count + 1)]
     if not values:
         raise SettingsError("--alphas: give at least one inclination, e.g. 0,10,20,30,40,50")
     for a in values:
@@ -240,7 +253,10 @@ def rig_simulate_cmd(material, alpha_deg, n_events, seed, rig_path, output) -> N
 @rig_group.command("sample-rows")
 @click.option("--material", required=True, help="Preset name or material TOML.")
 @click.option(
-    "--alphas", default="0,10,20,30,40,50", show_default=True, help="Comma-separated inclinations [deg]."
+    "--alphas",
+    default="0,10,20,30,40,50",
+    show_default=True,
+    help="Inclinations [deg]: 0,10,20 or 0,10,...,50.",
 )
 @click.option(
     "--events",

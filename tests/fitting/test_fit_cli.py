@@ -116,6 +116,29 @@ def test_bad_rows_csv(tmp_path, capsys, text, needles):
     assert src.read_text() == text
 
 
+def test_alphas_progression(tmp_path, capsys):
+    out = tmp_path / "rows.csv"
+    code, err = run(
+        [
+            "rig",
+            "sample-rows",
+            "--material",
+            "plastic",
+            "--alphas",
+            "0,25,...,50",
+            "--events",
+            "2",
+            "-o",
+            out,
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    from compositor.splash.fit import read_rows_csv
+
+    assert read_rows_csv(out).alphas_deg().tolist() == [0.0, 25.0, 50.0]
+
+
 def test_inclinations_outside_range(tmp_path, capsys, rows_csv):
     out = tmp_path / "rows.csv"
     code, err = run(["rig", "sample-rows", "--material", "wood", "--alphas", "0,100", "-o", out], capsys)
