@@ -111,10 +111,13 @@ from ._prep import (
     MIN_SPLAT_RADIUS_PX,
     NEAR_PLANE_M,
     SEGMENT_ATTRIBUTES,
+    SEGMENT_DTYPE,
     SEGMENT_FORMAT,
     SHEET_ATTRIBUTES,
+    SHEET_DTYPE,
     SHEET_FORMAT,
     SPLAT_ATTRIBUTES,
+    SPLAT_DTYPE,
     SPLAT_FORMAT,
     droplet_segments,
     pack_segments,
@@ -206,14 +209,13 @@ class Renderer:
         self._mean_tex = keep(ctx.texture_array((1, 1, 1), 3, dtype="f4"))
         self._mean_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
 
-        seg_bytes = _INITIAL_INSTANCES * 44
-        self._seg_buf = keep(ctx.buffer(reserve=seg_bytes))
+        self._seg_buf = keep(ctx.buffer(reserve=_INITIAL_INSTANCES * SEGMENT_DTYPE.itemsize))
         self._seg_vao = keep(ctx.vertex_array(
             self._capsule, [(self._seg_buf, SEGMENT_FORMAT, *SEGMENT_ATTRIBUTES)]))
-        self._splat_buf = keep(ctx.buffer(reserve=_INITIAL_INSTANCES * 20))
+        self._splat_buf = keep(ctx.buffer(reserve=_INITIAL_INSTANCES * SPLAT_DTYPE.itemsize))
         self._splat_vao = keep(ctx.vertex_array(
             self._sprite, [(self._splat_buf, SPLAT_FORMAT, *SPLAT_ATTRIBUTES)]))
-        self._sheet_buf = keep(ctx.buffer(reserve=_INITIAL_INSTANCES * 28))
+        self._sheet_buf = keep(ctx.buffer(reserve=_INITIAL_INSTANCES * 3 * SHEET_DTYPE.itemsize))
         self._sheet_vao = keep(ctx.vertex_array(
             self._sheet, [(self._sheet_buf, SHEET_FORMAT, *SHEET_ATTRIBUTES)]))
 
