@@ -95,6 +95,9 @@ def render_frames(
     if backend == "local" and workers == 1:
         from ..pipeline import run_job
 
+        if frames is not None:  # name every missing frame, before any rendering starts
+            check_frames_in_range(frames, input_frame_numbers(job), source=job.input)
+
         t0 = time.perf_counter()
         result = run_job(job, frames=frames, progress=show)
         return FarmResult(

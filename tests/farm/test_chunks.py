@@ -86,5 +86,5 @@ def test_cli_frames_outside_the_input(tiny_scene, cache_dir, tmp_path):
         proc = rainify("render", job, "--frames", "20-30", *extra, cache=cache_dir, check=False)
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
-        assert "20" in proc.stderr and ("outside" in proc.stderr or "requested" in proc.stderr)
+        assert "frames 25-30 requested but it has frames 1-24" in proc.stderr
         assert frame_files(tmp_path) == []
