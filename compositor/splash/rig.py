@@ -518,7 +518,7 @@ def simulate_lightsheet(
     for e in range(n_events):
         impact_frame[e] = next_free
         impact_time[e] = (next_free + rng.random()) / omega
-        sel = sample.event == e
+        sel = (sample.event == e) & lit & inside  # only what the camera can see matters
         last = impact_time[e] + (float(t_fly[sel].max()) if sel.any() else 0.0)
         next_free = int(math.floor(last * omega)) + 1 + rendering.gap_frames
     n_frames = next_free
