@@ -105,37 +105,39 @@ def ballistic_state(
         return p0[None] + v0[None] * t + 0.5 * gvec * t * t, v0[None] + gvec * t
     k = np.asarray(drag_per_m, np.float64)[:, None]
     air = np.zeros(3) if wind_m_s is None else np.asarray(wind_m_s, np.float64)
-    n_steps = int(math.ceil(float(age.max(initial=0.0)) / DRAG_STEP_S)) + 1
     s, n = age.shape
     step = age / DRAG_STEP_S
-    lo = np.minimum(np.floor(step).astype(np.int64), n_steps - 1)
-    frac = (step - lo)[..., None]
-    pos_out = np.empty((s, n, 3))
-    vel_out = np.empty((s, n, 3))
+    lo = np.floor(step).astype(np.int64)
+    frac = (step - lo).reshape(-1)
+    flat_lo = lo.reshape(-1)
+    order = np.argsort(flat_lo, kind="stable")
+    n_steps = int(flat_lo.max(initial=0))
+    bounds = np.searchsorted(flat_lo[order], np.arange(n_steps + 2))
+    pos_out = np.empty((s * n, 3))
+    vel_out = np.empty((s * n, 3))
     p, v = p0.copy(), v0.copy()
+    for i in range(n_steps + 1):
+        p_next, v_next = _midpoint_step(p, v, k, gvec, air)
+        a, b = bounds[i], bounds[i + 1]
+        if b > a:
+            ent = order[a:b]
+            ni = ent % n
+            f = frac[ent][:, None]
+            pos_out[ent] = (1.0 - f) * p[ni] + f * p_next[ni]
+            vel_out[ent] = (1.0 - f) * v[ni] + f * v_next[ni]
+        p, v = p_next, v_next
+    return pos_out.reshape(s, n, 3), vel_out.reshape(s, n, 3)
+
+
+def _midpoint_step(p, v, k, gvec, air):
+    """One midpoint (RK2) step of dv/dt = g - k |v - air| (v - air), dp/dt = v."""
 
     def accel(vel):
         rel = vel - air
         return gvec - k * np.linalg.norm(rel, axis=-1, keepdims=True) * rel
 
-    for i in range(n_steps + 1):
-        # record state i (and use it as the lower end of the interpolation for step i)
-        at = lo == i
-        if at.any():
-            si, ni = np.nonzero(at)
-            a_mid = accel(v[ni] + 0.5 * DRAG_STEP_S * accel(v[ni]))
-            v_next = v[ni] + DRAG_STEP_S * a_mid
-            p_next = p[ni] + DRAG_STEP_S * (v[ni] + 0.5 * DRAG_STEP_S * accel(v[ni]))
-            f = frac[si, ni]
-            pos_out[si, ni] = (1.0 - f) * p[ni] + f * p_next
-            vel_out[si, ni] = (1.0 - f) * v[ni] + f * v_next
-        if i == n_steps:
-            break
-        a1 = accel(v)
-        v_half = v + 0.5 * DRAG_STEP_S * a1
-        p = p + DRAG_STEP_S * v_half
-        v = v + DRAG_STEP_S * accel(v_half)
-    return pos_out, vel_out
+    v_half = v + 0.5 * DRAG_STEP_S * accel(v)
+    return p + DRAG_STEP_S * v_half, v + DRAG_STEP_S * accel(v_half)
 
 
 def surface_relation(points_cam_m: np.ndarray, geometry) -> tuple[np.ndarray, np.ndarray]:
@@ -245,28 +247,7 @@ def landing_age_s(
     result = np.full(n, float(max_age_s))
     n_grid = int(math.ceil(max_age_s / LANDING_STEP_S))
     if drag_per_m is not None:
-        # the drag integration starts from the launch on every call: integrate each batch of
-        # droplets once over the whole grid instead of once per chunk of ages.
-        k = np.asarray(drag_per_m, np.float64)
-        ages = (np.arange(1, n_grid + 1, dtype=np.float64) * LANDING_STEP_S)[:, None]
-        for b0 in range(0, n, 4096):
-            sl = slice(b0, min(b0 + 4096, n))
-            m = sl.stop - sl.start
-            pos, _ = ballistic_state(
-                p0[sl],
-                v0[sl],
-                np.broadcast_to(ages, (n_grid, m)),
-                geometry.up_cam,
-                drag_per_m=k[sl],
-                wind_m_s=wind_m_s,
-            )
-            behind, outside = surface_relation(pos, geometry)
-            stop = behind | outside
-            hit = stop.any(axis=0)
-            first = np.argmax(stop, axis=0)
-            idx = np.arange(sl.start, sl.stop)[hit]
-            result[idx] = np.minimum(ages[first[hit], 0], max_age_s)
-        return result
+        return _landing_age_drag(p0, v0, geometry, max_age_s, n_grid, drag_per_m, wind_m_s)
     # Coarse search on multiples of LANDING_COARSE_STEPS fine steps, then bisection down to
     # one fine step inside the coarse step where the droplet first stops.
     coarse = LANDING_COARSE_STEPS
@@ -300,4 +281,38 @@ def landing_age_s(
         hi = np.where(stop, mid, hi)
         lo = np.where(stop | (mid <= lo), lo, mid)
     result[found] = np.minimum(hi * LANDING_STEP_S, max_age_s)
+    return result
+
+
+def _landing_age_drag(p0, v0, geometry, max_age_s, n_grid, drag_per_m, wind_m_s) -> np.ndarray:
+    """Landing search with drag: one integration pass (LANDING_STEP_S = DRAG_STEP_S), checked every
+    coarse step; for droplets found stopped, the buffered fine steps give the first stop."""
+    if not math.isclose(LANDING_STEP_S, DRAG_STEP_S):
+        raise AssertionError("the drag landing search assumes LANDING_STEP_S == DRAG_STEP_S")
+    n = p0.shape[0]
+    result = np.full(n, float(max_age_s))
+    gvec = -GRAVITY_M_S2 * np.asarray(geometry.up_cam, np.float64)
+    air = np.zeros(3) if wind_m_s is None else np.asarray(wind_m_s, np.float64)
+    k_all = np.asarray(drag_per_m, np.float64)[:, None]
+    active = np.arange(n)
+    p, v, k = p0.copy(), v0.copy(), k_all.copy()
+    coarse = LANDING_COARSE_STEPS
+    buffer = []
+    for j in range(1, n_grid + 1):
+        p, v = _midpoint_step(p, v, k, gvec, air)
+        buffer.append(p)
+        if j % coarse and j != n_grid:
+            continue
+        behind, outside = surface_relation(p, geometry)
+        hit = behind | outside
+        if hit.any():
+            hist = np.stack([b[hit] for b in buffer])  # (B, h, 3) positions at steps j-B+1 .. j
+            b_behind, b_outside = surface_relation(hist, geometry)
+            first = np.argmax(b_behind | b_outside, axis=0)
+            result[active[hit]] = np.minimum((j - len(buffer) + 1 + first) * LANDING_STEP_S, max_age_s)
+            keep = ~hit
+            active, p, v, k = active[keep], p[keep], v[keep], k[keep]
+        buffer = []
+        if active.size == 0:
+            break
     return result
