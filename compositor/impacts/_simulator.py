@@ -45,7 +45,9 @@ class CrownBatch:
     """Crown triangles at the sub-frame times of one exposure.
 
     The renderer draws the triangles of each sub-frame and averages the S images (EGSR07 §6.2);
-    equivalently it draws all triangles with their opacity times ``weight / n_subframes``.
+    equivalently (additive thin sheets) it draws all triangles at once with opacity
+    ``opacity x weight / n_subframes`` (:meth:`frame_opacity`). Unpacking a batch gives what
+    ``Renderer.render_triangles`` takes for that: ``vertices, radiance, alpha = crowns``.
 
     Attributes
     ----------
@@ -59,6 +61,9 @@ class CrownBatch:
         Sub-frame index of each triangle.
     times_s : (S,) float64
         The sub-frame times.
+    radiance_rgb : (K, 3) float32
+        Scene-linear radiance of each sheet: the simulator's ``crown_radiance_rgb`` (the caller's
+        lighting estimate, e.g. the environment's mean radiance), 1 where none was given.
     """
 
     vertices_cam_m: np.ndarray
@@ -66,6 +71,13 @@ class CrownBatch:
     weight: np.ndarray
     subframe: np.ndarray
     times_s: np.ndarray
+    radiance_rgb: np.ndarray
+
+    def __iter__(self):
+        return iter((self.vertices_cam_m, self.radiance_rgb, self.frame_opacity()))
+
+    def __getitem__(self, i):
+        return (self.vertices_cam_m, self.radiance_rgb, self.frame_opacity())[i]
 
     @property
     def n_subframes(self) -> int:
@@ -120,6 +132,8 @@ class SplashSimulator:
         Also simulate the splashes the level of detail thins out, for the particle table
         (``--export-particles``); False returns empty tables and skips that work. The drawn
         droplets are the same either way.
+    crown_radiance_rgb : (3,) array_like, optional
+        Scene-linear radiance given to crown sheets (:class:`CrownBatch`); default 1.
     """
 
     def __init__(
@@ -134,6 +148,7 @@ class SplashSimulator:
         settings: SplashSettings | None = None,
         drips=(),
         export_particles: bool = True,
+        crown_radiance_rgb=None,
     ):
         from ..splash import load_material
 
@@ -148,6 +163,10 @@ class SplashSimulator:
         self.exposure_s = float(exposure_s)
         self.seed = int(seed)
         self.export_particles = bool(export_particles)
+        rgb = np.ones(3) if crown_radiance_rgb is None else np.asarray(crown_radiance_rgb, np.float64)
+        if rgb.shape != (3,) or not np.all(np.isfinite(rgb)) or np.any(rgb < 0):
+            raise SettingsError(f"crown radiance must be 3 finite values >= 0, got {crown_radiance_rgb!r}")
+        self.crown_radiance_rgb = rgb.astype(np.float32)
         self.settings = settings if settings is not None else SplashSettings()
         self.wind_m_s = np.zeros(3) if wind_m_s is None else np.asarray(wind_m_s, np.float64).reshape(3)
         self.materials: dict[int, object] = {
@@ -446,12 +465,14 @@ class SplashSimulator:
                 wts.append(np.repeat(born.event_weight[e], TRIANGLES_PER_CROWN))
                 subs.append(np.repeat(si, TRIANGLES_PER_CROWN))
         if verts:
+            vertices = np.concatenate(verts).astype(np.float32)
             return CrownBatch(
-                np.concatenate(verts).astype(np.float32),
+                vertices,
                 np.concatenate(opac).astype(np.float32),
                 np.concatenate(wts).astype(np.float32),
                 np.concatenate(subs).astype(np.int32),
                 times,
+                np.broadcast_to(self.crown_radiance_rgb, (vertices.shape[0], 3)).copy(),
             )
         return CrownBatch(
             np.zeros((0, 3, 3), np.float32),
@@ -459,4 +480,5 @@ class SplashSimulator:
             np.zeros(0, np.float32),
             np.zeros(0, np.int32),
             times,
+            np.zeros((0, 3), np.float32),
         )

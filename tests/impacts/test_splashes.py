@@ -224,6 +224,9 @@ def test_crowns_on_corona_materials_only_at_low_inclination(wood):
     crowns = sim.crowns_for_exposure(3)
     assert len(crowns) > 0 and crowns.n_subframes == 8
     assert np.all(crowns.opacity > 0) and np.all(crowns.weight > 0)
+    vertices, radiance, alpha = crowns  # what Renderer.render_triangles takes
+    assert vertices.shape == (len(crowns), 3, 3) and radiance.shape == (len(crowns), 3)
+    np.testing.assert_allclose(alpha, crowns.opacity * crowns.weight / 8, rtol=1e-6)
     inclined, _ = patch_geometry(plane_tilt_deg=30.0, materials={0: wood})
     assert len(SplashSimulator(inclined, 50.0, FPS, 0.5 / FPS, seed=5).crowns_for_exposure(3)) == 0
     no_corona = simple_material("flat", 5.0, 2.0, forms_corona=False)
