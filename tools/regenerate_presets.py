@@ -23,6 +23,9 @@ Two constraints keep what the targets fix by construction:
 * the pure-phi terms (p, p², p³) are held at 0 (``isotropic_head_on``), the head-on
   isotropy every target has (build_presets step 2).
 
+The counts are corrected for the droplets the sampler drops (directions into the surface,
+redrawn ``max_resample`` times), which the synthetic rows lack by construction.
+
 Everything else — all inclination terms and the unpublished constants — comes from the fit.
 
 Run: ``python tools/regenerate_presets.py [-o presets/materials] [--events 10] [--report DIR]``.
@@ -32,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import inspect
 import sys
 import zlib
 from pathlib import Path
@@ -49,6 +53,7 @@ from compositor.splash.fit import (  # noqa: E402
     plot_fit_report,
 )
 from compositor.splash.rig import sample_rows  # noqa: E402
+from compositor.splash.sampler import sample_splashes  # noqa: E402
 from tools.build_presets import TARGETS, target_material  # noqa: E402
 
 #: Inclinations of the synthetic measurement [deg] (EGSR07 measured 0°–50°, §4.3).
@@ -58,6 +63,11 @@ ALPHAS_DEG = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0)
 #: honours exactly: wood's mu_v at (alpha, phi) = (50°, 0°), 4206 mm/s from the published
 #: alpha-trend. Held as equality constraints of the fit like the published constants.
 PUBLISHED_POINTS_DEG = {"wood": {"mu_v": ((50.0, 0.0),)}}
+
+#: The sampler's redraws of a direction into the surface before it drops a droplet; the
+#: fit undoes those drops in the synthetic counts (fit_material(sampler_max_resample=...)),
+#: so the preset samples like its target instead of losing the dropped droplets twice.
+SAMPLER_MAX_RESAMPLE = inspect.signature(sample_splashes).parameters["max_resample"].default
 
 #: Splashes per inclination (EGSR07 §5.2: "over the 10 splashes").
 EVENTS_PER_ALPHA = 10
@@ -96,6 +106,7 @@ def regenerate(name: str, n_events: int = EVENTS_PER_ALPHA) -> FitResult:
         fixed_constants=fixed,
         isotropic_head_on=True,
         fixed_points=points,
+        sampler_max_resample=SAMPLER_MAX_RESAMPLE,
     )
     rms = ", ".join(f"{k} {v:.2f} %" for k, v in result.rms_percent.items())
     held = (
@@ -116,7 +127,8 @@ def regenerate(name: str, n_events: int = EVENTS_PER_ALPHA) -> FitResult:
         f"{n_events} splashes per inclination at alpha = "
         f"{', '.join(f'{a:g}' for a in ALPHAS_DEG)} deg, measured half phi in [0, 180] deg, "
         f"{rows.n_droplets} droplets, seed {seed}; {held}{point_note}pure-phi terms held at 0 (head-on "
-        f"isotropy). Fit RMS errors against the sector estimates: {rms}."
+        f"isotropy); counts corrected for the sampler's drops of directions into the surface "
+        f"(max_resample {SAMPLER_MAX_RESAMPLE}). Fit RMS errors against the sector estimates: {rms}."
     )
     result = dataclasses.replace(result, material=dataclasses.replace(result.material, provenance=provenance))
     result.material.validate(f"<regenerated {name}>")

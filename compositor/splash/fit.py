@@ -34,6 +34,7 @@ An event with no droplet at all still counts (zeros in every sector) when the ro
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 import os
@@ -965,6 +966,7 @@ def fit_material(
     fixed_constants: Mapping[str, float] | None = None,
     isotropic_head_on: bool = False,
     fixed_points: Mapping[str, Sequence[tuple[float, float, float]]] | None = None,
+    sampler_max_resample: int | None = None,
 ) -> FitResult:
     """Fit a :class:`~compositor.splash.model.SplashMaterial` to measurement rows.
 
@@ -986,6 +988,12 @@ def fit_material(
         Hold every surface's pure-phi terms at 0 (see :func:`fit_surface`).
     fixed_points : Mapping[str, sequence of (alpha_deg, phi_deg, value)], optional
         Per surface, points it must pass through exactly (:func:`fit_surface`).
+    sampler_max_resample : int, optional
+        For rows made by :func:`~compositor.splash.sampler.sample_splashes` (synthetic
+        measurements): its ``max_resample``. The counts are then corrected for the droplets
+        the sampler drops after that many redraws into the surface
+        (:func:`correct_counts_for_sampler_drops`), so that the fitted material samples like
+        the one the rows came from. Leave unset for real measurements.
 
     Returns
     -------
@@ -1005,6 +1013,9 @@ def fit_material(
         raise SettingsError(f"inclinations must be within 0-90 degrees, got {alphas.tolist()}")
     table = sector_statistics(rows)
     coeffs, rms_pct, rms_abs = fit_coefficients(table, fixed_constants, isotropic_head_on, fixed_points)
+    if sampler_max_resample is not None:
+        table = correct_counts_for_sampler_drops(table, coeffs, int(sampler_max_resample))
+        coeffs, rms_pct, rms_abs = fit_coefficients(table, fixed_constants, isotropic_head_on, fixed_points)
     if provenance is None:
         provenance = (
             f"fitted by rainify fit (EGSR07 §5.2: per-20°-sector Gaussian N and v, GEV θ, "
@@ -1032,6 +1043,72 @@ def fit_material(
         n_events=rows.n_events,
         n_droplets=rows.n_droplets,
     )
+
+
+#: Smallest kept fraction for which a sector's counts are corrected for sampler drops; below
+#: it the sector is left out of the count surfaces (most of its droplets never appear).
+MIN_KEPT_FRACTION = 0.5
+
+
+def sampler_kept_fraction(
+    coefficients: Mapping[str, np.ndarray], alpha_deg: float, phi_lo_deg: float, max_resample: int
+) -> float:
+    """Fraction of a sector's droplets the sampler keeps on an inclined surface.
+
+    :func:`~compositor.splash.sampler.sample_splashes` redraws a direction into the surface
+    (θ below ``θ_min(φ) = atan(-tan α cos φ)``) up to ``max_resample`` times and then drops
+    the droplet, so a droplet is lost with probability ``F(θ_min)^(max_resample + 1)``, F the
+    GEV of the θ surfaces (evaluated at α clipped to 50°, as the sampler does). Averaged over
+    φ uniform in the 20° sector starting at ``phi_lo_deg``.
+    """
+    from .._constants import SPLASH_MAX_MEASURED_INCLINATION_DEG as A_MAX
+
+    if alpha_deg <= 0.0:
+        return 1.0
+    phi = phi_lo_deg + SPLASH_SECTOR_DEG * (np.arange(16) + 0.5) / 16
+    a = min(float(alpha_deg), A_MAX)
+    loc = design_matrix(a, phi, _SURFACE_ORDERS["mu_theta"]) @ coefficients["mu_theta"]
+    scale = np.maximum(
+        design_matrix(a, phi, _SURFACE_ORDERS["sigma_theta"]) @ coefficients["sigma_theta"], 1e-3
+    )
+    shape = design_matrix(a, phi, _SURFACE_ORDERS["shape_theta"]) @ coefficients["shape_theta"]
+    bound = elevation_lower_bound_deg(float(alpha_deg), phi)
+    cdf = np.array(
+        [_gev_log_pdf_and_cdf(bound[i : i + 1], loc[i], scale[i], shape[i])[1][0] for i in range(phi.size)]
+    )
+    return float(np.mean(1.0 - cdf ** (max_resample + 1)))
+
+
+def correct_counts_for_sampler_drops(
+    table: SectorTable, coefficients: Mapping[str, np.ndarray], max_resample: int
+) -> SectorTable:
+    """Undo the sampler's droplet drops in the count estimates of a :class:`SectorTable`.
+
+    A sector whose droplets are kept with probability k (:func:`sampler_kept_fraction`)
+    shows binomially thinned counts, mean ``k μ`` and variance ``k² σ² + k (1 - k) μ``;
+    this inverts that for (μN, σN). Sectors with ``k <`` :data:`MIN_KEPT_FRACTION` are left
+    out of the count fits and listed.
+    """
+    values = {k: v.copy() for k, v in table.values.items()}
+    excluded = {k: list(v) for k, v in table.excluded.items()}
+    for s in range(table.alpha_deg.size):
+        a, p = float(table.alpha_deg[s]), float(table.phi_deg[s])
+        kept = sampler_kept_fraction(coefficients, a, p - 0.5 * SPLASH_SECTOR_DEG, max_resample)
+        mu, sd = values["mu_N"][s], values["sigma_N"][s]
+        if not np.isfinite(mu) or kept >= 1.0:
+            continue
+        if kept < MIN_KEPT_FRACTION:
+            values["mu_N"][s] = values["sigma_N"][s] = np.nan
+            for key in ("mu_N", "sigma_N"):
+                excluded[key].append(
+                    f"alpha={a:g} phi={p:g}: the sampler keeps only {100 * kept:.0f} % of its droplets"
+                )
+            continue
+        mu_true = mu / kept
+        var = max(sd * sd - kept * (1.0 - kept) * mu_true, 0.0) / (kept * kept)
+        values["mu_N"][s] = mu_true
+        values["sigma_N"][s] = math.sqrt(max(var, 1.0 / 12.0 / (kept * kept)))
+    return dataclasses.replace(table, values=values, excluded=excluded)
 
 
 # ====================================================================== report figure

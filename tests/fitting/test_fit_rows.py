@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -10,6 +12,7 @@ from compositor.splash import SURFACE_KEYS, SURFACE_ORDERS, SplashMaterial, load
 from compositor.splash import fit as F
 from compositor.splash._polynomial import design_matrix
 from compositor.splash.rig import sample_rows
+from compositor.splash.sampler import sample_splashes
 
 ALPHAS = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0)
 
@@ -239,3 +242,17 @@ def test_rows_csv_round_trip_keeps_empty_events(tmp_path):
     np.testing.assert_allclose(back.speed_m_s, rows.speed_m_s)
     joined = F.concat_rows([back, back])
     assert joined.n_events == 6 and len(set(joined.event.tolist())) == 4
+
+
+def test_sampler_drop_correction_recovers_the_counts_of_a_flat_material():
+    # Mud's elevations are low (μθ = 16.46°, EGSR07 Fig. 12): on an inclined sample most
+    # up-slope draws point into the surface and the sampler drops them after its redraws.
+    mud = load_material("mud")
+    rows = sample_rows(mud, ALPHAS, 50, np.random.default_rng(20070625))
+    plain = F.fit_material(rows, "mud_plain", "misc")
+    redraws = inspect.signature(sample_splashes).parameters["max_resample"].default
+    corrected = F.fit_material(rows, "mud_fit", "misc", sampler_max_resample=redraws)
+    assert surface_errors(plain.material, mud)["mu_N"] > ROUND_TRIP_REL_RMS_PERCENT
+    errors = surface_errors(corrected.material, mud)
+    assert errors["mu_N"] < ROUND_TRIP_REL_RMS_PERCENT and errors["sigma_N"] < ROUND_TRIP_REL_RMS_PERCENT
+    assert any("keeps only" in r for r in corrected.table.excluded["mu_N"])
