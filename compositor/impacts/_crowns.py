@@ -31,6 +31,12 @@ CROWN_SHEET_OPACITY: float = 0.35
 
 TRIANGLES_PER_CROWN: int = 2 * CROWN_SEGMENTS + CROWN_CUSPS
 
+#: Smallest fully-grown crown radius drawn [px]. The renderer rasterises triangles by pixel
+#: centres, so a smaller crown would light either nothing or a whole pixel; its energy, opacity x
+#: wall area (< 0.35 x 2 pi R H < 0.2 px^2 of radiance for <= 20 ms), is left out. The splash's
+#: droplets carry its visible energy at such distances.
+CROWN_MIN_RADIUS_PX: float = 0.5
+
 
 def _unit_template() -> np.ndarray:
     """Triangles of a unit crown (radius 1, rim height 1) in its local frame (x, y, up=n), (T, 3, 3)."""

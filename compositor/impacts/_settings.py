@@ -56,7 +56,7 @@ class SplashSettings:
     crown_max_inclination_deg: float = 10.0
     lod: bool = True
     lod_min_radius_px: float = DEFAULT_LOD_MIN_RADIUS_PX
-    lod_min_keep_fraction: float = 0.1
+    lod_min_keep_fraction: float = 0.01
 
     def __post_init__(self):
         def positive(name, value, *, allow_zero=False):

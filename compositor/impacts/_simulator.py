@@ -25,6 +25,7 @@ from ..render.batches import DropletBatch
 from ._ballistics import ballistic_state, drag_constant_per_m, landing_age_s, surface_relation
 from ._crowns import (
     CROWN_LIFE_RANGE_S,
+    CROWN_MIN_RADIUS_PX,
     CROWN_SHEET_OPACITY,
     TRIANGLES_PER_CROWN,
     crown_scale,
@@ -414,7 +415,9 @@ class SplashSimulator:
         Only materials that form a corona, at inclinations below
         ``settings.crown_max_inclination_deg``, with ``settings.crowns``; each crown stands on its
         impact point along the normal, scaled by ``crown_size_m`` to its drop, and grows linearly
-        over its 10-20 ms life (EGSR07 §6.2).
+        over its 10-20 ms life (EGSR07 §6.2). Crowns are not thinned by the level of detail (the
+        weights are 1): a crown smaller than ``CROWN_MIN_RADIUS_PX`` on screen is not drawn, a
+        larger one always is.
         """
         from ..splash import crown_size_m
 
@@ -430,11 +433,7 @@ class SplashSimulator:
                 corona = np.array(
                     [bool(getattr(self.materials[int(m)], "forms_corona", False)) for m in imp.material_id]
                 )
-                sel = np.flatnonzero(
-                    corona
-                    & (imp.alpha_deg < self.settings.crown_max_inclination_deg)
-                    & (born.event_weight > 0)
-                )
+                sel = np.flatnonzero(corona & (imp.alpha_deg < self.settings.crown_max_inclination_deg))
                 if sel.size == 0:
                     continue
                 ages = times[:, None] - imp.time_s[None, sel]
@@ -450,6 +449,13 @@ class SplashSimulator:
                         self.materials[int(mid)], imp.drop_radius_m[sel][g], imp.impact_speed_m_s[sel][g]
                     )
                     height[g], radius[g] = h_m, r_m
+                # crowns below the rasteriser's resolution are not drawn (see CROWN_MIN_RADIUS_PX)
+                radius_px = self.geometry.intrinsics.fx * radius / imp.position_cam_m[sel, 2]
+                big = radius_px >= CROWN_MIN_RADIUS_PX
+                sel, height, radius, scale = sel[big], height[big], radius[big], scale[:, big]
+                live = np.isfinite(scale)
+                if not live.any():
+                    continue
                 si, ci = np.nonzero(live)
                 e = sel[ci]
                 axis_x = perpendicular_unit(imp.normal_cam[e], imp.fall_direction_cam[e])
@@ -462,7 +468,7 @@ class SplashSimulator:
                 )
                 verts.append(tris.reshape(-1, 3, 3))
                 opac.append(np.full(tris.shape[0] * TRIANGLES_PER_CROWN, CROWN_SHEET_OPACITY))
-                wts.append(np.repeat(born.event_weight[e], TRIANGLES_PER_CROWN))
+                wts.append(np.ones(tris.shape[0] * TRIANGLES_PER_CROWN))
                 subs.append(np.repeat(si, TRIANGLES_PER_CROWN))
         if verts:
             vertices = np.concatenate(verts).astype(np.float32)

@@ -246,8 +246,15 @@ def test_crowns_grow_linearly_to_the_scaled_crown_size(wood):
     t = crowns.times_s
     verts = crowns.vertices_cam_m.reshape(-1, TRIANGLES_PER_CROWN, 3, 3).astype(np.float64)
     sub = crowns.subframe[::TRIANGLES_PER_CROWN]
+    from compositor.impacts._crowns import CROWN_MIN_RADIUS_PX
+
+    def drawn(imp):  # crowns whose full size reaches CROWN_MIN_RADIUS_PX on screen
+        _, r = crown_size_m(wood, imp.drop_diameter_mm / 2000, imp.impact_speed_m_s)
+        return flat.intrinsics.fx * r / imp.position_cam_m[:, 2] >= CROWN_MIN_RADIUS_PX
+
+    assert 0 < np.mean(np.concatenate([drawn(i) for i in imps])) < 1  # both kinds occur here
     expected_live = sum(
-        int(np.sum((t[s] - imp.time_s >= 0) & (t[s] - imp.time_s < imp.crown_life_s)))
+        int(np.sum((t[s] - imp.time_s >= 0) & (t[s] - imp.time_s < imp.crown_life_s) & drawn(imp)))
         for imp in imps
         for s in range(t.size)
     )
