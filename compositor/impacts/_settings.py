@@ -15,7 +15,9 @@ from ..errors import InputError, SettingsError
 DEFAULT_MAX_DROPLET_AGE_S: float = 0.5
 
 #: Default level-of-detail threshold [px]: splashes whose typical droplet projects to a radius
-#: below this are thinned (see :mod:`compositor.impacts._lod`).
+#: below this are thinned (see :mod:`compositor.impacts._lod`). A 0.05 px droplet covers < 1 % of
+#: a pixel, so only its energy is visible; splash droplets (~0.1 mm) reach it within ~1 m of a
+#: 1080p camera, so nearly every splash of a street scene is thinned.
 DEFAULT_LOD_MIN_RADIUS_PX: float = 0.05
 
 
@@ -44,7 +46,10 @@ class SplashSettings:
     lod_min_radius_px : float
         Projected droplet radius below which the level-of-detail rule starts thinning [px].
     lod_min_keep_fraction : float
-        Lowest keep probability of the thinning (bounds the weight 1/p of a kept splash).
+        Lowest keep probability of the thinning (bounds the weight 1/p of a kept splash). The
+        default 0.01 keeps the sample street at 10 mm/h near 170k drawn droplets per frame
+        (900k with 0.1); a kept far droplet then carries <~ 0.05 px^2 of energy, still far
+        below a pixel, so the thinning does not show as speckle.
     """
 
     density_scale: float = 1.0
