@@ -394,7 +394,10 @@ def _select_frames(scene: Scene, frames: Sequence[int] | None) -> list[int]:
     if frames is None and scene.job.frames:
         from .farm.framespec import parse_frame_spec
 
-        frames = parse_frame_spec(scene.job.frames)
+        try:
+            frames = parse_frame_spec(scene.job.frames)
+        except SettingsError as exc:
+            raise SettingsError(f"--frames: {exc}") from None
     if frames is None:
         return list(scene.frame_numbers)
     available = set(scene.frame_numbers)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .conftest import rainify, write_exr, write_png
+from e2e_helpers import rainify, write_exr, write_png
 
 
 def _digest(folder: Path) -> dict[str, str]:
@@ -51,7 +51,8 @@ def _fail(scene, *needles, **override):
     before = _digest(scene["dir"])
     proc = rainify(*_args(scene, **override), check=False)
     out = override.get("-o", scene["dir"] / "out" / "rain.mp4")
-    _assert_clean_failure(proc, *needles, outputs=[out])
+    is_input = any(Path(out) == scene[k] for k in ("input", "depth", "mask", "materials", "env"))
+    _assert_clean_failure(proc, *needles, outputs=[] if is_input else [out])
     assert _digest(scene["dir"]) == before, "an input was modified"
     return proc
 

@@ -6,7 +6,7 @@ import av
 import numpy as np
 import pytest
 
-from .conftest import read_exr_channels, rainify, write_exr, write_png
+from e2e_helpers import read_exr_channels, rainify, write_exr, write_png
 
 
 def _video_facts(path):
