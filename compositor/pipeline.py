@@ -67,6 +67,18 @@ def load_rain_preset(name: str) -> RainPreset:
         raise InputError(path, f"is not a valid rain preset ({exc})") from None
 
 
+#: Streaks drawn per pixel of the frame when --max-drops is not given. On software GL the
+#: streak pass costs about linearly in the instance count; the drop field's thinning keeps
+#: the expected coverage whatever the budget, so the budget only trades noise in the far,
+#: faint rain for speed. 0.05/px gives ~100k streaks at 1080p.
+STREAKS_PER_PIXEL = 0.05
+
+
+def streak_budget(intrinsics: Intrinsics) -> int:
+    """Default number of streaks per frame for an image of this size."""
+    return max(5_000, int(STREAKS_PER_PIXEL * intrinsics.width * intrinsics.height))
+
+
 def exposure_seconds(job: RenderJob, fps: float) -> float:
     """Exposure time: ``--exposure`` or shutter angle / 360 / fps (DESIGN §7)."""
     if job.exposure is not None:
@@ -292,7 +304,7 @@ class FrameRenderer:
                 wind_m_s=tuple(self.wind_m_s),
                 near_m=job.near,
                 far_m=job.far,
-                max_drops=job.max_drops,
+                max_drops=job.max_drops or streak_budget(scene.intrinsics),
             )
             self._appearance = build_streak_appearance(
                 scene.envmap, self.fall_dir_cam, self.exposure_s, cache_dir=_cache_dir()

@@ -96,7 +96,7 @@ class RenderJob:
     resize_depth: bool = False
     near: float = 0.25
     far: float = 40.0
-    max_drops: int = 250_000
+    max_drops: int | None = None
     fog: bool = True
     defocus: bool = False
     codec: str = "libx264"
@@ -140,8 +140,8 @@ class RenderJob:
             raise SettingsError(f"--seed must be a non-negative integer, got {self.seed!r}")
         if not isinstance(self.start_frame, int) or isinstance(self.start_frame, bool):
             raise SettingsError(f"--start-frame must be an integer, got {self.start_frame!r}")
-        if not isinstance(self.max_drops, int) or self.max_drops < 0:
-            raise SettingsError(f"--max-drops must be a non-negative integer, got {self.max_drops!r}")
+        if self.max_drops is not None and (not isinstance(self.max_drops, int) or self.max_drops < 1):
+            raise SettingsError(f"--max-drops must be a positive integer, got {self.max_drops!r}")
         if self.far <= self.near:
             raise SettingsError(f"--far ({self.far}) must be larger than --near ({self.near})")
         if self.depth_kind not in ("planar", "radial"):

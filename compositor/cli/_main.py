@@ -156,9 +156,9 @@ _OPTIONS = [
         ("--max-drops",),
         dict(
             type=int,
-            default=250_000,
-            show_default=True,
-            help="Streak budget per frame (far drops are thinned, energy-preserving).",
+            default=None,
+            help="Streak budget per frame (far drops are thinned, energy-preserving); "
+            "default 0.05 x the pixel count.",
         ),
     ),
     (("--fog/--no-fog",), dict(default=True, help="Rain fog for the drops beyond --far.")),
