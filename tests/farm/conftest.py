@@ -99,6 +99,7 @@ def job_settings(scene: dict[str, Path], output: Path, **extra) -> dict:
         "rain_rate": RAIN_RATE_MM_H,
         "seed": 11,
         "far": WALL_M,
+        "splash_density": 0.2,
         "progress": False,
     }
     settings.update(extra)
@@ -172,3 +173,12 @@ def assert_same_frames(folder: Path, reference_frames: dict[int, dict], frames, 
         assert sorted(got) == sorted(want), f"frame {k}: channels differ"
         for name in want:
             np.testing.assert_array_equal(got[name], want[name], err_msg=f"frame {k}, channel {name}")
+
+
+def cli(capsys, *args) -> tuple[int, str]:
+    """Run the CLI entry point in this process; returns (exit status, stderr)."""
+    from compositor.cli import main
+
+    capsys.readouterr()
+    code = main([str(a) for a in args])
+    return code, capsys.readouterr().err

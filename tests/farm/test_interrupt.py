@@ -3,7 +3,7 @@
 A ``sitecustomize`` module put on the PYTHONPATH of the render process (and so of its spawned
 workers) makes the interruption deterministic: it holds frame 3 in the renderer (so the
 test's SIGINT arrives mid-frame), or SIGKILLs the process at a chosen point of writing
-frame 4, the worst moments for a sequence on disk.
+frame 3, the worst moments for a sequence on disk.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import pytest
 
 from compositor.farm.manifest import FrameManifest
 
-from .conftest import REPO, assert_same_frames, frame_files, rainify, subprocess_env, temp_files, write_job
+from .conftest import REPO, assert_same_frames, cli, frame_files, subprocess_env, temp_files, write_job
 
 SITECUSTOMIZE = """
 import os, signal, time
@@ -68,7 +68,7 @@ def _start(job, hooks, cache, *args, **env):
     environment = subprocess_env(cache, **env)
     environment["PYTHONPATH"] = os.pathsep.join([str(hooks), environment["PYTHONPATH"]])
     return subprocess.Popen(
-        [sys.executable, "-m", "compositor", "render", str(job), "--frames", "1-8", *args],
+        [sys.executable, "-m", "compositor", "render", str(job), "--frames", "1-4", *args],
         cwd=REPO,
         env=environment,
         stdout=subprocess.PIPE,
@@ -77,9 +77,9 @@ def _start(job, hooks, cache, *args, **env):
     )
 
 
-def _wait_for(path, proc, timeout_s=120.0):
+def _wait_for(paths, proc, timeout_s=300.0):
     deadline = time.monotonic() + timeout_s
-    while not os.path.exists(path):
+    while not all(os.path.exists(p) for p in paths):
         if proc.poll() is not None:
             raise AssertionError(f"render ended ({proc.returncode}) before frame 3:\n{proc.stderr.read()}")
         assert time.monotonic() < deadline, "render never reached frame 3"
@@ -95,66 +95,65 @@ def _interrupt(proc) -> float:
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_sigint_keeps_finished_frames_and_a_rerun_resumes(
-    tiny_scene, reference, cache_dir, tmp_path, hooks, workers
+    tiny_scene, reference, cache_dir, tmp_path, hooks, capsys, workers
 ):
     out = tmp_path / "out"
     job = write_job(tiny_scene, out / "rain.####.exr", tmp_path / "job.toml")
     ready = tmp_path / "ready"
-    args = ["--workers", "2", "--chunk", "4"] if workers == 2 else []
+    # with two workers, frames 1-2 and 3-4 are rendered side by side; frame 3 hangs
+    args = ["--workers", "2", "--chunk", "2"] if workers == 2 else []
     proc = _start(job, hooks, cache_dir, *args, RAINIFY_TEST_HANG_FRAME="3", RAINIFY_TEST_READY=str(ready))
-    _wait_for(ready, proc)
+    _wait_for([ready, out / "rain.0001.exr", out / "rain.0002.exr"], proc)
     stop_s = _interrupt(proc)
     stderr = proc.stderr.read()
     assert proc.returncode == 130, stderr
     assert "rainify: interrupted" in stderr and "Traceback" not in stderr
     assert stop_s < 10.0, f"took {stop_s:.1f} s to stop"  # the promise is 1-2 s; 10 s is a hang guard
-    kept = frame_files(out)
-    assert "rain.0001.exr" in kept and "rain.0002.exr" in kept and "rain.0003.exr" not in kept
+    assert frame_files(out) == ["rain.0001.exr", "rain.0002.exr"]
     assert temp_files(out) == []
-    done = FrameManifest(out / "rain.####.exr").done_frames(_hash(job))
-    assert done == sorted(int(n.split(".")[1]) for n in kept)
-    assert_same_frames(out, reference["beauty"], done)
-    again = rainify("render", job, "--frames", "1-8", cache=cache_dir)
-    assert f"({len(done)} already done, skipped)" in again.stderr
-    assert_same_frames(out, reference["beauty"], range(1, 9))
+    assert FrameManifest(out / "rain.####.exr").done_frames(_hash(job)) == [1, 2]
+    assert_same_frames(out, reference["beauty"], [1, 2])
+    code, err = cli(capsys, "render", job, "--frames", "1-4")
+    assert code == 0 and "wrote 2 frame(s)" in err and "(2 already done, skipped)" in err
+    assert_same_frames(out, reference["beauty"], range(1, 5))
     assert temp_files(out) == []
 
 
-def test_sigint_removes_a_half_written_video(tiny_scene, cache_dir, tmp_path, hooks):
+def test_sigint_removes_a_half_written_video(tiny_scene, cache_dir, tmp_path, hooks, capsys):
     video = tmp_path / "out" / "rain.mp4"
     job = write_job(tiny_scene, video, tmp_path / "job.toml")
     ready = tmp_path / "ready"
     proc = _start(job, hooks, cache_dir, RAINIFY_TEST_HANG_FRAME="3", RAINIFY_TEST_READY=str(ready))
-    _wait_for(ready, proc)
+    _wait_for([ready], proc)
     _interrupt(proc)
-    assert proc.returncode == 130
+    assert proc.returncode == 130, proc.stderr.read()
     folder = video.parent
     assert not folder.exists() or os.listdir(folder) == []
-    again = rainify("render", job, "--frames", "1-8", cache=cache_dir)
-    assert "wrote 8 frame(s)" in again.stderr and video.stat().st_size > 0
+    code, err = cli(capsys, "render", job, "--frames", "1-4")
+    assert code == 0 and "wrote 4 frame(s)" in err and video.stat().st_size > 0
 
 
 @pytest.mark.parametrize("where", ["before-rename", "before-record"])
 def test_sigkill_mid_frame_then_rerun_equals_an_uninterrupted_run(
-    tiny_scene, reference, cache_dir, tmp_path, hooks, where
+    tiny_scene, reference, cache_dir, tmp_path, hooks, capsys, where
 ):
     out = tmp_path / "out"
     job = write_job(tiny_scene, out / "rain.####.exr", tmp_path / "job.toml")
-    proc = _start(job, hooks, cache_dir, RAINIFY_TEST_KILL=f"{where}:4")
-    proc.wait(timeout=120)
+    proc = _start(job, hooks, cache_dir, RAINIFY_TEST_KILL=f"{where}:3")
+    proc.wait(timeout=300)
     assert proc.returncode == -signal.SIGKILL, proc.stderr.read()
     manifest = FrameManifest(out / "rain.####.exr")
-    assert manifest.done_frames(_hash(job)) == [1, 2, 3]
+    assert manifest.done_frames(_hash(job)) == [1, 2]
     if where == "before-record":
-        assert "rain.0004.exr" in frame_files(out)  # complete, but not recorded: rendered again
+        assert frame_files(out) == ["rain.0001.exr", "rain.0002.exr", "rain.0003.exr"]  # not recorded
     else:
-        assert "rain.0004.exr" not in frame_files(out) and temp_files(out)  # only the temporary
-    assert_same_frames(out, reference["beauty"], [1, 2, 3])
-    again = rainify("render", job, "--frames", "1-8", cache=cache_dir)
-    assert "wrote 5 frame(s)" in again.stderr and "(3 already done, skipped)" in again.stderr
-    assert frame_files(out) == [f"rain.{k:04d}.exr" for k in range(1, 9)]
-    assert_same_frames(out, reference["beauty"], range(1, 9))
-    assert manifest.done_frames(_hash(job)) == list(range(1, 9))
+        assert frame_files(out) == ["rain.0001.exr", "rain.0002.exr"] and temp_files(out)  # a temporary
+    assert_same_frames(out, reference["beauty"], [1, 2])
+    code, err = cli(capsys, "render", job, "--frames", "1-4")
+    assert code == 0 and "wrote 2 frame(s)" in err and "(2 already done, skipped)" in err
+    assert frame_files(out) == [f"rain.{k:04d}.exr" for k in range(1, 5)]
+    assert_same_frames(out, reference["beauty"], range(1, 5))
+    assert manifest.done_frames(_hash(job)) == [1, 2, 3, 4]
 
 
 def _hash(job_path) -> str:

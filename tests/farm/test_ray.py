@@ -20,9 +20,9 @@ from .conftest import REPO, assert_same_frames, subprocess_env, temp_files, writ
 pytestmark = pytest.mark.ray
 
 
-@pytest.fixture
-def local_ray(cache_dir, monkeypatch, tmp_path):
-    marker = tmp_path / "fault.marker"
+@pytest.fixture(scope="module")
+def local_ray(cache_dir, tmp_path_factory):
+    marker = tmp_path_factory.mktemp("ray_fault") / "fault.marker"
     # The first task raises once (fault injection); Ray must retry it.
     env = {"RAINIFY_FARM_FAULT": f"raise:{marker}", "PYTHONPATH": str(REPO)}
     if cache_dir is not None:
@@ -54,6 +54,7 @@ def test_ray_chunks_give_the_local_pixels_and_a_failed_task_is_retried(
 
 def test_ray_without_retries_fails_cleanly(tiny_scene, tmp_path, local_ray):
     job = load_job_file(write_job(tiny_scene, tmp_path / "rain.####.exr", tmp_path / "job.toml"))
+    local_ray.unlink(missing_ok=True)  # arm the fault again
     with pytest.raises(ray.exceptions.RayTaskError, match="injected failure"):
         render_with_ray(job, [1, 2], chunk_size=2, max_retries=0, progress=False)
 
@@ -65,4 +66,4 @@ def test_the_driver_side_creates_no_gl_context():
         "compositor.farm.local_backend, compositor.farm.scaling; "
         "assert 'moderngl' not in sys.modules and 'compositor.pipeline' not in sys.modules"
     )
-    subprocess.run([sys.executable, "-c", code], cwd=REPO, env=subprocess_env(REPO), check=True, timeout=60)
+    subprocess.run([sys.executable, "-c", code], cwd=REPO, env=subprocess_env(None), check=True, timeout=60)

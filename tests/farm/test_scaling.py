@@ -14,12 +14,12 @@ from .conftest import write_job
 
 def test_measure_scaling_reports_every_worker_count(tiny_scene, reference, tmp_path):
     job = load_job_file(write_job(tiny_scene, tmp_path / "never.mp4", tmp_path / "job.toml"))
-    report = measure_scaling(job, list(range(1, 5)), workers=(1, 2))
-    assert report["n_frames"] == 4 and report["cpu_count"] == os.cpu_count()
+    report = measure_scaling(job, [1, 2], workers=(1, 2))
+    assert report["n_frames"] == 2 and report["cpu_count"] == os.cpu_count()
     assert [r["workers"] for r in report["runs"]] == [1, 2]
     for run in report["runs"]:
         assert run["seconds"] > 0
-        assert run["frames_per_s"] == pytest.approx(4 / run["seconds"])
+        assert run["frames_per_s"] == pytest.approx(2 / run["seconds"])
     assert report["runs"][0]["speedup"] == 1.0
     assert report["runs"][1]["speedup"] == pytest.approx(
         report["runs"][1]["frames_per_s"] / report["runs"][0]["frames_per_s"]

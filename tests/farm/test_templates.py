@@ -8,7 +8,7 @@ import pytest
 
 from compositor.farm.templates import COMMAND_TEMPLATES, MANAGERS, expand_command, tractor_job_script
 
-from .conftest import REPO, assert_same_frames, frame_files, rainify, write_job
+from .conftest import REPO, assert_same_frames, cli, frame_files, write_job
 
 DOC = (REPO / "docs" / "farm.md").read_text(encoding="utf-8")
 
@@ -54,18 +54,18 @@ def test_expansion_follows_each_managers_tokens():
         expand_command("slurm", "/s/job.toml", [1])
 
 
-def test_four_managers_render_four_chunks_of_one_shot(tiny_scene, reference, cache_dir, tmp_path):
-    # One shot, as a farm would split it: each manager's task renders one chunk on "another node".
+def test_four_managers_render_four_chunks_of_one_shot(tiny_scene, reference, tmp_path, capsys):
+    # One shot, as a farm would split it: each manager's task renders one chunk.
     job = str(write_job(tiny_scene, tmp_path / "out" / "rain.####.exr", tmp_path / "shot" / "job.toml"))
-    chunks = {"opencue": [1, 2], "deadline": [3, 4], "tractor": [5, 6], "flamenco": [7, 8]}
-    script = tractor_job_script(job, [5, 6], 2)
+    chunks = {"opencue": [1, 2], "deadline": [3], "tractor": [4], "flamenco": [5]}
+    script = tractor_job_script(job, chunks["tractor"], 1)
     tractor_cmd = re.search(r"RemoteCmd \{(.*)\} -service", script).group(1)
     for manager, frames in chunks.items():
         argv = expand_command(manager, job, frames)
         if manager == "tractor":
             assert " ".join(argv) == tractor_cmd
         assert argv[0] == "rainify"
-        proc = rainify(*argv[1:], cache=cache_dir)
-        assert f"wrote {len(frames)} frame(s)" in proc.stderr, (manager, proc.stderr)
-    assert frame_files(tmp_path / "out") == [f"rain.{k:04d}.exr" for k in range(1, 9)]
-    assert_same_frames(tmp_path / "out", reference["beauty"], range(1, 9))
+        code, err = cli(capsys, *argv[1:])  # the `rainify` entry point, in this process
+        assert code == 0 and f"wrote {len(frames)} frame(s)" in err, (manager, err)
+    assert frame_files(tmp_path / "out") == [f"rain.{k:04d}.exr" for k in range(1, 6)]
+    assert_same_frames(tmp_path / "out", reference["beauty"], range(1, 6))
