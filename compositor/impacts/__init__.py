@@ -6,11 +6,12 @@ from ._export import ParticleTable, read_ply, write_particles, write_particles_c
 from ._impacts import EVENT_STRIDE, Impacts
 from ._lod import lod_keep_probability, lod_weights
 from ._settings import Drip, SplashSettings, load_drips
-from ._simulator import CrownBatch, SplashSimulator
+from ._simulator import CrownBatch, DeferredParticleTable, SplashSimulator
 
 __all__ = [
     "EVENT_STRIDE",
     "CrownBatch",
+    "DeferredParticleTable",
     "Drip",
     "Impacts",
     "ParticleTable",

@@ -109,6 +109,34 @@ class _Born:
     n_dropped: int
 
 
+class DeferredParticleTable:
+    """A frame's :class:`ParticleTable`, computed by its simulator on first use.
+
+    Behaves like the table (attributes, ``len``, ``columns()``); :meth:`materialise` returns it.
+    The table is a pure function of (simulator inputs, seed, frame), so computing it late (e.g.
+    when the export is written at the end of a job) gives the same rows.
+    """
+
+    def __init__(self, simulator: SplashSimulator, frame: int):
+        self._simulator = simulator
+        self.frame = int(frame)
+        self._table: ParticleTable | None = None
+
+    def materialise(self) -> ParticleTable:
+        if self._table is None:
+            self._table = self._simulator.particle_table(self.frame)
+            self._simulator = None
+        return self._table
+
+    def __len__(self) -> int:
+        return len(self.materialise())
+
+    def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self.materialise(), name)
+
+
 class SplashSimulator:
     """Splashes of rain (and drips) on a scene's depth surface (issue 5).
 
@@ -130,8 +158,8 @@ class SplashSimulator:
     settings : SplashSettings
     drips : sequence of Drip
     export_particles : bool
-        Also simulate the splashes the level of detail thins out, for the particle table
-        (``--export-particles``); False returns empty tables and skips that work. The drawn
+        Return particle tables (``--export-particles``); they are computed lazily (the thinned
+        splashes are simulated only when a table is used). False returns empty tables. The drawn
         droplets are the same either way.
     crown_radiance_rgb : (3,) array_like, optional
         Scene-linear radiance given to crown sheets (:class:`CrownBatch`); default 1.
@@ -193,6 +221,7 @@ class SplashSimulator:
         )
         self._drips = DripSources(geometry, drips, self.fps, self.seed, drip_ids)
         self._cache: OrderedDict[int, _Born] = OrderedDict()
+        self._thinned_cache: OrderedDict[int, _Born] = OrderedDict()
         self._cache_size = int(math.ceil(self.settings.max_droplet_age_s * self.fps)) + 4
 
     # ------------------------------------------------------------------ impacts
@@ -207,14 +236,17 @@ class SplashSimulator:
         """Expected rain impacts per second over the whole view."""
         return float(self._rain.rate_per_s.sum())
 
-    def _born(self, frame: int) -> _Born:
-        if frame in self._cache:
-            self._cache.move_to_end(frame)
-            return self._cache[frame]
-        born = self._simulate_births(frame)
-        self._cache[frame] = born
-        while len(self._cache) > self._cache_size:
-            self._cache.popitem(last=False)
+    def _born(self, frame: int, thinned: bool = False) -> _Born:
+        """The splashes born in ``frame``: those the level of detail keeps (drawn), or the ones
+        it thins out (``thinned=True``, needed only for the particle export)."""
+        cache = self._thinned_cache if thinned else self._cache
+        if frame in cache:
+            cache.move_to_end(frame)
+            return cache[frame]
+        born = self._simulate_births(frame, thinned)
+        cache[frame] = born
+        while len(cache) > self._cache_size:
+            cache.popitem(last=False)
         return born
 
     def _event_weights(self, imp: Impacts) -> np.ndarray:
@@ -258,16 +290,13 @@ class SplashSimulator:
             parts.append((idx[sample.event], sample.droplet, sample.velocity_m_s, sample.radius_m))
         return parts, n_dropped
 
-    def _simulate_births(self, frame: int) -> _Born:
+    def _simulate_births(self, frame: int, thinned: bool) -> _Born:
         imp = self.impacts_for_frame(frame)
         weight = self._event_weights(imp)
         # Splashes kept by the level of detail and thinned ones come from separate random
         # streams, so the drawn droplets do not depend on whether particles are exported.
-        parts, n_dropped = self._sample(imp, frame, np.flatnonzero(weight > 0), 0)
-        if self.export_particles:
-            more, dropped = self._sample(imp, frame, np.flatnonzero(weight <= 0), 1)
-            parts += more
-            n_dropped += dropped
+        events = np.flatnonzero(weight <= 0) if thinned else np.flatnonzero(weight > 0)
+        parts, n_dropped = self._sample(imp, frame, events, 1 if thinned else 0)
         if parts:
             ev = np.concatenate([p[0] for p in parts])
             order = np.argsort(ev, kind="stable")
@@ -335,19 +364,18 @@ class SplashSimulator:
         DropletBatch
             Droplets visible at any sub-frame time (after level of detail), positions NaN where
             a droplet does not exist (unborn, landed, behind the surface, out of view).
-        ParticleTable
-            Every droplet alive in the frame's interval, before level of detail.
+        DeferredParticleTable or ParticleTable
+            Every droplet alive in the frame's interval, before level of detail
+            (:meth:`particle_table`), computed when first used: rendering without exporting
+            never simulates the thinned splashes. Empty when ``export_particles`` is False.
         """
         k = int(frame_number)
         times = self.subframe_times_s(k)
-        t0, t1 = k / self.fps, (k + 1) / self.fps
         pos_parts, rad_parts, w_parts = [], [], []
-        rows = []
         for f in self._birth_frames(k, self.settings.max_droplet_age_s):
             born = self._born(f)
             if born.event_index.size == 0:
                 continue
-            end = born.birth_s + born.landing_age_s
             # drawn droplets: alive at some sub-frame time, kept by the level of detail
             weight = born.event_weight[born.event_index]
             ages = times[:, None] - born.birth_s[None, :]
@@ -361,9 +389,36 @@ class SplashSimulator:
                 pos_parts.append(pos.astype(np.float32))
                 rad_parts.append(born.radius_m[sel].astype(np.float32))
                 w_parts.append(weight[sel].astype(np.float32))
-            # exported droplets: alive inside the frame interval, no level of detail
-            sel = np.flatnonzero((born.birth_s < t1) & (end > t0))
-            if sel.size and self.export_particles:
+        s = times.size
+        if pos_parts:
+            batch = DropletBatch(
+                np.concatenate(pos_parts, axis=1), np.concatenate(rad_parts), np.concatenate(w_parts)
+            )
+        else:
+            batch = DropletBatch(
+                np.zeros((s, 0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
+            )
+        if self.export_particles:
+            table = DeferredParticleTable(self, k)
+        else:
+            table = ParticleTable.empty(k, self.material_names)
+        return batch, table
+
+    def particle_table(self, frame_number: int) -> ParticleTable:
+        """Every droplet alive in frame ``frame_number``'s interval, before level of detail.
+
+        Kept and thinned splashes alike; each row's state is at ``max(k/fps, birth)``.
+        """
+        k = int(frame_number)
+        t0, t1 = k / self.fps, (k + 1) / self.fps
+        rows = []
+        for f in self._birth_frames(k, self.settings.max_droplet_age_s):
+            for thinned in (False, True):
+                born = self._born(f, thinned)
+                end = born.birth_s + born.landing_age_s
+                sel = np.flatnonzero((born.birth_s < t1) & (end > t0))
+                if sel.size == 0:
+                    continue
                 t_row = np.maximum(t0, born.birth_s[sel])
                 age = t_row - born.birth_s[sel]
                 p, v = self._state(born, sel, age[None, :])
@@ -381,33 +436,24 @@ class SplashSimulator:
                         t_row,
                     )
                 )
-        s = times.size
-        if pos_parts:
-            batch = DropletBatch(
-                np.concatenate(pos_parts, axis=1), np.concatenate(rad_parts), np.concatenate(w_parts)
-            )
-        else:
-            batch = DropletBatch(
-                np.zeros((s, 0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
-            )
-        if rows:
-            c = [np.concatenate([r[i] for r in rows]) for i in range(9)]
-            table = ParticleTable(
-                frame=k,
-                event=c[0].astype(np.int64),
-                birth_frame=c[1],
-                droplet=c[2].astype(np.int32),
-                material_id=c[3].astype(np.int32),
-                position_cam_m=c[4],
-                velocity_m_s=c[5],
-                radius_m=c[6],
-                age_s=c[7],
-                time_s=c[8],
-                material_names=dict(self.material_names),
-            )
-        else:
-            table = ParticleTable.empty(k, self.material_names)
-        return batch, table
+        if not rows:
+            return ParticleTable.empty(k, self.material_names)
+        c = [np.concatenate([r[i] for r in rows]) for i in range(9)]
+        order = np.lexsort((c[2], c[0]))  # by event, then droplet
+        c = [col[order] for col in c]
+        return ParticleTable(
+            frame=k,
+            event=c[0].astype(np.int64),
+            birth_frame=c[1],
+            droplet=c[2].astype(np.int32),
+            material_id=c[3].astype(np.int32),
+            position_cam_m=c[4],
+            velocity_m_s=c[5],
+            radius_m=c[6],
+            age_s=c[7],
+            time_s=c[8],
+            material_names=dict(self.material_names),
+        )
 
     def crowns_for_exposure(self, frame_number: int) -> CrownBatch:
         """Crowns of corona splashes at the sub-frame times of frame ``frame_number``'s exposure.

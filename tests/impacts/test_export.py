@@ -81,3 +81,20 @@ def test_export_is_before_level_of_detail(tables):
     assert len(np.unique(table.event[born])) > 0.9 * len(imp)
     assert np.any(batch.weight > 1.0)  # the drawn pass is thinned ...
     assert len(table) > len(batch)  # ... the export is not
+
+
+def test_drawn_droplets_do_not_depend_on_the_export_and_tables_are_lazy():
+    wood = load_material("wood")
+    geometry, _ = patch_geometry(materials={0: wood})
+    on = SplashSimulator(geometry, 20.0, FPS, 0.5 / FPS, seed=4, export_particles=True)
+    off = SplashSimulator(geometry, 20.0, FPS, 0.5 / FPS, seed=4, export_particles=False)
+    b_on, deferred = on.droplets_for_exposure(9)
+    assert not on._thinned_cache  # nothing thinned was simulated for drawing
+    b_off, empty = off.droplets_for_exposure(9)
+    np.testing.assert_array_equal(b_on.positions_cam_m, b_off.positions_cam_m)
+    np.testing.assert_array_equal(b_on.weight, b_off.weight)
+    assert len(empty) == 0
+    eager = SplashSimulator(geometry, 20.0, FPS, 0.5 / FPS, seed=4).particle_table(9)
+    assert len(deferred) == len(eager) > 0
+    np.testing.assert_array_equal(deferred.event, eager.event)
+    np.testing.assert_array_equal(deferred.position_cam_m, eager.position_cam_m)
