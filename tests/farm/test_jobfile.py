@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
 import tomllib
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from compositor.cli import main
-from compositor.errors import SettingsError
+from compositor.errors import RainifyError, SettingsError
 from compositor.farm.jobfile import load_job_file, write_job_file
 from compositor.settings import RenderJob
 
@@ -227,3 +230,34 @@ def test_cli_as_a_user_runs_it(tmp_path):
     )
     assert proc.returncode == 2
     assert proc.stderr.strip() == f"rainify: error: {job}: unknown key 'rain_rat' (did you mean 'rain_rate'?)"
+
+
+_KEYS = [f.name for f in dataclasses.fields(RenderJob)] + ["no_splashes", "rain-rate", "bogus"]
+_VALUES = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**40), 2**40),
+    st.floats(allow_nan=False),
+    st.text(max_size=12),
+    st.lists(st.floats(-100, 100), max_size=4),
+    st.lists(st.text(max_size=3), max_size=3),
+)
+
+
+@given(st.dictionaries(st.sampled_from(_KEYS), _VALUES, max_size=8))
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def test_arbitrary_job_files_give_a_job_or_a_clean_error(tmp_path, data):
+    import tomli_w
+
+    data = {k: v for k, v in data.items() if v is not None}  # TOML has no null
+    data.setdefault("input", "in.mp4")
+    data.setdefault("depth", "d.exr")
+    data.setdefault("output", "o.####.exr")
+    path = tmp_path / "job.toml"
+    path.write_text(tomli_w.dumps(data))
+    try:
+        job = load_job_file(path)
+    except RainifyError as exc:
+        assert "\n" not in str(exc)
+        return
+    assert isinstance(job, RenderJob)
