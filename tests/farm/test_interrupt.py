@@ -108,7 +108,6 @@ def test_sigint_keeps_finished_frames_and_a_rerun_resumes(
     stderr = proc.stderr.read()
     assert proc.returncode == 130, stderr
     assert "rainify: interrupted" in stderr and "Traceback" not in stderr
-    print(f"stopped {stop_s:.2f} s after SIGINT ({workers} worker(s))")
     assert stop_s < 10.0, f"took {stop_s:.1f} s to stop"  # the promise is 1-2 s; 10 s is a hang guard
     assert frame_files(out) == ["rain.0001.exr", "rain.0002.exr"]
     assert temp_files(out) == []
