@@ -290,6 +290,8 @@ class FrameRenderer:
         self.fall_dir_cam = self._fall_direction()
         self._field = None
         self._appearance = None
+        self._fog_radiance = None
+        self._fog_cache: tuple[int, np.ndarray] | None = None
         self._splash = None
         self._splash_geometry = None
         if job.streaks and self.rain_rate_mm_h > 0:
@@ -310,6 +312,10 @@ class FrameRenderer:
                 scene.envmap, self.fall_dir_cam, self.exposure_s, cache_dir=_cache_dir()
             )
             self.renderer.set_streak_textures(self._appearance.textures)
+            if job.fog:
+                from .rain.fog import fog_radiance
+
+                self._fog_radiance = fog_radiance(self._appearance).astype(np.float32)
         if job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
             from .optics import sphere_sprite
 
@@ -354,6 +360,8 @@ class FrameRenderer:
         if self._field is not None:
             batch = self._field.batch(t_open, self.exposure_s, self._appearance)
             layers["rain"] = self.renderer.render_streaks(batch)
+            if self._fog_radiance is not None:
+                layers["rain"] = self._with_fog(layers["rain"], depth)
         else:
             layers["rain"] = np.zeros((h, w, 4), np.float32)
         particles = None
@@ -361,9 +369,8 @@ class FrameRenderer:
             sim = self._splash_simulator(index)
             droplets, particles = sim.droplets_for_exposure(frame_number)
             splash = self.renderer.render_droplets(droplets, mode="subframes")
-            crowns = sim.crowns_for_exposure(frame_number)
-            if crowns is not None and len(crowns[0]):
-                vertices, radiance, alpha = crowns
+            vertices, radiance, alpha = sim.crowns_for_exposure(frame_number)
+            if len(vertices):
                 splash = splash + self.renderer.render_triangles(vertices, radiance, alpha)
             layers["splash"] = splash
         else:
@@ -371,8 +378,27 @@ class FrameRenderer:
         beauty = self.renderer.composite(background_linear, [layers["rain"], layers["splash"]])
         return RenderedFrame(frame_number, beauty, layers, particles)
 
+    def _with_fog(self, streaks: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Streaks over the rain fog of the drops beyond --far (premultiplied, DESIGN §7)."""
+        from .rain.fog import rain_fog_transmittance
+
+        if self._fog_cache is None or self._fog_cache[0] != id(depth):
+            t = rain_fog_transmittance(depth, self.rain_rate_mm_h, self.scene.job.far).astype(np.float32)
+            fog = np.empty(depth.shape + (4,), np.float32)
+            fog[..., :3] = self._fog_radiance * (1.0 - t)[..., None]
+            fog[..., 3] = 1.0 - t
+            self._fog_cache = (id(depth), fog)
+        fog = self._fog_cache[1]
+        return streaks + (1.0 - np.clip(streaks[..., 3:4], 0.0, 1.0)) * fog
+
     def release(self) -> None:
         self.renderer.release()
+
+
+def _mean_radiance(envmap) -> np.ndarray:
+    """Solid-angle-weighted mean radiance (3,) of an environment map."""
+    w = envmap.solid_angle_weights()
+    return (np.einsum("hw,hwc->c", w, envmap.latlong.astype(np.float64)) / w.sum()).astype(np.float32)
 
 
 def _cache_dir() -> Path:
