@@ -72,8 +72,25 @@ class FarmResult:
         )
 
 
-def _worker_main(job, tasks, results) -> None:
+#: Thread pools a worker sizes to its share of the cores: Mesa llvmpipe's rasteriser threads
+#: (LP_NUM_THREADS, Mesa docs "Environment variables") and the BLAS/OpenMP pools numpy may use.
+#: Each defaults to every core, so N workers would each start N-core pools and fight for them.
+_THREAD_ENV = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _limit_threads(threads: int) -> None:
+    """Give this worker ``threads`` threads per pool, unless the user chose a size already.
+
+    Must run before numpy or GL are loaded in the worker, which read these at start-up.
+    """
+    for name in _THREAD_ENV:
+        os.environ.setdefault(name, str(threads))
+
+
+def _worker_main(job, tasks, results, threads: int | None = None) -> None:
     """Body of one spawned worker: render the chunks handed to it until told to stop."""
+    if threads is not None:
+        _limit_threads(threads)
     try:
         while True:
             item = tasks.get()
@@ -93,9 +110,9 @@ def _worker_main(job, tasks, results) -> None:
 
 
 class _Worker:
-    def __init__(self, ctx, job, results):
+    def __init__(self, ctx, job, results, threads):
         self.tasks = ctx.Queue()
-        self.process = ctx.Process(target=_worker_main, args=(job, self.tasks, results), daemon=True)
+        self.process = ctx.Process(target=_worker_main, args=(job, self.tasks, results, threads), daemon=True)
         self.process.start()
         self.current: int | None = None
 
@@ -148,6 +165,7 @@ def render_with_processes(
     if not chunks:
         return FarmResult()
     ctx = multiprocessing.get_context("spawn")
+    threads = max(1, (os.cpu_count() or 1) // num_workers)
     results = ctx.Queue()
     pending = deque(range(len(chunks)))
     attempts = [0] * len(chunks)
@@ -170,7 +188,7 @@ def render_with_processes(
 
     try:
         for _ in range(min(num_workers, len(chunks))):
-            workers.append(_Worker(ctx, job, results))
+            workers.append(_Worker(ctx, job, results, threads))
         while len(finished) < len(chunks):
             for w in workers:
                 if w.current is None and pending and w.process.is_alive():
@@ -209,7 +227,7 @@ def render_with_processes(
                             f"(last exit code {w.process.exitcode})"
                         )
                 if pending:
-                    workers[i] = _Worker(ctx, job, results)
+                    workers[i] = _Worker(ctx, job, results, threads)
         for w in workers:
             with contextlib.suppress(Exception):
                 w.tasks.put(None)

@@ -79,3 +79,15 @@ def test_cli_frames_outside_the_input(tiny_scene, tmp_path, capsys):
         assert err.count("\n") == 1 and "Traceback" not in err
         assert "frames 25-30 requested but it has frames 1-24" in err
         assert frame_files(tmp_path) == []
+
+
+def test_workers_size_their_thread_pools_to_their_share(monkeypatch):
+    from compositor.farm import local_backend
+
+    monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "7")  # the user's choice wins
+    for name in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        monkeypatch.delenv(name, raising=False)
+    local_backend._limit_threads(3)
+    assert os.environ["LP_NUM_THREADS"] == "3" and os.environ["OPENBLAS_NUM_THREADS"] == "3"
+    assert os.environ["OMP_NUM_THREADS"] == "7"
