@@ -8,20 +8,21 @@ found the same way from an editable install, a wheel, or a source checkout.
 from __future__ import annotations
 
 from functools import cache
-from importlib import resources
 from pathlib import Path
 
-_REPO_ROOT = Path(__file__).resolve().parent.parent
+_PACKAGE_DIR = Path(__file__).resolve().parent
+_REPO_ROOT = _PACKAGE_DIR.parent
 
 
 @cache
 def _data_dir(package: str, folder: str) -> Path:
-    try:
-        path = Path(str(resources.files(package)))
-        if path.is_dir():
-            return path
-    except (ModuleNotFoundError, TypeError):
-        pass
+    # Installed (wheel): the data package sits inside compositor/. Source checkout or
+    # editable install: the folder at the top of the repository. (importlib.resources is
+    # not used: these data packages have no __init__.py, and for such namespace packages
+    # it can resolve to an unrelated folder of the same name on sys.path.)
+    installed = _PACKAGE_DIR / package.rsplit(".", 1)[-1]
+    if installed.is_dir():
+        return installed
     return _REPO_ROOT / folder
 
 
