@@ -96,8 +96,6 @@ def _main_option_params() -> list[click.Parameter]:
         if p.name == "output":
             p.opts = [o for o in p.opts if o != "-o"]
             p.help = "Render output: video or image sequence (shot.####.exr)."
-        if p.name == "progress":
-            p.default = True
     return params
 
 

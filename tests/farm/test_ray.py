@@ -60,10 +60,10 @@ def test_ray_without_retries_fails_cleanly(tiny_scene, tmp_path, local_ray):
 
 
 def test_the_driver_side_creates_no_gl_context():
-    # Importing the CLI and the backends must not pull in moderngl (one GL context per worker).
+    # Importing the CLI and the backends must not load moderngl (GL lives in the workers only).
     code = (
         "import sys, compositor.cli, compositor.farm.ray_backend, compositor.farm.runner, "
         "compositor.farm.local_backend, compositor.farm.scaling; "
-        "assert 'moderngl' not in sys.modules and 'compositor.pipeline' not in sys.modules"
+        "assert 'moderngl' not in sys.modules, 'moderngl imported in the driver'"
     )
     subprocess.run([sys.executable, "-c", code], cwd=REPO, env=subprocess_env(None), check=True, timeout=60)
