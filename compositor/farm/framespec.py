@@ -50,15 +50,15 @@ def parse_frame_spec(spec: str) -> list[int]:
         more than :data:`MAX_FRAMES_PER_SPEC` frames; one line, quoting the spec.
     """
     if not isinstance(spec, str):
-        raise SettingsError(f"frame spec must be a string such as '1-100', got {spec!r}")
+        raise SettingsError(f"--frames must be a frame spec such as '1-100', got {spec!r}")
     text = spec.strip()
     shown = _shown(spec)
     if not text:
-        raise SettingsError("empty frame spec; give frames such as '1-100', '1001-1100x2' or '1-10,20-30'")
+        raise SettingsError("--frames is empty; give frames such as '1-100', '1001-1100x2' or '1-10,20-30'")
     if not _ALLOWED.match(text):
         bad = sorted({c for c in text if not _ALLOWED.match(c)})
         raise SettingsError(
-            f"frame spec {shown} contains the characters {''.join(bad)!r}; give whole frames such as "
+            f"--frames {shown} contains the characters {''.join(bad)!r}; give whole frames such as "
             "'1-100', '1001-1100x2' or '1-10,20-30'"
         )
     # Bound the size before fileseq expands anything, so '1-999999999999' fails fast.
@@ -67,7 +67,7 @@ def parse_frame_spec(spec: str) -> list[int]:
         total += _item_upper_bound(item.strip(), shown)
         if total > MAX_FRAMES_PER_SPEC:
             raise SettingsError(
-                f"frame spec {shown} names more than {MAX_FRAMES_PER_SPEC} frames; is it a typo?"
+                f"--frames {shown} names more than {MAX_FRAMES_PER_SPEC} frames; is it a typo?"
             )
     try:
         frame_set = fileseq.FrameSet(text)
@@ -75,16 +75,16 @@ def parse_frame_spec(spec: str) -> list[int]:
     except Exception as exc:  # fileseq raises ParseException, MaxSizeException, ValueError...
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise SettingsError(
-            f"frame spec {shown} does not parse ({reason}); give frames such as "
+            f"--frames {shown} does not parse ({reason}); give frames such as "
             "'1-100', '1001-1100x2' or '1-10,20-30'"
         ) from None
     out: set[int] = set()
     for f in frames:
         if int(f) != f:  # pragma: no cover - '.' is already refused above
-            raise SettingsError(f"frame spec {shown} names the sub-frame {f}; give whole frames")
+            raise SettingsError(f"--frames {shown} names the sub-frame {f}; give whole frames")
         out.add(int(f))
     if not out:
-        raise SettingsError(f"frame spec {shown} names no frame")
+        raise SettingsError(f"--frames {shown} names no frame")
     return sorted(out)
 
 
@@ -102,11 +102,11 @@ _ITEM = re.compile(r"^(-?\d+)(?:\s*-\s*(-?\d+)(?:\s*[xy:]\s*(\d+))?)?$")
 def _item_upper_bound(item: str, shown: str) -> int:
     """An upper bound of the frames one comma item names (its span), without expanding it."""
     if not item:
-        raise SettingsError(f"frame spec {shown} has an empty item; give frames such as '1-10,20-30'")
+        raise SettingsError(f"--frames {shown} has an empty item; give frames such as '1-10,20-30'")
     match = _ITEM.match(item)
     if match is None:
         raise SettingsError(
-            f"frame spec {shown} does not parse at {item!r}; give frames such as "
+            f"--frames {shown} does not parse at {item!r}; give frames such as "
             "'1-100', '1001-1100x2' or '1-10,20-30'"
         )
     if match.group(2) is None:
@@ -194,7 +194,7 @@ def check_frames_in_range(frames: Iterable[int], available: Iterable[int], *, so
     if not missing:
         return
     if have:
-        exists = f"it has frames {format_frame_spec(have)}"
+        exists = f"the input's frames {format_frame_spec(have)}"
     else:
-        exists = "it has no frames"
-    raise SettingsError(f"{source}: frames {format_frame_spec(missing)} requested but {exists}")
+        exists = "the input, which has no frames"
+    raise SettingsError(f"{source}: frames {format_frame_spec(missing)} requested, outside {exists}")

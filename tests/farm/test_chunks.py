@@ -77,7 +77,7 @@ def test_cli_frames_outside_the_input(tiny_scene, tmp_path, capsys):
         code, err = cli(capsys, "render", job, "--frames", "20-30", *extra)
         assert code == 2, err
         assert err.count("\n") == 1 and "Traceback" not in err
-        assert "frames 25-30 requested but it has frames 1-24" in err
+        assert "frames 25-30 requested, outside the input's frames 1-24" in err
         assert frame_files(tmp_path) == []
 
 

@@ -63,7 +63,7 @@ def test_garbage_is_a_one_line_settings_error(spec):
         parse_frame_spec(spec)
     message = str(info.value)
     assert "\n" not in message
-    assert "frame spec" in message
+    assert message.startswith("--frames")
 
 
 def test_non_string_is_refused():
@@ -140,6 +140,6 @@ def test_frames_outside_the_input_are_named():
     check_frames_in_range([2, 3], range(1, 9))
     with pytest.raises(SettingsError) as info:
         check_frames_in_range([0, 7, 9, 10], range(1, 9), source="plate.mp4")
-    assert str(info.value) == "plate.mp4: frames 0,9-10 requested but it has frames 1-8"
-    with pytest.raises(SettingsError, match="it has no frames"):
+    assert str(info.value) == "plate.mp4: frames 0,9-10 requested, outside the input's frames 1-8"
+    with pytest.raises(SettingsError, match="which has no frames"):
         check_frames_in_range([1], [], source="empty")

@@ -91,7 +91,7 @@ def test_bad_frame_spec_on_the_command_line(tmp_path, capsys):
     job = tmp_path / "job.toml"
     job.write_text(_job_text())
     code, err = _run(["render", str(job), "--frames", "1-x"], capsys)
-    assert code == 2 and "frame spec '1-x'" in err
+    assert code == 2 and "--frames '1-x'" in err
 
 
 def test_relative_paths_are_relative_to_the_job_file(tmp_path):
