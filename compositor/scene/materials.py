@@ -101,8 +101,10 @@ def load_material_map(path: str | os.PathLike) -> MaterialMap:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError(path, "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot be read ({exc.__class__.__name__})") from None
+    except UnicodeDecodeError:
+        raise InputError(path, "is not a text file; a material map is TOML ([labels] and [colors])") from None
+    except OSError as exc:
+        raise InputError(path, f"cannot be read ({exc.strerror or exc.__class__.__name__})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
