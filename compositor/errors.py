@@ -35,3 +35,7 @@ class InputError(RainifyError):
 
 class SettingsError(RainifyError):
     """A setting (flag, job-file key, API argument) that is out of range or inconsistent."""
+
+
+class RainifyWarning(UserWarning):
+    """Something the user should know that does not stop the render (e.g. holes in the depth)."""

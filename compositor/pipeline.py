@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import signal
 import tomllib
+import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ._resources import presets_dir
-from .errors import InputError, RainifyError, SettingsError
+from .errors import InputError, RainifyError, RainifyWarning, SettingsError
 from .scene.camera import Intrinsics, normalise_up, up_from_pitch
 from .scene.geometry import SceneGeometry, build_scene_geometry
 from .scene.materials import MaterialMap, default_material_map, load_material_map
@@ -155,6 +156,15 @@ class Scene:
             kind=job.depth_kind,
             intrinsics=intrinsics,
         )
+        holes = float(depth.hole_fraction(0))
+        if holes > 0.0:
+            warnings.warn(
+                RainifyWarning(
+                    f"{job.depth}: {100 * holes:.1f} % of the pixels have no surface (NaN, inf or <= 0):"
+                    " no splashes and no occlusion there"
+                ),
+                stacklevel=2,
+            )
         if (depth.width, depth.height) != (w, h):
             if not job.resize_depth:
                 raise InputError(
@@ -509,6 +519,14 @@ def run_job(
         transfer=scene.source.transfer if scene.source.transfer != "linear" else "srgb",
         protect=_inputs(job),
     )
+    for extra in (job.aov, job.export_particles):
+        folder = os.path.dirname(os.path.abspath(extra)) if extra else None
+        if folder and not os.path.isdir(folder):
+            try:
+                os.makedirs(folder, exist_ok=True)
+            except OSError as exc:
+                sink.abort()
+                raise InputError(extra, f"cannot create its folder ({exc.strerror})") from None
     particle_tables = []
     bar = None
     if show:

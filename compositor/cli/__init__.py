@@ -9,10 +9,13 @@ sub-command name is taken as the main job's INPUT.
 from __future__ import annotations
 
 import sys
+import warnings
 
 import click
 
-from ..errors import RainifyError
+from ..errors import RainifyError, RainifyWarning
+
+_default_showwarning = warnings.showwarning
 
 
 class _RainifyGroup(click.Group):
@@ -51,8 +54,16 @@ def _register() -> None:
 _register()
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):  # noqa: ARG001
+    if issubclass(category, RainifyWarning):
+        click.echo(f"rainify: warning: {message}", err=True)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rainify`` script; returns the exit status."""
+    warnings.showwarning = _show_warning
     try:
         cli.main(args=argv, prog_name="rainify", standalone_mode=False)
     except RainifyError as exc:
