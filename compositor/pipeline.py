@@ -75,6 +75,13 @@ def load_rain_preset(name: str) -> RainPreset:
 STREAKS_PER_PIXEL = 0.05
 
 
+#: Projected droplet radius [px] from which every splash is drawn (compositor.impacts LOD:
+#: smaller splashes are kept with probability (r/r_min)^2 and weight 1/p, energy-preserving).
+#: Rain splash droplets (median radius 0.1 mm) are ~0.03 px at 5 m in 1080p; at 0.2 px about
+#: 0.05 droplets per pixel are drawn at 25 mm/h on the sample street, whatever the resolution.
+SPLASH_LOD_MIN_RADIUS_PX = 0.2
+
+
 def streak_budget(intrinsics: Intrinsics) -> int:
     """Default number of streaks per frame for an image of this size."""
     return max(5_000, int(STREAKS_PER_PIXEL * intrinsics.width * intrinsics.height))
@@ -352,7 +359,9 @@ class FrameRenderer:
                 self.exposure_s,
                 seed=job.seed,
                 wind_m_s=self.wind_m_s,
-                settings=SplashSettings(density_scale=job.splash_density),
+                settings=SplashSettings(
+                    density_scale=job.splash_density, lod_min_radius_px=SPLASH_LOD_MIN_RADIUS_PX
+                ),
                 drips=drips,
             )
             self._splash_geometry = geometry
