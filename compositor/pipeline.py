@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import os
 import signal
-import tomllib
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ._resources import presets_dir
+from ._tomlfile import read_toml
 from .errors import InputError, RainifyError, RainifyWarning, SettingsError
 from .scene.camera import Intrinsics, normalise_up, up_from_pitch
 from .scene.geometry import SceneGeometry, build_scene_geometry
@@ -58,13 +58,13 @@ def load_rain_preset(name: str) -> RainPreset:
         near = difflib.get_close_matches(name, names, n=1)
         hint = f"; did you mean '{near[0]}'?" if near else f"; known: {', '.join(sorted(names))}"
         raise SettingsError(f"--rain: unknown rain preset '{name}'{hint}")
+    data = read_toml(path, "rain preset")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
         wind = tuple(float(v) for v in data.get("wind_m_s", (0.0, 0.0, 0.0)))
         return RainPreset(
             data.get("name", path.stem), data.get("description", ""), float(data["rain_rate_mm_h"]), wind
         )  # type: ignore[arg-type]
-    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError) as exc:
         raise InputError(path, f"is not a valid rain preset ({exc})") from None
 
 

@@ -14,11 +14,11 @@ each farm node. :func:`write_job_file` writes paths that way.
 from __future__ import annotations
 
 import os
-import tomllib
 from typing import Any
 
 import tomli_w
 
+from .._tomlfile import read_toml
 from ..errors import InputError, SettingsError
 from ..settings import RenderJob
 
@@ -47,23 +47,7 @@ def load_job_file(path: str | os.PathLike) -> RenderJob:
         Unknown keys, wrong types, values out of range (``RenderJob.from_dict``).
     """
     path = os.fspath(path)
-    if not os.path.exists(path):
-        raise InputError(path, "no such job file")
-    if os.path.isdir(path):
-        raise InputError(path, "is a folder, not a job file")
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-    except OSError as exc:
-        raise InputError(path, f"cannot read ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise InputError(path, f"is not a UTF-8 text file (byte {exc.start})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(path, f"is not valid TOML: {exc}") from None
+    data = read_toml(path, "job file")
     for key, value in data.items():
         if isinstance(value, dict):
             raise SettingsError(f"{path}: unexpected table [{key}]; a job file holds plain keys only")

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import difflib
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from .._tomlfile import read_toml
 from ..errors import InputError, RainifyError
 
 #: Material of every non-zero label when no material map is given.
@@ -97,18 +97,7 @@ def default_material_map(labels: np.ndarray | None) -> MaterialMap:
 def load_material_map(path: str | os.PathLike) -> MaterialMap:
     """Parse and resolve a material map TOML file; errors name the file, line or key."""
     path = os.fspath(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except UnicodeDecodeError:
-        raise InputError(path, "is not a text file; a material map is TOML ([labels] and [colors])") from None
-    except OSError as exc:
-        raise InputError(path, f"cannot be read ({exc.strerror or exc.__class__.__name__})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(path, f"is not valid TOML: {exc}") from None
+    data = read_toml(path, "material map")
     unknown = set(data) - {"labels", "colors"}
     if unknown:
         raise InputError(

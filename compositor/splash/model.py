@@ -485,14 +485,9 @@ class SplashMaterial:
         InputError
             When the file is missing, unreadable or invalid.
         """
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise InputError(path, "no such file") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(path, f"cannot read: {exc}") from None
-        return cls.from_toml(text, source=os.fspath(path))
+        from .._tomlfile import read_toml
+
+        return cls.from_dict(read_toml(path, "material file"), source=os.fspath(path))
 
     def renamed(self, name: str, **changes) -> SplashMaterial:
         """A copy with a new name (and any other fields changed)."""

@@ -51,10 +51,18 @@ def test_every_preset_validates_and_says_where_it_comes_from(presets):
         assert m.crown_height_mm > 0 and m.crown_radius_mm > 0
 
 
-def test_presets_are_what_the_build_script_writes(presets):
+def test_every_target_has_a_fitted_preset_close_to_it(presets):
+    """The shipped presets come from fitting synthetic measurements of the targets
+    (tools/regenerate_presets.py; tests/fitting checks they are exactly what it writes):
+    each stays near its target where the sampler puts most droplets (head-on and down-slope)."""
     assert set(TARGETS) == set(presets)
     for name in TARGETS:
-        assert target_material(name) == presets[name]
+        target, fitted = target_material(name), presets[name]
+        assert "fitted" in fitted.provenance, name
+        for key in ("mu_N", "mu_v"):
+            for alpha, phi in ((0.0, 0.0), (30.0, 10.0)):
+                t, f = target.evaluate(key, alpha, phi), fitted.evaluate(key, alpha, phi)
+                assert f == pytest.approx(t, rel=0.25), (name, key, alpha, phi)
 
 
 def test_figure12_head_on_constants_are_kept_exactly(presets):
