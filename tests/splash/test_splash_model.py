@@ -143,7 +143,7 @@ def test_bad_toml_syntax_and_missing_file(tmp_path):
     with pytest.raises(InputError, match="not valid TOML") as info:
         load_material(p)
     assert str(p) in str(info.value)
-    with pytest.raises(InputError, match="no such file"):
+    with pytest.raises(InputError, match="no such material file"):
         load_material(tmp_path / "absent.toml")
 
 
