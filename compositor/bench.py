@@ -8,7 +8,8 @@ It prints, as a table and optionally as JSON:
   rendered at that size: frames/s and the ratio to the floor;
 * scaling with rain rate (1, 10, 25, 100 mm/h) and resolution (720p, 1080p, 2160p);
 * peak memory (RSS) of whole runs of 48 and 480 frames, each in its own process;
-* splash-sampler throughput, streak-appearance build time, first-frame latency.
+* splash-sampler throughput, streak-appearance build time, first-frame latency;
+* farm scaling: frames/s with 1 and 2 spawned worker processes, and the speed-up.
 
 Scenes are generated into a temporary folder with ``samples/street/make_sample.py`` logic.
 """
@@ -159,7 +160,17 @@ def run_benchmark(
     results["peak_rss_mib"] = {
         str(f): _peak_rss_of_run(scene, str(base / f"mem{f}.mp4"), f, 25.0) for f in memory_frames
     }
+    from .farm.scaling import measure_scaling
+    from .settings import RenderJob
+
+    scaling_job = RenderJob(output=str(base / "scale.####.exr"), progress=False, rain_rate=25.0, **scene)
+    scaling = measure_scaling(scaling_job, list(range(1, m + 1)), workers=(1, 2))
+    results["scaling"] = {
+        f"{r['workers']} worker(s)": f"{r['frames_per_s']:.2f} frames/s (x{r['speedup']:.2f})"
+        for r in scaling["runs"]
+    }
     results["splash_sampler_impacts_per_s"] = benchmark_sampler()
+    results["splash_sampler_impacts_per_s_plastic"] = benchmark_sampler("plastic")
     results["streak_appearance_build_s"] = _appearance_build_seconds(scene)
     results["self_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     tmp.cleanup()
@@ -198,7 +209,8 @@ def format_results(r: dict) -> str:
         "fps by resolution (25 mm/h): "
         + ", ".join(f"{k} {v:.2f}" for k, v in r["fps_by_resolution_25mm"].items()),
         "peak RSS: " + ", ".join(f"{k} frames {v:.0f} MiB" for k, v in r["peak_rss_mib"].items()),
-        f"splash sampler: {r['splash_sampler_impacts_per_s']:,.0f} impacts/s (alpha = 30°, one core)",
+        f"splash sampler (alpha = 30°, one core): wood {r['splash_sampler_impacts_per_s']:,.0f} impacts/s, "
+        f"plastic {r['splash_sampler_impacts_per_s_plastic']:,.0f} impacts/s",
         f"streak appearance build: {r['streak_appearance_build_s']:.2f} s",
     ]
     if "scaling" in r:
