@@ -131,6 +131,9 @@ class Scene:
     envmap : compositor.optics.envmap.EnvironmentMap
     frame_numbers : list[int]
         Output number of every input frame.
+    notices : list[str]
+        Warnings about the inputs (e.g. holes in the depth), issued as RainifyWarning when
+        rendering starts, so that a job that fails on a later check prints only its error.
     """
 
     job: RenderJob
@@ -142,6 +145,7 @@ class Scene:
     up_cam: np.ndarray
     envmap: object
     frame_numbers: list[int]
+    notices: list[str] = field(default_factory=list)
     _geometry_cache: dict = field(default_factory=dict, repr=False)
 
     @classmethod
@@ -163,14 +167,12 @@ class Scene:
             kind=job.depth_kind,
             intrinsics=intrinsics,
         )
+        notices = []
         holes = float(depth.hole_fraction(0))
         if holes > 0.0:
-            warnings.warn(
-                RainifyWarning(
-                    f"{job.depth}: {100 * holes:.1f} % of the pixels have no surface (NaN, inf or <= 0):"
-                    " no splashes and no occlusion there"
-                ),
-                stacklevel=2,
+            notices.append(
+                f"{job.depth}: {100 * holes:.1f} % of the pixels have no surface (NaN, inf or <= 0):"
+                " no splashes and no occlusion there"
             )
         if (depth.width, depth.height) != (w, h):
             if not job.resize_depth:
@@ -203,7 +205,7 @@ class Scene:
             if source.frame_numbers
             else [job.start_frame + i for i in range(source.n_frames)]
         )
-        return cls(job, source, depth, labels, material_map, intrinsics, up, envmap, numbers)
+        return cls(job, source, depth, labels, material_map, intrinsics, up, envmap, numbers, notices)
 
     @property
     def fps(self) -> float:
@@ -438,6 +440,8 @@ def render(job_or_scene: RenderJob | Scene, frames: Sequence[int] | None = None)
     """
     scene = job_or_scene if isinstance(job_or_scene, Scene) else Scene.load(job_or_scene)
     numbers = _select_frames(scene, frames)
+    for notice in scene.notices:
+        warnings.warn(RainifyWarning(notice), stacklevel=2)
     renderer = FrameRenderer(scene)
     try:
         indices = [scene.index_of(k) for k in numbers]
