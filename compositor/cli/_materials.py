@@ -188,10 +188,14 @@ def sample_rows(sample) -> dict[str, np.ndarray]:
 @click.option("--alpha", "alpha_deg", type=float, required=True, help="Inclination [deg].")
 @click.option("--events", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--impact-speed", "impact_speed", type=float, default=None,
-              help="Impact speed [m/s] (default: the reference 6.32 m/s).")
-@click.option("--drop-radius-mm", type=float, default=None,
-              help="Impacting drop radius [mm] (default 1).")
+@click.option(
+    "--impact-speed",
+    "impact_speed",
+    type=float,
+    default=None,
+    help="Impact speed [m/s] (default: the reference 6.32 m/s).",
+)
+@click.option("--drop-radius-mm", type=float, default=None, help="Impacting drop radius [mm] (default 1).")
 @click.option("--format", "fmt", type=click.Choice(["csv", "json"]), default="csv")
 @click.option("-o", "--output", default=None, help="Output file (default stdout).")
 def splash_sample(material, alpha_deg, events, seed, impact_speed, drop_radius_mm, fmt, output):
@@ -209,9 +213,7 @@ def splash_sample(material, alpha_deg, events, seed, impact_speed, drop_radius_m
     if a0 <= 0:
         raise SettingsError(f"--drop-radius-mm must be > 0, got {drop_radius_mm}")
     rng = np.random.default_rng(seed)
-    s = sample_splashes(
-        m, alpha_deg, rng, n_events=events, impact_speed_m_s=speed, drop_radius_m=a0
-    )
+    s = sample_splashes(m, alpha_deg, rng, n_events=events, impact_speed_m_s=speed, drop_radius_m=a0)
     cols = sample_rows(s)
     if fmt == "csv":
         # One %-format per row over Python lists: ~10x faster than csv.writer on arrays.

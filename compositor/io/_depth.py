@@ -46,8 +46,10 @@ def _grey_plane(path: str, pixels: np.ndarray, channels: tuple[str, ...]) -> np.
     names = list(channels)
     if pixels.shape[2] == 1 or names[:1] == ["Y"]:
         return pixels[:, :, 0]
-    if pixels.shape[2] >= 3 and np.array_equal(pixels[:, :, 0], pixels[:, :, 1]) and (
-        np.array_equal(pixels[:, :, 0], pixels[:, :, 2])
+    if (
+        pixels.shape[2] >= 3
+        and np.array_equal(pixels[:, :, 0], pixels[:, :, 1])
+        and (np.array_equal(pixels[:, :, 0], pixels[:, :, 2]))
     ):
         return pixels[:, :, 0]
     raise InputError(
@@ -98,13 +100,10 @@ def load_depth_values(
             np.issubdtype(values.dtype, np.floating) or np.issubdtype(values.dtype, np.integer)
         ):
             raise InputError(
-                path, f"a depth .npy must be a 2-D numeric array (H, W), got {values.dtype} "
-                f"{values.shape}"
+                path, f"a depth .npy must be a 2-D numeric array (H, W), got {values.dtype} {values.shape}"
             )
         if np.issubdtype(values.dtype, np.integer) and scale is None:
-            raise InputError(
-                path, "integer depth needs --depth-scale (metres per unit, e.g. 0.001 for mm)"
-            )
+            raise InputError(path, "integer depth needs --depth-scale (metres per unit, e.g. 0.001 for mm)")
         return (values.astype(np.float64) * (scale or 1.0)).astype(np.float32)
 
     info = image_info(path, what="depth")
@@ -132,8 +131,7 @@ def load_depth_values(
     if scale is None:
         raise InputError(
             path,
-            f"a {bits}-bit depth image needs --depth-scale (metres per unit, "
-            "e.g. 0.001 for millimetres)",
+            f"a {bits}-bit depth image needs --depth-scale (metres per unit, e.g. 0.001 for millimetres)",
         )
     if channel is not None:
         raw = read_image_raw(path, channels=[channel], what="depth")
@@ -238,7 +236,16 @@ class DepthSource:
     """
 
     def __init__(
-        self, path, files, frame_numbers, *, channel, scale, kind, far_m, intrinsics,
+        self,
+        path,
+        files,
+        frame_numbers,
+        *,
+        channel,
+        scale,
+        kind,
+        far_m,
+        intrinsics,
         resize_to=None,
     ):
         self.path = path
@@ -355,9 +362,7 @@ def read_depth(
     try:
         far = float(far_m)
     except (TypeError, ValueError):
-        raise SettingsError(
-            f"the depth far limit must be a positive number, got {far_m!r}"
-        ) from None
+        raise SettingsError(f"the depth far limit must be a positive number, got {far_m!r}") from None
     if not far > 0:
         raise SettingsError(f"the depth far limit must be a positive number, got {far_m!r}")
     scale = _check_scale(scale)
@@ -371,13 +376,18 @@ def read_depth(
         try:
             rw, rh = (int(v) for v in resize_to)
         except (TypeError, ValueError):
-            raise SettingsError(
-                f"depth resize size must be (width, height), got {resize_to!r}"
-            ) from None
+            raise SettingsError(f"depth resize size must be (width, height), got {resize_to!r}") from None
         if rw <= 0 or rh <= 0:
             raise SettingsError(f"depth resize size must be positive, got {resize_to!r}")
         resize_to = (rw, rh)
     return DepthSource(
-        path, files, frames, channel=channel, scale=scale, kind=kind, far_m=far,
-        intrinsics=intrinsics, resize_to=resize_to,
+        path,
+        files,
+        frames,
+        channel=channel,
+        scale=scale,
+        kind=kind,
+        far_m=far,
+        intrinsics=intrinsics,
+        resize_to=resize_to,
     )

@@ -60,22 +60,18 @@ def read_envmap(path: str | os.PathLike, up_cam) -> EnvironmentMap:
     if not info.is_float:
         raise InputError(
             path,
-            f"is a {info.pixel_type} image; an environment map must be HDR "
-            "(OpenEXR or Radiance .hdr)",
+            f"is a {info.pixel_type} image; an environment map must be HDR (OpenEXR or Radiance .hdr)",
         )
     if info.width != 2 * info.height:
         raise InputError(
             path,
-            f"is {info.width}x{info.height}; a lat-long environment map is 2:1 "
-            "(width = 2 x height)",
+            f"is {info.width}x{info.height}; a lat-long environment map is 2:1 (width = 2 x height)",
         )
     raw = read_image_raw(path, what="environment map")
     rgb = rgb_of(raw, info.channels).astype(np.float32)
     bad = ~np.isfinite(rgb)
     if bad.any():
-        raise InputError(
-            path, f"has {int(bad.any(axis=2).sum())} NaN/inf pixels; fix or clamp them"
-        )
+        raise InputError(path, f"has {int(bad.any(axis=2).sum())} NaN/inf pixels; fix or clamp them")
     np.maximum(rgb, 0.0, out=rgb)
     return EnvironmentMap(np.ascontiguousarray(rgb), up)
 
@@ -89,8 +85,7 @@ def _blur_latlong(img: np.ndarray, sigma_px: float) -> np.ndarray:
     """Gaussian blur wrapping in azimuth and clamping at the poles."""
     if sigma_px <= 0:
         return img
-    return ndimage.gaussian_filter(img, sigma=(sigma_px, sigma_px, 0), mode=("nearest", "wrap",
-                                                                              "nearest"))
+    return ndimage.gaussian_filter(img, sigma=(sigma_px, sigma_px, 0), mode=("nearest", "wrap", "nearest"))
 
 
 def estimate_envmap(

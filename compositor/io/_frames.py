@@ -202,8 +202,7 @@ class FrameSink:
         a = np.asarray(frame)
         if a.ndim != 3 or a.shape[2] not in (3, 4) or a.shape[:2] != (self.height, self.width):
             raise ValueError(
-                f"{self.path}: expected a ({self.height}, {self.width}, 3|4) frame, "
-                f"got shape {a.shape}"
+                f"{self.path}: expected a ({self.height}, {self.width}, 3|4) frame, got shape {a.shape}"
             )
         return a.astype(np.float32, copy=False)
 

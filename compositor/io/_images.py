@@ -261,9 +261,7 @@ def _choose_type(fmt: str, array: np.ndarray, dtype: str | None) -> str:
     allowed = _FORMAT_TYPES.get(fmt)
     if dtype is not None:
         if allowed is not None and dtype not in allowed:
-            raise SettingsError(
-                f"{fmt} files cannot store {dtype} pixels; use one of {', '.join(allowed)}"
-            )
+            raise SettingsError(f"{fmt} files cannot store {dtype} pixels; use one of {', '.join(allowed)}")
         return dtype
     natural = {
         np.dtype(np.uint8): "uint8",

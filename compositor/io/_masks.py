@@ -67,9 +67,7 @@ def read_mask_labels(path: str | os.PathLike) -> np.ndarray:
     if np.issubdtype(plane.dtype, np.floating):
         finite = np.isfinite(plane)
         if not finite.all() or not np.array_equal(plane, np.round(plane)):
-            raise InputError(
-                path, "mask has non-integer values; label masks are 8/16-bit integer PNGs"
-            )
+            raise InputError(path, "mask has non-integer values; label masks are 8/16-bit integer PNGs")
     return plane.astype(np.int32)
 
 

@@ -65,9 +65,7 @@ def check_input_file(path: str | os.PathLike, what: str = "file") -> str:
     if not os.path.exists(p):
         raise InputError(p, f"{what} not found")
     if os.path.isdir(p):
-        hint = " (for an image sequence give a pattern such as shot.####.exr)" if (
-            what == "video"
-        ) else ""
+        hint = " (for an image sequence give a pattern such as shot.####.exr)" if (what == "video") else ""
         raise InputError(p, f"is a folder, not a {what}{hint}")
     if not os.access(p, os.R_OK):
         raise InputError(p, f"{what} is not readable (check its permissions)")
@@ -197,9 +195,7 @@ def prepare_output_folder(final: str | os.PathLike) -> list[str]:
             os.mkdir(d)
         except OSError as exc:
             remove_empty_folders(created)
-            raise InputError(
-                final, f"cannot create the output folder {d} ({exc.strerror})"
-            ) from exc
+            raise InputError(final, f"cannot create the output folder {d} ({exc.strerror})") from exc
         created.append(d)
     # os.access is not enough (it says yes to root, and not to read-only mounts):
     # create and delete a real file.
@@ -209,9 +205,7 @@ def prepare_output_folder(final: str | os.PathLike) -> list[str]:
         os.remove(probe_file)
     except OSError as exc:
         remove_empty_folders(created)
-        raise InputError(
-            final, f"the output folder {folder} is not writable ({exc.strerror})"
-        ) from exc
+        raise InputError(final, f"the output folder {folder} is not writable ({exc.strerror})") from exc
     return created
 
 

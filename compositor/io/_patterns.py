@@ -58,9 +58,7 @@ class SequencePattern:
 
     def format(self, frame: int) -> str:
         """The path of frame number ``frame``."""
-        digits = f"{int(frame):0{self.padding}d}" if frame >= 0 else (
-            "-" + f"{-int(frame):0{self.padding}d}"
-        )
+        digits = f"{int(frame):0{self.padding}d}" if frame >= 0 else ("-" + f"{-int(frame):0{self.padding}d}")
         return os.path.join(self.folder, f"{self.prefix}{digits}{self.suffix}")
 
     @property
@@ -127,9 +125,7 @@ def parse_pattern(text: str | os.PathLike) -> SequencePattern:
             f"{printable(text)}: not a sequence pattern (use ####, %04d or @ for the frame number)"
         )
     if len(tokens) > 1:
-        raise SettingsError(
-            f"{printable(text)}: more than one frame-number placeholder in the file name"
-        )
+        raise SettingsError(f"{printable(text)}: more than one frame-number placeholder in the file name")
     tok = tokens[0]
     t = tok.group(0)
     if t[0] in "#@":
@@ -140,7 +136,7 @@ def parse_pattern(text: str | os.PathLike) -> SequencePattern:
         text=text,
         folder=folder,
         prefix=name[: tok.start()],
-        suffix=name[tok.end():],
+        suffix=name[tok.end() :],
         padding=padding,
     )
 

@@ -68,8 +68,7 @@ def find_sequence(pattern_text: str, what: str = "frame") -> tuple[list[int], li
         near = pattern.near_misses()
         if near:
             hint = (
-                f" (but {', '.join(near)} exist: the padding differs; "
-                "#### means 4 digits, @ or %d unpadded)"
+                f" (but {', '.join(near)} exist: the padding differs; #### means 4 digits, @ or %d unpadded)"
             )
         raise InputError(pattern_text, f"no files match this sequence pattern{hint}")
     frames = list(found)
@@ -117,9 +116,7 @@ class ImageSequenceSource(FrameSource):
         first: ImageInfo = image_info(files[0], what=what)
         self.width, self.height = first.width, first.height
         self._first = first
-        self.transfer = check_transfer(transfer) if transfer else (
-            "linear" if first.is_float else "srgb"
-        )
+        self.transfer = check_transfer(transfer) if transfer else ("linear" if first.is_float else "srgb")
         self.fps_fraction = fps if fps is not None else self._fps_from_header(files[0])
 
     @staticmethod
@@ -150,9 +147,7 @@ class ImageSequenceSource(FrameSource):
         return cls(pattern_text, files, frames, transfer=transfer, fps=fps)
 
     @classmethod
-    def from_still(
-        cls, path: str, *, transfer: str | None, fps: Fraction | None
-    ) -> ImageSequenceSource:
+    def from_still(cls, path: str, *, transfer: str | None, fps: Fraction | None) -> ImageSequenceSource:
         """One image as a one-frame source (``frame_numbers`` is None)."""
         check_input_file(path, "image")
         return cls(path, [path], None, transfer=transfer, fps=fps, what="image")
@@ -168,8 +163,7 @@ class ImageSequenceSource(FrameSource):
         if (info.width, info.height) != (self.width, self.height):
             raise InputError(
                 path,
-                f"frame is {info.width}x{info.height} but the sequence is "
-                f"{self.width}x{self.height}",
+                f"frame is {info.width}x{info.height} but the sequence is {self.width}x{self.height}",
             )
         rgb = rgb_of(raw, info.channels)
         if rgb.dtype in (np.uint8, np.uint16):
@@ -216,9 +210,7 @@ class ImageSequenceSink(FrameSink):
             p = self._pattern
             ext = os.path.splitext(p.format(1))[1]  # not of the suffix: ".exr" has no ext
             stem_tail = p.suffix[: len(p.suffix) - len(ext)]
-            remove_stale_temps(
-                p.format(1), re.escape(p.prefix) + r"-?\d+" + re.escape(stem_tail)
-            )
+            remove_stale_temps(p.format(1), re.escape(p.prefix) + r"-?\d+" + re.escape(stem_tail))
         else:
             remove_stale_temps(path)
         self.written: list[str] = []
@@ -234,8 +226,7 @@ class ImageSequenceSink(FrameSink):
             raise RuntimeError(f"{self.path}: sink is closed")
         if self._single and self.written:
             raise SettingsError(
-                f"{self.path} is a single image; write several frames to a pattern such as "
-                "out.####.exr"
+                f"{self.path} is a single image; write several frames to a pattern such as out.####.exr"
             )
         frame = self._check_frame(frame_linear)
         has_alpha = frame.shape[2] == 4 and self._format not in _NO_ALPHA
@@ -256,8 +247,7 @@ class ImageSequenceSink(FrameSink):
         channels = ["R", "G", "B", "A"] if has_alpha else ["R", "G", "B"]
         target = self.frame_path(frame_number)
         attributes = {"FramesPerSecond": self.fps_fraction} if self._format == "openexr" else None
-        write_image(target, pixels, channels=channels, dtype=self.image_dtype,
-                    attributes=attributes)
+        write_image(target, pixels, channels=channels, dtype=self.image_dtype, attributes=attributes)
         self.written.append(target)
 
     def close(self) -> None:

@@ -51,9 +51,7 @@ REC709_ENCODED_BREAK: float = REC709_SLOPE * REC709_LINEAR_BREAK
 def check_transfer(transfer: str) -> str:
     """Return ``transfer`` if rainify knows it, else raise :class:`SettingsError`."""
     if transfer not in TRANSFERS:
-        raise SettingsError(
-            f"unknown transfer function {transfer!r}; choose one of {', '.join(TRANSFERS)}"
-        )
+        raise SettingsError(f"unknown transfer function {transfer!r}; choose one of {', '.join(TRANSFERS)}")
     return transfer
 
 

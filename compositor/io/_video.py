@@ -54,8 +54,7 @@ _AVCOL_PRI_BT709 = 1
 _AVCOL_SPC_BT709 = 1
 #: FFmpeg AVCOL_SPC_* matrix tags -> the swscale matrix PyAV names (BT.470BG and
 #: SMPTE 170M are both the BT.601 matrix).
-_SWS_MATRIX = {1: "ITU709", 4: "FCC", 5: "ITU601", 6: "ITU601", 7: "SMPTE240M", 9: "BT2020",
-               10: "BT2020"}
+_SWS_MATRIX = {1: "ITU709", 4: "FCC", 5: "ITU601", 6: "ITU601", 7: "SMPTE240M", 9: "BT2020", 10: "BT2020"}
 #: Untagged video at least this tall is taken as HD (BT.709 matrix), else SD (BT.601).
 _HD_MIN_HEIGHT_PX = 720
 _AVCOL_RANGE_MPEG = 1
@@ -130,8 +129,7 @@ def choose_pix_fmt(codec: str, width: int, height: int, pix_fmt: str | None = No
             raise SettingsError(f"unknown pixel format {pix_fmt!r}") from None
         if formats and pix_fmt not in formats:
             raise SettingsError(
-                f"encoder {codec} does not take pixel format {pix_fmt}; it takes "
-                f"{', '.join(formats)}"
+                f"encoder {codec} does not take pixel format {pix_fmt}; it takes {', '.join(formats)}"
             )
         if _subsampled(pix_fmt, width, height):
             raise SettingsError(
@@ -214,9 +212,9 @@ class VideoSource(FrameSource):
         self.width, self.height = int(first.width), int(first.height)
         time_base = first.time_base or stream.time_base
         self._time_base = Fraction(time_base) if time_base else None
-        self._start_s = float(first.pts * self._time_base) if (
-            first.pts is not None and self._time_base
-        ) else 0.0
+        self._start_s = (
+            float(first.pts * self._time_base) if (first.pts is not None and self._time_base) else 0.0
+        )
         self._pending = (0, first)
         self._next_index = 1
 
@@ -238,9 +236,7 @@ class VideoSource(FrameSource):
         except StopIteration:
             return None
         except _FFMPEG_ERRORS as exc:
-            raise InputError(
-                self.path, f"corrupt video data near frame {index}: {_reason(exc)}"
-            ) from None
+            raise InputError(self.path, f"corrupt video data near frame {index}: {_reason(exc)}") from None
 
     def _index_of(self, frame) -> int | None:
         if frame.pts is None or not self._time_base:
@@ -371,8 +367,7 @@ class _AudioCopier:
                         "choose another output format or drop the audio"
                     ) from None
                 layout = s.codec_context.layout.name if s.codec_context.layout else "stereo"
-                out_stream = output.add_stream(codec, rate=s.codec_context.sample_rate,
-                                               layout=layout)
+                out_stream = output.add_stream(codec, rate=s.codec_context.sample_rate, layout=layout)
                 self._map[s.index] = (out_stream, s)
         self._packets = self._src.demux(*self._src.streams.audio) if self._map else iter(())
         self._peek = None
@@ -424,9 +419,7 @@ class _AudioCopier:
                 try:
                     frames = packet.decode()
                 except _FFMPEG_ERRORS as exc:
-                    raise InputError(
-                        self.path, f"cannot decode its audio: {_reason(exc)}"
-                    ) from None
+                    raise InputError(self.path, f"cannot decode its audio: {_reason(exc)}") from None
                 for frame in frames:
                     frame.pts = None
                     self._out.mux(out_stream.encode(frame))
@@ -535,15 +528,11 @@ class VideoSink(FrameSink):
                 encode_integers(rgb, self.transfer, np.uint16), format="rgb48le"
             )
         else:
-            frame = av.VideoFrame.from_ndarray(
-                encode_integers(rgb, self.transfer, np.uint8), format="rgb24"
-            )
+            frame = av.VideoFrame.from_ndarray(encode_integers(rgb, self.transfer, np.uint8), format="rgb24")
         if self._rgb_target:
             frame = frame.reformat(format=self.pix_fmt)
         else:
-            frame = frame.reformat(
-                format=self.pix_fmt, dst_colorspace="ITU709", dst_color_range="MPEG"
-            )
+            frame = frame.reformat(format=self.pix_fmt, dst_colorspace="ITU709", dst_color_range="MPEG")
         frame.pts = self._n
         frame.time_base = Fraction(1) / self.fps_fraction
         self._guard(lambda: self._encode(frame))

@@ -219,7 +219,9 @@ def pack_segments(
 
 
 def pack_splats(
-    positions_cam_m: np.ndarray, radius_m: np.ndarray, weight: np.ndarray,
+    positions_cam_m: np.ndarray,
+    radius_m: np.ndarray,
+    weight: np.ndarray,
     near_m: float = NEAR_PLANE_M,
 ) -> np.ndarray:
     """Sprite splats of sub-sampled droplets, each of weight w/S, as :data:`SPLAT_DTYPE`.

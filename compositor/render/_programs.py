@@ -19,8 +19,9 @@ def shader_source(name: str, _depth: int = 0) -> str:
     return _INCLUDE.sub(lambda m: shader_source(m.group(1), _depth + 1), text)
 
 
-def build_program(ctx: moderngl.Context, vertex: str, fragment: str,
-                  defines: dict[str, int] | None = None) -> moderngl.Program:
+def build_program(
+    ctx: moderngl.Context, vertex: str, fragment: str, defines: dict[str, int] | None = None
+) -> moderngl.Program:
     """Compile and link ``shaders/<vertex>`` + ``shaders/<fragment>``.
 
     ``defines`` become ``#define NAME VALUE`` lines right after the fragment shader's

@@ -29,8 +29,13 @@ def synthetic_streaks(rng: np.random.Generator, n: int, exposure_s: float = 1 / 
     speed = rng.uniform(4.0, 9.0, n)
     end = start + np.c_[np.zeros(n), speed * exposure_s, np.zeros(n)]
     radius = rng.uniform(0.25e-3, 1.5e-3, n)
-    return StreakBatch(start.astype(np.float32), end.astype(np.float32), radius.astype(np.float32),
-                       rng.integers(0, 8, n).astype(np.int32), np.ones(n, np.float32))
+    return StreakBatch(
+        start.astype(np.float32),
+        end.astype(np.float32),
+        radius.astype(np.float32),
+        rng.integers(0, 8, n).astype(np.int32),
+        np.ones(n, np.float32),
+    )
 
 
 def synthetic_droplets(rng: np.random.Generator, n: int, n_sub: int) -> DropletBatch:
@@ -40,8 +45,9 @@ def synthetic_droplets(rng: np.random.Generator, n: int, n_sub: int) -> DropletB
     v0 = rng.normal(0.0, 1.5, (n, 3))
     t = (np.arange(n_sub) + 0.5) / n_sub / 60.0
     pos = p0[None] + t[:, None, None] * v0[None] + 0.5 * t[:, None, None] ** 2 * [0, 9.81, 0]
-    return DropletBatch(pos.astype(np.float32), rng.uniform(5e-5, 5e-4, n).astype(np.float32),
-                        np.ones(n, np.float32))
+    return DropletBatch(
+        pos.astype(np.float32), rng.uniform(5e-5, 5e-4, n).astype(np.float32), np.ones(n, np.float32)
+    )
 
 
 def _time(fn, repeat: int) -> tuple[float, float]:
@@ -72,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
     yy, xx = (np.mgrid[0:32, 0:32] + 0.5) / 16.0 - 1.0
     sprite = np.zeros((32, 32, 4), np.float32)
     sprite[..., :3] = 0.8
-    sprite[..., 3] = (xx**2 + yy**2 <= 1.0)
+    sprite[..., 3] = xx**2 + yy**2 <= 1.0
     renderer.set_droplet_sprite(sprite)
     streaks = synthetic_streaks(rng, args.drops)
     droplets = synthetic_droplets(rng, args.droplets, args.subframes)
@@ -87,15 +93,23 @@ def main(argv: list[str] | None = None) -> None:
     print(f"renderer: {gl_renderer_name()}; {w}x{h}")
     cases = [
         (f"render_streaks ({args.drops} drops)", lambda: renderer.render_streaks(streaks, out=layer)),
-        (f"render_droplets subframes ({args.droplets} x {args.subframes})",
-         lambda: renderer.render_droplets(droplets, "subframes", out=layer)),
-        (f"render_droplets analytic ({args.droplets} x {args.subframes})",
-         lambda: renderer.render_droplets(droplets, "analytic", out=layer)),
-        (f"render_triangles ({k})", lambda: renderer.render_triangles(
-            vertices, np.ones((k, 3)), np.full(k, 0.2), out=layer)),
+        (
+            f"render_droplets subframes ({args.droplets} x {args.subframes})",
+            lambda: renderer.render_droplets(droplets, "subframes", out=layer),
+        ),
+        (
+            f"render_droplets analytic ({args.droplets} x {args.subframes})",
+            lambda: renderer.render_droplets(droplets, "analytic", out=layer),
+        ),
+        (
+            f"render_triangles ({k})",
+            lambda: renderer.render_triangles(vertices, np.ones((k, 3)), np.full(k, 0.2), out=layer),
+        ),
         ("composite (2 layers, linear)", lambda: renderer.composite(bg, [layer, layer], out=out3)),
-        ("composite_encoded (2 layers, sRGB)",
-         lambda: renderer.composite_encoded(bg8, [layer, layer], "srgb", out=out8)),
+        (
+            "composite_encoded (2 layers, sRGB)",
+            lambda: renderer.composite_encoded(bg8, [layer, layer], "srgb", out=out8),
+        ),
     ]
     for name, fn in cases:
         best, median = _time(fn, args.repeat)

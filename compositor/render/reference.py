@@ -227,8 +227,9 @@ def droplets_numpy(
         mean = sprite_mean_radiance(sprite).reshape(1, 1, 3)
         for i in range(start.shape[0]):
             if radius[i] > 0 and weight[i] > 0:
-                _segment_coverage(acc, start[i], end[i], float(radius[i]), float(weight[i]), mean,
-                                  k, scene_z, near_m)
+                _segment_coverage(
+                    acc, start[i], end[i], float(radius[i]), float(weight[i]), mean, k, scene_z, near_m
+                )
         return clamp_alpha_numpy(acc)
     if mode != "subframes":
         raise ValueError(f"unknown droplet mode {mode!r}")
@@ -276,8 +277,9 @@ def triangles_numpy(
     ray = np.stack([(x - k.cx) / k.fx, (y - k.cy) / k.fy, np.ones_like(x)], axis=-1)
     acc = np.zeros((k.height, k.width, 4))
     verts = np.asarray(vertices_cam_m, np.float64)
-    for tri, rad, a in zip(verts, np.asarray(radiance, np.float64), np.asarray(alpha, np.float64),
-                           strict=True):
+    for tri, rad, a in zip(
+        verts, np.asarray(radiance, np.float64), np.asarray(alpha, np.float64), strict=True
+    ):
         if not (np.isfinite(tri).all() and np.isfinite(rad).all() and a > 0):
             continue
         # Moller-Trumbore from the camera centre; the ray parameter is the planar z (ray.z = 1)

@@ -210,14 +210,17 @@ class Renderer:
         self._mean_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
 
         self._seg_buf = keep(ctx.buffer(reserve=_INITIAL_INSTANCES * SEGMENT_DTYPE.itemsize))
-        self._seg_vao = keep(ctx.vertex_array(
-            self._capsule, [(self._seg_buf, SEGMENT_FORMAT, *SEGMENT_ATTRIBUTES)]))
+        self._seg_vao = keep(
+            ctx.vertex_array(self._capsule, [(self._seg_buf, SEGMENT_FORMAT, *SEGMENT_ATTRIBUTES)])
+        )
         self._splat_buf = keep(ctx.buffer(reserve=_INITIAL_INSTANCES * SPLAT_DTYPE.itemsize))
-        self._splat_vao = keep(ctx.vertex_array(
-            self._sprite, [(self._splat_buf, SPLAT_FORMAT, *SPLAT_ATTRIBUTES)]))
+        self._splat_vao = keep(
+            ctx.vertex_array(self._sprite, [(self._splat_buf, SPLAT_FORMAT, *SPLAT_ATTRIBUTES)])
+        )
         self._sheet_buf = keep(ctx.buffer(reserve=_INITIAL_INSTANCES * 3 * SHEET_DTYPE.itemsize))
-        self._sheet_vao = keep(ctx.vertex_array(
-            self._sheet, [(self._sheet_buf, SHEET_FORMAT, *SHEET_ATTRIBUTES)]))
+        self._sheet_vao = keep(
+            ctx.vertex_array(self._sheet, [(self._sheet_buf, SHEET_FORMAT, *SHEET_ATTRIBUTES)])
+        )
 
     # ------------------------------------------------------------------ scene inputs
 
@@ -234,7 +237,8 @@ class Renderer:
         if d.shape != (self.height, self.width):
             raise SettingsError(
                 f"scene depth is {d.shape[::-1] if d.ndim == 2 else d.shape}, the camera is "
-                f"{self.width}x{self.height}")
+                f"{self.width}x{self.height}"
+            )
         d = d.astype(np.float32, copy=False)
         z = np.where(np.isfinite(d) & (d > 0), d, np.float32(NO_SURFACE_DEPTH_M)).astype(np.float32)
         self._depth_tex.write(z)
@@ -315,18 +319,19 @@ class Renderer:
         self._check_alive()
         if self._streak_tex is None:
             raise SettingsError("set_streak_textures() must be called before render_streaks()")
-        data = pack_segments(batch.start_cam_m, batch.end_cam_m, batch.radius_m, batch.weight,
-                             batch.layer)
+        data = pack_segments(batch.start_cam_m, batch.end_cam_m, batch.radius_m, batch.weight, batch.layer)
         if data.shape[0] and (data["layer"].min() < 0 or data["layer"].max() >= self._streak_layers):
             raise SettingsError(
                 f"streak layer {int(data['layer'].min())}..{int(data['layer'].max())} outside "
-                f"the texture array's 0..{self._streak_layers - 1}")
+                f"the texture array's 0..{self._streak_layers - 1}"
+            )
         self._begin_accumulation()
         self._draw_segments(data, self._streak_tex)
         return self._resolve_into(out)
 
-    def render_droplets(self, batch: DropletBatch, mode: str = "subframes",
-                        out: np.ndarray | None = None) -> np.ndarray:
+    def render_droplets(
+        self, batch: DropletBatch, mode: str = "subframes", out: np.ndarray | None = None
+    ) -> np.ndarray:
         """Motion-blurred splash droplets of one exposure.
 
         Parameters
@@ -354,16 +359,21 @@ class Renderer:
                     _upload(self._splat_buf, data)
                     self._depth_tex.use(0)
                     self._sprite_tex.use(1)
-                    self._splat_vao.render(moderngl.TRIANGLE_STRIP, vertices=4,
-                                           instances=int(data.shape[0]))
+                    self._splat_vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=int(data.shape[0]))
             else:
                 start, end, radius, weight = droplet_segments(
-                    batch.positions_cam_m, batch.radius_m, batch.weight)
+                    batch.positions_cam_m, batch.radius_m, batch.weight
+                )
                 self._draw_segments(pack_segments(start, end, radius, weight, 0), self._mean_tex)
         return self._resolve_into(out)
 
-    def render_triangles(self, vertices_cam_m: np.ndarray, radiance: np.ndarray, alpha: np.ndarray,
-                         out: np.ndarray | None = None) -> np.ndarray:
+    def render_triangles(
+        self,
+        vertices_cam_m: np.ndarray,
+        radiance: np.ndarray,
+        alpha: np.ndarray,
+        out: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Thin transparent water sheets (crowns), one sub-frame.
 
         A pixel whose centre is inside a triangle (GL rasterisation rule) and in front of
@@ -392,7 +402,8 @@ class Renderer:
         if np.shape(radiance) != (v.shape[0], 3) or np.shape(alpha) != (v.shape[0],):
             raise SettingsError(
                 f"triangle radiance must be ({v.shape[0]}, 3) and alpha ({v.shape[0]},), got "
-                f"{np.shape(radiance)} and {np.shape(alpha)}")
+                f"{np.shape(radiance)} and {np.shape(alpha)}"
+            )
         data = pack_sheets(v, radiance, alpha)
         self._begin_accumulation()
         if data.shape[0]:
@@ -403,8 +414,9 @@ class Renderer:
 
     # ------------------------------------------------------------------ compositing
 
-    def composite(self, background_linear: np.ndarray, layers: Sequence[np.ndarray],
-                  out: np.ndarray | None = None) -> np.ndarray:
+    def composite(
+        self, background_linear: np.ndarray, layers: Sequence[np.ndarray], out: np.ndarray | None = None
+    ) -> np.ndarray:
         """Premultiplied "over" in scene-linear light: layers[0] over layers[1] ... over background.
 
         One full-screen pass on the GL side (layers beyond the fourth are merged with
@@ -434,8 +446,13 @@ class Renderer:
         self._comp_fbo.read_into(out, components=3, dtype="f4")
         return out
 
-    def composite_encoded(self, background_codes: np.ndarray, layers: Sequence[np.ndarray],
-                          transfer: str = "srgb", out: np.ndarray | None = None) -> np.ndarray:
+    def composite_encoded(
+        self,
+        background_codes: np.ndarray,
+        layers: Sequence[np.ndarray],
+        transfer: str = "srgb",
+        out: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Decode an 8- or 16-bit frame, composite in linear light, encode back: one shader pass.
 
         Equivalent to ``encode_integers(over(decode_integers(bg), layers), transfer,
@@ -462,8 +479,7 @@ class Renderer:
         check_transfer(transfer)
         bg = np.asarray(background_codes)
         if bg.dtype not in (np.uint8, np.uint16):
-            raise SettingsError(
-                f"composite_encoded needs a uint8 or uint16 background, got {bg.dtype}")
+            raise SettingsError(f"composite_encoded needs a uint8 or uint16 background, got {bg.dtype}")
         bg = self._check_image(bg, 3, "background")
         kind = "u1" if bg.dtype == np.uint8 else "u2"
         bits = 8 if kind == "u1" else 16
@@ -476,8 +492,13 @@ class Renderer:
         self._code_bg[kind].use(0)
         self._lut(transfer, bits).use(1)
         fbo = self._code_fbo[kind]
-        self._run_composite(gl_layers, encoded_in=True, transfer_out=_TRANSFER_CODES[transfer],
-                            fbo=fbo, code_max=(1 << bits) - 1)
+        self._run_composite(
+            gl_layers,
+            encoded_in=True,
+            transfer_out=_TRANSFER_CODES[transfer],
+            fbo=fbo,
+            code_max=(1 << bits) - 1,
+        )
         if out is None:
             out = np.empty((self.height, self.width, 3), bg.dtype)
         self._check_out(out, 3, bg.dtype)
@@ -550,32 +571,48 @@ class Renderer:
             self._layer_texs[i].use(2 + i)
         return len(checked)
 
-    def _run_composite(self, n_layers: int, encoded_in: bool, transfer_out: int,
-                       fbo: moderngl.Framebuffer, code_max: int = 255) -> None:
+    def _run_composite(
+        self,
+        n_layers: int,
+        encoded_in: bool,
+        transfer_out: int,
+        fbo: moderngl.Framebuffer,
+        code_max: int = 255,
+    ) -> None:
         _, vao = self._composite_program(n_layers, int(encoded_in), transfer_out, code_max)
         fbo.use()
         self.ctx.enable_only(moderngl.NOTHING)
         vao.render(moderngl.TRIANGLES, vertices=3)
 
-    def _composite_program(self, n_layers: int, encoded_in: int, transfer_out: int,
-                           code_max: int):
+    def _composite_program(self, n_layers: int, encoded_in: int, transfer_out: int, code_max: int):
         """The composite shader specialised for one configuration (compiled on first use)."""
         key = (n_layers, encoded_in, transfer_out, code_max)
         if key not in self._composites:
             from ..io import _transfer as tf
 
-            prog = build_program(self.ctx, "fullscreen.vert", "composite.frag", {
-                "N_LAYERS": n_layers, "ENCODED_IN": encoded_in, "TRANSFER_OUT": transfer_out,
-                "CODE_MAX": code_max})
+            prog = build_program(
+                self.ctx,
+                "fullscreen.vert",
+                "composite.frag",
+                {
+                    "N_LAYERS": n_layers,
+                    "ENCODED_IN": encoded_in,
+                    "TRANSFER_OUT": transfer_out,
+                    "CODE_MAX": code_max,
+                },
+            )
             set_uniform(prog, "u_background", 0)
             set_uniform(prog, "u_lut", 1)
             for i in range(MAX_GL_LAYERS):
                 set_uniform(prog, f"u_layer{i}", 2 + i)
             for name, value in (
-                ("u_srgb_linear_break", tf.SRGB_LINEAR_BREAK), ("u_srgb_slope", tf.SRGB_SLOPE),
-                ("u_srgb_offset", tf.SRGB_OFFSET), ("u_srgb_gamma", tf.SRGB_GAMMA),
+                ("u_srgb_linear_break", tf.SRGB_LINEAR_BREAK),
+                ("u_srgb_slope", tf.SRGB_SLOPE),
+                ("u_srgb_offset", tf.SRGB_OFFSET),
+                ("u_srgb_gamma", tf.SRGB_GAMMA),
                 ("u_rec709_linear_break", tf.REC709_LINEAR_BREAK),
-                ("u_rec709_slope", tf.REC709_SLOPE), ("u_rec709_alpha", tf.REC709_ALPHA),
+                ("u_rec709_slope", tf.REC709_SLOPE),
+                ("u_rec709_alpha", tf.REC709_ALPHA),
                 ("u_rec709_exponent", tf.REC709_EXPONENT),
             ):
                 set_uniform(prog, name, float(value))
@@ -586,16 +623,20 @@ class Renderer:
         a = np.asarray(image)
         if a.shape != (self.height, self.width, channels):
             raise SettingsError(
-                f"{what} must be ({self.height}, {self.width}, {channels}) for this camera, "
-                f"got {a.shape}")
+                f"{what} must be ({self.height}, {self.width}, {channels}) for this camera, got {a.shape}"
+            )
         return a
 
     def _check_out(self, out: np.ndarray, channels: int, dtype) -> None:
-        if (out.shape != (self.height, self.width, channels) or out.dtype != dtype
-                or not out.flags.c_contiguous):
+        if (
+            out.shape != (self.height, self.width, channels)
+            or out.dtype != dtype
+            or not out.flags.c_contiguous
+        ):
             raise SettingsError(
                 f"out must be a C-contiguous ({self.height}, {self.width}, {channels}) "
-                f"{np.dtype(dtype).name} array, got {out.shape} {out.dtype}")
+                f"{np.dtype(dtype).name} array, got {out.shape} {out.dtype}"
+            )
 
     def _lut(self, transfer: str, bits: int) -> moderngl.Texture:
         """Decode table of ``bits``-bit codes: texel (code & 255, code >> 8) = linear value."""

@@ -20,9 +20,7 @@ from ..errors import SettingsError
 from .model import SplashMaterial
 
 
-def crown_size_m(
-    material: SplashMaterial, drop_radius_m, impact_speed_m_s
-) -> tuple[np.ndarray, np.ndarray]:
+def crown_size_m(material: SplashMaterial, drop_radius_m, impact_speed_m_s) -> tuple[np.ndarray, np.ndarray]:
     """Height and radius of the fully formed crown for a given drop and impact speed.
 
     Parameters

@@ -181,8 +181,7 @@ def azimuthal_scale(material: SplashMaterial, S: float, name: str | None = None)
         crown_height_mm=material.crown_height_mm,
         crown_radius_mm=material.crown_radius_mm,
         forms_corona=material.forms_corona,
-        provenance=f"{material.name} with azimuthal bias S={S:g} (EGSR07 eq. 3); "
-        f"base: {material.provenance}",
+        provenance=f"{material.name} with azimuthal bias S={S:g} (EGSR07 eq. 3); base: {material.provenance}",
         description=material.description,
     )
     _validate_edit(result, name)

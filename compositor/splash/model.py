@@ -168,9 +168,7 @@ class SplashMaterial:
             arr = _frozen_array(self.coefficients[key])
             expected = TERMS_PER_ORDER[SURFACE_ORDERS[key]]
             if arr.size != expected:
-                raise InputError(
-                    where, f"coefficients.{key}: expected {expected} numbers, got {arr.size}"
-                )
+                raise InputError(where, f"coefficients.{key}: expected {expected} numbers, got {arr.size}")
             coeffs[key] = arr
         object.__setattr__(self, "coefficients", MappingProxyType(coeffs))
         if self.fit_rms_percent is not None:
@@ -187,9 +185,7 @@ class SplashMaterial:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SplashMaterial):
             return NotImplemented
-        same_coeffs = all(
-            np.array_equal(self.coefficients[k], other.coefficients[k]) for k in SURFACE_KEYS
-        )
+        same_coeffs = all(np.array_equal(self.coefficients[k], other.coefficients[k]) for k in SURFACE_KEYS)
         rms_a = None if self.fit_rms_percent is None else dict(self.fit_rms_percent)
         rms_b = None if other.fit_rms_percent is None else dict(other.fit_rms_percent)
         return (
@@ -310,9 +306,7 @@ class SplashMaterial:
         if not isinstance(self.name, str) or not self.name.strip():
             raise InputError(where, "name: must be a non-empty string")
         if self.category not in CATEGORIES:
-            raise InputError(
-                where, f"category: {self.category!r} is not one of {', '.join(CATEGORIES)}"
-            )
+            raise InputError(where, f"category: {self.category!r} is not one of {', '.join(CATEGORIES)}")
         for attr in ("crown_height_mm", "crown_radius_mm"):
             v = getattr(self, attr)
             if not math.isfinite(v) or v < 0:
@@ -321,9 +315,7 @@ class SplashMaterial:
             c = self.coefficients[key]
             expected = TERMS_PER_ORDER[SURFACE_ORDERS[key]]
             if c.size != expected:
-                raise InputError(
-                    where, f"coefficients.{key}: expected {expected} numbers, got {c.size}"
-                )
+                raise InputError(where, f"coefficients.{key}: expected {expected} numbers, got {c.size}")
             if not np.all(np.isfinite(c)):
                 raise InputError(where, f"coefficients.{key}: contains a non-finite number")
         a, p = np.meshgrid(_VALIDATION_ALPHA_DEG, _VALIDATION_PHI_DEG, indexing="ij")
@@ -393,16 +385,15 @@ class SplashMaterial:
             # Also accept the seven surfaces as top-level keys (a flat hand-written file).
             if "coefficients" in data:
                 raise InputError(
-                    source, f"{top_level[0]}: give the surfaces either in [coefficients] or at "
-                    "the top level, not both"
+                    source,
+                    f"{top_level[0]}: give the surfaces either in [coefficients] or at "
+                    "the top level, not both",
                 )
             data = dict(data)
             data["coefficients"] = {k: data.pop(k) for k in top_level}
         unknown = sorted(set(data) - _TOP_LEVEL_KEYS)
         if unknown:
-            raise InputError(
-                source, f"unknown field(s) {unknown}; allowed: {sorted(_TOP_LEVEL_KEYS)}"
-            )
+            raise InputError(source, f"unknown field(s) {unknown}; allowed: {sorted(_TOP_LEVEL_KEYS)}")
         for key in ("name", "category", "provenance", "coefficients"):
             if key not in data:
                 raise InputError(source, f"{key}: missing")

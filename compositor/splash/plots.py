@@ -76,10 +76,16 @@ def _hist_panels(axes, m: SplashMaterial, s: SplashSample, alpha_deg: float, phi
     sd_n = float(m.evaluate("sigma_N", alpha_deg, centre))
     kmax = int(max(counts.max(initial=0), mu_n + 4 * sd_n)) + 1
     k = np.arange(kmax + 1)
-    ax_n.hist(counts, bins=np.arange(kmax + 2) - 0.5, density=True, color=_HIST_COLOUR,
-              alpha=0.75, edgecolor="white", linewidth=0.4)
-    ax_n.plot(k, sector_count_pmf(m, alpha_deg, centre, k), color=_MODEL_COLOUR, lw=1.2,
-              marker="o", ms=3)
+    ax_n.hist(
+        counts,
+        bins=np.arange(kmax + 2) - 0.5,
+        density=True,
+        color=_HIST_COLOUR,
+        alpha=0.75,
+        edgecolor="white",
+        linewidth=0.4,
+    )
+    ax_n.plot(k, sector_count_pmf(m, alpha_deg, centre, k), color=_MODEL_COLOUR, lw=1.2, marker="o", ms=3)
     ax_n.set_xlabel("number of droplets N (per 20° sector)")
     ax_n.set_ylabel(r"$P_N$")
     ax_n.set_title(rf"$P_N$   $\phi$ = {centre:.0f}°", fontsize=10)
@@ -88,10 +94,19 @@ def _hist_panels(axes, m: SplashMaterial, s: SplashSample, alpha_deg: float, phi
     v_mm = s.speed_m_s[sel] * 1e3
     vmax = max(float(np.percentile(v_mm, 99.5)) if v_mm.size else 1.0, 1.0) * 1.1
     grid_v = np.linspace(0, vmax, 300)
-    ax_v.hist(v_mm, bins=40, range=(0, vmax), density=True, color=_HIST_COLOUR, alpha=0.75,
-              edgecolor="white", linewidth=0.4)
-    ax_v.plot(grid_v, sector_speed_pdf(m, alpha_deg, phi_lo, grid_v * 1e-3) * 1e-3,
-              color=_MODEL_COLOUR, lw=1.6)
+    ax_v.hist(
+        v_mm,
+        bins=40,
+        range=(0, vmax),
+        density=True,
+        color=_HIST_COLOUR,
+        alpha=0.75,
+        edgecolor="white",
+        linewidth=0.4,
+    )
+    ax_v.plot(
+        grid_v, sector_speed_pdf(m, alpha_deg, phi_lo, grid_v * 1e-3) * 1e-3, color=_MODEL_COLOUR, lw=1.6
+    )
     ax_v.set_xlabel("velocity v (mm/s)")
     ax_v.set_ylabel(r"$P_v$")
     ax_v.set_title(rf"$P_v$   $\phi$ = {centre:.0f}°", fontsize=10)
@@ -100,8 +115,16 @@ def _hist_panels(axes, m: SplashMaterial, s: SplashSample, alpha_deg: float, phi
     lo = min(float(np.percentile(th, 0.5)) if th.size else 0.0, 0.0)
     hi = max(float(np.percentile(th, 99.5)) if th.size else 90.0, 10.0)
     grid_t = np.linspace(lo, hi, 300)
-    ax_t.hist(th, bins=40, range=(lo, hi), density=True, color=_HIST_COLOUR, alpha=0.75,
-              edgecolor="white", linewidth=0.4)
+    ax_t.hist(
+        th,
+        bins=40,
+        range=(lo, hi),
+        density=True,
+        color=_HIST_COLOUR,
+        alpha=0.75,
+        edgecolor="white",
+        linewidth=0.4,
+    )
     ax_t.plot(grid_t, sector_theta_pdf(m, alpha_deg, phi_lo, grid_t), color=_MODEL_COLOUR, lw=1.6)
     ax_t.set_xlabel(r"elevation angle $\theta$ (degrees)")
     ax_t.set_ylabel(r"$P_\theta$")
@@ -116,8 +139,7 @@ def _surface_dots(m: SplashMaterial, rng: np.random.Generator, n_events: int = 4
     black dots of EGSR07 Fig. 10 (alpha = 0..50 in 10° steps, phi = 10..170)."""
     alphas = np.arange(0, 51, 10.0)
     phis = np.arange(0, 180, SPLASH_SECTOR_DEG)
-    out = {k: np.full((alphas.size, phis.size), np.nan) for k in ("mu_N", "sigma_N", "mu_v",
-                                                                   "sigma_v")}
+    out = {k: np.full((alphas.size, phis.size), np.nan) for k in ("mu_N", "sigma_N", "mu_v", "sigma_v")}
     for i, a in enumerate(alphas):
         s = sample_splashes(m, a, rng, n_events=n_events)
         for j, lo in enumerate(phis):
@@ -189,8 +211,9 @@ def _trajectory_panel(
         end = int(np.argmax(outside)) if outside.any() else mm.shape[0]
         if end >= 2:
             segments.append(mm[:end])
-    ax.add_collection3d(Line3DCollection(segments, colors="white", linewidths=0.5 if small else 0.7,
-                                         alpha=0.8))
+    ax.add_collection3d(
+        Line3DCollection(segments, colors="white", linewidths=0.5 if small else 0.7, alpha=0.8)
+    )
     # The inclined surface patch: plane n . p = 0 through the impact point.
     gx, gy = np.meshgrid(np.linspace(-ext, ext, 2), np.linspace(-ext, ext, 2))
     ax.plot_surface(gx, gy, -ta * gx, color="#8c6d46", alpha=0.45, linewidth=0)
@@ -214,8 +237,13 @@ def _polar_panel(ax, m: SplashMaterial, s: SplashSample, alpha_deg: float) -> No
     edges = np.arange(-180, 181, SPLASH_SECTOR_DEG)
     counts, _ = np.histogram(s.phi_deg, bins=edges)
     centres = np.radians(0.5 * (edges[1:] + edges[:-1]))
-    ax.bar(centres, counts / s.n_events, width=np.radians(SPLASH_SECTOR_DEG) * 0.9,
-           color=_HIST_COLOUR, alpha=0.75)
+    ax.bar(
+        centres,
+        counts / s.n_events,
+        width=np.radians(SPLASH_SECTOR_DEG) * 0.9,
+        color=_HIST_COLOUR,
+        alpha=0.75,
+    )
     ph = np.linspace(-180, 180, 361)
     ax.plot(np.radians(ph), m.evaluate("mu_N", alpha_deg, ph), color=_MODEL_COLOUR, lw=1.5)
     ax.set_title(r"droplets per sector vs $\phi$ (model $\mu_N$ red)", fontsize=9)
@@ -280,9 +308,7 @@ def material_figure(
     return fig
 
 
-def contact_sheet(
-    materials: Sequence[SplashMaterial], alpha_deg: float, rng: np.random.Generator
-) -> Figure:
+def contact_sheet(materials: Sequence[SplashMaterial], alpha_deg: float, rng: np.random.Generator) -> Figure:
     """One page comparing materials: head-on numbers as bars and one 3D splash each.
 
     Returns
@@ -290,15 +316,21 @@ def contact_sheet(
     matplotlib.figure.Figure
     """
     materials = list(materials)
-    order = sorted(materials, key=lambda m: (["rough", "smooth", "non-rigid", "misc"].index(
-        m.category) if m.category in ("rough", "smooth", "non-rigid", "misc") else 9, m.name))
+    order = sorted(
+        materials,
+        key=lambda m: (
+            ["rough", "smooth", "non-rigid", "misc"].index(m.category)
+            if m.category in ("rough", "smooth", "non-rigid", "misc")
+            else 9,
+            m.name,
+        ),
+    )
     ncol = 6
     nrow = int(np.ceil(len(order) / ncol))
     fig = Figure(figsize=(20, 4.2 + 3.2 * nrow), layout="constrained")
     gs = fig.add_gridspec(1 + nrow, ncol, height_ratios=[1.3] + [1.0] * nrow)
     fig.suptitle(f"rainify splash presets (EGSR07 model) at α = {alpha_deg:g}°", fontsize=13)
-    cat_colour = {"rough": "#8c564b", "smooth": "#1f77b4", "non-rigid": "#2ca02c",
-                  "misc": "#9467bd"}
+    cat_colour = {"rough": "#8c564b", "smooth": "#1f77b4", "non-rigid": "#2ca02c", "misc": "#9467bd"}
     names = [m.name for m in order]
     colours = [cat_colour.get(m.category, "grey") for m in order]
     heads = [m.head_on() for m in order]
@@ -317,7 +349,7 @@ def contact_sheet(
     for idx, m in enumerate(order):
         ax = fig.add_subplot(gs[1 + idx // ncol, idx % ncol], projection="3d")
         s = sample_splashes(m, alpha_deg, rng, n_events=1)
-        _trajectory_panel(ax, m, s, alpha_deg,
-                          f"{m.name} [{m.category}] N={s.n_droplets}", small=True,
-                          extent_mm=100.0)
+        _trajectory_panel(
+            ax, m, s, alpha_deg, f"{m.name} [{m.category}] N={s.n_droplets}", small=True, extent_mm=100.0
+        )
     return fig

@@ -461,9 +461,7 @@ def sample_splashes(
         flat = b  # one inclination: index the single grid row directly
     else:
         flat = inv[event] * n_bins + b  # index into the (U, n_bins) grids
-    speed_mm_s = sample_truncated_normal(
-        np.take(grid["mu_v"], flat), np.take(grid["sigma_v"], flat), rng
-    )
+    speed_mm_s = sample_truncated_normal(np.take(grid["mu_v"], flat), np.take(grid["sigma_v"], flat), rng)
     th_loc = np.take(grid["mu_theta"], flat)
     th_scale = np.take(grid["sigma_theta"], flat)
     th_shape = np.take(grid["shape_theta"], flat)
@@ -688,12 +686,25 @@ def _sector_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample, n
     p_keep = 1.0 - (1.0 - p_acc) ** (1 + int(max_resample))
     wk = w * p_keep
     wk = wk / wk.sum() if wk.sum() > 0 else w
-    return dict(centres=centres, weights=wk, loc=loc, scale=scale, c=c, lo=lo, hi=hi,
-                p_acc=p_acc, p_acc_phi=p_acc_phi, phi=phi, p_keep=p_keep, alpha_eval=a)
+    return dict(
+        centres=centres,
+        weights=wk,
+        loc=loc,
+        scale=scale,
+        c=c,
+        lo=lo,
+        hi=hi,
+        p_acc=p_acc,
+        p_acc_phi=p_acc_phi,
+        phi=phi,
+        p_keep=p_keep,
+        alpha_eval=a,
+    )
 
 
-def sector_theta_cdf(material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=SPLASH_SUBBIN_DEG,
-                     max_resample=4, n_phi=32):
+def sector_theta_cdf(
+    material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=SPLASH_SUBBIN_DEG, max_resample=4, n_phi=32
+):
     """CDF of the elevation of kept droplets in the sector ``|phi| in [lo, lo + 20)``.
 
     Parameters
@@ -721,8 +732,9 @@ def sector_theta_cdf(material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=S
     return (per_bin @ mix["weights"]).reshape(x.shape)
 
 
-def sector_phi_cdf(material, alpha_deg, phi_lo_deg, phi_deg, *, subbin_deg=SPLASH_SUBBIN_DEG,
-                   max_resample=4, n_phi=32):
+def sector_phi_cdf(
+    material, alpha_deg, phi_lo_deg, phi_deg, *, subbin_deg=SPLASH_SUBBIN_DEG, max_resample=4, n_phi=32
+):
     """CDF of ``|phi|`` of kept droplets inside the sector ``[lo, lo + 20)`` [deg].
 
     Piecewise over the sub-bins (weights ``mu_N`` at their centres times the kept
@@ -739,8 +751,9 @@ def sector_phi_cdf(material, alpha_deg, phi_lo_deg, phi_deg, *, subbin_deg=SPLAS
     return (per_bin @ mix["weights"]).reshape(x.shape)
 
 
-def sector_theta_pdf(material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=SPLASH_SUBBIN_DEG,
-                     max_resample=4, n_phi=32):
+def sector_theta_pdf(
+    material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=SPLASH_SUBBIN_DEG, max_resample=4, n_phi=32
+):
     """Density [1/deg] matching :func:`sector_theta_cdf`."""
     mix = _sector_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample, n_phi)
     x = np.asarray(theta_deg, float)
@@ -755,12 +768,12 @@ def sector_theta_pdf(material, alpha_deg, phi_lo_deg, theta_deg, *, subbin_deg=S
 def _speed_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample):
     mix = _sector_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample, 8)
     a, centres = mix["alpha_eval"], mix["centres"]
-    return mix["weights"], material.evaluate("mu_v", a, centres), material.evaluate(
-        "sigma_v", a, centres)
+    return mix["weights"], material.evaluate("mu_v", a, centres), material.evaluate("sigma_v", a, centres)
 
 
-def sector_speed_cdf(material, alpha_deg, phi_lo_deg, speed_m_s, *, subbin_deg=SPLASH_SUBBIN_DEG,
-                     max_resample=4):
+def sector_speed_cdf(
+    material, alpha_deg, phi_lo_deg, speed_m_s, *, subbin_deg=SPLASH_SUBBIN_DEG, max_resample=4
+):
     """CDF of kept droplets' speed [m/s] in a 20° sector: mixture of truncated Gaussians."""
     w, mu, sd = _speed_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample)
     v = np.asarray(speed_m_s, float).reshape(-1)[:, None] * 1e3
@@ -769,8 +782,9 @@ def sector_speed_cdf(material, alpha_deg, phi_lo_deg, speed_m_s, *, subbin_deg=S
     return (cdf @ w).reshape(np.shape(speed_m_s))
 
 
-def sector_speed_pdf(material, alpha_deg, phi_lo_deg, speed_m_s, *, subbin_deg=SPLASH_SUBBIN_DEG,
-                     max_resample=4):
+def sector_speed_pdf(
+    material, alpha_deg, phi_lo_deg, speed_m_s, *, subbin_deg=SPLASH_SUBBIN_DEG, max_resample=4
+):
     """Density [1/(m/s)] matching :func:`sector_speed_cdf`."""
     w, mu, sd = _speed_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample)
     v = np.asarray(speed_m_s, float).reshape(-1)[:, None] * 1e3

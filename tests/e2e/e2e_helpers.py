@@ -14,7 +14,9 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def _load_sample_module():
-    spec = importlib.util.spec_from_file_location("make_sample", REPO / "samples" / "street" / "make_sample.py")
+    spec = importlib.util.spec_from_file_location(
+        "make_sample", REPO / "samples" / "street" / "make_sample.py"
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -64,7 +66,10 @@ def rainify(*args: str, check: bool = True, timeout: float = 300) -> subprocess.
     """Run the CLI as a user does, in a fresh process."""
     proc = subprocess.run(
         [sys.executable, "-m", "compositor", *map(str, args)],
-        capture_output=True, text=True, timeout=timeout, cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=REPO,
     )
     if check and proc.returncode != 0:
         raise AssertionError(f"rainify {' '.join(map(str, args))} failed ({proc.returncode}):\n{proc.stderr}")

@@ -8,12 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from e2e_helpers import rainify, write_exr, write_png
 
 
 def _digest(folder: Path) -> dict[str, str]:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()}
+    return {
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()
+    }
 
 
 @pytest.fixture()
@@ -22,12 +23,19 @@ def scene(small_street, tmp_path):
     for key in ("input", "depth", "mask", "materials", "env"):
         shutil.copy(small_street[key], tmp_path / small_street[key].name)
     return {k: tmp_path / small_street[k].name for k in ("input", "depth", "mask", "materials", "env")} | {
-        "dir": tmp_path}
+        "dir": tmp_path
+    }
 
 
 def _args(scene, **override):
-    a = {"input": scene["input"], "--depth": scene["depth"], "--mask": scene["mask"],
-         "--materials": scene["materials"], "--env": scene["env"], "-o": scene["dir"] / "out" / "rain.mp4"}
+    a = {
+        "input": scene["input"],
+        "--depth": scene["depth"],
+        "--mask": scene["mask"],
+        "--materials": scene["materials"],
+        "--env": scene["env"],
+        "-o": scene["dir"] / "out" / "rain.mp4",
+    }
     a.update(override)
     out = [str(a.pop("input"))]
     for k, v in a.items():
@@ -106,7 +114,8 @@ def test_labels_missing_from_the_material_map(scene):
 
 def test_unknown_material_suggests_the_nearest(scene):
     (scene["dir"] / "map.toml").write_text(
-        "[labels]\n" + "\n".join(f'{i} = "none"' for i in range(10) if i != 3) + '\n3 = "brik"\n')
+        "[labels]\n" + "\n".join(f'{i} = "none"' for i in range(10) if i != 3) + '\n3 = "brik"\n'
+    )
     _fail(scene, "map.toml", "brick", **{"--materials": scene["dir"] / "map.toml"})
 
 
@@ -125,14 +134,17 @@ def test_envmap_not_readable(scene):
     _fail(scene, "env.hdr", **{"--env": scene["dir"] / "env.hdr"})
 
 
-@pytest.mark.parametrize("flag, value, needle", [
-    ("--rain-rate", "-5", "--rain-rate"),
-    ("--rain-rate", "1e9", "--rain-rate"),
-    ("--fov", "0", "--fov"),
-    ("--wind", "900,0,0", "--wind"),
-    ("--frames", "500-600", "outside"),
-    ("--frames", "banana", "--frames"),
-])
+@pytest.mark.parametrize(
+    "flag, value, needle",
+    [
+        ("--rain-rate", "-5", "--rain-rate"),
+        ("--rain-rate", "1e9", "--rain-rate"),
+        ("--fov", "0", "--fov"),
+        ("--wind", "900,0,0", "--wind"),
+        ("--frames", "500-600", "outside"),
+        ("--frames", "banana", "--frames"),
+    ],
+)
 def test_absurd_settings(scene, flag, value, needle):
     _fail(scene, needle, **{flag: value})
 

@@ -5,8 +5,7 @@ from __future__ import annotations
 import av
 import numpy as np
 import pytest
-
-from e2e_helpers import read_exr_channels, rainify, write_exr, write_png
+from e2e_helpers import rainify, read_exr_channels, write_exr, write_png
 
 
 def _video_facts(path):
@@ -20,8 +19,22 @@ def _video_facts(path):
 def test_sample_keeps_frame_count_fps_size_and_audio(small_street, tmp_path):
     s = small_street
     out = tmp_path / "rain.mp4"
-    rainify(s["input"], "--depth", s["depth"], "--mask", s["mask"], "--materials", s["materials"],
-            "--env", s["env"], "--rain-rate", "25", "-o", out, "--no-progress")
+    rainify(
+        s["input"],
+        "--depth",
+        s["depth"],
+        "--mask",
+        s["mask"],
+        "--materials",
+        s["materials"],
+        "--env",
+        s["env"],
+        "--rain-rate",
+        "25",
+        "-o",
+        out,
+        "--no-progress",
+    )
     n_in, fps_in, w_in, h_in, audio_in = _video_facts(s["input"])
     n_out, fps_out, w_out, h_out, audio_out = _video_facts(out)
     assert (n_out, fps_out, w_out, h_out) == (n_in, fps_in, w_in, h_in)
@@ -30,8 +43,22 @@ def test_sample_keeps_frame_count_fps_size_and_audio(small_street, tmp_path):
 
 def test_rain_changes_the_frames_and_is_deterministic(small_street, tmp_path):
     s = small_street
-    common = [s["input"], "--depth", s["depth"], "--mask", s["mask"], "--materials", s["materials"],
-              "--env", s["env"], "--rain-rate", "50", "--no-progress", "--frames", "2-3"]
+    common = [
+        s["input"],
+        "--depth",
+        s["depth"],
+        "--mask",
+        s["mask"],
+        "--materials",
+        s["materials"],
+        "--env",
+        s["env"],
+        "--rain-rate",
+        "50",
+        "--no-progress",
+        "--frames",
+        "2-3",
+    ]
     rainify(*common, "-o", tmp_path / "a.####.exr", "--seed", "4")
     rainify(*common, "-o", tmp_path / "b.####.exr", "--seed", "4")
     rainify(*common, "-o", tmp_path / "c.####.exr", "--seed", "5")
@@ -53,9 +80,21 @@ def test_far_half_gets_more_rain_coverage_than_near_half(tmp_path):
     write_exr(tmp_path / "depth.exr", depth, ["Z"])
     env = np.full((16, 32, 3), 1.0, np.float32)
     write_exr(tmp_path / "env.exr", env, ["R", "G", "B"])
-    rainify(tmp_path / "plate.####.exr", "--depth", tmp_path / "depth.exr", "--env", tmp_path / "env.exr",
-            "--rain-rate", "25", "--no-splashes", "-o", tmp_path / "out.####.exr",
-            "--aov", tmp_path / "aov.####.exr", "--no-progress")
+    rainify(
+        tmp_path / "plate.####.exr",
+        "--depth",
+        tmp_path / "depth.exr",
+        "--env",
+        tmp_path / "env.exr",
+        "--rain-rate",
+        "25",
+        "--no-splashes",
+        "-o",
+        tmp_path / "out.####.exr",
+        "--aov",
+        tmp_path / "aov.####.exr",
+        "--no-progress",
+    )
     near, far = [], []
     for k in range(1, n + 1):
         ch = read_exr_channels(tmp_path / f"aov.{k:04d}.exr")
@@ -79,8 +118,16 @@ def test_a_photo_with_holes_in_its_depth_renders(tmp_path):
     write_exr(tmp_path / "depth.exr", depth, ["Z"])
     mask = np.ones((h, w), np.uint8)
     write_png(tmp_path / "mask.png", mask)
-    proc = rainify(tmp_path / "photo.png", "--depth", tmp_path / "depth.exr", "--mask", tmp_path / "mask.png",
-                   "-o", tmp_path / "out.png", "--no-progress")
+    proc = rainify(
+        tmp_path / "photo.png",
+        "--depth",
+        tmp_path / "depth.exr",
+        "--mask",
+        tmp_path / "mask.png",
+        "-o",
+        tmp_path / "out.png",
+        "--no-progress",
+    )
     assert (tmp_path / "out.png").is_file(), proc.stderr
 
 
@@ -89,14 +136,42 @@ def test_frames_option_renders_exactly_those_frames(small_street, tmp_path, spec
     from compositor.farm.framespec import parse_frame_spec
 
     s = small_street
-    rainify(s["input"], "--depth", s["depth"], "--mask", s["mask"], "--materials", s["materials"],
-            "--env", s["env"], "--frames", spec, "-o", tmp_path / "f.%04d.png", "--no-progress")
+    rainify(
+        s["input"],
+        "--depth",
+        s["depth"],
+        "--mask",
+        s["mask"],
+        "--materials",
+        s["materials"],
+        "--env",
+        s["env"],
+        "--frames",
+        spec,
+        "-o",
+        tmp_path / "f.%04d.png",
+        "--no-progress",
+    )
     written = sorted(int(p.name.split(".")[1]) for p in tmp_path.glob("f.*.png"))
     assert written == parse_frame_spec(spec)
 
 
 def test_preview_writes_one_still(small_street, tmp_path):
     s = small_street
-    rainify(s["input"], "--depth", s["depth"], "--mask", s["mask"], "--materials", s["materials"],
-            "--env", s["env"], "--preview", "3", "-o", tmp_path / "still.png", "--no-progress")
+    rainify(
+        s["input"],
+        "--depth",
+        s["depth"],
+        "--mask",
+        s["mask"],
+        "--materials",
+        s["materials"],
+        "--env",
+        s["env"],
+        "--preview",
+        "3",
+        "-o",
+        tmp_path / "still.png",
+        "--no-progress",
+    )
     assert (tmp_path / "still.png").is_file()

@@ -95,9 +95,10 @@ def rss(n_frames: int) -> None:
             for i in range(n_frames):
                 sink.write(np.roll(base, 8 * i, axis=1), i)
         print(f"after writing the {n_frames}-frame input: RSS {_vm('VmRSS'):.0f} MB")
-        with open_source(src_path) as src, open_sink(
-            os.path.join(d, "out.mp4"), width=W, height=H, fps=24
-        ) as sink:
+        with (
+            open_source(src_path) as src,
+            open_sink(os.path.join(d, "out.mp4"), width=W, height=H, fps=24) as sink,
+        ):
             for i, frame in src.iter_frames():
                 sink.write(frame, i)
                 if (i + 1) % 24 == 0:

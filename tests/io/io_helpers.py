@@ -86,8 +86,11 @@ def write_raw(path, array: np.ndarray, channels=None, pixel_type: str | None = N
     if a.ndim == 2:
         a = a[:, :, None]
     h, w, c = a.shape
-    ptype = pixel_type or {np.dtype(np.uint8): "uint8", np.dtype(np.uint16): "uint16",
-                           np.dtype(np.float16): "half"}.get(a.dtype, "float")
+    ptype = pixel_type or {
+        np.dtype(np.uint8): "uint8",
+        np.dtype(np.uint16): "uint16",
+        np.dtype(np.float16): "half",
+    }.get(a.dtype, "float")
     spec = oiio.ImageSpec(w, h, c, ptype)
     if channels is not None:
         spec.channelnames = tuple(channels)

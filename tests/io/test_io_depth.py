@@ -167,8 +167,7 @@ def test_radial_needs_intrinsics_and_kind_is_checked(tmp_path):
 
 def test_per_frame_depth_sequence(tmp_path):
     for n in (11, 12, 13):
-        write_raw(tmp_path / f"z.{n:04d}.exr", np.full((2, 3), float(n), np.float32),
-                  channels=["Z"])
+        write_raw(tmp_path / f"z.{n:04d}.exr", np.full((2, 3), float(n), np.float32), channels=["Z"])
     depth = read_depth(tmp_path / "z.####.exr")
     assert not depth.is_static and depth.n_frames == 3 and depth.frame_numbers == [11, 12, 13]
     for i in range(3):

@@ -23,8 +23,9 @@ def test_read_envmap_exr_and_hdr(tmp_path):
     np.testing.assert_array_equal(env.latlong, latlong)
     np.testing.assert_allclose(env.up_cam, LEVEL_UP)
     write_raw(tmp_path / "env.hdr", latlong)
-    np.testing.assert_allclose(read_envmap(tmp_path / "env.hdr", LEVEL_UP).latlong, latlong,
-                               atol=0.13)  # RGBE: 8-bit mantissas, shared exponent (< 32)
+    np.testing.assert_allclose(
+        read_envmap(tmp_path / "env.hdr", LEVEL_UP).latlong, latlong, atol=0.13
+    )  # RGBE: 8-bit mantissas, shared exponent (< 32)
 
 
 def test_read_envmap_grey_and_negatives(tmp_path):
@@ -73,13 +74,12 @@ def test_estimate_of_a_uniform_frame_is_uniform():
     frame = np.full((36, 64, 3), (0.2, 0.3, 0.4), np.float32)
     env = estimate_envmap(frame, Intrinsics.from_fov(64, 36, 60.0), LEVEL_UP, height_px=16)
     assert env.latlong.shape == (16, 32, 3)
-    np.testing.assert_allclose(env.latlong, np.broadcast_to([0.2, 0.3, 0.4], (16, 32, 3)),
-                               rtol=1e-5)
+    np.testing.assert_allclose(env.latlong, np.broadcast_to([0.2, 0.3, 0.4], (16, 32, 3)), rtol=1e-5)
 
 
 def test_estimate_puts_sky_up_and_ground_down():
     frame = np.empty((40, 60, 3), np.float32)
-    frame[:20] = (0.1, 0.2, 0.9)   # sky in the upper rows
+    frame[:20] = (0.1, 0.2, 0.9)  # sky in the upper rows
     frame[20:] = (0.3, 0.2, 0.05)  # ground in the lower rows
     env = estimate_envmap(frame, Intrinsics.from_fov(60, 40, 60.0), LEVEL_UP, height_px=32)
     zenith = env.radiance(np.array([0.0, -1.0, 0.0]))

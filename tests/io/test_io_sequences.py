@@ -67,8 +67,7 @@ def test_exr_default_is_half_and_float_on_request(tmp_path):
 def test_png_sequence_is_srgb_encoded_8_and_16_bit(tmp_path):
     frame = np.full((4, 6, 3), 0.18, np.float32)
     for dtype, top in [("uint8", 255), ("uint16", 65535)]:
-        with open_sink(tmp_path / f"{dtype}.%03d.png", width=6, height=4, fps=24,
-                       image_dtype=dtype) as sink:
+        with open_sink(tmp_path / f"{dtype}.%03d.png", width=6, height=4, fps=24, image_dtype=dtype) as sink:
             sink.write(frame, 5)
         raw, _, ptype = read_raw(tmp_path / f"{dtype}.005.png")
         assert ptype == dtype
@@ -262,9 +261,10 @@ def test_corrupt_frame_is_named_when_read(tmp_path):
 def test_frame_of_another_size_is_named(tmp_path):
     write_raw(tmp_path / "m.0001.exr", np.zeros((2, 2, 3), np.float32))
     write_raw(tmp_path / "m.0002.exr", np.zeros((3, 2, 3), np.float32))
-    with open_source(tmp_path / "m.####.exr") as src, pytest.raises(
-        InputError, match="2x3 but the sequence is 2x2"
-    ) as e:
+    with (
+        open_source(tmp_path / "m.####.exr") as src,
+        pytest.raises(InputError, match="2x3 but the sequence is 2x2") as e,
+    ):
         src.read(1)
     assert_one_line_naming(e, tmp_path / "m.0002.exr")
 
@@ -283,15 +283,16 @@ def test_sequence_output_over_its_input_is_refused(tmp_path):
     before = (tmp_path / "in.0001.png").read_bytes()
     for out in ["in.####.png", "in.%04d.png", "in.@.png", "in.0001.png"]:
         with pytest.raises(SettingsError, match="is also an input"):
-            open_sink(tmp_path / out, width=2, height=2, fps=24,
-                      protect=[str(tmp_path / "in.####.png")])
+            open_sink(tmp_path / out, width=2, height=2, fps=24, protect=[str(tmp_path / "in.####.png")])
     with pytest.raises(SettingsError, match="is also an input"):
-        open_sink(tmp_path / "in.####.png", width=2, height=2, fps=24,
-                  protect=[str(tmp_path / "in.0002.png")])
+        open_sink(
+            tmp_path / "in.####.png", width=2, height=2, fps=24, protect=[str(tmp_path / "in.0002.png")]
+        )
     assert (tmp_path / "in.0001.png").read_bytes() == before
     # another name in the same folder is fine
-    open_sink(tmp_path / "out.####.png", width=2, height=2, fps=24,
-              protect=[str(tmp_path / "in.####.png")]).close()
+    open_sink(
+        tmp_path / "out.####.png", width=2, height=2, fps=24, protect=[str(tmp_path / "in.####.png")]
+    ).close()
 
 
 def test_exr_sequence_refuses_integer_pixel_types(tmp_path):
@@ -310,11 +311,14 @@ def test_stale_frame_temps_of_dead_renders_are_removed(tmp_path):
     import subprocess
     import sys
 
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                          capture_output=True, text=True, check=True).stdout.strip()
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, check=True
+    ).stdout.strip()
     stale = [tmp_path / f".f.{n:04d}.rainify-tmp-{dead}-0a1b2c3d.exr" for n in (3, 17)]
-    keep = [tmp_path / f".g.0003.rainify-tmp-{dead}-0a1b2c3d.exr",
-            tmp_path / f".f.0003.rainify-tmp-{os.getpid()}-0a1b2c3d.exr"]
+    keep = [
+        tmp_path / f".g.0003.rainify-tmp-{dead}-0a1b2c3d.exr",
+        tmp_path / f".f.0003.rainify-tmp-{os.getpid()}-0a1b2c3d.exr",
+    ]
     for p in stale + keep:
         p.write_bytes(b"partial")
     open_sink(tmp_path / "f.####.exr", width=2, height=2, fps=24).close()

@@ -60,8 +60,9 @@ def test_lookup_tables_are_the_curve_and_every_code_roundtrips():
         for transfer in ("srgb", "rec709", "linear"):
             linear = decode_integers(codes, transfer)
             np.testing.assert_array_equal(encode_integers(linear, transfer, dtype), codes)
-        np.testing.assert_allclose(decode_integers(codes, "srgb"),
-                                   srgb_to_linear(codes / top), rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(
+            decode_integers(codes, "srgb"), srgb_to_linear(codes / top), rtol=1e-6, atol=1e-9
+        )
 
 
 def test_encoding_clips_and_survives_nan():
@@ -78,8 +79,7 @@ def test_write_image_is_atomic_and_reads_back(tmp_path):
     assert os.listdir(tmp_path) == ["a.exr"]
     np.testing.assert_array_equal(read_image(tmp_path / "a.exr"), rgb)
     info = image_info(tmp_path / "a.exr")
-    assert (info.width, info.height, info.channels, info.pixel_type) == (5, 3, ("R", "G", "B"),
-                                                                         "float")
+    assert (info.width, info.height, info.channels, info.pixel_type) == (5, 3, ("R", "G", "B"), "float")
 
 
 def test_write_image_types_and_channels(tmp_path):
@@ -110,15 +110,19 @@ def test_rgba_is_stored_as_given(tmp_path):
 
 
 def test_read_image_channels_and_transfer(tmp_path):
-    write_raw(tmp_path / "c.exr", np.dstack([np.full((2, 2), v, np.float32) for v in (1, 2, 3)]),
-              channels=["R", "G", "B"])
+    write_raw(
+        tmp_path / "c.exr",
+        np.dstack([np.full((2, 2), v, np.float32) for v in (1, 2, 3)]),
+        channels=["R", "G", "B"],
+    )
     np.testing.assert_array_equal(read_image(tmp_path / "c.exr", channels=["B", "R"])[0, 0], [3, 1])
     with pytest.raises(InputError, match="no channel 'Z'; it has R, G, B"):
         read_image(tmp_path / "c.exr", channels=["Z"])
     write_raw(tmp_path / "c.png", np.full((2, 2, 3), 128, np.uint8))
     np.testing.assert_allclose(read_image(tmp_path / "c.png"), 128 / 255, rtol=1e-6)
-    np.testing.assert_allclose(read_image(tmp_path / "c.png", transfer="srgb"),
-                               srgb_to_linear(np.float32(128 / 255)), rtol=1e-6)
+    np.testing.assert_allclose(
+        read_image(tmp_path / "c.png", transfer="srgb"), srgb_to_linear(np.float32(128 / 255)), rtol=1e-6
+    )
 
 
 def test_failed_write_leaves_nothing_and_names_the_file(tmp_path):
@@ -148,8 +152,7 @@ def test_exr_layers_have_nuke_channel_names(tmp_path):
     write_exr_layers(tmp_path / "f.exr", {"beauty": beauty, "splash": rain}, dtype="float")
     raw, names, ptype = read_raw(tmp_path / "f.exr")
     assert ptype == "float" and "splash.A" in names and "R" in names
-    np.testing.assert_array_equal(read_image(tmp_path / "f.exr", channels=["splash.G"])[..., 0],
-                                  rain[..., 1])
+    np.testing.assert_array_equal(read_image(tmp_path / "f.exr", channels=["splash.G"])[..., 0], rain[..., 1])
 
 
 def test_exr_layers_errors(tmp_path):

@@ -50,8 +50,7 @@ def test_frames_decode_to_linear_with_the_srgb_curve(tmp_path):
     with open_source(path) as src:
         for i, frame in src.iter_frames():
             codes = frame_codes(i, 32, 18).astype(np.float32)
-            np.testing.assert_allclose(frame, srgb_to_linear(np.clip(codes / 255, 0, 1)),
-                                       atol=0.02)
+            np.testing.assert_allclose(frame, srgb_to_linear(np.clip(codes / 255, 0, 1)), atol=0.02)
             code_error = np.abs(linear_to_srgb(frame) * 255 - codes).max()
             assert code_error <= 2.5, (i, code_error)
             assert index_of_frame(frame) == i
@@ -93,8 +92,14 @@ def test_seeking_far_ahead_and_back_in_a_longer_video(tmp_path):
 def test_roundtrip_keeps_fps_size_count_and_audio(clip_with_audio, tmp_path):
     out = tmp_path / "out.mp4"
     with open_source(clip_with_audio) as src:
-        with open_sink(out, width=src.width, height=src.height, fps=src.fps_fraction,
-                       audio_from=clip_with_audio, protect=[clip_with_audio]) as sink:
+        with open_sink(
+            out,
+            width=src.width,
+            height=src.height,
+            fps=src.fps_fraction,
+            audio_from=clip_with_audio,
+            protect=[clip_with_audio],
+        ) as sink:
             for i, frame in src.iter_frames():
                 sink.write(frame, i + 1)
     assert sink.written == [str(out)]
@@ -124,8 +129,7 @@ def test_odd_size_roundtrip_uses_yuv444_and_keeps_everything(odd_clip, tmp_path)
     out = tmp_path / "odd_out.mp4"
     with open_source(odd_clip) as src:
         assert (src.width, src.height) == (33, 19)
-        with open_sink(out, width=33, height=19, fps=src.fps_fraction,
-                       audio_from=odd_clip) as sink:
+        with open_sink(out, width=33, height=19, fps=src.fps_fraction, audio_from=odd_clip) as sink:
             for i, frame in src.iter_frames():
                 sink.write(frame, i)
     assert sink.pix_fmt == "yuv444p"
@@ -172,9 +176,10 @@ def test_audio_that_the_container_cannot_hold_is_reencoded(tmp_path):
     src_path = tmp_path / "mulaw.mov"
     make_clip(src_path, audio="pcm_mulaw", sample_rate=8000)
     out = tmp_path / "out.mp4"
-    with open_source(src_path) as src, open_sink(
-        out, width=32, height=18, fps=src.fps_fraction, audio_from=src_path
-    ) as sink:
+    with (
+        open_source(src_path) as src,
+        open_sink(out, width=32, height=18, fps=src.fps_fraction, audio_from=src_path) as sink,
+    ):
         for i, frame in src.iter_frames():
             sink.write(frame, i)
     with av.open(str(out)) as c:
@@ -197,9 +202,7 @@ def test_rgba_frames_are_written_over_black(tmp_path):
 
 def test_exception_inside_with_removes_the_half_written_video(tmp_path):
     out = tmp_path / "sub" / "out.mp4"
-    with pytest.raises(RuntimeError, match="boom"), open_sink(
-        out, width=16, height=8, fps=24
-    ) as sink:
+    with pytest.raises(RuntimeError, match="boom"), open_sink(out, width=16, height=8, fps=24) as sink:
         sink.write(np.zeros((8, 16, 3), np.float32), 1)
         raise RuntimeError("boom")
     assert not out.exists()
@@ -292,8 +295,7 @@ def test_a_full_disk_leaves_no_video_behind(tmp_path):
             sys.exit(3)
         """
     )
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=60)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 3, proc.stdout + proc.stderr
     line = proc.stdout.strip().splitlines()[-1]
     assert "full.mp4" in line and "cannot write video" in line
@@ -328,7 +330,7 @@ def test_corrupt_video(tmp_path):
 
 def test_truncated_video(clip_with_audio, tmp_path):
     path = tmp_path / "cut.mp4"
-    path.write_bytes(clip_with_audio.read_bytes()[: 900])
+    path.write_bytes(clip_with_audio.read_bytes()[:900])
     with pytest.raises(InputError) as e:
         src = open_source(path)
         for _ in src.iter_frames():
@@ -340,8 +342,7 @@ def test_audio_only_file_has_no_video_stream(tmp_path):
     path = tmp_path / "sound.m4a"
     with av.open(str(path), "w") as out:
         s = out.add_stream("aac", rate=48000, layout="mono")
-        frame = av.AudioFrame.from_ndarray(np.zeros((1, 1024), np.float32), format="fltp",
-                                           layout="mono")
+        frame = av.AudioFrame.from_ndarray(np.zeros((1, 1024), np.float32), format="fltp", layout="mono")
         frame.sample_rate, frame.pts = 48000, 0
         out.mux(s.encode(frame))
         out.mux(s.encode(None))
@@ -371,8 +372,9 @@ def test_unreadable_video(clip_with_audio, monkeypatch):
     # the tests run as root, where chmod 000 does not stop reading; deny via os.access
     real_access = os.access
     monkeypatch.setattr(
-        os, "access", lambda p, mode, **kw: False if str(p) == str(clip_with_audio)
-        else real_access(p, mode, **kw)
+        os,
+        "access",
+        lambda p, mode, **kw: False if str(p) == str(clip_with_audio) else real_access(p, mode, **kw),
     )
     with pytest.raises(InputError, match="not readable") as e:
         open_source(clip_with_audio)
@@ -417,9 +419,10 @@ def test_audio_span_copies_only_that_part_moved_to_zero(tmp_path):
     src_path = tmp_path / "long.mp4"
     make_clip(src_path, n_frames=24, audio="aac")  # 1 s of video and audio
     out = tmp_path / "part.mp4"
-    with open_source(src_path) as src, open_sink(
-        out, width=32, height=18, fps=24, audio_from=src_path, audio_span_s=(0.5, 0.75)
-    ) as sink:
+    with (
+        open_source(src_path) as src,
+        open_sink(out, width=32, height=18, fps=24, audio_from=src_path, audio_span_s=(0.5, 0.75)) as sink,
+    ):
         for i in range(12, 18):
             sink.write(src.read(i), i)
     source = {payload: pts for pts, payload in _audio_packets(src_path)}
@@ -430,13 +433,15 @@ def test_audio_span_copies_only_that_part_moved_to_zero(tmp_path):
     assert len(copied) == sum(1 for t in source.values() if 0.5 <= t / 48000 < 0.75)
     assert copied[0][0] == source[copied[0][1]] - 24000  # moved earlier by 0.5 s
     with pytest.raises(SettingsError, match="audio span"):
-        open_sink(tmp_path / "x.mp4", width=32, height=18, fps=24, audio_from=src_path,
-                  audio_span_s=(0.5, 0.2))
+        open_sink(
+            tmp_path / "x.mp4", width=32, height=18, fps=24, audio_from=src_path, audio_span_s=(0.5, 0.2)
+        )
 
 
 def test_stale_temp_files_of_dead_renders_are_removed(tmp_path):
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                          capture_output=True, text=True, check=True)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, check=True
+    )
     stale = tmp_path / f".out.rainify-tmp-{dead.stdout.strip()}-0123abcd.mp4"
     live = tmp_path / f".out.rainify-tmp-{os.getpid()}-89abcdef.mp4"
     other = tmp_path / ".other.rainify-tmp-1-0123abcd.mp4"
@@ -498,8 +503,7 @@ def test_a_full_disk_leaves_no_sequence_frame_half_written(tmp_path):
             sys.exit(3)
         """
     )
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=60)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 3, proc.stdout + proc.stderr
     line = proc.stdout.strip().splitlines()[-1]
     assert "f.0002.exr" in line and "cannot write" in line, line
@@ -532,9 +536,10 @@ def test_avi_frame_count_comes_from_packets_not_the_header(clip_with_audio, tmp_
     # with AAC's negative-time priming packet, the AVI muxer shifts the video by one time
     # slot and its header then counts 9 slots for 8 frames
     out = tmp_path / "legacy.avi"
-    with open_source(clip_with_audio) as src, open_sink(
-        out, width=32, height=18, fps=24, codec="mpeg4", audio_from=clip_with_audio
-    ) as sink:
+    with (
+        open_source(clip_with_audio) as src,
+        open_sink(out, width=32, height=18, fps=24, codec="mpeg4", audio_from=clip_with_audio) as sink,
+    ):
         for i, frame in src.iter_frames():
             sink.write(frame, i)
     with av.open(str(out)) as c:

@@ -60,7 +60,8 @@ def streak_batch(start, end, radius, layer=0, weight=1.0):
     end = np.atleast_2d(np.asarray(end, np.float32))
     n = start.shape[0]
     return StreakBatch(
-        start, end,
+        start,
+        end,
         np.broadcast_to(np.asarray(radius, np.float32), (n,)).copy(),
         np.broadcast_to(np.asarray(layer, np.int32), (n,)).copy(),
         np.broadcast_to(np.asarray(weight, np.float32), (n,)).copy(),
@@ -77,12 +78,19 @@ def random_streaks(rng: np.random.Generator, n: int, layers: int = 1, radius_m=(
     xy = rng.uniform(-0.5, 0.5, (n, 2)) * z[:, None]
     start = np.c_[xy, z]
     motion = np.c_[rng.normal(0, 0.05, n), rng.uniform(0.05, 0.3, n), rng.normal(0, 0.2, n)]
-    return streak_batch(start, start + motion, rng.uniform(*radius_m, n),
-                        rng.integers(0, layers, n), rng.uniform(0.3, 1.0, n))
+    return streak_batch(
+        start, start + motion, rng.uniform(*radius_m, n), rng.integers(0, layers, n), rng.uniform(0.3, 1.0, n)
+    )
 
 
-def ballistic_droplets(rng: np.random.Generator, n: int, n_sub: int, radius_m=(0.004, 0.02),
-                       speed_m_s: float = 1.5, exposure_s: float = 1 / 60):
+def ballistic_droplets(
+    rng: np.random.Generator,
+    n: int,
+    n_sub: int,
+    radius_m=(0.004, 0.02),
+    speed_m_s: float = 1.5,
+    exposure_s: float = 1 / 60,
+):
     """n splash droplets flying under gravity (+y is down), sampled at the S slot centres."""
     from compositor.render import DropletBatch
 
@@ -92,5 +100,8 @@ def ballistic_droplets(rng: np.random.Generator, n: int, n_sub: int, radius_m=(0
     t = (np.arange(n_sub) + 0.5) / n_sub * exposure_s
     g = np.array([0.0, 9.81, 0.0])
     pos = p0[None] + t[:, None, None] * v0[None] + 0.5 * t[:, None, None] ** 2 * g
-    return DropletBatch(pos.astype(np.float32), rng.uniform(*radius_m, n).astype(np.float32),
-                        rng.uniform(0.5, 1.0, n).astype(np.float32))
+    return DropletBatch(
+        pos.astype(np.float32),
+        rng.uniform(*radius_m, n).astype(np.float32),
+        rng.uniform(0.5, 1.0, n).astype(np.float32),
+    )

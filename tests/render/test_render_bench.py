@@ -6,8 +6,22 @@ from compositor.render import bench
 
 
 def test_bench_prints_every_pass(capsys):
-    bench.main(["--width", "64", "--height", "48", "--drops", "200", "--droplets", "50",
-                "--subframes", "4", "--repeat", "1"])
+    bench.main(
+        [
+            "--width",
+            "64",
+            "--height",
+            "48",
+            "--drops",
+            "200",
+            "--droplets",
+            "50",
+            "--subframes",
+            "4",
+            "--repeat",
+            "1",
+        ]
+    )
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("renderer: ") and "64x48" in out[0]
     names = [line.split("  ")[0] for line in out[1:]]

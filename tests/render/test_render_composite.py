@@ -68,8 +68,7 @@ def test_untouched_pixels_round_trip_exactly(renderer, camera, transfer, dtype):
     codes = np.linspace(0, np.iinfo(dtype).max, n).round() if dtype == np.uint16 else np.arange(n) % 256
     background = codes.reshape(camera.height, camera.width, 3).astype(dtype)
     empty = np.zeros((camera.height, camera.width, 4), np.float32)
-    np.testing.assert_array_equal(renderer.composite_encoded(background, [empty], transfer),
-                                  background)
+    np.testing.assert_array_equal(renderer.composite_encoded(background, [empty], transfer), background)
     linear = decode_integers(background, transfer)
     np.testing.assert_array_equal(renderer.composite(linear, []), linear)
 
@@ -105,5 +104,4 @@ def test_more_layers_than_the_shader_takes_at_once(renderer, camera):
     rng = np.random.default_rng(3)
     background = rng.uniform(0, 2, (camera.height, camera.width, 3)).astype(np.float32)
     layers = _layers(rng, camera, 7)
-    assert_pass_close("composite", renderer.composite(background, layers),
-                      over_numpy(background, layers))
+    assert_pass_close("composite", renderer.composite(background, layers), over_numpy(background, layers))

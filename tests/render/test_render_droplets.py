@@ -95,8 +95,9 @@ def test_subpixel_droplets_keep_their_energy(renderer, camera):
     weight = rng.uniform(0.5, 1.0, n)
     sprite = disc_sprite(16, 1.0)
     renderer.set_droplet_sprite(sprite)
-    batch = DropletBatch(np.repeat(pos, 2, axis=0).astype(np.float32), radius.astype(np.float32),
-                         weight.astype(np.float32))
+    batch = DropletBatch(
+        np.repeat(pos, 2, axis=0).astype(np.float32), radius.astype(np.float32), weight.astype(np.float32)
+    )
     expected = float(np.sum(weight * np.pi * (camera.fx * radius / z) ** 2))
     sprite_area = 4.0 * sprite[..., 3].mean() / np.pi  # 1 for an exact disc
     for mode in ("subframes", "analytic"):
@@ -124,8 +125,9 @@ def test_analytic_segments_carry_each_sample_s_share_of_the_exposure():
 
 def test_droplet_mode_and_sprite_checks(renderer, ctx, camera):
     renderer.set_droplet_sprite(disc_sprite(8, 1.0))
-    batch = DropletBatch(np.zeros((1, 1, 3), np.float32) + [0, 0, 1], np.ones(1, np.float32) * 0.01,
-                         np.ones(1, np.float32))
+    batch = DropletBatch(
+        np.zeros((1, 1, 3), np.float32) + [0, 0, 1], np.ones(1, np.float32) * 0.01, np.ones(1, np.float32)
+    )
     with pytest.raises(SettingsError, match="droplet mode"):
         renderer.render_droplets(batch, "motion")
     with pytest.raises(SettingsError, match=r"\(s, s, 4\)"):
@@ -143,8 +145,7 @@ def test_sprite_rows_run_down_the_image_and_columns_to_the_right(renderer, camer
     z = 1.0
     r = 6.0 / camera.fx * z  # 6 px
     pos = np.array([[[0.0, 0.0, z]]], np.float32)
-    layer = renderer.render_droplets(DropletBatch(pos, np.array([r], np.float32),
-                                                  np.ones(1, np.float32)))
+    layer = renderer.render_droplets(DropletBatch(pos, np.array([r], np.float32), np.ones(1, np.float32)))
     cx, cy = int(camera.cx), int(camera.cy)
     above, below = layer[cy - 4, cx - 1], layer[cy + 3, cx - 1]
     assert above[0] > 0.5 and above[2] == 0.0

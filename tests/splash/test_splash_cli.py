@@ -40,21 +40,31 @@ def test_materials_show_toml_and_json(capsys):
 
 def test_materials_blend_writes_eq2(capsys, tmp_path):
     out_path = tmp_path / "new.toml"
-    code, _, _ = run(capsys, "materials", "blend", "wood", "plastic", "--beta", "0.3",
-                     "-o", str(out_path))
+    code, _, _ = run(capsys, "materials", "blend", "wood", "plastic", "--beta", "0.3", "-o", str(out_path))
     assert code == 0
     m = SplashMaterial.load(out_path)
     w, p = load_material("wood"), load_material("plastic")
     for key in SURFACE_KEYS:
-        np.testing.assert_allclose(m.coefficients[key],
-                                   0.7 * w.coefficients[key] + 0.3 * p.coefficients[key])
+        np.testing.assert_allclose(m.coefficients[key], 0.7 * w.coefficients[key] + 0.3 * p.coefficients[key])
     assert m.name == "new"
 
 
 def test_materials_edit(capsys, tmp_path):
     out_path = tmp_path / "bouncy.toml"
-    code, _, _ = run(capsys, "materials", "edit", "wood", "--bias", "mu_theta=10",
-                     "--bias", "mu_v=-50", "--azimuthal-scale", "1.5", "-o", str(out_path))
+    code, _, _ = run(
+        capsys,
+        "materials",
+        "edit",
+        "wood",
+        "--bias",
+        "mu_theta=10",
+        "--bias",
+        "mu_v=-50",
+        "--azimuthal-scale",
+        "1.5",
+        "-o",
+        str(out_path),
+    )
     assert code == 0
     m = SplashMaterial.load(out_path)
     w = load_material("wood")
@@ -65,8 +75,7 @@ def test_materials_edit(capsys, tmp_path):
 def test_output_never_overwrites_an_input(capsys, tmp_path):
     src = load_material("wood").save(tmp_path / "mine.toml")
     before = src.read_bytes()
-    code, _, err = run(capsys, "materials", "blend", str(src), "plastic", "--beta", "0.5",
-                       "-o", str(src))
+    code, _, err = run(capsys, "materials", "blend", str(src), "plastic", "--beta", "0.5", "-o", str(src))
     assert code == 2
     assert "overwrite an input" in err and str(src) in err
     assert src.read_bytes() == before
@@ -77,8 +86,9 @@ def test_user_errors_are_one_line(capsys, tmp_path):
     code, out, err = run(capsys, "materials", "show", "woood")
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and "did you mean 'wood'" in err
-    code, _, err = run(capsys, "materials", "edit", "wood", "--bias", "mu_theta", "-o",
-                       str(tmp_path / "x.toml"))
+    code, _, err = run(
+        capsys, "materials", "edit", "wood", "--bias", "mu_theta", "-o", str(tmp_path / "x.toml")
+    )
     assert code == 2 and "KEY=VALUE" in err
     assert not (tmp_path / "x.toml").exists()
     code, _, err = run(capsys, "splash", "sample", "--material", "wood", "--alpha", "-3")
@@ -93,12 +103,20 @@ def read_csv(text):
 
 def test_splash_sample_reference_wood(capsys):
     """`rainify splash sample --material wood --alpha 0 --events 2000`: 306 +- 5 %, 1.716 +- 2 %."""
-    code, out, _ = run(capsys, "splash", "sample", "--material", "wood", "--alpha", "0",
-                       "--events", "2000")
+    code, out, _ = run(capsys, "splash", "sample", "--material", "wood", "--alpha", "0", "--events", "2000")
     assert code == 0
     cols = read_csv(out)
-    for c in ("event", "droplet", "phi_deg", "theta_deg", "speed_m_s", "vx_local", "vy_local",
-              "vz_local", "radius_m"):
+    for c in (
+        "event",
+        "droplet",
+        "phi_deg",
+        "theta_deg",
+        "speed_m_s",
+        "vx_local",
+        "vy_local",
+        "vz_local",
+        "radius_m",
+    ):
         assert c in cols
     per_splash = cols["event"].size / 2000
     assert per_splash == pytest.approx(306.36, rel=0.05)
@@ -109,9 +127,27 @@ def test_splash_sample_reference_wood(capsys):
 
 def test_splash_sample_json_to_file_with_drop_options(capsys, tmp_path):
     out_path = tmp_path / "s.json"
-    code, _, _ = run(capsys, "splash", "sample", "--material", "plastic", "--alpha", "30",
-                     "--events", "5", "--seed", "3", "--impact-speed", "4.0",
-                     "--drop-radius-mm", "2", "--format", "json", "-o", str(out_path))
+    code, _, _ = run(
+        capsys,
+        "splash",
+        "sample",
+        "--material",
+        "plastic",
+        "--alpha",
+        "30",
+        "--events",
+        "5",
+        "--seed",
+        "3",
+        "--impact-speed",
+        "4.0",
+        "--drop-radius-mm",
+        "2",
+        "--format",
+        "json",
+        "-o",
+        str(out_path),
+    )
     assert code == 0
     d = json.loads(out_path.read_text())
     assert d["n_events"] == 5 and d["drop_radius_m"] == pytest.approx(2e-3)

@@ -31,8 +31,7 @@ def test_blend_is_eq2_on_every_surface(dense_material):
     beta = 0.3
     m = blend([wood, dense_material], [1 - beta, beta], name="mix")
     for key in SURFACE_KEYS:
-        expect = (1 - beta) * wood.evaluate_raw(key, A, P) + beta * dense_material.evaluate_raw(
-            key, A, P)
+        expect = (1 - beta) * wood.evaluate_raw(key, A, P) + beta * dense_material.evaluate_raw(key, A, P)
         np.testing.assert_allclose(m.evaluate_raw(key, A, P), expect, rtol=1e-12, atol=1e-12)
     assert m.crown_height_mm == pytest.approx(0.7 * wood.crown_height_mm + 0.3 * 2.0)
     assert "eq. 2" in m.provenance
@@ -103,7 +102,6 @@ def test_crown_scaling_ratios():
     assert h == pytest.approx(16 ** (2 / 3) * wood.crown_height_mm * 1e-3)
     h, r = crown_size_m(wood, A0, np.array([8 * V0, 0.5 * V0]))
     np.testing.assert_allclose(r, np.array([2.0, 0.5 ** (1 / 3)]) * wood.crown_radius_mm * 1e-3)
-    np.testing.assert_allclose(h, np.array([64 ** (2 / 3), 0.25 ** (2 / 3)])
-                               * wood.crown_height_mm * 1e-3)
+    np.testing.assert_allclose(h, np.array([64 ** (2 / 3), 0.25 ** (2 / 3)]) * wood.crown_height_mm * 1e-3)
     with pytest.raises(SettingsError):
         crown_size_m(wood, -1.0, V0)

@@ -29,11 +29,10 @@ def test_mirror_symmetry_of_every_surface(dense_material):
     a = np.linspace(0, 50, 11)[:, None]
     p = np.linspace(0, 180, 19)[None, :]
     for key in SURFACE_KEYS:
-        np.testing.assert_array_equal(
-            dense_material.evaluate(key, a, -p), dense_material.evaluate(key, a, p)
-        )
+        np.testing.assert_array_equal(dense_material.evaluate(key, a, -p), dense_material.evaluate(key, a, p))
         np.testing.assert_allclose(
-            dense_material.evaluate(key, a, p + 360.0), dense_material.evaluate(key, a, p),
+            dense_material.evaluate(key, a, p + 360.0),
+            dense_material.evaluate(key, a, p),
             rtol=1e-12,
         )
 
@@ -54,9 +53,12 @@ def test_evaluate_matches_the_polynomial_in_paper_order(wood):
 
 def test_sigma_is_clamped_to_its_floor():
     coeffs = {
-        "mu_N": [5, 0, 0, 0, 0, 0], "sigma_N": [-1, 0, 0, 0, 0, 0],
-        "mu_v": [1000] + [0] * 9, "sigma_v": [-5] + [0] * 9,
-        "mu_theta": [30, 0, 0, 0, 0, 0], "sigma_theta": [-2] + [0] * 9,
+        "mu_N": [5, 0, 0, 0, 0, 0],
+        "sigma_N": [-1, 0, 0, 0, 0, 0],
+        "mu_v": [1000] + [0] * 9,
+        "sigma_v": [-5] + [0] * 9,
+        "mu_theta": [30, 0, 0, 0, 0, 0],
+        "sigma_theta": [-2] + [0] * 9,
         "shape_theta": [0, 0, 0, 0, 0, 0],
     }
     m = SplashMaterial("bad", "misc", coeffs, 1, 1, False, "test")

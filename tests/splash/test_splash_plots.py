@@ -23,8 +23,9 @@ def _png_size(path):
 
 def test_splash_plot_renders(tmp_path, capsys):
     out = tmp_path / "fig.png"
-    assert main(["splash", "plot", "--material", "wood", "--alpha", "30", "--events", "40",
-                 "-o", str(out)]) == 0
+    assert (
+        main(["splash", "plot", "--material", "wood", "--alpha", "30", "--events", "40", "-o", str(out)]) == 0
+    )
     w, h = _png_size(out)
     assert w > 1000 and h > 1000
 

@@ -11,18 +11,44 @@ from compositor.splash import SURFACE_KEYS, list_materials, load_material
 from tools.build_presets import TARGETS, target_material
 
 PAPER_NAMES = (
-    "wood", "brick", "concrete", "rusted_iron", "marble", "glass", "plastic", "metal",
-    "paper", "silk", "umbrella_cloth", "water", "moss", "mud", "leather",
+    "wood",
+    "brick",
+    "concrete",
+    "rusted_iron",
+    "marble",
+    "glass",
+    "plastic",
+    "metal",
+    "paper",
+    "silk",
+    "umbrella_cloth",
+    "water",
+    "moss",
+    "mud",
+    "leather",
 )
 EXTRA_NAMES = ("asphalt", "ceramic_tile", "granite", "car_paint", "cotton", "cardboard", "grass")
 
 #: EGSR07 Fig. 12 head-on constants as figure12.md reads them (plastic's mu_theta/shape swapped).
 FIG12 = {
     "wood": {"mu_N": 17.02, "sigma_N": 6.08, "mu_v": 1715.7, "sigma_v": 409.0},
-    "plastic": {"mu_N": 2.57, "sigma_N": 1.73, "mu_v": 1331.5, "mu_theta": 32.56,
-                "sigma_theta": 11.44, "shape_theta": 0.05},
-    "paper": {"mu_N": 11.78, "sigma_N": 6.51, "mu_v": 1519.41, "sigma_v": 342.5,
-              "mu_theta": 63.46, "sigma_theta": 22.7, "shape_theta": -0.609},
+    "plastic": {
+        "mu_N": 2.57,
+        "sigma_N": 1.73,
+        "mu_v": 1331.5,
+        "mu_theta": 32.56,
+        "sigma_theta": 11.44,
+        "shape_theta": 0.05,
+    },
+    "paper": {
+        "mu_N": 11.78,
+        "sigma_N": 6.51,
+        "mu_v": 1519.41,
+        "sigma_v": 342.5,
+        "mu_theta": 63.46,
+        "sigma_theta": 22.7,
+        "shape_theta": -0.609,
+    },
     "mud": {"mu_N": 7.53, "sigma_N": 4.30, "mu_v": 1786.1, "sigma_v": 477.15, "mu_theta": 16.46},
 }
 
@@ -136,9 +162,7 @@ def test_non_rigid_fewer_and_slower_than_rigid_counterpart(presets):
 def test_hydrophobic_bouncier_and_only_down_slope_at_large_inclination(presets):
     hydro = [t.name for t in TARGETS.values() if t.hydrophobic]
     assert hydro
-    others = statistics.median(
-        head(presets, k, "mu_theta") for k in presets if k not in hydro
-    )
+    others = statistics.median(head(presets, k, "mu_theta") for k in presets if k not in hydro)
     for name in hydro:
         m = presets[name]
         assert head(presets, name, "mu_theta") > others

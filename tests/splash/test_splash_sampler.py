@@ -93,8 +93,13 @@ def test_counts_per_sector_follow_the_rounded_gaussian(name, alpha, lo):
     assert count_chi2_pvalue(counts, scaled(m, "sigma_N", 1.05), alpha, lo + 10.0) < 0.05
 
 
-SPEED_THETA_CASES = [("wood", 0.0, 80.0), ("wood", 30.0, 0.0), ("wood", 30.0, 160.0),
-                     ("paper", 45.0, 160.0), ("mud", 20.0, 120.0)]
+SPEED_THETA_CASES = [
+    ("wood", 0.0, 80.0),
+    ("wood", 30.0, 0.0),
+    ("wood", 30.0, 160.0),
+    ("paper", 45.0, 160.0),
+    ("mud", 20.0, 120.0),
+]
 
 
 @pytest.mark.parametrize(("name", "alpha", "lo"), SPEED_THETA_CASES)
@@ -126,8 +131,10 @@ def test_elevation_law_includes_the_into_surface_truncation(wood):
     s = sample_splashes(wood, 30.0, np.random.default_rng(3), n_events=300)
     up = np.abs(s.phi_deg) > 175
     assert s.theta_deg[up].min() > 29.0
-    assert np.all(np.einsum("ij,j->i", s.velocity_local_m_s[up], [np.sin(np.radians(30)), 0,
-                                                                   np.cos(np.radians(30))]) > 0)
+    assert np.all(
+        np.einsum("ij,j->i", s.velocity_local_m_s[up], [np.sin(np.radians(30)), 0, np.cos(np.radians(30))])
+        > 0
+    )
 
 
 def test_azimuth_uniform_inside_sub_bins(wood):
@@ -154,8 +161,7 @@ def test_mirror_symmetry_of_samples(wood):
     rng = np.random.default_rng(10)
     s = sample_splashes(wood, 30.0, rng, n_events=600)
     pos = s.phi_deg > 0
-    assert stats.ks_2samp(subsample(s.phi_deg[pos], rng), subsample(-s.phi_deg[~pos], rng)
-                          ).pvalue > P_PASS
+    assert stats.ks_2samp(subsample(s.phi_deg[pos], rng), subsample(-s.phi_deg[~pos], rng)).pvalue > P_PASS
     for q in (s.speed_m_s, s.theta_deg):
         assert stats.ks_2samp(subsample(q[pos], rng), subsample(q[~pos], rng)).pvalue > P_PASS
     vy = s.velocity_local_m_s[:, 1]
@@ -181,8 +187,9 @@ def test_reference_wood_head_on_numbers(wood):
 def test_count_scales_with_impact_speed_squared(wood):
     rng = np.random.default_rng(13)
     base = sample_splashes(wood, 0.0, rng, n_events=1500).n_droplets
-    fast = sample_splashes(wood, 0.0, rng, n_events=1500,
-                           impact_speed_m_s=np.sqrt(2) * REFERENCE_IMPACT_SPEED_M_S).n_droplets
+    fast = sample_splashes(
+        wood, 0.0, rng, n_events=1500, impact_speed_m_s=np.sqrt(2) * REFERENCE_IMPACT_SPEED_M_S
+    ).n_droplets
     assert fast / base == pytest.approx(2.0, rel=0.02)
 
 
@@ -240,8 +247,11 @@ def test_camera_frame_velocities_leave_the_surface(wood):
     assert np.all(np.einsum("ij,j->i", s.velocity_m_s, normal[0]) > 0)
     x, y, md, alpha = local_frame(normal, fall)
     np.testing.assert_allclose(alpha, 30.0)
-    rebuilt = (s.velocity_local_m_s[:, :1] * x[s.event] + s.velocity_local_m_s[:, 1:2] * y[s.event]
-               + s.velocity_local_m_s[:, 2:] * md[s.event])
+    rebuilt = (
+        s.velocity_local_m_s[:, :1] * x[s.event]
+        + s.velocity_local_m_s[:, 1:2] * y[s.event]
+        + s.velocity_local_m_s[:, 2:] * md[s.event]
+    )
     np.testing.assert_allclose(s.velocity_m_s, rebuilt)
     # Equivalent to a vertical drop on a 30 deg slope (EGSR07 §6.1): same statistics.
     t = sample_splashes(wood, 30.0, np.random.default_rng(4), n_events=e)
@@ -273,15 +283,13 @@ def test_truncated_normal_sampler():
     assert stats.kstest(x, stats.norm(300, 400).cdf).pvalue < P_PASS
     # Splash-like (mean/std = 2.5) with a 5 % companion on the mean.
     y = sample_truncated_normal(np.full(20000, 1000.0), np.full(20000, 400.0), rng)
-    assert stats.kstest(y, stats.truncnorm(a=-2.5, b=np.inf, loc=1000, scale=400).cdf
-                        ).pvalue > P_PASS
+    assert stats.kstest(y, stats.truncnorm(a=-2.5, b=np.inf, loc=1000, scale=400).cdf).pvalue > P_PASS
     off = stats.truncnorm(a=-1050 / 400, b=np.inf, loc=1050, scale=400)
     assert stats.kstest(y, off.cdf).pvalue < P_PASS
     # Extreme truncation falls back to inversion and stays exact.
     z = sample_truncated_normal(np.full(5000, -2000.0), np.full(5000, 400.0), rng)
     assert z.min() > 0
-    assert stats.kstest(z, stats.truncnorm(a=5.0, b=np.inf, loc=-2000, scale=400).cdf
-                        ).pvalue > P_PASS
+    assert stats.kstest(z, stats.truncnorm(a=5.0, b=np.inf, loc=-2000, scale=400).cdf).pvalue > P_PASS
 
 
 @pytest.mark.parametrize(
@@ -308,15 +316,17 @@ def test_mixed_inclinations_in_one_call_match_separate_calls(wood):
     for a in (0.0, 30.0, 70.0):
         alone = sample_splashes(wood, a, rng, n_events=600).counts_per_event()
         assert c[alpha == a].mean() == pytest.approx(alone.mean(), rel=0.03)
-        ks = stats.ks_2samp(s.theta_deg[alpha[s.event] == a], sample_splashes(
-            wood, a, rng, n_events=200).theta_deg)
+        ks = stats.ks_2samp(
+            s.theta_deg[alpha[s.event] == a], sample_splashes(wood, a, rng, n_events=200).theta_deg
+        )
         assert ks.pvalue > P_PASS
     empty = sample_splashes(wood, 10.0, rng, n_events=0)
     assert empty.n_droplets == 0 and empty.velocity_local_m_s.shape == (0, 3)
 
 
-@pytest.mark.parametrize(("name", "alpha", "lo"), [("wood", 30.0, 0.0), ("paper", 45.0, 160.0),
-                                                   ("metal", 20.0, 80.0)])
+@pytest.mark.parametrize(
+    ("name", "alpha", "lo"), [("wood", 30.0, 0.0), ("paper", 45.0, 160.0), ("metal", 20.0, 80.0)]
+)
 def test_azimuth_inside_a_sector_follows_its_law(name, alpha, lo):
     m = load_material(name)
     rng = np.random.default_rng(17)
@@ -325,5 +335,4 @@ def test_azimuth_inside_a_sector_follows_its_law(name, alpha, lo):
     assert phi.size >= 5000
     assert stats.kstest(phi, lambda x: sector_phi_cdf(m, alpha, lo, x)).pvalue > P_PASS
     # Companion: the sector's azimuth range 5 % off (sub-bins of 5.25 deg instead of 5).
-    assert stats.kstest(phi, lambda x: sector_phi_cdf(m, alpha, lo, lo + (x - lo) / 1.05)
-                        ).pvalue < P_PASS
+    assert stats.kstest(phi, lambda x: sector_phi_cdf(m, alpha, lo, lo + (x - lo) / 1.05)).pvalue < P_PASS
