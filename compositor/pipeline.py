@@ -166,6 +166,7 @@ class Scene:
             scale=job.depth_scale,
             kind=job.depth_kind,
             intrinsics=intrinsics,
+            resize_to=(w, h) if job.resize_depth else None,
         )
         notices = []
         holes = float(depth.hole_fraction(0))
@@ -181,7 +182,6 @@ class Scene:
                     f"is {depth.width}x{depth.height} but the video is {w}x{h} "
                     "(pass --resize-depth to resample it)",
                 )
-            depth = _ResizedDepth(depth, w, h)
         labels = None
         material_map: MaterialMap
         if job.mask is not None:
@@ -247,22 +247,6 @@ class Scene:
             for label in self.material_map.materials:
                 vel.setdefault(label, np.asarray(self.job.surface_velocity, np.float64))
         return vel
-
-
-class _ResizedDepth:
-    """A depth source resampled (nearest neighbour: never blends across edges) to the video size."""
-
-    def __init__(self, inner, width: int, height: int):
-        self.inner, self.width, self.height = inner, width, height
-        self._cache: dict[int, np.ndarray] = {}
-
-    def for_index(self, index: int) -> np.ndarray:
-        d = self.inner.for_index(index)
-        if id(d) not in self._cache:
-            rows = ((np.arange(self.height) + 0.5) * d.shape[0] / self.height).astype(int)
-            cols = ((np.arange(self.width) + 0.5) * d.shape[1] / self.width).astype(int)
-            self._cache = {id(d): d[rows][:, cols]}
-        return self._cache[id(d)]
 
 
 def _read_labels(mask_path: str, material_map: MaterialMap | None) -> np.ndarray:

@@ -74,3 +74,18 @@ def rainify(*args: str, check: bool = True, timeout: float = 300) -> subprocess.
     if check and proc.returncode != 0:
         raise AssertionError(f"rainify {' '.join(map(str, args))} failed ({proc.returncode}):\n{proc.stderr}")
     return proc
+
+
+def street_args(scene: dict) -> list:
+    """INPUT and the --depth/--mask/--materials/--env flags of a scene from make_small_street."""
+    return [
+        scene["input"],
+        "--depth",
+        scene["depth"],
+        "--mask",
+        scene["mask"],
+        "--materials",
+        scene["materials"],
+        "--env",
+        scene["env"],
+    ]

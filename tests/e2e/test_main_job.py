@@ -5,7 +5,7 @@ from __future__ import annotations
 import av
 import numpy as np
 import pytest
-from e2e_helpers import rainify, read_exr_channels, write_exr, write_png
+from e2e_helpers import rainify, read_exr_channels, street_args, write_exr, write_png
 
 
 def _video_facts(path):
@@ -20,15 +20,7 @@ def test_sample_keeps_frame_count_fps_size_and_audio(small_street, tmp_path):
     s = small_street
     out = tmp_path / "rain.mp4"
     rainify(
-        s["input"],
-        "--depth",
-        s["depth"],
-        "--mask",
-        s["mask"],
-        "--materials",
-        s["materials"],
-        "--env",
-        s["env"],
+        *street_args(s),
         "--rain-rate",
         "25",
         "-o",
@@ -44,15 +36,7 @@ def test_sample_keeps_frame_count_fps_size_and_audio(small_street, tmp_path):
 def test_rain_changes_the_frames_and_is_deterministic(small_street, tmp_path):
     s = small_street
     common = [
-        s["input"],
-        "--depth",
-        s["depth"],
-        "--mask",
-        s["mask"],
-        "--materials",
-        s["materials"],
-        "--env",
-        s["env"],
+        *street_args(s),
         "--rain-rate",
         "50",
         "--no-progress",
@@ -137,15 +121,7 @@ def test_frames_option_renders_exactly_those_frames(small_street, tmp_path, spec
 
     s = small_street
     rainify(
-        s["input"],
-        "--depth",
-        s["depth"],
-        "--mask",
-        s["mask"],
-        "--materials",
-        s["materials"],
-        "--env",
-        s["env"],
+        *street_args(s),
         "--frames",
         spec,
         "-o",
@@ -159,15 +135,7 @@ def test_frames_option_renders_exactly_those_frames(small_street, tmp_path, spec
 def test_preview_writes_one_still(small_street, tmp_path):
     s = small_street
     rainify(
-        s["input"],
-        "--depth",
-        s["depth"],
-        "--mask",
-        s["mask"],
-        "--materials",
-        s["materials"],
-        "--env",
-        s["env"],
+        *street_args(s),
         "--preview",
         "3",
         "-o",

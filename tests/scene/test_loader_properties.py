@@ -66,7 +66,9 @@ def _toml_value(v) -> str:
     return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
 
 
-def _check_clean(call, path):
+def _check_clean(call, path, text):
+    """Write ``text`` to ``path`` and load it: it loads, or fails with one line naming the file."""
+    path.write_text(text, encoding="utf-8")
     try:
         call(path)
     except RainifyError as exc:
@@ -79,9 +81,7 @@ def _check_clean(call, path):
 @_SETTINGS
 @given(text=st.text(max_size=200))
 def test_material_map_arbitrary_text(tmp_path, text):
-    path = tmp_path / "map.toml"
-    path.write_text(text, encoding="utf-8")
-    _check_clean(load_material_map, path)
+    _check_clean(load_material_map, tmp_path / "map.toml", text)
 
 
 @_SETTINGS
@@ -96,9 +96,7 @@ def test_material_map_arbitrary_tables(tmp_path, labels, colors):
         f'"{k}" = {_toml_value(v)}' for k, v in labels.items() if '"' not in k and "\\" not in k
     ]
     lines += ["[colors]"] + [f'"{k}" = {_toml_value(v)}' for k, v in colors.items()]
-    path = tmp_path / "map.toml"
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    _check_clean(load_material_map, path)
+    _check_clean(load_material_map, tmp_path / "map.toml", "\n".join(lines) + "\n")
 
 
 coefficient_lists = st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), max_size=12)
@@ -107,9 +105,7 @@ coefficient_lists = st.lists(st.floats(allow_nan=True, allow_infinity=True, widt
 @_SETTINGS
 @given(text=st.text(max_size=300))
 def test_material_preset_arbitrary_text(tmp_path, text):
-    path = tmp_path / "m.toml"
-    path.write_text(text, encoding="utf-8")
-    _check_clean(load_material, path)
+    _check_clean(load_material, tmp_path / "m.toml", text)
 
 
 @_SETTINGS
@@ -135,9 +131,7 @@ def test_material_preset_arbitrary_coefficients(tmp_path, coefficients, crown):
         "[coefficients]",
     ]
     lines += [f"{k} = {_toml_value(v)}" for k, v in coefficients.items()]
-    path = tmp_path / "m.toml"
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    _check_clean(load_material, path)
+    _check_clean(load_material, tmp_path / "m.toml", "\n".join(lines) + "\n")
 
 
 def test_a_valid_preset_still_loads(tmp_path):
