@@ -105,8 +105,8 @@ def render_with_ray(
     bar = _progress_bar(sum(len(c) for c in chunks), progress)
     futures = {task.remote(job, chunk): i for i, chunk in enumerate(chunks)}
     finished: list[ChunkResult] = []
+    waiting = list(futures)
     try:
-        waiting = list(futures)
         while waiting:
             ready, waiting = ray.wait(waiting, num_returns=1, timeout=0.5)
             for ref in ready:
@@ -116,10 +116,17 @@ def render_with_ray(
                 finished.append(result)
                 bar.update(len(result.frames))
     except BaseException:
-        for ref in futures:
+        # Cancel only the tasks still running. Cancelling a task that has already failed
+        # races Ray's own completion of it and aborts the driver (Ray 2.61,
+        # task_manager.cc "Tried to complete task that was not pending"), so finished
+        # references are left alone.
+        unfinished = waiting
+        if unfinished:
+            _, unfinished = ray.wait(unfinished, num_returns=len(unfinished), timeout=0)
+        for ref in unfinished:
             try:
                 ray.cancel(ref)
-            except Exception:  # noqa: BLE001 - a finished task cannot be cancelled; nothing to do
+            except Exception:  # noqa: BLE001 - it finished meanwhile; nothing to cancel
                 pass
         raise
     finally:
