@@ -23,8 +23,17 @@ The procedure (what :func:`target_material` does)
 3. **Inclination**, with ``s = alpha/50°`` and ``u = (phi - 90°)/90°`` (u = -1 down-slope
    at phi = 0, +1 up-slope at phi = 180°):
 
-   * ``mu_N = N0 (1 + n_gain s - n_dir s u)``, ``sigma_N`` the same shape on ``sN0``:
-     more droplets toward phi = 0, growing with alpha (§3.3, Fig. 10a);
+   * ``mu_N = N0 (1 + n_gain s + n_gain2 s² - n_dir s u)``: more droplets toward phi = 0,
+     growing with alpha (§3.3, Fig. 10a). The paper's 6-term basis makes mu_N linear in phi
+     at a fixed alpha (its only cross term is a p), so the down-slope half (|phi| < 90°)
+     holds ``(1 + k/2) / (1 - k/2)`` times the droplets of the up-slope half, with
+     ``k = n_dir s / (1 + n_gain s + n_gain2 s²)``. The class values make that ratio about
+     2.4 at 30° for the mean counts (the lamella of an oblique impact splashes mostly on its
+     down-slope side; Šikalo et al. 2005, "Impact of droplets onto inclined surfaces",
+     Exp. Fluids 38) while the up-slope counts stay positive at 50°; the s² gain is what
+     lets k grow more slowly than s so that both hold. ``sigma_N`` has the same shape on
+     ``sN0`` with half the phi-slope (:data:`SIGMA_N_DIR_FRACTION`), so it stays positive
+     under an azimuthal edit S up to ~2 (eq. 3);
    * ``mu_v = V0 (1 + v_gain s² - v_dir s² u)``, ``sigma_v`` the same shape on ``sV0``:
      faster toward phi = 0 and "rising sharply for large inclination" (§5.2, Fig. 10c,d),
      hence the s² (3rd-order surface terms a², a²p);
@@ -36,7 +45,8 @@ The procedure (what :func:`target_material` does)
    ``v_gain + v_dir`` is set so that mu_v(50°, 0°) = 4206 mm/s, the value figure12.md
    derives from the published alpha-trend of wood at phi = 0.
    Hydrophobic targets ("at large inclinations droplets only in the direction of
-   inclination", §3.3) get ``n_dir = 0.95 (1 + n_gain)`` so up-slope counts nearly vanish.
+   inclination", §3.3) get ``n_dir = 0.98 (1 + n_gain + n_gain2)`` so up-slope counts
+   nearly vanish at 50°.
 4. **Crowns** (``crown_height_mm``, ``crown_radius_mm`` at a0 = 1 mm, V_ref): assumed
    class values (a few mm, Cossali et al. 1997 side views; EGSR07 Fig. 5a); absorbent
    materials do not form a corona.
@@ -65,13 +75,19 @@ from compositor.splash.model import SplashMaterial  # noqa: E402
 #: Reference inclination of the "gain"/"dir" fractions [deg] (the largest measured).
 _ALPHA_REF = 50.0
 
+#: sigma_N's phi-slope as a fraction of mu_N's (an assumption: the spread of the count
+#: follows its mean down-slope, but an up-slope sector with a near-zero mean keeps some
+#: spread, and S-edits of the steep count surface stay valid).
+SIGMA_N_DIR_FRACTION = 0.5
+
 
 @dataclass(frozen=True)
 class MaterialTarget:
     """The numbers one preset is reconstructed from (see the module docstring).
 
     Head-on: ``n0, sn0`` droplets per 20° sector; ``v0, sv0`` mm/s; ``t0, st0`` deg;
-    ``xi0`` GEV shape. Inclination fractions at alpha = 50°: ``n_gain, n_dir`` (counts),
+    ``xi0`` GEV shape. Inclination fractions at alpha = 50°: ``n_gain, n_gain2, n_dir``
+    (counts),
     ``v_gain, v_dir`` (speeds), ``t_gain, t_dir`` (elevation).
     """
 
@@ -90,8 +106,9 @@ class MaterialTarget:
     forms_corona: bool
     published: tuple[str, ...] = ()  # head-on constants copied from EGSR07 Fig. 12
     basis: str = ""  # the paper's statements the constants follow
-    n_gain: float = 0.30
-    n_dir: float = 0.60
+    n_gain: float = 0.10
+    n_gain2: float = 0.77
+    n_dir: float = 1.74
     v_gain: float = 0.55
     v_dir: float = 0.75
     t_gain: float = -0.10
@@ -102,13 +119,14 @@ class MaterialTarget:
 
 # Inclination presets by class (fractions at 50°). Non-rigid materials transfer less
 # momentum (EGSR07 §3.3), so their speeds rise less with inclination.
-_RIGID = dict(n_gain=0.30, n_dir=0.60, v_gain=0.55, v_dir=0.75, t_gain=-0.10, t_dir=0.35)
-_SOFT = dict(n_gain=0.20, n_dir=0.50, v_gain=0.35, v_dir=0.50, t_gain=-0.10, t_dir=0.30)
+# Counts: down/up-slope half ratio at 30° ~2.5 (rigid), ~2.4 (soft); see the module docstring.
+_RIGID = dict(n_gain=0.10, n_gain2=0.77, n_dir=1.74, v_gain=0.55, v_dir=0.75, t_gain=-0.10, t_dir=0.35)
+_SOFT = dict(n_gain=0.10, n_gain2=0.52, n_dir=1.56, v_gain=0.35, v_dir=0.50, t_gain=-0.10, t_dir=0.30)
 
 
 def _hydrophobic(**kw) -> dict:
-    n_gain = kw.get("n_gain", 0.30)
-    return dict(kw, n_gain=n_gain, n_dir=0.95 * (1.0 + n_gain), hydrophobic=True)
+    n_total = 1.0 + kw["n_gain"] + kw["n_gain2"]
+    return dict(kw, n_dir=0.98 * n_total, hydrophobic=True)
 
 
 _FIG12 = "EGSR07 Fig. 12"
@@ -567,10 +585,10 @@ def _coefficients(t: MaterialTarget) -> dict[str, np.ndarray]:
     su_ap = 1.0 / (A * 90.0)
     s2u_a2p = 1.0 / (A * A * 90.0)
 
-    def count_like(base: float) -> np.ndarray:
-        # base (1 + g s - d s u): terms (1, a, p, ap, a2, p2)
-        g, d = t.n_gain, t.n_dir
-        return np.array([base, base * (g + d) / A, 0.0, -base * d * su_ap, 0.0, 0.0])
+    def count_like(base: float, dir_fraction: float = 1.0) -> np.ndarray:
+        # base (1 + g s + g2 s^2 - d s u): terms (1, a, p, ap, a2, p2)
+        g, g2, d = t.n_gain, t.n_gain2, t.n_dir * dir_fraction
+        return np.array([base, base * (g + d) / A, 0.0, -base * d * su_ap, base * g2 / (A * A), 0.0])
 
     def speed_like(base: float) -> np.ndarray:
         # base (1 + g s^2 - d s^2 u): terms (1, a, p, ap, a2, p2, a2p, p2a, a3, p3)
@@ -589,7 +607,7 @@ def _coefficients(t: MaterialTarget) -> dict[str, np.ndarray]:
     sigma_theta[3] = t.st0 * st_dir * su_ap
     return {
         "mu_N": count_like(t.n0),
-        "sigma_N": count_like(t.sn0),
+        "sigma_N": count_like(t.sn0, SIGMA_N_DIR_FRACTION),
         "mu_v": speed_like(t.v0),
         "sigma_v": speed_like(t.sv0),
         "mu_theta": mu_theta,

@@ -132,14 +132,13 @@ def test_on_a_30_degree_plane_droplets_fly_down_slope_in_the_image(inclined, woo
     assert np.all(np.abs(slope_img[:, 0]) > 5 * np.abs(slope_img[:, 1]))  # down-slope is across the image
     along = np.sum(_image_velocity(intr, p, v) * slope_img, axis=1)
     n_down, n_up = int(np.sum(along > 0)), int(np.sum(along < 0))
-    # The reconstructed wood preset puts (25.5 ... 14.6) droplets per sector from phi = 0 to 180
-    # at 30°: the expected ratio is ~1.4 (the issue's "more than twice" needs a steeper preset,
-    # see the report). Check the simulated image-space ratio against the model's own ratio.
+    # More than twice as many droplets fly down-slope as up-slope (issue 5), and the simulated
+    # image-space ratio is the model's own half-plane ratio (~2.6 for the wood preset at 30°).
+    assert n_down > 2.0 * n_up, (n_down, n_up)
     expected = _expected_down_up_ratio(wood, 30.0)
-    assert expected > 1.25
     assert abs((n_down / n_up) / expected - 1.0) < 0.08, (n_down, n_up, expected)
     # the same in 3D: launch velocities point down-slope more often
-    assert np.sum(v @ down_slope > 0) > 1.25 * np.sum(v @ down_slope < 0)
+    assert np.sum(v @ down_slope > 0) > 2.0 * np.sum(v @ down_slope < 0)
 
 
 def test_no_droplet_is_drawn_inside_or_behind_the_surface(inclined):

@@ -76,7 +76,7 @@ def subsample(x, rng, n=N_KS):
 
 # (material, alpha, sector lower edge) where the chance of dropping a droplet is negligible,
 # so that the per-sector count is the drawn count.
-COUNT_CASES = [("wood", 0.0, 80.0), ("plastic", 30.0, 0.0), ("paper", 45.0, 160.0)]
+COUNT_CASES = [("wood", 0.0, 80.0), ("plastic", 30.0, 0.0), ("paper", 45.0, 120.0)]
 
 
 @pytest.mark.parametrize(("name", "alpha", "lo"), COUNT_CASES)
@@ -97,7 +97,7 @@ SPEED_THETA_CASES = [
     ("wood", 0.0, 80.0),
     ("wood", 30.0, 0.0),
     ("wood", 30.0, 160.0),
-    ("paper", 45.0, 160.0),
+    ("paper", 45.0, 120.0),
     ("mud", 20.0, 120.0),
 ]
 
@@ -325,7 +325,7 @@ def test_mixed_inclinations_in_one_call_match_separate_calls(wood):
 
 
 @pytest.mark.parametrize(
-    ("name", "alpha", "lo"), [("wood", 30.0, 0.0), ("paper", 45.0, 160.0), ("metal", 20.0, 80.0)]
+    ("name", "alpha", "lo"), [("wood", 30.0, 0.0), ("paper", 45.0, 120.0), ("metal", 20.0, 80.0)]
 )
 def test_azimuth_inside_a_sector_follows_its_law(name, alpha, lo):
     m = load_material(name)
