@@ -82,6 +82,20 @@ STREAKS_PER_PIXEL = 0.05
 SPLASH_LOD_MIN_RADIUS_PX = 0.2
 
 
+#: Splashes drawn per frame and megapixel when --max-splashes is not given, and the least
+#: budget. The level of detail keeps ~90 splashes per megapixel and frame on the sample street
+#: at 25 mm/h with SPLASH_LOD_MIN_RADIUS_PX (their drawing is most of a frame's cost on
+#: software GL); with the budget, heavier rain thins its far splashes more instead of costing
+#: in proportion to the rain rate (energy-preserving either way, see compositor.impacts).
+SPLASHES_PER_MEGAPIXEL = 50
+MIN_SPLASH_BUDGET = 100
+
+
+def splash_budget(intrinsics: Intrinsics) -> int:
+    """Default splash budget per frame for an image of this size."""
+    return max(MIN_SPLASH_BUDGET, int(SPLASHES_PER_MEGAPIXEL * intrinsics.width * intrinsics.height / 1e6))
+
+
 def streak_budget(intrinsics: Intrinsics) -> int:
     """Default number of streaks per frame for an image of this size."""
     return max(5_000, int(STREAKS_PER_PIXEL * intrinsics.width * intrinsics.height))
@@ -346,7 +360,9 @@ class FrameRenderer:
                 seed=job.seed,
                 wind_m_s=self.wind_m_s,
                 settings=SplashSettings(
-                    density_scale=job.splash_density, lod_min_radius_px=SPLASH_LOD_MIN_RADIUS_PX
+                    density_scale=job.splash_density,
+                    lod_min_radius_px=SPLASH_LOD_MIN_RADIUS_PX,
+                    max_splashes_per_frame=job.max_splashes or splash_budget(self.scene.intrinsics),
                 ),
                 drips=drips,
             )

@@ -97,6 +97,7 @@ class RenderJob:
     near: float = 0.25
     far: float = 40.0
     max_drops: int | None = None
+    max_splashes: int | None = None
     fog: bool = True
     defocus: bool = False
     codec: str = "libx264"
@@ -142,6 +143,12 @@ class RenderJob:
             raise SettingsError(f"--start-frame must be an integer, got {self.start_frame!r}")
         if self.max_drops is not None and (not isinstance(self.max_drops, int) or self.max_drops < 1):
             raise SettingsError(f"--max-drops must be a positive integer, got {self.max_drops!r}")
+        if self.max_splashes is not None and (
+            not isinstance(self.max_splashes, int)
+            or isinstance(self.max_splashes, bool)
+            or self.max_splashes < 1
+        ):
+            raise SettingsError(f"--max-splashes must be a positive integer, got {self.max_splashes!r}")
         if self.far <= self.near:
             raise SettingsError(f"--far ({self.far}) must be larger than --near ({self.near})")
         if self.depth_kind not in ("planar", "radial"):

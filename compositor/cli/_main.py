@@ -161,6 +161,15 @@ _OPTIONS = [
             "default 0.05 x the pixel count.",
         ),
     ),
+    (
+        ("--max-splashes",),
+        dict(
+            type=int,
+            default=None,
+            help="Splash budget per frame (far splashes are thinned, energy-preserving); "
+            "default 50 per megapixel, at least 100.",
+        ),
+    ),
     (("--fog/--no-fog",), dict(default=True, help="Rain fog for the drops beyond --far.")),
     (("--defocus/--no-defocus",), dict(default=False, help="Defocus blur for drops near the lens.")),
     (("--codec",), dict(default="libx264", show_default=True, help="Video codec for video outputs.")),

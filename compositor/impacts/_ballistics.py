@@ -176,9 +176,9 @@ def surface_relation(points_cam_m: np.ndarray, geometry) -> tuple[np.ndarray, np
     behind = np.zeros(p.shape[0], bool)
     if idx.size:
         flat = row_f[idx].astype(np.int64) * w + col_f[idx].astype(np.int64)
-        tables = _surface_tables(geometry)
+        rows = _surface_table(geometry)[flat]  # one gather of a 40-byte row per point
         xi, yi, zi = xn[idx], yn[idx], z[idx]
-        nx, ny, nz, n_dot_p, depth = (t[flat] for t in tables)
+        nx, ny, nz, n_dot_p, depth = rows.T
         with np.errstate(invalid="ignore", divide="ignore"):
             n_dot_r = nx * xi + ny * yi + nz
             plane_z = n_dot_p / n_dot_r
@@ -189,28 +189,25 @@ def surface_relation(points_cam_m: np.ndarray, geometry) -> tuple[np.ndarray, np
     return behind.reshape(shape), ~inside.reshape(shape)
 
 
-def _surface_tables(geometry) -> tuple[np.ndarray, ...]:
-    """Flat per-pixel (n_x, n_y, n_z, n . P, depth) of a geometry, cached on the geometry object."""
+def _surface_table(geometry) -> np.ndarray:
+    """Per-pixel rows (n_x, n_y, n_z, n . P, depth), (H*W, 5) float64, cached on the geometry."""
     key = id(geometry)
     cached = _TABLE_CACHE.get(key)
     if cached is not None and cached[0] is geometry:
         return cached[1]
     n = geometry.normals_cam.reshape(-1, 3).astype(np.float64)
     pts = geometry.points_cam_m.reshape(-1, 3).astype(np.float64)
-    tables = (
-        n[:, 0].copy(),
-        n[:, 1].copy(),
-        n[:, 2].copy(),
-        np.sum(n * pts, axis=1),
-        geometry.depth_m.reshape(-1).astype(np.float64),
-    )
+    table = np.empty((n.shape[0], 5))
+    table[:, :3] = n
+    table[:, 3] = np.sum(n * pts, axis=1)
+    table[:, 4] = geometry.depth_m.reshape(-1)
     if len(_TABLE_CACHE) > 8:
         _TABLE_CACHE.clear()
-    _TABLE_CACHE[key] = (geometry, tables)
-    return tables
+    _TABLE_CACHE[key] = (geometry, table)
+    return table
 
 
-_TABLE_CACHE: dict[int, tuple[object, tuple[np.ndarray, ...]]] = {}
+_TABLE_CACHE: dict[int, tuple[object, np.ndarray]] = {}
 
 
 def landing_age_s(

@@ -37,6 +37,14 @@ TRIANGLES_PER_CROWN: int = 2 * CROWN_SEGMENTS + CROWN_CUSPS
 #: droplets carry its visible energy at such distances.
 CROWN_MIN_RADIUS_PX: float = 0.5
 
+#: Fully-grown crown radius [px] from which every crown is drawn; smaller ones (down to
+#: ``CROWN_MIN_RADIUS_PX``) are thinned by the splash level-of-detail rule with this threshold:
+#: kept with probability clip((R / 2 px)^2, p_min, 1) and drawn with weight 1/p (their opacity
+#: scaled), which keeps every crown's expected energy (opacity x wall area). A crown of
+#: 60 triangles only a pixel or two wide shows as a few lit pixel centres; on a 1080p street
+#: at 25 mm/h nearly all crowns are 0.3-1 px and this thinning draws ~8x fewer of them.
+CROWN_LOD_RADIUS_PX: float = 2.0
+
 
 def _unit_template() -> np.ndarray:
     """Triangles of a unit crown (radius 1, rim height 1) in its local frame (x, y, up=n), (T, 3, 3)."""

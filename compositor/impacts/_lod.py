@@ -13,7 +13,8 @@ expected energy of every splash, E[w e] = p (1/p) e = e, is unchanged, so the pa
 energy is preserved in expectation, and its relative fluctuation falls as 1/sqrt(kept splashes).
 Splashes whose droplets reach ``r_min`` keep p = 1 and are never touched. The keep decision
 uses a uniform variate drawn with the impact (part of its key), so it is the same in every
-frame that draws the splash. Crowns are not thinned (see ``CROWN_MIN_RADIUS_PX``).
+frame that draws the splash. Crowns follow the same rule with their own threshold
+(``CROWN_LOD_RADIUS_PX``, on the fully-grown crown radius).
 """
 
 from __future__ import annotations

@@ -45,6 +45,13 @@ class SplashSettings:
         Thin splashes whose droplets project far below a pixel (energy preserving).
     lod_min_radius_px : float
         Projected droplet radius below which the level-of-detail rule starts thinning [px].
+    max_splashes_per_frame : int or None
+        Budget of drawn splashes per frame (``--max-splashes``): when the level of detail at
+        ``lod_min_radius_px`` would keep more splashes than this on average, the scene's
+        threshold is raised (and, if needed, ``lod_min_keep_fraction`` lowered) until it keeps
+        this many (``SplashSimulator._budgeted_lod``).
+        The rule stays energy-preserving; heavier rain then costs about what the budget costs,
+        and its far splashes are sparser and brighter. None: no budget.
     lod_min_keep_fraction : float
         Lowest keep probability of the thinning (bounds the weight 1/p of a kept splash). The
         default 0.01 keeps the sample street at 10 mm/h near 170k drawn droplets per frame
@@ -62,6 +69,7 @@ class SplashSettings:
     lod: bool = True
     lod_min_radius_px: float = DEFAULT_LOD_MIN_RADIUS_PX
     lod_min_keep_fraction: float = 0.01
+    max_splashes_per_frame: int | None = None
 
     def __post_init__(self):
         def positive(name, value, *, allow_zero=False):
@@ -76,6 +84,9 @@ class SplashSettings:
         positive("crown_max_inclination_deg", self.crown_max_inclination_deg, allow_zero=True)
         if not isinstance(self.subframes, int) or isinstance(self.subframes, bool) or self.subframes < 1:
             raise SettingsError(f"splash setting subframes must be an integer >= 1, got {self.subframes!r}")
+        budget = self.max_splashes_per_frame
+        if budget is not None and (not isinstance(budget, int) or isinstance(budget, bool) or budget < 1):
+            raise SettingsError(f"--max-splashes must be a positive integer, got {budget!r}")
         if not (0.0 < self.lod_min_keep_fraction <= 1.0):
             raise SettingsError(
                 f"splash setting lod_min_keep_fraction must be in (0, 1], got {self.lod_min_keep_fraction!r}"

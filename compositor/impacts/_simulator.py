@@ -25,6 +25,7 @@ from ..render.batches import DropletBatch
 from ._ballistics import ballistic_state, drag_constant_per_m, landing_age_s, surface_relation
 from ._crowns import (
     CROWN_LIFE_RANGE_S,
+    CROWN_LOD_RADIUS_PX,
     CROWN_MIN_RADIUS_PX,
     CROWN_SHEET_OPACITY,
     TRIANGLES_PER_CROWN,
@@ -34,11 +35,16 @@ from ._crowns import (
 )
 from ._export import ParticleTable
 from ._impacts import STREAM_SPLASHES, DripSources, Impacts, RainImpactField, keyed_rng
-from ._lod import lod_weights
+from ._lod import lod_keep_probability, lod_weights
 from ._settings import SplashSettings
 
 #: Material ids given to drips' named materials (mask labels stay below this).
 DRIP_MATERIAL_ID_BASE: int = 1_000_000
+
+#: Frames whose rain impacts estimate the kept splashes per frame for the splash budget
+#: (``SplashSettings.max_splashes_per_frame``); fixed, so the threshold never depends on which
+#: frames a chunk renders.
+LOD_BUDGET_FRAMES: tuple[int, ...] = (0, 1, 2, 3)
 
 
 @dataclass(frozen=True)
@@ -163,6 +169,12 @@ class SplashSimulator:
         droplets are the same either way.
     crown_radiance_rgb : (3,) array_like, optional
         Scene-linear radiance given to crown sheets (:class:`CrownBatch`); default 1.
+
+    Attributes
+    ----------
+    lod_radius_px, lod_min_keep_fraction : float
+        The scene's level-of-detail threshold [px] and lowest keep probability: the settings'
+        values, or what ``settings.max_splashes_per_frame`` makes of them (:meth:`_budgeted_lod`).
     """
 
     def __init__(
@@ -220,6 +232,7 @@ class SplashSimulator:
             geometry, self.rain_rate_mm_h, self.fps, self.wind_m_s, self.seed, labels_with_material
         )
         self._drips = DripSources(geometry, drips, self.fps, self.seed, drip_ids)
+        self.lod_radius_px, self.lod_min_keep_fraction = self._budgeted_lod()
         self._cache: OrderedDict[int, _Born] = OrderedDict()
         self._thinned_cache: OrderedDict[int, _Born] = OrderedDict()
         self._cache_size = int(math.ceil(self.settings.max_droplet_age_s * self.fps)) + 4
@@ -236,6 +249,62 @@ class SplashSimulator:
         """Expected rain impacts per second over the whole view."""
         return float(self._rain.rate_per_s.sum())
 
+    def _mean_droplet_radius_px(self, imp: Impacts) -> np.ndarray:
+        """(E,) expected projected radius of each impact's splash droplets [px].
+
+        The mean of the sampler's log-normal, median x exp(sigma^2 / 2), at the impact depth:
+        known before sampling, so thinned splashes need not be sampled at all.
+        """
+        mean_r = (
+            SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
+            * imp.drop_radius_m
+            * math.exp(0.5 * SPLASH_DROPLET_LOG_SIGMA**2)
+        )
+        return self.geometry.intrinsics.fx * mean_r / imp.position_cam_m[:, 2]
+
+    def _budgeted_lod(self) -> tuple[float, float]:
+        """The scene's level-of-detail threshold [px] and lowest keep probability.
+
+        ``settings.lod_min_radius_px`` and ``settings.lod_min_keep_fraction``, unless the
+        splashes they keep exceed ``settings.max_splashes_per_frame``. The expected kept
+        splashes per frame, ``sum_e clip((r_e / r)^2, p_min, 1)`` over the rain impacts of the
+        reference frames :data:`LOD_BUDGET_FRAMES`, decreases with the threshold r toward
+        ``p_min`` x impacts; so p_min is first lowered to half the budget's share of the
+        impacts where the floor alone would exceed the budget (the weights 1/p of the thinned
+        far splashes grow: sparser, brighter, the same energy), then r is found by bisection.
+        A pure function of the scene and settings (not of the frames rendered), so every
+        chunk of a farm job uses the same rule.
+        """
+        r0 = float(self.settings.lod_min_radius_px)
+        p_min = float(self.settings.lod_min_keep_fraction)
+        budget = self.settings.max_splashes_per_frame
+        if budget is None or not self.settings.lod or self.rain_rate_mm_h <= 0:
+            return r0, p_min
+        radius = np.concatenate(
+            [
+                self._mean_droplet_radius_px(Impacts.from_columns(f, [self._rain.sample(f)]))
+                for f in LOD_BUDGET_FRAMES
+            ]
+        )
+        n_frames = len(LOD_BUDGET_FRAMES)
+        impacts_per_frame = radius.size / n_frames
+        if impacts_per_frame == 0:
+            return r0, p_min
+        p_min = min(p_min, 0.5 * budget / impacts_per_frame)
+
+        def kept_per_frame(r: float) -> float:
+            return float(lod_keep_probability(radius, r, p_min).sum()) / n_frames
+
+        if kept_per_frame(r0) <= budget:
+            return r0, p_min
+        lo, hi = r0, 2.0 * r0
+        while kept_per_frame(hi) > budget:
+            lo, hi = hi, 2.0 * hi
+        for _ in range(40):
+            mid = math.sqrt(lo * hi)
+            lo, hi = (mid, hi) if kept_per_frame(mid) > budget else (lo, mid)
+        return hi, p_min
+
     def _born(self, frame: int, thinned: bool = False) -> _Born:
         """The splashes born in ``frame``: those the level of detail keeps (drawn), or the ones
         it thins out (``thinned=True``, needed only for the particle export)."""
@@ -250,22 +319,15 @@ class SplashSimulator:
         return born
 
     def _event_weights(self, imp: Impacts) -> np.ndarray:
-        """Level-of-detail weight of each impact's splash (see :mod:`compositor.impacts._lod`).
-
-        The projected radius is the expected droplet radius of the splash sampler's log-normal,
-        median x exp(sigma^2 / 2), at the impact depth: known before sampling, so thinned splashes
-        need not be sampled at all unless particles are exported.
-        """
+        """Level-of-detail weight of each impact's splash (see :mod:`compositor.impacts._lod`),
+        at the scene's threshold :attr:`lod_radius_px`."""
         if not self.settings.lod or not len(imp):
             return np.ones(len(imp))
-        mean_r = (
-            SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
-            * imp.drop_radius_m
-            * math.exp(0.5 * SPLASH_DROPLET_LOG_SIGMA**2)
-        )
-        radius_px = self.geometry.intrinsics.fx * mean_r / imp.position_cam_m[:, 2]
         return lod_weights(
-            radius_px, imp.lod_uniform, self.settings.lod_min_radius_px, self.settings.lod_min_keep_fraction
+            self._mean_droplet_radius_px(imp),
+            imp.lod_uniform,
+            self.lod_radius_px,
+            self.lod_min_keep_fraction,
         )
 
     def _sample(self, imp: Impacts, frame: int, events: np.ndarray, stream: int):
@@ -455,15 +517,28 @@ class SplashSimulator:
             material_names=dict(self.material_names),
         )
 
+    def _crown_weights(self, radius_px: np.ndarray, uniform: np.ndarray) -> np.ndarray:
+        """Level-of-detail weight of crowns of fully-grown radius ``radius_px`` (0: not drawn).
+
+        The splash rule (:mod:`compositor.impacts._lod`) with threshold ``CROWN_LOD_RADIUS_PX``
+        and the impact's own uniform variate, so a crown is kept or not in every frame alike.
+        """
+        if not self.settings.lod:
+            return np.ones(radius_px.shape)
+        # the splash budget raises the crown threshold by the same factor as the droplets'
+        threshold = CROWN_LOD_RADIUS_PX * self.lod_radius_px / self.settings.lod_min_radius_px
+        return lod_weights(radius_px, uniform, threshold, self.lod_min_keep_fraction)
+
     def crowns_for_exposure(self, frame_number: int) -> CrownBatch:
         """Crowns of corona splashes at the sub-frame times of frame ``frame_number``'s exposure.
 
         Only materials that form a corona, at inclinations below
         ``settings.crown_max_inclination_deg``, with ``settings.crowns``; each crown stands on its
         impact point along the normal, scaled by ``crown_size_m`` to its drop, and grows linearly
-        over its 10-20 ms life (EGSR07 §6.2). Crowns are not thinned by the level of detail (the
-        weights are 1): a crown smaller than ``CROWN_MIN_RADIUS_PX`` on screen is not drawn, a
-        larger one always is.
+        over its 10-20 ms life (EGSR07 §6.2). A crown smaller than ``CROWN_MIN_RADIUS_PX`` on
+        screen is not drawn; with ``settings.lod`` one below ``CROWN_LOD_RADIUS_PX`` is thinned
+        (kept with probability (R / CROWN_LOD_RADIUS_PX)^2, weight 1/p: energy-preserving), a
+        larger one is always drawn with weight 1.
         """
         from ..splash import crown_size_m
 
@@ -495,10 +570,13 @@ class SplashSimulator:
                         self.materials[int(mid)], imp.drop_radius_m[sel][g], imp.impact_speed_m_s[sel][g]
                     )
                     height[g], radius[g] = h_m, r_m
-                # crowns below the rasteriser's resolution are not drawn (see CROWN_MIN_RADIUS_PX)
+                # crowns below the rasteriser's resolution are not drawn (see CROWN_MIN_RADIUS_PX);
+                # small ones are thinned, energy-preserving (CROWN_LOD_RADIUS_PX)
                 radius_px = self.geometry.intrinsics.fx * radius / imp.position_cam_m[sel, 2]
-                big = radius_px >= CROWN_MIN_RADIUS_PX
+                crown_weight = self._crown_weights(radius_px, imp.lod_uniform[sel])
+                big = (radius_px >= CROWN_MIN_RADIUS_PX) & (crown_weight > 0)
                 sel, height, radius, scale = sel[big], height[big], radius[big], scale[:, big]
+                crown_weight = crown_weight[big]
                 live = np.isfinite(scale)
                 if not live.any():
                     continue
@@ -514,7 +592,7 @@ class SplashSimulator:
                 )
                 verts.append(tris.reshape(-1, 3, 3))
                 opac.append(np.full(tris.shape[0] * TRIANGLES_PER_CROWN, CROWN_SHEET_OPACITY))
-                wts.append(np.ones(tris.shape[0] * TRIANGLES_PER_CROWN))
+                wts.append(np.repeat(crown_weight[ci], TRIANGLES_PER_CROWN))
                 subs.append(np.repeat(si, TRIANGLES_PER_CROWN))
         if verts:
             vertices = np.concatenate(verts).astype(np.float32)

@@ -85,3 +85,116 @@ def test_level_of_detail_preserves_the_pass_energy(pass_energies):
 def test_pass_energy_check_fails_for_weights_off_by_5_percent(pass_energies):
     energy, _, _ = pass_energies
     assert abs(1.05 * energy[True] / energy[False] - 1.0) > 0.03
+
+
+def _crown_energy(crowns, intr):
+    """Sum over drawn crown triangles of frame opacity x projected area [px^2]."""
+    v = crowns.vertices_cam_m.astype(np.float64)
+    px = np.stack([intr.fx * v[..., 0] / v[..., 2], intr.fy * v[..., 1] / v[..., 2]], axis=-1)
+    a, b, c = px[:, 0], px[:, 1], px[:, 2]
+    area = 0.5 * np.abs((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    return float(np.sum(crowns.frame_opacity() * area))
+
+
+@pytest.fixture(scope="module")
+def crown_energies():
+    from compositor.impacts._crowns import TRIANGLES_PER_CROWN
+
+    metal = load_material("metal")
+    assert metal.forms_corona
+    geometry, _ = plane_geometry(width=240, height=180, fov_deg=10.0, far_m=9.0, materials={0: metal})
+    sims = {
+        lod: SplashSimulator(
+            geometry, 25.0, FPS, 0.5 / FPS, seed=6, export_particles=False, settings=SplashSettings(lod=lod)
+        )
+        for lod in (False, True)
+    }
+    energy = {False: 0.0, True: 0.0}
+    count = {False: 0, True: 0}
+    weights = []
+    for k in range(2, 40):
+        for lod, sim in sims.items():
+            crowns = sim.crowns_for_exposure(k)
+            energy[lod] += _crown_energy(crowns, geometry.intrinsics)
+            count[lod] += len(crowns) // TRIANGLES_PER_CROWN
+            if lod:
+                weights.append(crowns.weight[::TRIANGLES_PER_CROWN])
+    return energy, count, np.concatenate(weights)
+
+
+def test_crown_level_of_detail_preserves_the_crown_energy(crown_energies):
+    energy, count, weights = crown_energies
+    assert count[True] < 0.6 * count[False]  # fewer crowns drawn ...
+    assert np.any(weights == 1.0) and np.any(weights > 1.0)  # ... some kept whole, some thinned
+    assert abs(energy[True] / energy[False] - 1.0) < 0.05, energy[True] / energy[False]
+
+
+def test_crown_energy_check_fails_for_weights_off_by_10_percent(crown_energies):
+    energy, _, _ = crown_energies
+    assert abs(1.1 * energy[True] / energy[False] - 1.0) > 0.05
+
+
+def test_splash_budget_raises_the_threshold_and_keeps_the_energy():
+    plastic = load_material("plastic")
+    geometry, _ = plane_geometry(width=96, height=72, fov_deg=30.0, materials={0: plastic})
+    common = dict(export_particles=False)
+    base = dict(lod_min_keep_fraction=0.001)  # the budget must be reachable above the p_min floor
+    free = SplashSimulator(geometry, 50.0, FPS, 0.5 / FPS, seed=3, settings=SplashSettings(**base), **common)
+    frames = range(10, 40)
+    kept_free = [np.sum(free._event_weights(free.impacts_for_frame(k)) > 0) for k in frames]
+    budget = max(1, int(np.mean(kept_free) / 3))
+    n_impacts = np.mean([len(free.impacts_for_frame(k)) for k in frames])
+    assert budget > 3 * 0.001 * n_impacts, (budget, n_impacts)
+    capped = SplashSimulator(
+        geometry,
+        50.0,
+        FPS,
+        0.5 / FPS,
+        seed=3,
+        settings=SplashSettings(max_splashes_per_frame=budget, **base),
+        **common,
+    )
+    assert free.lod_radius_px == SplashSettings().lod_min_radius_px
+    assert capped.lod_radius_px > 1.5 * free.lod_radius_px
+    imps = [capped.impacts_for_frame(k) for k in frames]
+    w_capped = [capped._event_weights(i) for i in imps]
+    w_free = [free._event_weights(i) for i in imps]
+    kept = np.mean([np.sum(w > 0) for w in w_capped])
+    assert abs(kept / budget - 1.0) < 0.2, (kept, budget)  # the budget is met on average
+    # each splash's expected energy is unchanged: sum of weight x r^2 over events agrees
+    r2 = [capped._mean_droplet_radius_px(i) ** 2 for i in imps]
+    e_free = sum(np.sum(w * r) for w, r in zip(w_free, r2, strict=True))
+    e_capped = sum(np.sum(w * r) for w, r in zip(w_capped, r2, strict=True))
+    assert abs(e_capped / e_free - 1.0) < 0.1, e_capped / e_free
+    # a budget the free threshold already meets changes nothing
+    loose = SplashSimulator(
+        geometry,
+        50.0,
+        FPS,
+        0.5 / FPS,
+        seed=3,
+        settings=SplashSettings(max_splashes_per_frame=10**6, **base),
+        **common,
+    )
+    assert loose.lod_radius_px == free.lod_radius_px
+
+
+def test_splash_budget_below_the_keep_floor_lowers_the_floor():
+    plastic = load_material("plastic")
+    geometry, _ = plane_geometry(width=48, height=36, fov_deg=30.0, materials={0: plastic})
+    frames = range(10, 60)
+    free = SplashSimulator(geometry, 50.0, FPS, 0.5 / FPS, seed=3, export_particles=False)
+    n_impacts = np.mean([len(free.impacts_for_frame(k)) for k in frames])
+    budget = max(1, int(0.004 * n_impacts))  # below the default floor's 0.01 x impacts
+    capped = SplashSimulator(
+        geometry,
+        50.0,
+        FPS,
+        0.5 / FPS,
+        seed=3,
+        export_particles=False,
+        settings=SplashSettings(max_splashes_per_frame=budget),
+    )
+    assert capped.lod_min_keep_fraction < SplashSettings().lod_min_keep_fraction
+    kept = np.mean([np.sum(capped._event_weights(capped.impacts_for_frame(k)) > 0) for k in frames])
+    assert kept <= 1.25 * budget, (kept, budget)
