@@ -389,7 +389,8 @@ class FrameRenderer:
         if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
             sim = self._splash_simulator(index)
             droplets, particles = sim.droplets_for_exposure(frame_number)
-            splash = self.renderer.render_droplets(droplets, mode="subframes")
+            # sub-pixel droplets (nearly all of a street's) are merged into point energies
+            splash = self.renderer.render_droplets(droplets, mode="subframes", merge_subpixel=True)
             vertices, radiance, alpha = sim.crowns_for_exposure(frame_number)
             if len(vertices):
                 splash = splash + self.renderer.render_triangles(vertices, radiance, alpha)

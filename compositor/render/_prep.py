@@ -278,3 +278,73 @@ def pack_sheets(vertices_cam_m: np.ndarray, radiance: np.ndarray, alpha: np.ndar
     out["colour"] = (rad * a[:, None])[:, None, :]
     out["alpha"] = a[:, None]
     return out.reshape(-1)
+
+
+def subpixel_splats(
+    splats: np.ndarray,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+) -> np.ndarray:
+    """(M,) bool: splats whose projected disc is smaller than :data:`MIN_SPLAT_RADIUS_PX`.
+
+    These are the splats the sprite shader would draw enlarged to ``MIN_SPLAT_RADIUS_PX`` with
+    their weight scaled down: only their energy reaches the image (see :func:`add_point_splats`).
+    """
+    z = splats["centre"][:, 2].astype(np.float64)
+    r = splats["radius"].astype(np.float64)
+    return (np.maximum(fx, fy) * r / z) < MIN_SPLAT_RADIUS_PX
+
+
+def add_point_splats(
+    splats: np.ndarray,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    scene_z: np.ndarray,
+    sprite_mean_rgba: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Add sub-pixel sprite splats to a premultiplied layer as point energies (level of detail).
+
+    The sprite shader draws a disc of projected radii ``(rx, ry) < MIN_SPLAT_RADIUS_PX``
+    enlarged by ``s`` with weight ``w / s^2``: its quad of area ``4 rx ry s^2`` sampled at
+    pixel centres adds about ``4 w rx ry`` times the sprite texture's mean (premultiplied
+    RGBA). Here that energy goes to the pixel that holds the projected centre, unless the
+    scene depth there is in front of the droplet (a fragment's test) or it is outside the
+    image. The energy is exact (the sampled disc's only on average: it lights 0 to 4 pixel
+    centres), the shape is lost, as pixel-centre sampling of a sub-pixel disc loses it anyway;
+    the S sub-frame samples of a moving droplet still spread it along its path. Pure numpy:
+    one ``np.bincount``.
+
+    Parameters
+    ----------
+    splats : (M,) ndarray of SPLAT_DTYPE
+        Sub-pixel splats (see :func:`subpixel_splats`), weights already divided by S.
+    fx, fy, cx, cy : float
+        Intrinsics [px].
+    scene_z : (H, W) ndarray
+        Scene planar depth with "no surface" as a huge value [m].
+    sprite_mean_rgba : (4,) ndarray
+        Mean of the premultiplied sprite texture.
+    out : (H, W, 4) float32 ndarray
+        Premultiplied layer, added to in place.
+    """
+    h, w = scene_z.shape
+    if splats.shape[0] == 0:
+        return
+    p = splats["centre"].astype(np.float64)
+    z = p[:, 2]
+    r = splats["radius"].astype(np.float64)
+    energy = 4.0 * splats["weight"].astype(np.float64) * (fx * r / z) * (fy * r / z)
+    # the pixel that holds the projected centre: [col, col + 1) x [row, row + 1)
+    col = np.floor(fx * p[:, 0] / z + cx)
+    row = np.floor(fy * p[:, 1] / z + cy)
+    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    flat = np.where(inside, row * w + col, 0).astype(np.intp)
+    energy *= inside & (z <= scene_z.reshape(-1)[flat])
+    # one energy map (the four channels are the sprite mean times the same energy)
+    energy_map = np.bincount(flat, energy, minlength=h * w)
+    out += energy_map.reshape(h, w, 1).astype(np.float32) * np.asarray(sprite_mean_rgba, np.float32)

@@ -119,10 +119,12 @@ from ._prep import (
     SPLAT_ATTRIBUTES,
     SPLAT_DTYPE,
     SPLAT_FORMAT,
+    add_point_splats,
     droplet_segments,
     pack_segments,
     pack_sheets,
     pack_splats,
+    subpixel_splats,
 )
 from ._programs import build_program, set_uniform
 from .batches import DropletBatch, StreakBatch
@@ -190,7 +192,8 @@ class Renderer:
             return t
 
         self._depth_tex = tex(1)
-        self._depth_tex.write(np.full((h, w), NO_SURFACE_DEPTH_M, np.float32))
+        self._scene_z = np.full((h, w), NO_SURFACE_DEPTH_M, np.float32)  # what _depth_tex holds
+        self._depth_tex.write(self._scene_z)
         self._accum_tex = tex(4)
         self._accum_fbo = keep(ctx.framebuffer([self._accum_tex]))
         self._comp_tex = tex(4)
@@ -206,6 +209,7 @@ class Renderer:
         self._streak_tex: moderngl.TextureArray | None = None
         self._streak_layers = 0
         self._sprite_tex: moderngl.Texture | None = None
+        self._sprite_mean_rgba = np.zeros(4)
         self._mean_tex = keep(ctx.texture_array((1, 1, 1), 3, dtype="f4"))
         self._mean_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
 
@@ -242,6 +246,7 @@ class Renderer:
         d = d.astype(np.float32, copy=False)
         z = np.where(np.isfinite(d) & (d > 0), d, np.float32(NO_SURFACE_DEPTH_M)).astype(np.float32)
         self._depth_tex.write(z)
+        self._scene_z = z
 
     def set_streak_textures(self, textures: np.ndarray) -> None:
         """The streak-appearance texture array.
@@ -298,6 +303,7 @@ class Renderer:
             self._sprite_tex.repeat_x = self._sprite_tex.repeat_y = False
             self._objects.append(self._sprite_tex)
         self._sprite_tex.write(premult.astype(np.float32))
+        self._sprite_mean_rgba = premult.astype(np.float32).astype(np.float64).mean(axis=(0, 1))
         self._mean_tex.write(sprite_mean_radiance(s).astype(np.float32).reshape(1, 1, 1, 3))
 
     # ------------------------------------------------------------------ passes
@@ -330,7 +336,12 @@ class Renderer:
         return self._resolve_into(out)
 
     def render_droplets(
-        self, batch: DropletBatch, mode: str = "subframes", out: np.ndarray | None = None
+        self,
+        batch: DropletBatch,
+        mode: str = "subframes",
+        out: np.ndarray | None = None,
+        *,
+        merge_subpixel: bool = False,
     ) -> np.ndarray:
         """Motion-blurred splash droplets of one exposure.
 
@@ -340,6 +351,11 @@ class Renderer:
         mode : {"subframes", "analytic"}
             Average of S sprite splats (EGSR07 §6.2) or analytic capsules through them.
         out : (H, W, 4) float32 ndarray, optional
+        merge_subpixel : bool
+            ("subframes" only) Splats smaller than ``MIN_SPLAT_RADIUS_PX`` are added as point
+            energies, bilinearly over the four nearest pixel centres (``_prep.add_point_splats``:
+            the same energy, no disc shape), instead of as enlarged sprites; far cheaper on
+            software GL, where most splash droplets of a street scene are such splats.
 
         Returns
         -------
@@ -352,9 +368,14 @@ class Renderer:
         if self._sprite_tex is None:
             raise SettingsError("set_droplet_sprite() must be called before render_droplets()")
         self._begin_accumulation()
+        points = None
         if len(batch) and batch.positions_cam_m.shape[0]:
             if mode == "subframes":
                 data = pack_splats(batch.positions_cam_m, batch.radius_m, batch.weight)
+                if merge_subpixel and data.shape[0]:
+                    k = self.intrinsics
+                    small = subpixel_splats(data, k.fx, k.fy, k.cx, k.cy)
+                    points, data = data[small], data[~small]
                 if data.shape[0]:
                     _upload(self._splat_buf, data)
                     self._depth_tex.use(0)
@@ -365,7 +386,13 @@ class Renderer:
                     batch.positions_cam_m, batch.radius_m, batch.weight
                 )
                 self._draw_segments(pack_segments(start, end, radius, weight, 0), self._mean_tex)
-        return self._resolve_into(out)
+        if points is None or not points.shape[0]:
+            return self._resolve_into(out)
+        out = self._read_rgba(self._accum_fbo, out)
+        k = self.intrinsics
+        add_point_splats(points, k.fx, k.fy, k.cx, k.cy, self._scene_z, self._sprite_mean_rgba, out)
+        clamp_alpha_inplace(out)
+        return out
 
     def render_triangles(
         self,

@@ -151,3 +151,51 @@ def test_sprite_rows_run_down_the_image_and_columns_to_the_right(renderer, camer
     assert above[0] > 0.5 and above[2] == 0.0
     assert below[2] > 0.5 and below[0] == 0.0
     assert layer[cy - 1, cx + 3, 1] > 0.5 and layer[cy - 1, cx - 4, 1] == 0.0
+
+
+def _subpixel_scene(camera, rng, n=1500, z=4.0):
+    xy_px = rng.uniform(3, [camera.width - 3, camera.height - 3], (n, 2))
+    pos = np.c_[(xy_px - [camera.cx, camera.cy]) / camera.fx * z, np.full(n, z)][None]
+    radius = rng.uniform(0.007, 0.03, n)  # 0.1 .. 0.45 px at 4 m
+    weight = rng.uniform(0.5, 1.0, n)
+    return DropletBatch(
+        np.repeat(pos, 3, axis=0).astype(np.float32), radius.astype(np.float32), weight.astype(np.float32)
+    )
+
+
+def test_merged_subpixel_droplets_keep_the_energy_and_the_picture(renderer, camera):
+    """Point energies for sub-pixel splats: the sprites' total RGBA, the same image once blurred."""
+    rng = np.random.default_rng(77)
+    sprite = _textured_sprite(rng, 16)
+    renderer.set_droplet_sprite(sprite)
+    batch = _subpixel_scene(camera, rng)
+    exact = renderer.render_droplets(batch).astype(np.float64)
+    merged = renderer.render_droplets(batch, merge_subpixel=True).astype(np.float64)
+    e_exact, e_merged = exact.sum((0, 1)), merged.sum((0, 1))
+    assert e_exact[3] > 5.0
+    np.testing.assert_allclose(e_merged, e_exact, rtol=0.02)
+    assert np.any(np.abs(1.05 * e_merged / e_exact - 1.0) > 0.02)  # a 5 % error would show
+    # enlarged sub-pixel discs sampled at pixel centres alias (each lights 0..4 centres), so the
+    # two agree once blurred over a few pixels
+    blur_exact = gaussian_filter(exact[..., 3], 3.0)
+    blur_merged = gaussian_filter(merged[..., 3], 3.0)
+    assert np.abs(blur_merged - blur_exact).max() < 0.12 * blur_exact.max()
+    assert np.abs(blur_merged - blur_exact).mean() < 0.05 * blur_exact.mean()
+
+
+def test_merged_subpixel_droplets_are_occluded_and_leave_big_ones_alone(renderer, camera):
+    rng = np.random.default_rng(78)
+    renderer.set_droplet_sprite(disc_sprite(16, 1.0))
+    small = _subpixel_scene(camera, rng, n=400)
+    depth = np.full((camera.height, camera.width), 3.0)  # in front of the droplets at 4 m ...
+    depth[:, 32:] = np.nan  # ... on the left half only
+    renderer.set_scene_depth(depth)
+    alpha = renderer.render_droplets(small, merge_subpixel=True)[..., 3]
+    assert alpha[:, :31].max() == 0.0 and alpha[:, 33:].sum() > 0.5
+    renderer.set_scene_depth(np.full((camera.height, camera.width), np.inf))
+    big = ballistic_droplets(rng, 20, 6, radius_m=(0.04, 0.06), speed_m_s=2.0)
+    r_px = camera.fx * big.radius_m[None, :] / big.positions_cam_m[..., 2]
+    assert np.nanmin(r_px) > 0.75  # every splat is drawn as a sprite in both modes
+    np.testing.assert_array_equal(
+        renderer.render_droplets(big, merge_subpixel=True), renderer.render_droplets(big)
+    )
