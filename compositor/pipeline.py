@@ -309,6 +309,7 @@ class FrameRenderer:
         self._appearance = None
         self._fog_radiance = None
         self._fog_cache: tuple[int, np.ndarray] | None = None
+        self._depth_uploaded: np.ndarray | None = None
         self._splash = None
         self._splash_geometry = None
         if job.streaks and self.rain_rate_mm_h > 0:
@@ -374,7 +375,9 @@ class FrameRenderer:
         scene = self.scene
         index = scene.index_of(frame_number)
         depth = scene.depth.for_index(index)
-        self.renderer.set_scene_depth(depth)
+        if depth is not self._depth_uploaded:  # a static camera's one depth map: uploaded once
+            self.renderer.set_scene_depth(depth)
+            self._depth_uploaded = depth
         h, w = depth.shape
         layers: dict[str, np.ndarray] = {}
         t_open = frame_number / scene.fps
@@ -389,12 +392,15 @@ class FrameRenderer:
         if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
             sim = self._splash_simulator(index)
             droplets, particles = sim.droplets_for_exposure(frame_number)
-            # sub-pixel droplets (nearly all of a street's) are merged into point energies
-            splash = self.renderer.render_droplets(droplets, mode="subframes", merge_subpixel=True)
+            # sub-pixel droplets (nearly all of a street's) are merged into point energies;
+            # crowns are drawn into the same layer
             vertices, radiance, alpha = sim.crowns_for_exposure(frame_number)
-            if len(vertices):
-                splash = splash + self.renderer.render_triangles(vertices, radiance, alpha)
-            layers["splash"] = splash
+            layers["splash"] = self.renderer.render_droplets(
+                droplets,
+                mode="subframes",
+                merge_subpixel=True,
+                sheets=(vertices, radiance, alpha) if len(vertices) else None,
+            )
         else:
             layers["splash"] = np.zeros((h, w, 4), np.float32)
         beauty = self.renderer.composite(background_linear, [layers["rain"], layers["splash"]])

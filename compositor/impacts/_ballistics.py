@@ -71,7 +71,8 @@ def ballistic_state(
     *,
     drag_per_m: np.ndarray | None = None,
     wind_m_s: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+    with_velocity: bool = True,
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Position and velocity of droplets at given ages.
 
     Parameters
@@ -90,11 +91,13 @@ def ballistic_state(
         :data:`DRAG_STEP_S` from the launch and interpolated linearly between steps.
     wind_m_s : (3,) ndarray, optional
         Air velocity the drag acts relative to (wind drift); default still air.
+    with_velocity : bool
+        False skips the velocities of drag-free droplets (returned as None).
 
     Returns
     -------
     positions : (S, N, 3) float64
-    velocities : (S, N, 3) float64
+    velocities : (S, N, 3) float64, or None (``with_velocity=False`` without drag)
     """
     p0 = np.asarray(origin_cam_m, np.float64)
     v0 = np.asarray(velocity_m_s, np.float64)
@@ -102,7 +105,8 @@ def ballistic_state(
     gvec = -GRAVITY_M_S2 * np.asarray(up_cam, np.float64)
     if drag_per_m is None:
         t = age[..., None]
-        return p0[None] + v0[None] * t + 0.5 * gvec * t * t, v0[None] + gvec * t
+        pos = p0[None] + t * (v0[None] + (0.5 * gvec) * t)
+        return pos, (v0[None] + gvec * t) if with_velocity else None
     k = np.asarray(drag_per_m, np.float64)[:, None]
     air = np.zeros(3) if wind_m_s is None else np.asarray(wind_m_s, np.float64)
     s, n = age.shape
@@ -257,7 +261,11 @@ def landing_age_s(
         js = np.minimum(js, n_grid)
         ages = (js * LANDING_STEP_S)[:, None]
         pos, _ = ballistic_state(
-            p0[pending], v0[pending], np.broadcast_to(ages, (js.size, pending.size)), geometry.up_cam
+            p0[pending],
+            v0[pending],
+            np.broadcast_to(ages, (js.size, pending.size)),
+            geometry.up_cam,
+            with_velocity=False,
         )
         behind, outside = surface_relation(pos, geometry)
         stop = behind | outside
@@ -272,7 +280,9 @@ def landing_age_s(
     lo, hi = lo_j[found], hi_j[found]
     while found.size and np.any(hi - lo > 1):
         mid = (lo + hi) // 2
-        pos, _ = ballistic_state(p0[found], v0[found], (mid * LANDING_STEP_S)[None, :], geometry.up_cam)
+        pos, _ = ballistic_state(
+            p0[found], v0[found], (mid * LANDING_STEP_S)[None, :], geometry.up_cam, with_velocity=False
+        )
         behind, outside = surface_relation(pos, geometry)
         stop = (behind | outside)[0] & (mid > lo)
         hi = np.where(stop, mid, hi)

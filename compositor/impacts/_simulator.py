@@ -407,7 +407,7 @@ class SplashSimulator:
         hi = k + int(math.ceil(self.exposure_s * self.fps))
         return range(lo, hi + 1)
 
-    def _state(self, born: _Born, sel: np.ndarray, ages: np.ndarray):
+    def _state(self, born: _Born, sel: np.ndarray, ages: np.ndarray, with_velocity: bool = True):
         wind = self.wind_m_s if (self.settings.drag and self.settings.wind_drift) else None
         return ballistic_state(
             born.origin_cam_m[sel],
@@ -416,6 +416,7 @@ class SplashSimulator:
             self.geometry.up_cam,
             drag_per_m=None if born.drag_per_m is None else born.drag_per_m[sel],
             wind_m_s=wind,
+            with_velocity=with_velocity,
         )
 
     def droplets_for_exposure(self, frame_number: int) -> tuple[DropletBatch, ParticleTable]:
@@ -444,7 +445,7 @@ class SplashSimulator:
             alive = (ages >= 0) & (ages < born.landing_age_s[None, :])
             sel = np.flatnonzero(alive.any(axis=0) & (weight > 0))
             if sel.size:
-                pos, _ = self._state(born, sel, ages[:, sel])
+                pos, _ = self._state(born, sel, ages[:, sel], with_velocity=False)
                 behind, outside = surface_relation(pos, self.geometry)
                 exist = alive[:, sel] & ~behind & ~outside
                 pos[~exist] = np.nan

@@ -342,6 +342,7 @@ class Renderer:
         out: np.ndarray | None = None,
         *,
         merge_subpixel: bool = False,
+        sheets: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
         """Motion-blurred splash droplets of one exposure.
 
@@ -353,9 +354,12 @@ class Renderer:
         out : (H, W, 4) float32 ndarray, optional
         merge_subpixel : bool
             ("subframes" only) Splats smaller than ``MIN_SPLAT_RADIUS_PX`` are added as point
-            energies, bilinearly over the four nearest pixel centres (``_prep.add_point_splats``:
-            the same energy, no disc shape), instead of as enlarged sprites; far cheaper on
-            software GL, where most splash droplets of a street scene are such splats.
+            energies to the pixel holding their centre (``_prep.add_point_splats``: the same
+            energy, no disc shape) instead of as enlarged sprites; far cheaper on software GL,
+            where most splash droplets of a street scene are such splats.
+        sheets : (vertices, radiance, alpha), optional
+            Thin sheets (crowns) drawn into the same layer, as :meth:`render_triangles` draws
+            them, before the alpha clamp: one read-back for the whole splash layer.
 
         Returns
         -------
@@ -386,6 +390,8 @@ class Renderer:
                     batch.positions_cam_m, batch.radius_m, batch.weight
                 )
                 self._draw_segments(pack_segments(start, end, radius, weight, 0), self._mean_tex)
+        if sheets is not None:
+            self._draw_sheets(*sheets)
         if points is None or not points.shape[0]:
             return self._resolve_into(out)
         out = self._read_rgba(self._accum_fbo, out)
@@ -423,6 +429,12 @@ class Renderer:
             The raw additive premultiplied sum (not alpha-clamped; average sub-frames first).
         """
         self._check_alive()
+        self._begin_accumulation()
+        self._draw_sheets(vertices_cam_m, radiance, alpha)
+        return self._read_rgba(self._accum_fbo, out)
+
+    def _draw_sheets(self, vertices_cam_m, radiance, alpha) -> None:
+        """Add thin sheets to the current accumulation (see :meth:`render_triangles`)."""
         v = np.asarray(vertices_cam_m)
         if v.ndim != 3 or v.shape[1:] != (3, 3):
             raise SettingsError(f"triangle vertices must be (K, 3, 3), got {v.shape}")
@@ -432,12 +444,10 @@ class Renderer:
                 f"{np.shape(radiance)} and {np.shape(alpha)}"
             )
         data = pack_sheets(v, radiance, alpha)
-        self._begin_accumulation()
         if data.shape[0]:
             _upload(self._sheet_buf, data)
             self._depth_tex.use(0)
             self._sheet_vao.render(moderngl.TRIANGLES, vertices=int(data.shape[0]))
-        return self._read_rgba(self._accum_fbo, out)
 
     # ------------------------------------------------------------------ compositing
 
