@@ -92,6 +92,28 @@ def normals_and_areas(
     pixel_area_m2 : (H, W) float32
         |dP/dx x dP/dy| (one pixel step each), NaN where the normal is NaN.
     """
+    h = depth_m.shape[0]
+    if h <= NORMAL_BAND_ROWS:
+        return _normals_and_areas_block(points_cam_m, depth_m, edge_jump)
+    # In bands of rows with a one-row halo: every pixel's differences use only its own row and
+    # the rows next to it, so the bands give exactly the whole image's result, with a fraction of
+    # the float64 temporaries (at 1080p the whole image at once peaked ~0.5 GB above the result).
+    normals = np.empty(points_cam_m.shape, np.float32)
+    area = np.empty(depth_m.shape, np.float32)
+    for r0 in range(0, h, NORMAL_BAND_ROWS):
+        r1 = min(r0 + NORMAL_BAND_ROWS, h)
+        a, b = max(r0 - 1, 0), min(r1 + 1, h)
+        n_band, area_band = _normals_and_areas_block(points_cam_m[a:b], depth_m[a:b], edge_jump)
+        normals[r0:r1] = n_band[r0 - a : r0 - a + (r1 - r0)]
+        area[r0:r1] = area_band[r0 - a : r0 - a + (r1 - r0)]
+    return normals, area
+
+
+#: Rows per band of :func:`normals_and_areas` (bounds its temporaries; the result is the same).
+NORMAL_BAND_ROWS = 64
+
+
+def _normals_and_areas_block(points_cam_m, depth_m, edge_jump):
     dx, jx = _one_sided(points_cam_m, depth_m, axis=1, edge_jump=edge_jump)
     dy, jy = _one_sided(points_cam_m, depth_m, axis=0, edge_jump=edge_jump)
     cross = np.cross(dx, dy)
