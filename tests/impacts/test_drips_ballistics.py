@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import patch_geometry
+from impacts_helpers import patch_geometry
 from scipy.integrate import solve_ivp
 
 from compositor.errors import SettingsError

@@ -7,7 +7,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import patch_geometry
+from impacts_helpers import patch_geometry
 
 from compositor.errors import SettingsError
 from compositor.impacts import SplashSimulator, read_ply, write_particles, write_particles_csv

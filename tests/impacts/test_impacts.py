@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import patch_geometry, plane_geometry
+from impacts_helpers import patch_geometry, plane_geometry
 from scipy import stats
 
 from compositor.impacts import SplashSettings, SplashSimulator

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import plane_geometry
+from impacts_helpers import plane_geometry
 
 from compositor.impacts import SplashSettings, SplashSimulator, lod_keep_probability, lod_weights
 from compositor.splash import load_material

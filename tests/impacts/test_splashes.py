@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import patch_geometry, simple_material
+from impacts_helpers import patch_geometry, simple_material
 from scipy import special
 
 from compositor._constants import REFERENCE_IMPACT_SPEED_M_S
