@@ -44,35 +44,46 @@ def _energy(batch, fx):
     return float(np.sum(np.where(exists, batch.weight[None, :] * r_px**2, 0.0)))
 
 
+def _with_and_without_lod(geometry, rain_rate_mm_h, seed, frames, measure, **settings):
+    """Sum ``measure(sim, k) -> (energy, count, weights)`` over frames, level of detail off and on.
+
+    Returns ({lod: energy}, {lod: count}, the weights with lod on, concatenated).
+    """
+    energy = {False: 0.0, True: 0.0}
+    count = {False: 0, True: 0}
+    weights = []
+    for lod in (False, True):
+        sim = SplashSimulator(
+            geometry,
+            rain_rate_mm_h,
+            FPS,
+            0.5 / FPS,
+            seed=seed,
+            export_particles=False,
+            settings=SplashSettings(lod=lod, **settings),
+        )
+        for k in frames:
+            e, n, w = measure(sim, k)
+            energy[lod] += e
+            count[lod] += n
+            if lod:
+                weights.append(w)
+    return energy, count, np.concatenate(weights)
+
+
 @pytest.fixture(scope="module")
 def pass_energies():
     plastic = load_material("plastic")
     geometry, _ = plane_geometry(width=24, height=18, fov_deg=40.0, materials={0: plastic})
-    base = dict(max_droplet_age_s=0.02, lod_min_keep_fraction=0.5)
-    sims = {
-        lod: SplashSimulator(
-            geometry,
-            50.0,
-            FPS,
-            0.5 / FPS,
-            seed=2,
-            export_particles=False,
-            settings=SplashSettings(lod=lod, **base),
-        )
-        for lod in (False, True)
-    }
-    energy = {False: 0.0, True: 0.0}
-    count = {False: 0, True: 0}
-    weights = []
-    for k in range(2, 8):
-        for lod, sim in sims.items():
-            batch, table = sim.droplets_for_exposure(k)
-            assert len(table) == 0  # export off
-            energy[lod] += _energy(batch, geometry.intrinsics.fx)
-            count[lod] += len(batch)
-            if lod:
-                weights.append(batch.weight)
-    return energy, count, np.concatenate(weights)
+
+    def measure(sim, k):
+        batch, table = sim.droplets_for_exposure(k)
+        assert len(table) == 0  # export off
+        return _energy(batch, geometry.intrinsics.fx), len(batch), batch.weight
+
+    return _with_and_without_lod(
+        geometry, 50.0, 2, range(2, 8), measure, max_droplet_age_s=0.02, lod_min_keep_fraction=0.5
+    )
 
 
 def test_level_of_detail_preserves_the_pass_energy(pass_energies):
@@ -103,23 +114,13 @@ def crown_energies():
     metal = load_material("metal")
     assert metal.forms_corona
     geometry, _ = plane_geometry(width=240, height=180, fov_deg=10.0, far_m=9.0, materials={0: metal})
-    sims = {
-        lod: SplashSimulator(
-            geometry, 25.0, FPS, 0.5 / FPS, seed=6, export_particles=False, settings=SplashSettings(lod=lod)
-        )
-        for lod in (False, True)
-    }
-    energy = {False: 0.0, True: 0.0}
-    count = {False: 0, True: 0}
-    weights = []
-    for k in range(2, 40):
-        for lod, sim in sims.items():
-            crowns = sim.crowns_for_exposure(k)
-            energy[lod] += _crown_energy(crowns, geometry.intrinsics)
-            count[lod] += len(crowns) // TRIANGLES_PER_CROWN
-            if lod:
-                weights.append(crowns.weight[::TRIANGLES_PER_CROWN])
-    return energy, count, np.concatenate(weights)
+
+    def measure(sim, k):
+        crowns = sim.crowns_for_exposure(k)
+        n = len(crowns) // TRIANGLES_PER_CROWN
+        return _crown_energy(crowns, geometry.intrinsics), n, crowns.weight[::TRIANGLES_PER_CROWN]
+
+    return _with_and_without_lod(geometry, 25.0, 6, range(2, 40), measure)
 
 
 def test_crown_level_of_detail_preserves_the_crown_energy(crown_energies):
@@ -134,26 +135,24 @@ def test_crown_energy_check_fails_for_weights_off_by_10_percent(crown_energies):
     assert abs(1.1 * energy[True] / energy[False] - 1.0) > 0.05
 
 
+def _rain_on(geometry, **settings):
+    """A 50 mm/h splash simulator (seed 3, no particle export) with these splash settings."""
+    return SplashSimulator(
+        geometry, 50.0, FPS, 0.5 / FPS, seed=3, export_particles=False, settings=SplashSettings(**settings)
+    )
+
+
 def test_splash_budget_raises_the_threshold_and_keeps_the_energy():
     plastic = load_material("plastic")
     geometry, _ = plane_geometry(width=96, height=72, fov_deg=30.0, materials={0: plastic})
-    common = dict(export_particles=False)
     base = dict(lod_min_keep_fraction=0.001)  # the budget must be reachable above the p_min floor
-    free = SplashSimulator(geometry, 50.0, FPS, 0.5 / FPS, seed=3, settings=SplashSettings(**base), **common)
+    free = _rain_on(geometry, **base)
     frames = range(10, 40)
     kept_free = [np.sum(free._event_weights(free.impacts_for_frame(k)) > 0) for k in frames]
     budget = max(1, int(np.mean(kept_free) / 3))
     n_impacts = np.mean([len(free.impacts_for_frame(k)) for k in frames])
     assert budget > 3 * 0.001 * n_impacts, (budget, n_impacts)
-    capped = SplashSimulator(
-        geometry,
-        50.0,
-        FPS,
-        0.5 / FPS,
-        seed=3,
-        settings=SplashSettings(max_splashes_per_frame=budget, **base),
-        **common,
-    )
+    capped = _rain_on(geometry, max_splashes_per_frame=budget, **base)
     assert free.lod_radius_px == SplashSettings().lod_min_radius_px
     assert capped.lod_radius_px > 1.5 * free.lod_radius_px
     imps = [capped.impacts_for_frame(k) for k in frames]
@@ -167,15 +166,7 @@ def test_splash_budget_raises_the_threshold_and_keeps_the_energy():
     e_capped = sum(np.sum(w * r) for w, r in zip(w_capped, r2, strict=True))
     assert abs(e_capped / e_free - 1.0) < 0.1, e_capped / e_free
     # a budget the free threshold already meets changes nothing
-    loose = SplashSimulator(
-        geometry,
-        50.0,
-        FPS,
-        0.5 / FPS,
-        seed=3,
-        settings=SplashSettings(max_splashes_per_frame=10**6, **base),
-        **common,
-    )
+    loose = _rain_on(geometry, max_splashes_per_frame=10**6, **base)
     assert loose.lod_radius_px == free.lod_radius_px
 
 
@@ -183,18 +174,10 @@ def test_splash_budget_below_the_keep_floor_lowers_the_floor():
     plastic = load_material("plastic")
     geometry, _ = plane_geometry(width=48, height=36, fov_deg=30.0, materials={0: plastic})
     frames = range(10, 60)
-    free = SplashSimulator(geometry, 50.0, FPS, 0.5 / FPS, seed=3, export_particles=False)
+    free = _rain_on(geometry)
     n_impacts = np.mean([len(free.impacts_for_frame(k)) for k in frames])
     budget = max(1, int(0.004 * n_impacts))  # below the default floor's 0.01 x impacts
-    capped = SplashSimulator(
-        geometry,
-        50.0,
-        FPS,
-        0.5 / FPS,
-        seed=3,
-        export_particles=False,
-        settings=SplashSettings(max_splashes_per_frame=budget),
-    )
+    capped = _rain_on(geometry, max_splashes_per_frame=budget)
     assert capped.lod_min_keep_fraction < SplashSettings().lod_min_keep_fraction
     kept = np.mean([np.sum(capped._event_weights(capped.impacts_for_frame(k)) > 0) for k in frames])
     assert kept <= 1.25 * budget, (kept, budget)
