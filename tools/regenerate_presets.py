@@ -46,9 +46,9 @@ if str(_REPO) not in sys.path:
 
 import numpy as np  # noqa: E402
 
+from compositor._atomic import atomic_write_text  # noqa: E402
 from compositor.splash.fit import (  # noqa: E402
     FitResult,
-    atomic_write_text,
     fit_material,
     plot_fit_report,
 )

@@ -170,7 +170,7 @@ def fit_cmd(rows_csv, output, name, category, report, crown_height_mm, crown_rad
     if report is not None:
         plot_fit_report(result, report)
     try:
-        from ..splash.fit import atomic_write_text
+        from .._atomic import atomic_write_text
 
         atomic_write_text(out, result.material.to_toml())
     except BaseException:

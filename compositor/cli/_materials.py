@@ -43,7 +43,7 @@ def _guard_output(out: Path, inputs: list[str]) -> None:
 
 
 def _write(out: str | None, text: str, inputs: list[str] = ()) -> None:
-    from ..splash.model import atomic_write_text
+    from .._atomic import atomic_write_text
 
     if out is None or out == "-":
         click.echo(text, nl=not text.endswith("\n"))

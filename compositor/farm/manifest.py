@@ -25,8 +25,9 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 from collections.abc import Iterable
+
+from .._atomic import atomic_write_text
 
 #: Name of the hidden folder beside a sequence that holds the manifests of its patterns.
 MANIFEST_DIRNAME = ".rainify"
@@ -162,7 +163,7 @@ class FrameManifest:
             "files": files,
         }
         os.makedirs(self.directory, exist_ok=True)
-        _atomic_write_text(self.record_path(frame_number), json.dumps(record, sort_keys=True))
+        atomic_write_text(self.record_path(frame_number), json.dumps(record, sort_keys=True), durable=True)
 
     def forget(self, frame_number: int) -> None:
         """Drop a frame's record (e.g. before re-rendering it with other settings)."""
@@ -186,19 +187,3 @@ class FrameManifest:
 
     def _absolute(self, path: str) -> str:
         return os.path.abspath(os.path.join(self.sequence_dir, path))
-
-
-def _atomic_write_text(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` so that readers see the old file or the whole new one."""
-    folder = os.path.dirname(path)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.remove(tmp)
-        raise

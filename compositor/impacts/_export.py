@@ -18,12 +18,12 @@ import csv
 import io
 import os
 import re
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._atomic import atomic_write_bytes
 from ..errors import InputError, SettingsError
 
 #: CSV column order (DESIGN §10 / issue 5 §6: at least frame, event, droplet, material, x, y, z,
@@ -141,21 +141,6 @@ class ParticleTable:
         }
 
 
-def _atomic_write(path: str, data: bytes) -> None:
-    directory = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(directory):
-        raise InputError(path, "output folder does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_particles_csv(path: str | os.PathLike, tables: Iterable[ParticleTable]) -> None:
     """Write particle tables to one CSV file (header + one row per droplet per frame), atomically.
 
@@ -177,7 +162,7 @@ def write_particles_csv(path: str | os.PathLike, tables: Iterable[ParticleTable]
             else:
                 as_text.append([f"{float(v):.9g}" for v in col])
         writer.writerows(zip(*as_text, strict=True))
-    _atomic_write(path, buf.getvalue().encode("utf-8"))
+    atomic_write_bytes(path, buf.getvalue().encode("utf-8"))
 
 
 _HASHES = re.compile(r"#+")
@@ -230,7 +215,7 @@ def write_particles_ply(path_pattern: str | os.PathLike, tables: Iterable[Partic
     written = []
     for table in tables:
         path = frame_path(pattern, table.frame)
-        _atomic_write(path, ply_bytes(table))
+        atomic_write_bytes(path, ply_bytes(table))
         written.append(path)
     return written
 

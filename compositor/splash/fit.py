@@ -38,7 +38,6 @@ import dataclasses
 import io
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +45,7 @@ from pathlib import Path
 import numpy as np
 from scipy import linalg, optimize, special
 
+from .._atomic import atomic_write_text
 from .._constants import SPLASH_MAX_MEASURED_INCLINATION_DEG, SPLASH_SECTOR_DEG
 from ..errors import InputError, SettingsError
 from ._polynomial import TERMS_PER_ORDER, design_matrix
@@ -274,22 +274,6 @@ def read_rows_csv(path: str | os.PathLike) -> MeasurementRows:
         np.asarray(speed),
         event_alpha,
     )
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file in the same folder + rename."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def rows_to_csv_text(rows: MeasurementRows, extra: Mapping[str, np.ndarray] | None = None) -> str:
@@ -1160,16 +1144,10 @@ def plot_fit_report(result: FitResult, path: str | os.PathLike) -> Path:
         wrapped.append(line)
     ax.text(0.0, 1.0, "\n".join(wrapped[:40]), va="top", family="monospace", fontsize=6)
     fig.tight_layout()
-    suffix = path.suffix.lstrip(".") or "png"
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".{suffix}", dir=path.parent or ".")
-    os.close(fd)
+    from .plots import save_figure
+
     try:
-        fig.savefig(tmp, dpi=90)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        save_figure(fig, path, dpi=90)
     finally:
         plt.close(fig)
     return path

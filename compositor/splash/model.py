@@ -31,6 +31,7 @@ from types import MappingProxyType
 import numpy as np
 import tomli_w
 
+from .._atomic import atomic_write_text
 from .._constants import SPLASH_MAX_MEASURED_INCLINATION_DEG
 from .._resources import presets_dir
 from ..errors import InputError
@@ -483,36 +484,6 @@ class SplashMaterial:
     def renamed(self, name: str, **changes) -> SplashMaterial:
         """A copy with a new name (and any other fields changed)."""
         return replace(self, name=name, **changes)
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temp file in the same folder and a rename.
-
-    A reader never sees a partial file and a failed write leaves nothing behind.
-    """
-    import tempfile
-
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InputError(path, f"output folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """UTF-8 text version of :func:`atomic_write_bytes`."""
-    return atomic_write_bytes(path, text.encode("utf-8"))
 
 
 # ---------------------------------------------------------------------- presets

@@ -17,8 +17,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
+from .._atomic import atomic_write_bytes
 from .._constants import GRAVITY_M_S2, SPLASH_SECTOR_DEG
-from .model import SURFACE_KEYS, SURFACE_UNITS, SplashMaterial, atomic_write_bytes
+from .model import SURFACE_KEYS, SURFACE_UNITS, SplashMaterial
 from .sampler import (
     SplashSample,
     sample_splashes,

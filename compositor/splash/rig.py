@@ -49,9 +49,10 @@ from pathlib import Path
 import numpy as np
 from scipy import special
 
+from .._atomic import atomic_write_text
 from .._constants import GRAVITY_M_S2
 from ..errors import InputError, SettingsError
-from .fit import MeasurementRows, atomic_write_text
+from .fit import MeasurementRows
 
 #: Rig fields a rig file must give (EGSR07 §4.2: f, z_l, h, ω; plus the frame size and
 #: which side of the sample the sheet lies on).
