@@ -417,7 +417,11 @@ class FrameRenderer:
             fog[..., 3] = 1.0 - t
             self._fog_cache = (id(depth), fog)
         fog = self._fog_cache[1]
-        return streaks + (1.0 - np.clip(streaks[..., 3:4], 0.0, 1.0)) * fog
+        # in place, a channel at a time: no full-frame RGBA temporaries
+        behind = 1.0 - np.clip(streaks[..., 3], 0.0, 1.0)
+        for c in range(4):
+            streaks[..., c] += behind * fog[..., c]
+        return streaks
 
     def release(self) -> None:
         self.renderer.release()

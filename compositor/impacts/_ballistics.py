@@ -194,14 +194,17 @@ def surface_relation(points_cam_m: np.ndarray, geometry) -> tuple[np.ndarray, np
 
 
 def _surface_table(geometry) -> np.ndarray:
-    """Per-pixel rows (n_x, n_y, n_z, n . P, depth), (H*W, 5) float64, cached on the geometry."""
+    """Per-pixel rows (n_x, n_y, n_z, n . P, depth), (H*W, 5) float32, cached on the geometry.
+
+    float32 as the geometry itself is (n . P to ~1e-7 relative: a micrometre at 10 m).
+    """
     key = id(geometry)
     cached = _TABLE_CACHE.get(key)
     if cached is not None and cached[0] is geometry:
         return cached[1]
     n = geometry.normals_cam.reshape(-1, 3).astype(np.float64)
     pts = geometry.points_cam_m.reshape(-1, 3).astype(np.float64)
-    table = np.empty((n.shape[0], 5))
+    table = np.empty((n.shape[0], 5), np.float32)
     table[:, :3] = n
     table[:, 3] = np.sum(n * pts, axis=1)
     table[:, 4] = geometry.depth_m.reshape(-1)

@@ -203,10 +203,11 @@ class RainImpactField:
         self.wind_horizontal_m_s = w - np.dot(w, self.up) * self.up
         h, wdt = geometry.depth_m.shape
         labels = np.asarray(geometry.labels)
-        v_surf = np.zeros((h, wdt, 3))
+        # per-pixel surface velocity only where some label moves (a still scene keeps none)
+        v_surf = np.zeros((h, wdt, 3) if geometry.surface_velocity_m_s else (1, 1, 3))
         for label, vel in geometry.surface_velocity_m_s.items():
             v_surf[labels == label] = np.asarray(vel, np.float64).reshape(3)
-        self.surface_velocity_map = v_surf
+        self._surface_velocity_map = v_surf
         normals = geometry.normals_cam.astype(np.float64)
         area = geometry.pixel_area_m2.astype(np.float64)
         usable = np.isfinite(area) & np.all(np.isfinite(normals), axis=-1)
@@ -236,6 +237,13 @@ class RainImpactField:
 
     def expected_impacts_per_frame(self) -> float:
         return float(self.rate_per_s.sum() / self.fps)
+
+    def _surface_velocity_at(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """(N, 3) surface velocity of pixels (rows, cols) [m/s, camera frame]."""
+        v = self._surface_velocity_map
+        if v.shape[:2] == (1, 1):
+            return np.broadcast_to(v[0, 0], (np.size(rows), 3))
+        return v[rows, cols]
 
     def sample(self, frame: int) -> dict:
         """The rain impacts of one frame as columns (see :class:`Impacts`), in tile order."""
@@ -269,7 +277,7 @@ class RainImpactField:
         pixel_xy = np.stack([cols, rows], axis=-1) + np.concatenate(uv_all)
         diam = np.concatenate(d_all)
         v_t = self._terminal_speed_m_s(diam)
-        v_rel = -v_t[:, None] * self.up + self.wind_horizontal_m_s - self.surface_velocity_map[rows, cols]
+        v_rel = -v_t[:, None] * self.up + self.wind_horizontal_m_s - self._surface_velocity_at(rows, cols)
         normal = g.normals_cam[rows, cols].astype(np.float64)
         normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
         speed = np.linalg.norm(v_rel, axis=-1)
