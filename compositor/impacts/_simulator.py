@@ -269,9 +269,9 @@ class SplashSimulator:
         splashes they keep exceed ``settings.max_splashes_per_frame``. The expected kept
         splashes per frame, ``sum_e clip((r_e / r)^2, p_min, 1)`` over the rain impacts of the
         reference frames :data:`LOD_BUDGET_FRAMES`, decreases with the threshold r toward
-        ``p_min`` x impacts; so p_min is first lowered to half the budget's share of the
-        impacts where the floor alone would exceed the budget (the weights 1/p of the thinned
-        far splashes grow: sparser, brighter, the same energy), then r is found by bisection.
+        ``p_min`` x impacts; so p_min is then lowered to at most half the budget's share of
+        the impacts (the weights 1/p of the thinned far splashes grow: sparser, brighter, the
+        same energy), and r is found by bisection.
         A pure function of the scene and settings (not of the frames rendered), so every
         chunk of a farm job uses the same rule.
         """
@@ -287,22 +287,20 @@ class SplashSimulator:
             ]
         )
         n_frames = len(LOD_BUDGET_FRAMES)
-        impacts_per_frame = radius.size / n_frames
-        if impacts_per_frame == 0:
-            return r0, p_min
-        p_min = min(p_min, 0.5 * budget / impacts_per_frame)
 
-        def kept_per_frame(r: float) -> float:
-            return float(lod_keep_probability(radius, r, p_min).sum()) / n_frames
+        def kept_per_frame(r: float, floor: float) -> float:
+            return float(lod_keep_probability(radius, r, floor).sum()) / n_frames
 
-        if kept_per_frame(r0) <= budget:
+        if kept_per_frame(r0, p_min) <= budget:
             return r0, p_min
+        # the floor alone keeps p_min x impacts: leave room under the budget for the rest
+        p_min = min(p_min, 0.5 * budget / (radius.size / n_frames))
         lo, hi = r0, 2.0 * r0
-        while kept_per_frame(hi) > budget:
+        while kept_per_frame(hi, p_min) > budget:
             lo, hi = hi, 2.0 * hi
         for _ in range(40):
             mid = math.sqrt(lo * hi)
-            lo, hi = (mid, hi) if kept_per_frame(mid) > budget else (lo, mid)
+            lo, hi = (mid, hi) if kept_per_frame(mid, p_min) > budget else (lo, mid)
         return hi, p_min
 
     def _born(self, frame: int, thinned: bool = False) -> _Born:
