@@ -17,31 +17,51 @@ The stages live in their own packages: :mod:`compositor.io`, :mod:`compositor.sc
 :mod:`compositor.farm`.
 """
 
-from .errors import InputError, RainifyError, SettingsError
-from .io import open_sink, open_source
-from .pipeline import (
-    FrameRenderer,
-    JobResult,
-    RenderedFrame,
-    Scene,
-    list_rain_presets,
-    load_rain_preset,
-    render,
-    render_preview,
-    run_job,
-)
-from .scene.camera import Intrinsics
-from .settings import RenderJob
-from .splash import (
-    SplashMaterial,
-    SplashSample,
-    add_bias,
-    azimuthal_scale,
-    blend,
-    list_materials,
-    load_material,
-    sample_splashes,
-)
+from importlib import import_module
+
+# The public names and the modules that define them. They are imported on first use
+# (PEP 562), so ``import compositor.splash`` stays the pure numpy/scipy splash model and
+# does not load PyAV, OpenImageIO, OpenCV or moderngl.
+_EXPORTS = {
+    "InputError": ".errors",
+    "RainifyError": ".errors",
+    "SettingsError": ".errors",
+    "open_sink": ".io",
+    "open_source": ".io",
+    "FrameRenderer": ".pipeline",
+    "JobResult": ".pipeline",
+    "RenderedFrame": ".pipeline",
+    "Scene": ".pipeline",
+    "list_rain_presets": ".pipeline",
+    "load_rain_preset": ".pipeline",
+    "render": ".pipeline",
+    "render_preview": ".pipeline",
+    "run_job": ".pipeline",
+    "Intrinsics": ".scene.camera",
+    "RenderJob": ".settings",
+    "SplashMaterial": ".splash",
+    "SplashSample": ".splash",
+    "add_bias": ".splash",
+    "azimuthal_scale": ".splash",
+    "blend": ".splash",
+    "list_materials": ".splash",
+    "load_material": ".splash",
+    "sample_splashes": ".splash",
+}
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'compositor' has no attribute {name!r}")
+    value = getattr(import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
 
 __version__ = "0.1.0"
 

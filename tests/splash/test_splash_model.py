@@ -171,3 +171,18 @@ def test_flat_layout_with_top_level_surfaces_is_accepted(wood, tmp_path):
     path = tmp_path / "flat.toml"
     path.write_text(tomli_w.dumps(d))
     assert SplashMaterial.load(path) == wood
+
+
+def test_the_splash_model_imports_without_video_image_or_gl_libraries():
+    # compositor.splash is pure numpy/scipy: importing it (and so the package) loads no I/O or GL
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import sys, compositor.splash; "
+        "heavy = [m for m in ('av', 'OpenImageIO', 'cv2', 'moderngl') if m in sys.modules]; "
+        "assert not heavy, heavy"
+    )
+    repo = Path(__file__).resolve().parents[2]
+    subprocess.run([sys.executable, "-c", code], cwd=repo, check=True, timeout=60)
