@@ -203,11 +203,13 @@ class RainImpactField:
         self.wind_horizontal_m_s = w - np.dot(w, self.up) * self.up
         h, wdt = geometry.depth_m.shape
         labels = np.asarray(geometry.labels)
-        # per-pixel surface velocity only where some label moves (a still scene keeps none)
-        v_surf = np.zeros((h, wdt, 3) if geometry.surface_velocity_m_s else (1, 1, 3))
-        for label, vel in geometry.surface_velocity_m_s.items():
-            v_surf[labels == label] = np.asarray(vel, np.float64).reshape(3)
-        self._surface_velocity_map = v_surf
+        # a per-pixel surface velocity only where some label moves (a still scene keeps none)
+        v_surf = np.zeros(3)
+        if geometry.surface_velocity_m_s:
+            v_surf = np.zeros((h, wdt, 3))
+            for label, vel in geometry.surface_velocity_m_s.items():
+                v_surf[labels == label] = np.asarray(vel, np.float64).reshape(3)
+        self._surface_velocity_map = v_surf if v_surf.ndim == 3 else None
         normals = geometry.normals_cam.astype(np.float64)
         area = geometry.pixel_area_m2.astype(np.float64)
         usable = np.isfinite(area) & np.all(np.isfinite(normals), axis=-1)
@@ -240,10 +242,9 @@ class RainImpactField:
 
     def _surface_velocity_at(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """(N, 3) surface velocity of pixels (rows, cols) [m/s, camera frame]."""
-        v = self._surface_velocity_map
-        if v.shape[:2] == (1, 1):
-            return np.broadcast_to(v[0, 0], (np.size(rows), 3))
-        return v[rows, cols]
+        if self._surface_velocity_map is None:
+            return np.zeros((np.size(rows), 3))
+        return self._surface_velocity_map[rows, cols]
 
     def sample(self, frame: int) -> dict:
         """The rain impacts of one frame as columns (see :class:`Impacts`), in tile order."""

@@ -280,13 +280,7 @@ def pack_sheets(vertices_cam_m: np.ndarray, radiance: np.ndarray, alpha: np.ndar
     return out.reshape(-1)
 
 
-def subpixel_splats(
-    splats: np.ndarray,
-    fx: float,
-    fy: float,
-    cx: float,
-    cy: float,
-) -> np.ndarray:
+def subpixel_splats(splats: np.ndarray, fx: float, fy: float) -> np.ndarray:
     """(M,) bool: splats whose projected disc is smaller than :data:`MIN_SPLAT_RADIUS_PX`.
 
     These are the splats the sprite shader would draw enlarged to ``MIN_SPLAT_RADIUS_PX`` with

@@ -303,7 +303,8 @@ class Renderer:
             self._sprite_tex.repeat_x = self._sprite_tex.repeat_y = False
             self._objects.append(self._sprite_tex)
         self._sprite_tex.write(premult.astype(np.float32))
-        self._sprite_mean_rgba = premult.astype(np.float32).astype(np.float64).mean(axis=(0, 1))
+        # the mean of the texture as uploaded (float32), for the merged sub-pixel splats
+        self._sprite_mean_rgba = premult.astype(np.float32).mean(axis=(0, 1), dtype=np.float64)
         self._mean_tex.write(sprite_mean_radiance(s).astype(np.float32).reshape(1, 1, 1, 3))
 
     # ------------------------------------------------------------------ passes
@@ -378,7 +379,7 @@ class Renderer:
                 data = pack_splats(batch.positions_cam_m, batch.radius_m, batch.weight)
                 if merge_subpixel and data.shape[0]:
                     k = self.intrinsics
-                    small = subpixel_splats(data, k.fx, k.fy, k.cx, k.cy)
+                    small = subpixel_splats(data, k.fx, k.fy)
                     points, data = data[small], data[~small]
                 if data.shape[0]:
                     _upload(self._splat_buf, data)
