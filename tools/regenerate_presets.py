@@ -4,10 +4,11 @@
 For every target of ``tools/build_presets.py`` (``TARGETS``, ``target_material(name)``,
 reconstructed from EGSR07 and figure12.md there), this script
 
-1. synthesises a measurement as the paper made one (EGSR07 §4.3, §5.2): 10 splashes per
-   inclination at alpha = 0°, 10°, ..., 50°, sampled from the target with the project's
-   sampler, keeping the measured half phi ∈ [0°, 180°] (``compositor.splash.rig.sample_rows``;
-   the seed of each material is fixed: CRC-32 of its name);
+1. synthesises a measurement as the paper made one (EGSR07 §4.3, §5.2), but with 20 splashes
+   per inclination where the paper took 10 (see ``EVENTS_PER_ALPHA``), at alpha = 0°, 10°,
+   ..., 50°, sampled from the target with the project's sampler, keeping the measured half
+   phi ∈ [0°, 180°] (``compositor.splash.rig.sample_rows``; the seed of each material is
+   fixed: CRC-32 of its name);
 2. fits it with ``compositor.splash.fit.fit_material`` (per-20°-sector Gaussian N and v,
    truncation-aware GEV θ, weighted least-squares surfaces of the paper's orders);
 3. writes the fitted material, whose provenance says exactly this, with the RMS errors.
@@ -15,7 +16,7 @@ reconstructed from EGSR07 and figure12.md there), this script
 Two constraints keep what the targets fix by construction:
 
 * the head-on constants Figure 12 prints legibly (``MaterialTarget.published``: wood,
-  plastic, paper, mud) are held at their published values (``fixed_constants``) — with 10
+  plastic, paper, mud) are held at their published values (``fixed_constants``) — with 10-20
   splashes per inclination a free fit moves them by a few percent (wood μN by ~±0.5
   droplets), and they are the only numbers of the paper that survive;
 * wood's μv(50°, 0°) = 4206 mm/s, the value figure12.md derives from the published
@@ -69,8 +70,11 @@ PUBLISHED_POINTS_DEG = {"wood": {"mu_v": ((50.0, 0.0),)}}
 #: so the preset samples like its target instead of losing the dropped droplets twice.
 SAMPLER_MAX_RESAMPLE = inspect.signature(sample_splashes).parameters["max_resample"].default
 
-#: Splashes per inclination (EGSR07 §5.2: "over the 10 splashes").
-EVENTS_PER_ALPHA = 10
+#: Splashes per inclination. EGSR07 §5.2 measured "over the 10 splashes"; we take 20 because
+#: with 10 the sparse non-rigid materials' small alpha = 10° trends sit inside the fit noise:
+#: umbrella cloth's down- vs up-slope mu_v difference (45 mm/s in the target) came out -2 mm/s
+#: from one 10-splash draw, reversing the paper's "faster toward phi = 0" at that inclination.
+EVENTS_PER_ALPHA = 20
 
 
 def material_seed(name: str) -> int:

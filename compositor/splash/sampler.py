@@ -221,7 +221,13 @@ def sample_truncated_normal(mean, std, rng: np.random.Generator) -> np.ndarray:
     """
     mean = np.asarray(mean, float)
     std = np.asarray(std, float)
-    v = mean + std * rng.standard_normal(mean.shape)
+    return _positive_normal(mean, std, rng.standard_normal(mean.shape), rng)
+
+
+def _positive_normal(mean, std, z, rng: np.random.Generator) -> np.ndarray:
+    """``mean + std z`` for standard normals ``z``, with the values <= 0 redrawn from the
+    truncated law (see :func:`sample_truncated_normal`); ``mean``, ``std`` and ``z`` (M,)."""
+    v = mean + std * z
     bad = np.flatnonzero(v <= 0)
     for _ in range(3):
         if bad.size == 0:
@@ -256,16 +262,60 @@ def sample_gev(loc, scale, shape, rng: np.random.Generator) -> np.ndarray:
     scale = np.asarray(scale, float)
     shape = np.asarray(shape, float)
     u = rng.random(np.broadcast(loc, scale, shape).shape)
+    return _gev_from_uniform(u, loc, scale, shape, bool(np.any(np.abs(shape) < _GUMBEL_EPS)))
+
+
+def _gev_from_uniform(u, loc, scale, shape, gumbel: bool) -> np.ndarray:
+    """GEV quantiles at uniforms ``u`` in [0, 1) (see :func:`sample_gev`); ``gumbel`` says
+    whether some ``|shape|`` is below ``_GUMBEL_EPS`` (those take the Gumbel limit)."""
     y = -np.log(np.maximum(u, np.finfo(float).tiny))  # Exp(1)
-    log_y = np.log(y)
-    small = np.abs(shape) < _GUMBEL_EPS
+    log_y = np.log(y, out=y)
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-        if not small.any():
+        if not gumbel:
             z = np.expm1(-shape * log_y) / shape
         else:
+            small = np.abs(shape) < _GUMBEL_EPS
             safe = np.where(small, 1.0, shape)
             z = np.where(small, -log_y, np.expm1(-safe * log_y) / safe)
-    return loc + scale * z
+    z *= scale
+    z += loc
+    return z
+
+
+#: Table step of :func:`_sincos`: 2 pi / 1024, so the remainder |d| <= pi / 1024.
+_SINCOS_STEPS = 1024
+_SINCOS_STEP = 2.0 * np.pi / _SINCOS_STEPS
+_SINCOS_TABLE = (
+    np.sin(_SINCOS_STEP * np.arange(_SINCOS_STEPS)),
+    np.cos(_SINCOS_STEP * np.arange(_SINCOS_STEPS)),
+)
+
+
+def _sincos(x_rad):
+    """``(sin x, cos x)`` to float64 accuracy, about twice as fast as ``np.sin`` plus ``np.cos``.
+
+    ``x = k h + d`` with h = 2 pi / 1024: tabulated sin/cos of ``k h`` and Taylor series of
+    ``d`` (|d| <= pi / 1024, so the first omitted terms, d^7 / 7! and d^6 / 6!, are below
+    1e-18), combined by the angle-addition formulas.
+
+    Parameters
+    ----------
+    x_rad : (M,) ndarray
+        Finite angles [rad].
+
+    Returns
+    -------
+    sin, cos : (M,) ndarray
+    """
+    k = np.rint(x_rad * (1.0 / _SINCOS_STEP))
+    d = x_rad - k * _SINCOS_STEP
+    idx = k.astype(np.intp)
+    idx &= _SINCOS_STEPS - 1  # k mod 1024, also for negative k
+    d2 = d * d
+    sin_d = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0)))
+    cos_d = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0))
+    s0, c0 = np.take(_SINCOS_TABLE[0], idx), np.take(_SINCOS_TABLE[1], idx)
+    return s0 * cos_d + c0 * sin_d, c0 * cos_d - s0 * sin_d
 
 
 def sample_droplet_radii(drop_radius_m, rng: np.random.Generator) -> np.ndarray:
@@ -407,7 +457,6 @@ def sample_splashes(
     if int(max_resample) < 0:
         raise SettingsError("max_resample must be >= 0")
     k_sub = _subbins_per_sector(subbin_deg)
-    n_bins = N_SECTORS * k_sub
 
     # Per-event count scale: impact speed (SS77), user density, fade above 50 deg.
     count_scale = (speed_in / REFERENCE_IMPACT_SPEED_M_S) ** 2 * density_scale
@@ -423,151 +472,230 @@ def sample_splashes(
     counts = np.rint(mu_n + sd_n * rng.standard_normal(mu_n.shape))
     counts = np.clip(counts, 0, None).astype(np.int64)
 
-    # 2. Spread each sector's droplets over its sub-bins in proportion to mu_N there.
-    bin_lo = -180.0 + subbin_deg * np.arange(n_bins)
-    bin_centres = bin_lo + 0.5 * subbin_deg
-    w = np.maximum(material.evaluate("mu_N", unique_alpha[:, None], bin_centres[None, :]), 0.0)
-    w = w.reshape(unique_alpha.size, N_SECTORS, k_sub)
-    w_sum = w.sum(axis=2, keepdims=True)
-    w = np.where(w_sum > 0, w / np.where(w_sum > 0, w_sum, 1.0), 1.0 / k_sub)
-    if k_sub == 1:
-        bin_counts = counts[:, :, None]
-    else:
-        # Multinomial as a chain of conditional binomials, vectorised over (E, 18).
-        probs = w[:1] if unique_alpha.size == 1 else w[inv]  # (E or 1, 18, K)
-        bin_counts = np.empty(counts.shape + (k_sub,), np.int64)
-        remaining = counts.copy()
-        tail = np.ones(probs.shape[:2])
-        for j in range(k_sub - 1):
-            pj = probs[:, :, j]
-            cond = np.clip(np.divide(pj, tail, out=np.zeros_like(pj), where=tail > 0), 0, 1)
-            nj = rng.binomial(remaining, cond)  # p broadcasts over events for one alpha
-            bin_counts[:, :, j] = nj
-            remaining -= nj
-            tail = tail - pj
-        bin_counts[:, :, -1] = remaining
-    flat_counts = bin_counts.reshape(n_ev * n_bins)
+    # 2.-4. Per droplet, in cache-sized blocks written into the output arrays.
+    tables = _BinTables.build(material, unique_alpha, inv, subbin_deg, k_sub)
     event = np.repeat(np.arange(n_ev, dtype=np.int64), counts.sum(axis=1))
-    b = np.repeat(np.tile(np.arange(n_bins, dtype=np.int64), n_ev), flat_counts)
-
-    # 3. Speed and elevation at each droplet's sub-bin; uniform phi inside the sub-bin.
-    grid = _surfaces_on_grid(
-        material,
-        unique_alpha,
-        bin_centres,
-        ("mu_v", "sigma_v", "mu_theta", "sigma_theta", "shape_theta"),
-    )
-    if unique_alpha.size == 1:
-        flat = b  # one inclination: index the single grid row directly
-    else:
-        flat = inv[event] * n_bins + b  # index into the (U, n_bins) grids
-    speed_mm_s = sample_truncated_normal(np.take(grid["mu_v"], flat), np.take(grid["sigma_v"], flat), rng)
-    th_loc = np.take(grid["mu_theta"], flat)
-    th_scale = np.take(grid["sigma_theta"], flat)
-    th_shape = np.take(grid["shape_theta"], flat)
-    del flat
+    sector = np.repeat(np.tile(np.arange(N_SECTORS, dtype=np.intp), n_ev), counts.reshape(-1))
     m = event.size
-    deg = np.pi / 180.0
-    bin_lo_rad = bin_lo * deg
-    sub_rad = subbin_deg * deg
-    phi_r = np.take(bin_lo_rad, b) + sub_rad * rng.random(m)
-    theta = sample_gev(th_loc, th_scale, th_shape, rng)
-
-    # 4. Directions into the surface: redraw phi (within the sub-bin) and theta, then drop.
-    # n = sin(a) x_hat + cos(a) (-d) in the local frame, so dir . n =
-    # sin(a) cos(th) cos(ph) + cos(a) sin(th).
-    a_rad = alpha * deg
-    if unique_alpha.size == 1 and np.all(alpha == alpha[0]):
-        sin_a, cos_a = np.sin(a_rad[:1]), np.cos(a_rad[:1])  # broadcast scalars
-
-        def per(x, idx):
-            return x[0]
-    else:
-        sin_a, cos_a = np.sin(a_rad), np.cos(a_rad)
-
-        def per(x, idx):
-            return x[idx]
-
-    cos_p, sin_p = np.cos(phi_r), np.sin(phi_r)
-    th_r = theta * deg
-    cos_t, sin_t = np.cos(th_r), np.sin(th_r)
-    del th_r
-    bad = np.flatnonzero(per(sin_a, event) * cos_t * cos_p + per(cos_a, event) * sin_t <= 0)
-    if bad.size and int(max_resample) > 0:
-        # Redraw on compact copies of the offending droplets; write back once.
-        ev, lo_b = event[bad], bin_lo_rad[b[bad]]
-        loc_b, scale_b, shape_b = th_loc[bad], th_scale[bad], th_shape[bad]
-        pr, tb = phi_r[bad], theta[bad]
-        cp_b, sp_b, ct_b, st_b = cos_p[bad], sin_p[bad], cos_t[bad], sin_t[bad]
-        pending = np.arange(bad.size)
-        for _ in range(int(max_resample)):
-            if pending.size == 0:
-                break
-            p_new = lo_b[pending] + sub_rad * rng.random(pending.size)
-            t_new = sample_gev(loc_b[pending], scale_b[pending], shape_b[pending], rng)
-            tr = t_new * deg
-            pr[pending], tb[pending] = p_new, t_new
-            cp_b[pending], sp_b[pending] = np.cos(p_new), np.sin(p_new)
-            ct_b[pending], st_b[pending] = np.cos(tr), np.sin(tr)
-            e = ev[pending]
-            ok = per(sin_a, e) * ct_b[pending] * cp_b[pending] + per(cos_a, e) * st_b[pending] > 0
-            pending = pending[~ok]
-        phi_r[bad], theta[bad] = pr, tb
-        cos_p[bad], sin_p[bad], cos_t[bad], sin_t[bad] = cp_b, sp_b, ct_b, st_b
-        bad = bad[pending]
-    del th_loc, th_scale, th_shape, b
-
-    speed_m_s = speed_mm_s * 1.0e-3
-    del speed_mm_s
-    vel_local = np.empty((m, 3))
-    horiz = speed_m_s * cos_t
-    np.multiply(horiz, cos_p, out=vel_local[:, 0])
-    np.multiply(horiz, sin_p, out=vel_local[:, 1])
-    np.multiply(speed_m_s, sin_t, out=vel_local[:, 2])
-    del horiz, cos_p, sin_p, cos_t, sin_t
-    n_dropped = int(bad.size)
-    if n_dropped:
-        keep = np.ones(m, bool)
-        keep[bad] = False
-        idx = np.flatnonzero(keep)  # integer take is several times faster than a mask
-        event, phi_r, theta, speed_m_s, vel_local = (
-            np.take(x, idx, axis=0) for x in (event, phi_r, theta, speed_m_s, vel_local)
+    one_alpha = unique_alpha.size == 1 and bool(np.all(alpha == alpha[0]))
+    a_rad = np.radians(alpha[:1] if one_alpha else alpha)
+    geometry = _BlockGeometry(
+        sin_a=np.sin(a_rad),
+        cos_a=np.cos(a_rad),
+        frame=frame,
+        radius_scale_m=SPLASH_DROPLET_MEDIAN_RADIUS_RATIO * (a0[:1] if np.all(a0 == a0[:1]) else a0),
+    )
+    out = _Outputs.empty(m, with_frame=frame is not None)
+    # Blocks write their kept droplets back to back (a block never writes past its own
+    # start), so droplets dropped into the surface cost no copy of the outputs.
+    n_kept = 0
+    for start in range(0, m, _BLOCK_DROPLETS):
+        stop = min(m, start + _BLOCK_DROPLETS)
+        n_kept += _draw_block(
+            tables, geometry, event, sector[start:stop], start, stop, rng, out, n_kept, int(max_resample)
         )
-        del keep, idx
-    phi = phi_r * (180.0 / np.pi)
-    del phi_r
-    phi[phi <= -180.0] += 360.0  # (-180, 180]
+    del sector
+    n_dropped = m - n_kept
+    event = event[:n_kept]
+    out = out.head(n_kept)
 
     # Droplet index within its event (event is non-decreasing by construction).
     per_event = np.bincount(event, minlength=n_ev)
     starts = np.cumsum(per_event) - per_event
     droplet = np.arange(event.size, dtype=np.int64) - starts[event]
-
-    if frame is None:
-        vel = vel_local
-    else:
-        x_hat, y_hat, minus_d = frame
-        vel = (
-            vel_local[:, 0:1] * x_hat[event]
-            + vel_local[:, 1:2] * y_hat[event]
-            + vel_local[:, 2:3] * minus_d[event]
-        )
-    if a0.size and np.all(a0 == a0[0]):
-        radius = sample_droplet_radii(np.full(event.size, a0[0]), rng)
-    else:
-        radius = sample_droplet_radii(a0[event], rng)
     return SplashSample(
-        event=event.astype(np.int64, copy=False),
+        event=event,
         droplet=droplet,
-        phi_deg=phi,
-        theta_deg=theta,
-        speed_m_s=speed_m_s,
-        velocity_local_m_s=vel_local,
-        velocity_m_s=vel,
-        radius_m=radius,
+        phi_deg=out.phi_deg,
+        theta_deg=out.theta_deg,
+        speed_m_s=out.speed_m_s,
+        velocity_local_m_s=out.velocity_local_m_s,
+        velocity_m_s=out.velocity_local_m_s if out.velocity_m_s is None else out.velocity_m_s,
+        radius_m=out.radius_m,
         n_events=n_ev,
         n_dropped=n_dropped,
     )
+
+
+#: Droplets per block of :func:`_draw_block`: its dozen temporaries (8 bytes per droplet
+#: each) stay in the core's cache, so the cost is arithmetic rather than memory traffic.
+_BLOCK_DROPLETS = 1 << 15
+
+
+@dataclass(frozen=True)
+class _BinTables:
+    """Per-(inclination, sub-bin) lookup tables of one sampler call, flattened.
+
+    Index ``g = u * n_bins + s * k_sub + j`` for unique inclination u, sector s and sub-bin j
+    of the sector, in both the sub-bin CDF and the surface tables.
+    """
+
+    k_sub: int
+    n_bins: int
+    subbin_rad: float
+    bin_lo_rad: np.ndarray  # (n_bins,) lower azimuth edge of each sub-bin
+    inner_edges: tuple  # k_sub - 1 arrays (U * 18,): the sector's CDF at its inner sub-bin edges
+    mu_v: np.ndarray  # (U * n_bins,) surfaces at the sub-bin centres
+    sigma_v: np.ndarray
+    mu_theta: np.ndarray
+    sigma_theta: np.ndarray
+    shape_theta: np.ndarray
+    gumbel: bool  # some |shape_theta| is below _GUMBEL_EPS
+    inv: np.ndarray | None  # (E,) unique-inclination index of each event; None for one
+
+    @classmethod
+    def build(cls, material, unique_alpha, inv, subbin_deg, k_sub):
+        n_bins = N_SECTORS * k_sub
+        bin_lo = -180.0 + subbin_deg * np.arange(n_bins)
+        bin_centres = bin_lo + 0.5 * subbin_deg
+        # A sector's droplets fall in its sub-bins in proportion to max(mu_N, 0) at the
+        # sub-bin centres (uniformly when all are <= 0): each droplet's sub-bin is one
+        # categorical draw, which over a sector's N droplets is the multinomial of DESIGN §5.
+        w = np.maximum(material.evaluate("mu_N", unique_alpha[:, None], bin_centres[None, :]), 0.0)
+        w = w.reshape(unique_alpha.size, N_SECTORS, k_sub)
+        w_sum = w.sum(axis=2, keepdims=True)
+        w = np.where(w_sum > 0, w / np.where(w_sum > 0, w_sum, 1.0), 1.0 / k_sub)
+        cdf = np.cumsum(w, axis=2)
+        grid = _surfaces_on_grid(
+            material, unique_alpha, bin_centres, ("mu_v", "sigma_v", "mu_theta", "sigma_theta", "shape_theta")
+        )
+        flat = {k: np.ascontiguousarray(v.reshape(-1)) for k, v in grid.items()}
+        return cls(
+            k_sub=k_sub,
+            n_bins=n_bins,
+            subbin_rad=float(np.radians(subbin_deg)),
+            bin_lo_rad=np.radians(bin_lo),
+            inner_edges=tuple(np.ascontiguousarray(cdf[..., i].reshape(-1)) for i in range(k_sub - 1)),
+            gumbel=bool(np.any(np.abs(flat["shape_theta"]) < _GUMBEL_EPS)),
+            inv=None if unique_alpha.size == 1 else inv,
+            **flat,
+        )
+
+
+@dataclass(frozen=True)
+class _BlockGeometry:
+    """Per-event geometry of one sampler call; arrays of length 1 when shared by all events."""
+
+    sin_a: np.ndarray  # (E,) or (1,) inclination
+    cos_a: np.ndarray
+    frame: tuple | None  # (x_hat, y_hat, minus_d), each (E, 3), or None for local output
+    radius_scale_m: np.ndarray  # (E,) or (1,) droplet-radius median [m]
+
+    def per_event(self, x, ev):
+        return x[0] if x.size == 1 else np.take(x, ev)
+
+
+@dataclass
+class _Outputs:
+    """The sampler's per-droplet output arrays, filled block by block."""
+
+    phi_deg: np.ndarray
+    theta_deg: np.ndarray
+    speed_m_s: np.ndarray
+    velocity_local_m_s: np.ndarray
+    velocity_m_s: np.ndarray | None
+    radius_m: np.ndarray
+
+    @classmethod
+    def empty(cls, m, with_frame):
+        return cls(
+            phi_deg=np.empty(m),
+            theta_deg=np.empty(m),
+            speed_m_s=np.empty(m),
+            velocity_local_m_s=np.empty((m, 3)),
+            velocity_m_s=np.empty((m, 3)) if with_frame else None,
+            radius_m=np.empty(m),
+        )
+
+    def head(self, n):
+        """The first ``n`` droplets (views)."""
+        return _Outputs(**{k: (None if v is None else v[:n]) for k, v in self.__dict__.items()})
+
+
+def _draw_block(tables, geometry, event, sec, start, stop, rng, out, write_at, max_resample):
+    """Droplets ``start:stop`` of one call (``event[start:stop]``, sectors ``sec``): sub-bin,
+    azimuth, speed, elevation, direction and radius of each. The droplets that still point
+    into the surface after ``max_resample`` redraws are dropped; the others are written to
+    ``out`` and ``event`` from ``write_at`` on (``write_at <= start``). Returns their number.
+
+    Each droplet uses five uniforms: one picks its sub-bin (the inverse of the sector's
+    sub-bin CDF), one its azimuth inside the sub-bin, two give a Box-Muller pair of
+    independent standard normals (speed, log-radius), one the GEV elevation by inversion.
+    Sines and cosines come from :func:`_sincos` (float64 accurate).
+    """
+    t, ev = tables, event[start:stop]
+    n = ev.size
+    u = rng.random((5, n))
+    q = sec if t.inv is None else np.take(t.inv, ev) * N_SECTORS + sec
+    j = np.zeros(n, np.intp)
+    for edges in t.inner_edges:
+        j += u[0] >= np.take(edges, q)
+    b = sec * t.k_sub + j
+    g = b if t.inv is None else b + np.take(t.inv, ev) * t.n_bins
+    bin_lo = np.take(t.bin_lo_rad, b)
+    phi_r = bin_lo + t.subbin_rad * u[4]
+    del j
+
+    radial = np.sqrt(-2.0 * np.log1p(-u[1]))  # 1 - u in (0, 1]
+    sin_turn, cos_turn = _sincos(2.0 * np.pi * u[2])
+    mu_v, sd_v = np.take(t.mu_v, g), np.take(t.sigma_v, g)
+    speed_mm_s = _positive_normal(mu_v, sd_v, radial * cos_turn, rng)
+    log_radius = radial * sin_turn
+    del radial, sin_turn, cos_turn, mu_v, sd_v
+    th_params = (np.take(t.mu_theta, g), np.take(t.sigma_theta, g), np.take(t.shape_theta, g))
+    theta = _gev_from_uniform(u[3], *th_params, t.gumbel)
+    del u
+
+    # Directions into the surface: redraw phi (within its sub-bin) and theta, then drop.
+    # n = sin(a) x_hat + cos(a) (-d) in the local frame, so dir . n =
+    # sin(a) cos(th) cos(ph) + cos(a) sin(th).
+    sin_a, cos_a = geometry.per_event(geometry.sin_a, ev), geometry.per_event(geometry.cos_a, ev)
+    sin_p, cos_p = _sincos(phi_r)
+    sin_t, cos_t = _sincos(np.radians(theta))
+    bad = np.flatnonzero(sin_a * cos_t * cos_p + cos_a * sin_t <= 0)
+    for _ in range(max_resample):
+        if bad.size == 0:
+            break
+        p_new = bin_lo[bad] + t.subbin_rad * rng.random(bad.size)
+        t_new = sample_gev(*(x[bad] for x in th_params), rng)
+        phi_r[bad], theta[bad] = p_new, t_new
+        sin_p[bad], cos_p[bad] = _sincos(p_new)
+        sin_t[bad], cos_t[bad] = _sincos(np.radians(t_new))
+        sa = sin_a if np.ndim(sin_a) == 0 else sin_a[bad]
+        ca = cos_a if np.ndim(cos_a) == 0 else cos_a[bad]
+        bad = bad[sa * cos_t[bad] * cos_p[bad] + ca * sin_t[bad] <= 0]
+    del th_params, bin_lo
+
+    if bad.size:
+        keep = np.ones(n, bool)
+        keep[bad] = False
+        idx = np.flatnonzero(keep)
+        ev, phi_r, theta, speed_mm_s, log_radius = (
+            x[idx] for x in (ev, phi_r, theta, speed_mm_s, log_radius)
+        )
+        cos_p, sin_p, cos_t, sin_t = (x[idx] for x in (cos_p, sin_p, cos_t, sin_t))
+        n = idx.size
+    sl = slice(write_at, write_at + n)
+    if write_at != start or bad.size:
+        event[sl] = ev
+    phi_deg = np.degrees(phi_r, out=out.phi_deg[sl])
+    phi_deg[phi_deg <= -180.0] += 360.0  # (-180, 180]
+    out.theta_deg[sl] = theta
+    speed_m_s = np.multiply(speed_mm_s, 1.0e-3, out=out.speed_m_s[sl])
+    vl = out.velocity_local_m_s[sl]
+    horiz = speed_m_s * cos_t
+    np.multiply(horiz, cos_p, out=vl[:, 0])
+    np.multiply(horiz, sin_p, out=vl[:, 1])
+    np.multiply(speed_m_s, sin_t, out=vl[:, 2])
+    if geometry.frame is not None:
+        vw = out.velocity_m_s[sl]
+        for c in range(3):
+            x_c, y_c, d_c = (np.take(axis[:, c], ev) for axis in geometry.frame)
+            vw[:, c] = vl[:, 0] * x_c + vl[:, 1] * y_c + vl[:, 2] * d_c
+    r = out.radius_m[sl]
+    np.exp(SPLASH_DROPLET_LOG_SIGMA * log_radius, out=r)
+    r *= geometry.per_event(geometry.radius_scale_m, ev)
+    return n
 
 
 def benchmark_sampler(

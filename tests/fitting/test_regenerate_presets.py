@@ -36,7 +36,7 @@ def test_published_constants_are_held_and_head_on_is_isotropic(plastic):
     m.validate()
     assert set(m.fit_rms_percent) == set(SURFACE_KEYS)
     assert "fitted by tools/regenerate_presets.py" in m.provenance
-    assert "10 splashes per inclination" in m.provenance
+    assert "20 splashes per inclination" in m.provenance  # EVENTS_PER_ALPHA, twice EGSR07's 10
 
 
 def test_the_shipped_preset_is_what_the_script_writes(plastic):

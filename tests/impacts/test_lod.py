@@ -81,8 +81,10 @@ def pass_energies():
         assert len(table) == 0  # export off
         return _energy(batch, geometry.intrinsics.fx), len(batch), batch.weight
 
+    # 24 frames (about 2,400 splashes): the kept subset's energy then scatters by about 1 %
+    # around the full pass's, so a 5 % error stands out of the 3 % tolerance.
     return _with_and_without_lod(
-        geometry, 50.0, 2, range(2, 8), measure, max_droplet_age_s=0.02, lod_min_keep_fraction=0.5
+        geometry, 50.0, 2, range(2, 26), measure, max_droplet_age_s=0.02, lod_min_keep_fraction=0.5
     )
 
 
