@@ -163,19 +163,12 @@ def surface_relation(points_cam_m: np.ndarray, geometry) -> tuple[np.ndarray, np
     outside : (...) bool ndarray
         Projects outside the image or is not in front of the camera.
     """
-    intr: Intrinsics = geometry.intrinsics
     p = np.asarray(points_cam_m, np.float64)
     shape = p.shape[:-1]
     p = p.reshape(-1, 3)
     z = p[:, 2]
-    h, w = geometry.depth_m.shape
-    with np.errstate(invalid="ignore", divide="ignore"):
-        inv_z = 1.0 / z
-        xn = p[:, 0] * inv_z
-        yn = p[:, 1] * inv_z
-        col_f = intr.fx * xn + intr.cx
-        row_f = intr.fy * yn + intr.cy
-        inside = (z > 0) & (col_f >= 0) & (col_f < w) & (row_f >= 0) & (row_f < h)
+    w = geometry.depth_m.shape[1]
+    xn, yn, col_f, row_f, inside = _project(p, geometry)
     idx = np.flatnonzero(inside)
     behind = np.zeros(p.shape[0], bool)
     if idx.size:
@@ -191,6 +184,40 @@ def surface_relation(points_cam_m: np.ndarray, geometry) -> tuple[np.ndarray, np
             surface_z = np.where(use_plane, plane_z, depth)
             behind[idx] = zi > surface_z  # NaN (sky) compares False
     return behind.reshape(shape), ~inside.reshape(shape)
+
+
+def outside_view(points_cam_m: np.ndarray, geometry) -> np.ndarray:
+    """Whether points project outside the image or are not in front of the camera.
+
+    The second result of :func:`surface_relation` without its surface test (no per-pixel
+    lookup), for many points.
+
+    Parameters
+    ----------
+    points_cam_m : (..., 3) ndarray
+    geometry : SceneGeometry
+
+    Returns
+    -------
+    (...) bool ndarray
+    """
+    p = np.asarray(points_cam_m, np.float64)
+    return ~_project(p.reshape(-1, 3), geometry)[4].reshape(p.shape[:-1])
+
+
+def _project(p: np.ndarray, geometry):
+    """Normalised coordinates, pixel coordinates and in-view flag of (N, 3) points."""
+    intr: Intrinsics = geometry.intrinsics
+    h, w = geometry.depth_m.shape
+    z = p[:, 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv_z = 1.0 / z
+        xn = p[:, 0] * inv_z
+        yn = p[:, 1] * inv_z
+        col_f = intr.fx * xn + intr.cx
+        row_f = intr.fy * yn + intr.cy
+        inside = (z > 0) & (col_f >= 0) & (col_f < w) & (row_f >= 0) & (row_f < h)
+    return xn, yn, col_f, row_f, inside
 
 
 def _surface_table(geometry) -> np.ndarray:

@@ -22,7 +22,15 @@ import numpy as np
 from .._constants import SPLASH_DROPLET_LOG_SIGMA, SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
 from ..errors import SettingsError
 from ..render.batches import DropletBatch
-from ._ballistics import ballistic_state, drag_constant_per_m, landing_age_s, surface_relation
+from ._ballistics import (
+    LANDING_COARSE_STEPS,
+    LANDING_STEP_S,
+    ballistic_state,
+    drag_constant_per_m,
+    landing_age_s,
+    outside_view,
+    surface_relation,
+)
 from ._crowns import (
     CROWN_LIFE_RANGE_S,
     CROWN_LOD_RADIUS_PX,
@@ -141,6 +149,11 @@ class DeferredParticleTable:
         if name.startswith("__"):
             raise AttributeError(name)
         return getattr(self.materialise(), name)
+
+
+#: Ages before a droplet's landing age in which its sub-frame positions are tested against
+#: the surface (:meth:`SplashSimulator.droplets_for_exposure`): one coarse landing step.
+_LANDING_WINDOW_S = LANDING_COARSE_STEPS * LANDING_STEP_S
 
 
 class SplashSimulator:
@@ -424,7 +437,8 @@ class SplashSimulator:
         -------
         DropletBatch
             Droplets visible at any sub-frame time (after level of detail), positions NaN where
-            a droplet does not exist (unborn, landed, behind the surface, out of view).
+            a droplet does not exist (unborn, landed, out of view, or behind the surface in the
+            coarse landing step it lands in).
         DeferredParticleTable or ParticleTable
             Every droplet alive in the frame's interval, before level of detail
             (:meth:`particle_table`), computed when first used: rendering without exporting
@@ -443,9 +457,19 @@ class SplashSimulator:
             alive = (ages >= 0) & (ages < born.landing_age_s[None, :])
             sel = np.flatnonzero(alive.any(axis=0) & (weight > 0))
             if sel.size:
-                pos, _ = self._state(born, sel, ages[:, sel], with_velocity=False)
-                behind, outside = surface_relation(pos, self.geometry)
-                exist = alive[:, sel] & ~behind & ~outside
+                age_sel = ages[:, sel]
+                pos, _ = self._state(born, sel, age_sel, with_velocity=False)
+                exist = alive[:, sel] & ~outside_view(pos, self.geometry)
+                # The landing search verified every coarse-step age before the coarse step it
+                # stopped in, so only the sub-frames of that last step can be behind the
+                # surface; elsewhere the renderer's depth test hides the rare droplet that dips
+                # behind a thin occluder between two checked ages.
+                last_step = exist & (age_sel >= born.landing_age_s[sel] - _LANDING_WINDOW_S)
+                sub, drop = np.nonzero(last_step)
+                if sub.size:
+                    behind, outside = surface_relation(pos[sub, drop], self.geometry)
+                    gone = behind | outside
+                    exist[sub[gone], drop[gone]] = False
                 pos[~exist] = np.nan
                 pos_parts.append(pos.astype(np.float32))
                 rad_parts.append(born.radius_m[sel].astype(np.float32))
