@@ -181,10 +181,21 @@ def run_benchmark(
     }
     results["splash_sampler_impacts_per_s"] = benchmark_sampler()
     results["splash_sampler_impacts_per_s_plastic"] = benchmark_sampler("plastic")
+    results["splash_sampler_droplets_per_impact"] = {m: _droplets_per_impact(m) for m in ("wood", "plastic")}
     results["streak_appearance_build_s"] = _appearance_build_seconds(scene)
     results["self_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     tmp.cleanup()
     return results
+
+
+def _droplets_per_impact(material: str, alpha_deg: float = 30.0) -> float:
+    """Mean droplets per splash of ``material`` at ``alpha_deg`` (the sampler's work per impact)."""
+    import numpy as np
+
+    from .splash import load_material, sample_splashes
+
+    s = sample_splashes(load_material(material), alpha_deg, np.random.default_rng(0), n_events=2000)
+    return s.n_droplets / s.n_events
 
 
 def _count_frames(video: str) -> int:
@@ -204,6 +215,21 @@ def _appearance_build_seconds(paths: dict) -> float:
     return time.perf_counter() - t0
 
 
+def _sampler_detail(r: dict) -> list[str]:
+    per = r.get("splash_sampler_droplets_per_impact")
+    if not per:
+        return []
+    rates = {"wood": r["splash_sampler_impacts_per_s"], "plastic": r["splash_sampler_impacts_per_s_plastic"]}
+    return [
+        "  "
+        + ", ".join(
+            f"{m}: {n:.0f} droplets per impact, 100,000 impacts in {1e5 / rates[m]:.2f} s, "
+            f"{1e9 / (rates[m] * n):.0f} ns per droplet"
+            for m, n in per.items()
+        )
+    ]
+
+
 def format_results(r: dict) -> str:
     """The benchmark as a plain-text table."""
     e = r["end_to_end_1080p_25mm"]
@@ -221,6 +247,7 @@ def format_results(r: dict) -> str:
         "peak RSS: " + ", ".join(f"{k} frames {v:.0f} MiB" for k, v in r["peak_rss_mib"].items()),
         f"splash sampler (alpha = 30°, one core): wood {r['splash_sampler_impacts_per_s']:,.0f} impacts/s, "
         f"plastic {r['splash_sampler_impacts_per_s_plastic']:,.0f} impacts/s",
+        *_sampler_detail(r),
         f"streak appearance build: {r['streak_appearance_build_s']:.2f} s",
     ]
     if "scaling" in r:
