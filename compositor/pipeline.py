@@ -15,6 +15,7 @@ import os
 import signal
 import warnings
 from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -293,6 +294,30 @@ class RenderedFrame:
     particles: object = None
 
 
+@dataclass
+class FrameInputs:
+    """What :meth:`FrameRenderer.prepare` computes for one frame, before any GL.
+
+    Attributes
+    ----------
+    frame_number : int
+    streaks : StreakBatch or None
+        The drops of the exposure (None without streaks).
+    droplets : DropletBatch or None
+        Splash droplets at the sub-frame times (None without splashes).
+    crowns : tuple or None
+        ``(vertices, radiance, alpha)`` of the crown sheets.
+    particles : object or None
+        The frame's particle table (for --export-particles).
+    """
+
+    frame_number: int
+    streaks: object
+    droplets: object
+    crowns: object
+    particles: object = None
+
+
 class FrameRenderer:
     """Per-process rendering state for one scene; ``render(k)`` renders frame number k alone."""
 
@@ -370,8 +395,35 @@ class FrameRenderer:
             self._splash_geometry = geometry
         return self._splash
 
-    def render(self, frame_number: int, background_linear: np.ndarray) -> RenderedFrame:
-        """Render frame ``frame_number`` over ``background_linear`` (H, W, 3) scene-linear."""
+    def prepare(self, frame_number: int) -> FrameInputs:
+        """The CPU work of frame ``frame_number``: streak geometry, splash droplets and crowns.
+
+        No GL and no state the GL side uses, so :func:`render` runs it for the next frame on a
+        worker thread while this one is drawn, composited and encoded (numpy releases the GIL
+        in its array loops). Deterministic: the same frame gives the same inputs in any order.
+        """
+        scene = self.scene
+        streaks = None
+        if self._field is not None:
+            streaks = self._field.batch(frame_number / scene.fps, self.exposure_s, self._appearance)
+        droplets = crowns = particles = None
+        if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
+            sim = self._splash_simulator(scene.index_of(frame_number))
+            droplets, particles = sim.droplets_for_exposure(frame_number)
+            crowns = sim.crowns_for_exposure(frame_number)
+        return FrameInputs(frame_number, streaks, droplets, crowns, particles)
+
+    def render(
+        self, frame_number: int, background_linear: np.ndarray, inputs: FrameInputs | None = None
+    ) -> RenderedFrame:
+        """Render frame ``frame_number`` over ``background_linear`` (H, W, 3) scene-linear.
+
+        ``inputs`` is :meth:`prepare`'s result for this frame (computed here when None).
+        """
+        if inputs is None:
+            inputs = self.prepare(frame_number)
+        if inputs.frame_number != frame_number:
+            raise ValueError(f"inputs of frame {inputs.frame_number} given for frame {frame_number}")
         scene = self.scene
         index = scene.index_of(frame_number)
         depth = scene.depth.for_index(index)
@@ -380,23 +432,18 @@ class FrameRenderer:
             self._depth_uploaded = depth
         h, w = depth.shape
         layers: dict[str, np.ndarray] = {}
-        t_open = frame_number / scene.fps
-        if self._field is not None:
-            batch = self._field.batch(t_open, self.exposure_s, self._appearance)
-            layers["rain"] = self.renderer.render_streaks(batch)
+        if inputs.streaks is not None:
+            layers["rain"] = self.renderer.render_streaks(inputs.streaks)
             if self._fog_radiance is not None:
                 layers["rain"] = self._with_fog(layers["rain"], depth)
         else:
             layers["rain"] = np.zeros((h, w, 4), np.float32)
-        particles = None
-        if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
-            sim = self._splash_simulator(index)
-            droplets, particles = sim.droplets_for_exposure(frame_number)
+        if inputs.droplets is not None:
             # sub-pixel droplets (nearly all of a street's) are merged into point energies;
             # crowns are drawn into the same layer
-            vertices, radiance, alpha = sim.crowns_for_exposure(frame_number)
+            vertices, radiance, alpha = inputs.crowns
             layers["splash"] = self.renderer.render_droplets(
-                droplets,
+                inputs.droplets,
                 mode="subframes",
                 merge_subpixel=True,
                 sheets=(vertices, radiance, alpha) if len(vertices) else None,
@@ -404,7 +451,7 @@ class FrameRenderer:
         else:
             layers["splash"] = np.zeros((h, w, 4), np.float32)
         beauty = self.renderer.composite(background_linear, [layers["rain"], layers["splash"]])
-        return RenderedFrame(frame_number, beauty, layers, particles)
+        return RenderedFrame(frame_number, beauty, layers, inputs.particles)
 
     def _with_fog(self, streaks: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """Streaks over the rain fog of the drops beyond --far (premultiplied, DESIGN §7)."""
@@ -454,11 +501,19 @@ def render(job_or_scene: RenderJob | Scene, frames: Sequence[int] | None = None)
     for notice in scene.notices:
         warnings.warn(RainifyWarning(notice), stacklevel=2)
     renderer = FrameRenderer(scene)
+    # One worker thread prepares frame i + 1 (numpy: streak geometry, splash simulation) while
+    # this thread draws, composites and hands frame i to the caller (GL, encoding).
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rainify-prepare")
     try:
         indices = [scene.index_of(k) for k in numbers]
-        for (_index, background), number in zip(scene.source.iter_frames(indices), numbers, strict=True):
-            yield renderer.render(number, background)
+        pending = pool.submit(renderer.prepare, numbers[0]) if numbers else None
+        frames = zip(scene.source.iter_frames(indices), numbers, strict=True)
+        for i, ((_index, background), number) in enumerate(frames):
+            inputs = pending.result()
+            pending = pool.submit(renderer.prepare, numbers[i + 1]) if i + 1 < len(numbers) else None
+            yield renderer.render(number, background, inputs)
     finally:
+        pool.shutdown(wait=True, cancel_futures=True)
         renderer.release()
 
 

@@ -259,14 +259,17 @@ class DepthSource:
         self._channel = channel
         self._scale = scale
         self._intrinsics = intrinsics
-        self._cache: tuple[int, np.ndarray] | None = None
+        # the last two frames: the renderer's thread and the one preparing the next frame ask
+        # for neighbouring frames (compositor.pipeline.render)
+        self._cache: dict[int, np.ndarray] = {}
         self._native_size: tuple[int, int] | None = None
         first = self._load(0)
         self.height, self.width = first.shape
 
     def _load(self, file_index: int) -> np.ndarray:
-        if self._cache is not None and self._cache[0] == file_index:
-            return self._cache[1]
+        cached = self._cache.get(file_index)
+        if cached is not None:
+            return cached
         path = self._files[file_index]
         values = load_depth_values(path, channel=self._channel, scale=self._scale)
         if self._native_size is None:
@@ -289,7 +292,7 @@ class DepthSource:
                 f"({self.far_m:g} m); check --depth-scale / --depth-channel",
             )
         z.setflags(write=False)
-        self._cache = (file_index, z)
+        self._cache = {i: v for i, v in self._cache.items() if i == file_index - 1} | {file_index: z}
         return z
 
     def for_index(self, index: int) -> np.ndarray:
