@@ -246,11 +246,12 @@ def pack_splats(
     w = np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,)) / n_sub
     ok_droplet = np.isfinite(radius) & (radius > 0) & np.isfinite(w) & (w > 0)
     ok = np.isfinite(pos).all(2) & (pos[..., 2] >= near_m) & ok_droplet[None, :]
-    k, i = np.nonzero(ok)
-    out = np.empty(k.shape[0], SPLAT_DTYPE)
-    out["centre"] = pos[k, i]
-    out["radius"] = radius[i]
-    out["weight"] = w[i]
+    flat = np.flatnonzero(ok)  # sub-frame-major, as np.nonzero(ok) orders them
+    i = flat % n
+    out = np.empty(flat.shape[0], SPLAT_DTYPE)
+    out["centre"] = np.take(pos.reshape(-1, 3), flat, axis=0)
+    out["radius"] = np.take(radius, i)
+    out["weight"] = np.take(w, i)
     return out
 
 
@@ -339,6 +340,9 @@ def add_point_splats(
     inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
     flat = np.where(inside, row * w + col, 0).astype(np.intp)
     energy *= inside & (z <= scene_z.reshape(-1)[flat])
-    # one energy map (the four channels are the sprite mean times the same energy)
+    # one energy map (the four channels are the sprite mean times the same energy), added to
+    # the few pixels it touches: no full-frame RGBA temporaries
     energy_map = np.bincount(flat, energy, minlength=h * w)
-    out += energy_map.reshape(h, w, 1).astype(np.float32) * np.asarray(sprite_mean_rgba, np.float32)
+    lit = np.flatnonzero(energy_map)
+    rgba = out.reshape(-1, 4)
+    rgba[lit] += energy_map[lit, None].astype(np.float32) * np.asarray(sprite_mean_rgba, np.float32)
