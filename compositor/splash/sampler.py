@@ -7,7 +7,8 @@ The procedure follows DESIGN §5 exactly:
    sector's count is ``N = round(Gaussian(mu_N, sigma_N))`` clipped at 0, with the
    surfaces at the sector centre (mirrored, ``M(a, -p) = M(a, p)``).
 2. A sector's N droplets are spread over its sub-bins (default 5°, EGSR07 §6.1) in
-   proportion to ``max(mu_N, 0)`` at the sub-bin centres (a multinomial draw).
+   proportion to ``max(mu_N, 0)`` at the sub-bin centres (a multinomial draw, made as one
+   categorical draw per droplet: the same law).
 3. Each droplet takes ``phi`` uniform inside its sub-bin, speed
    ``v ~ Gaussian(mu_v, sigma_v)`` truncated to ``v > 0`` (mm/s), elevation
    ``theta ~ GEV(mu_theta, sigma_theta, shape_theta)`` (EGSR07 appendix; scipy's
@@ -708,10 +709,9 @@ def benchmark_sampler(
 ) -> float:
     """Throughput of :func:`sample_splashes` in impacts per second (one process, one core).
 
-    Cost is proportional to the droplets made: about 1.1 M droplets per 100,000 impacts
-    per droplet-per-splash, so a 100,000-impact run of a rough material (wood: ~360
-    droplets per splash at 30°, 36 M droplets) takes far longer than a smooth one (plastic:
-    ~56 per splash).
+    Cost is proportional to the droplets made, so a 100,000-impact run of a rough material
+    (wood: ~410 droplets per splash at 30°, 41 M droplets) takes far longer than a smooth
+    one (plastic: ~62 per splash).
 
     Parameters
     ----------
