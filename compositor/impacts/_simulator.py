@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -150,6 +151,9 @@ class DeferredParticleTable:
             raise AttributeError(name)
         return getattr(self.materialise(), name)
 
+
+#: Threads that simulate missing birth frames at once (:meth:`SplashSimulator._prefetch_births`).
+_BIRTH_THREADS = 2
 
 #: Ages before a droplet's landing age in which its sub-frame positions are tested against
 #: the surface (:meth:`SplashSimulator.droplets_for_exposure`): one coarse landing step.
@@ -329,6 +333,24 @@ class SplashSimulator:
             cache.popitem(last=False)
         return born
 
+    def _prefetch_births(self, frames: range) -> None:
+        """Simulate the drawn splashes of the ``frames`` not yet cached, two frames at a time.
+
+        A frame's droplets depend only on its own keyed random streams, so the result is the
+        same as one frame after another; the first frame of a render or of a farm chunk needs
+        every frame of a droplet lifetime (about 15 at 24 frames/s), which this halves on two
+        cores (numpy releases the GIL in its array loops).
+        """
+        missing = [f for f in frames if f not in self._cache]
+        if len(missing) < 2:
+            return
+        with ThreadPoolExecutor(max_workers=_BIRTH_THREADS, thread_name_prefix="rainify-births") as pool:
+            born = list(pool.map(lambda f: self._simulate_births(f, False), missing))
+        for f, b in zip(missing, born, strict=True):
+            self._cache[f] = b
+            while len(self._cache) > self._cache_size:
+                self._cache.popitem(last=False)
+
     def _event_weights(self, imp: Impacts) -> np.ndarray:
         """Level-of-detail weight of each impact's splash (see :mod:`compositor.impacts._lod`),
         at the scene's threshold :attr:`lod_radius_px`."""
@@ -447,6 +469,7 @@ class SplashSimulator:
         k = int(frame_number)
         times = self.subframe_times_s(k)
         pos_parts, rad_parts, w_parts = [], [], []
+        self._prefetch_births(self._birth_frames(k, self.settings.max_droplet_age_s))
         for f in self._birth_frames(k, self.settings.max_droplet_age_s):
             born = self._born(f)
             if born.event_index.size == 0:
