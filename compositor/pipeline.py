@@ -490,6 +490,9 @@ def _cache_dir() -> Path:
 def render(job_or_scene: RenderJob | Scene, frames: Sequence[int] | None = None) -> Iterator[RenderedFrame]:
     """Render frames one at a time (streaming), yielding :class:`RenderedFrame`.
 
+    While a frame is drawn and handed to the caller, a worker thread prepares the next one
+    (:meth:`FrameRenderer.prepare`); the frames are the same as rendered one by one.
+
     Parameters
     ----------
     job_or_scene : RenderJob or Scene
