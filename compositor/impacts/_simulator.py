@@ -328,10 +328,14 @@ class SplashSimulator:
             cache.move_to_end(frame)
             return cache[frame]
         born = self._simulate_births(frame, thinned)
+        self._remember(cache, frame, born)
+        return born
+
+    def _remember(self, cache: OrderedDict, frame: int, born: _Born) -> None:
+        """Put ``born`` in ``cache`` as the newest entry, dropping the oldest beyond its size."""
         cache[frame] = born
         while len(cache) > self._cache_size:
             cache.popitem(last=False)
-        return born
 
     def _prefetch_births(self, frames: range) -> None:
         """Simulate the drawn splashes of the ``frames`` not yet cached, two frames at a time.
@@ -347,9 +351,7 @@ class SplashSimulator:
         with ThreadPoolExecutor(max_workers=_BIRTH_THREADS, thread_name_prefix="rainify-births") as pool:
             born = list(pool.map(lambda f: self._simulate_births(f, False), missing))
         for f, b in zip(missing, born, strict=True):
-            self._cache[f] = b
-            while len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
+            self._remember(self._cache, f, b)
 
     def _event_weights(self, imp: Impacts) -> np.ndarray:
         """Level-of-detail weight of each impact's splash (see :mod:`compositor.impacts._lod`),
@@ -469,8 +471,9 @@ class SplashSimulator:
         k = int(frame_number)
         times = self.subframe_times_s(k)
         pos_parts, rad_parts, w_parts = [], [], []
-        self._prefetch_births(self._birth_frames(k, self.settings.max_droplet_age_s))
-        for f in self._birth_frames(k, self.settings.max_droplet_age_s):
+        birth_frames = self._birth_frames(k, self.settings.max_droplet_age_s)
+        self._prefetch_births(birth_frames)
+        for f in birth_frames:
             born = self._born(f)
             if born.event_index.size == 0:
                 continue
@@ -490,9 +493,8 @@ class SplashSimulator:
                 last_step = exist & (age_sel >= born.landing_age_s[sel] - _LANDING_WINDOW_S)
                 sub, drop = np.nonzero(last_step)
                 if sub.size:
-                    behind, outside = surface_relation(pos[sub, drop], self.geometry)
-                    gone = behind | outside
-                    exist[sub[gone], drop[gone]] = False
+                    behind, _ = surface_relation(pos[sub, drop], self.geometry)  # all in view
+                    exist[sub[behind], drop[behind]] = False
                 pos[~exist] = np.nan
                 pos_parts.append(pos.astype(np.float32))
                 rad_parts.append(born.radius_m[sel].astype(np.float32))

@@ -338,12 +338,17 @@ def sample_droplet_radii(drop_radius_m, rng: np.random.Generator) -> np.ndarray:
         Radii [m].
     """
     a0 = np.asarray(drop_radius_m, float)
-    z = rng.standard_normal(a0.shape)
-    z *= SPLASH_DROPLET_LOG_SIGMA
-    np.exp(z, out=z)
-    z *= a0
-    z *= SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
-    return z
+    return _lognormal_radii(rng.standard_normal(a0.shape), a0)
+
+
+def _lognormal_radii(z, drop_radius_m, out=None) -> np.ndarray:
+    """Droplet radii ``0.1 a0 exp(0.5 z)`` (see :func:`sample_droplet_radii`) of standard
+    normals ``z`` (M,), with ``drop_radius_m`` (M,) or scalar; into ``out`` when given."""
+    r = np.multiply(z, SPLASH_DROPLET_LOG_SIGMA, out=out)
+    np.exp(r, out=r)
+    r *= drop_radius_m
+    r *= SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
+    return r
 
 
 # ---------------------------------------------------------------------- the sampler
@@ -484,7 +489,7 @@ def sample_splashes(
         sin_a=np.sin(a_rad),
         cos_a=np.cos(a_rad),
         frame=frame,
-        radius_scale_m=SPLASH_DROPLET_MEDIAN_RADIUS_RATIO * (a0[:1] if np.all(a0 == a0[:1]) else a0),
+        drop_radius_m=a0[:1] if np.all(a0 == a0[:1]) else a0,
     )
     out = _Outputs.empty(m, with_frame=frame is not None)
     # Blocks write their kept droplets back to back (a block never writes past its own
@@ -527,8 +532,8 @@ _BLOCK_DROPLETS = 1 << 15
 class _BinTables:
     """Per-(inclination, sub-bin) lookup tables of one sampler call, flattened.
 
-    Index ``g = u * n_bins + s * k_sub + j`` for unique inclination u, sector s and sub-bin j
-    of the sector, in both the sub-bin CDF and the surface tables.
+    The surface tables are indexed by ``g = u * n_bins + s * k_sub + j`` for unique
+    inclination u, sector s and sub-bin j of the sector; the sector CDFs by ``u * 18 + s``.
     """
 
     k_sub: int
@@ -580,7 +585,7 @@ class _BlockGeometry:
     sin_a: np.ndarray  # (E,) or (1,) inclination
     cos_a: np.ndarray
     frame: tuple | None  # (x_hat, y_hat, minus_d), each (E, 3), or None for local output
-    radius_scale_m: np.ndarray  # (E,) or (1,) droplet-radius median [m]
+    drop_radius_m: np.ndarray  # (E,) or (1,) radius a0 of the impacting drop [m]
 
     def per_event(self, x, ev):
         return x[0] if x.size == 1 else np.take(x, ev)
@@ -627,12 +632,13 @@ def _draw_block(tables, geometry, event, sec, start, stop, rng, out, write_at, m
     t, ev = tables, event[start:stop]
     n = ev.size
     u = rng.random((5, n))
-    q = sec if t.inv is None else np.take(t.inv, ev) * N_SECTORS + sec
+    inv = None if t.inv is None else np.take(t.inv, ev)
+    q = sec if inv is None else inv * N_SECTORS + sec
     j = np.zeros(n, np.intp)
     for edges in t.inner_edges:
         j += u[0] >= np.take(edges, q)
     b = sec * t.k_sub + j
-    g = b if t.inv is None else b + np.take(t.inv, ev) * t.n_bins
+    g = b if inv is None else b + inv * t.n_bins
     bin_lo = np.take(t.bin_lo_rad, b)
     phi_r = bin_lo + t.subbin_rad * u[4]
     del j
@@ -693,9 +699,7 @@ def _draw_block(tables, geometry, event, sec, start, stop, rng, out, write_at, m
         for c in range(3):
             x_c, y_c, d_c = (np.take(axis[:, c], ev) for axis in geometry.frame)
             vw[:, c] = vl[:, 0] * x_c + vl[:, 1] * y_c + vl[:, 2] * d_c
-    r = out.radius_m[sl]
-    np.exp(SPLASH_DROPLET_LOG_SIGMA * log_radius, out=r)
-    r *= geometry.per_event(geometry.radius_scale_m, ev)
+    _lognormal_radii(log_radius, geometry.per_event(geometry.drop_radius_m, ev), out=out.radius_m[sl])
     return n
 
 
