@@ -222,25 +222,32 @@ def sample_truncated_normal(mean, std, rng: np.random.Generator) -> np.ndarray:
     """
     mean = np.asarray(mean, float)
     std = np.asarray(std, float)
-    return _positive_normal(mean, std, rng.standard_normal(mean.shape), rng)
+    mean, std = (np.ascontiguousarray(x).reshape(-1) for x in np.broadcast_arrays(mean, std))
+    v = mean + std * rng.standard_normal(mean.shape)
+    return _redraw_nonpositive(v, lambda i: (mean[i], std[i]), rng)
 
 
-def _positive_normal(mean, std, z, rng: np.random.Generator) -> np.ndarray:
-    """``mean + std z`` for standard normals ``z``, with the values <= 0 redrawn from the
-    truncated law (see :func:`sample_truncated_normal`); ``mean``, ``std`` and ``z`` (M,)."""
-    v = mean + std * z
+def _redraw_nonpositive(v, params, rng: np.random.Generator) -> np.ndarray:
+    """Redraw, in place, the values ``v = mean + std z`` that are <= 0 from the law truncated
+    to ``v > 0`` (see :func:`sample_truncated_normal`). ``params(i)`` gives ``(mean, std)``
+    at the indices ``i`` (only called when some value is <= 0). Returns ``v``."""
     bad = np.flatnonzero(v <= 0)
+    if bad.size == 0:
+        return v
+    mean, std = params(bad)
+    pending = np.arange(bad.size)
     for _ in range(3):
-        if bad.size == 0:
+        if pending.size == 0:
             return v
-        v[bad] = mean[bad] + std[bad] * rng.standard_normal(bad.size)
-        bad = bad[v[bad] <= 0]
-    if bad.size:
+        draw = mean[pending] + std[pending] * rng.standard_normal(pending.size)
+        v[bad[pending]] = draw
+        pending = pending[draw <= 0]
+    if pending.size:
         # Upper-tail inversion v = mu - sigma ndtri(q), q ~ U(0, P(V > 0)): accurate even when
         # the truncation point lies far in the lower tail.
-        mu, sd = mean[bad], std[bad]
-        q = np.maximum(rng.random(bad.size) * special.ndtr(mu / sd), np.finfo(float).tiny)
-        v[bad] = np.maximum(mu - sd * special.ndtri(q), np.finfo(float).tiny)
+        mu, sd = mean[pending], std[pending]
+        q = np.maximum(rng.random(pending.size) * special.ndtr(mu / sd), np.finfo(float).tiny)
+        v[bad[pending]] = np.maximum(mu - sd * special.ndtri(q), np.finfo(float).tiny)
     return v
 
 
@@ -283,6 +290,13 @@ def _gev_from_uniform(u, loc, scale, shape, gumbel: bool) -> np.ndarray:
     return z
 
 
+def _gather(table, index, out):
+    """``out[:] = table[index]`` for indices known to be in range. ``mode="clip"`` lets numpy
+    write straight into ``out`` (the default bounds check goes through a buffer), about
+    twice as fast on the sampler's small tables."""
+    return np.take(table, index, out=out, mode="clip")
+
+
 #: Table step of :func:`_sincos`: 2 pi / 1024, so the remainder |d| <= pi / 1024.
 _SINCOS_STEPS = 1024
 _SINCOS_STEP = 2.0 * np.pi / _SINCOS_STEPS
@@ -292,8 +306,8 @@ _SINCOS_TABLE = (
 )
 
 
-def _sincos(x_rad):
-    """``(sin x, cos x)`` to float64 accuracy, about twice as fast as ``np.sin`` plus ``np.cos``.
+def _sincos(x_rad, out=None, tmp=None, idx=None):
+    """``(sin x, cos x)`` to float64 accuracy, 2-3x faster than ``np.sin`` plus ``np.cos``.
 
     ``x = k h + d`` with h = 2 pi / 1024: tabulated sin/cos of ``k h`` and Taylor series of
     ``d`` (|d| <= pi / 1024, so the first omitted terms, d^7 / 7! and d^6 / 6!, are below
@@ -303,20 +317,45 @@ def _sincos(x_rad):
     ----------
     x_rad : (M,) ndarray
         Finite angles [rad].
+    out : (sin, cos), two (M,) float64 ndarrays, optional
+        Where to write the results.
+    tmp : five (M,) float64 ndarrays, optional
+        Scratch space (none of them ``x_rad`` or in ``out``); allocated when not given.
+    idx : (M,) intp ndarray, optional
+        Scratch space for the table index.
 
     Returns
     -------
     sin, cos : (M,) ndarray
     """
-    k = np.rint(x_rad * (1.0 / _SINCOS_STEP))
-    d = x_rad - k * _SINCOS_STEP
-    idx = k.astype(np.intp)
-    idx &= _SINCOS_STEPS - 1  # k mod 1024, also for negative k
-    d2 = d * d
-    sin_d = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0)))
-    cos_d = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0))
-    s0, c0 = np.take(_SINCOS_TABLE[0], idx), np.take(_SINCOS_TABLE[1], idx)
-    return s0 * cos_d + c0 * sin_d, c0 * cos_d - s0 * sin_d
+    n = x_rad.shape
+    s_out, c_out = (np.empty(n), np.empty(n)) if out is None else out
+    k, d, d2, p, q = [np.empty(n) for _ in range(5)] if tmp is None else tmp
+    idx = np.empty(n, np.intp) if idx is None else idx
+    np.multiply(x_rad, 1.0 / _SINCOS_STEP, out=k)
+    np.rint(k, out=k)
+    np.copyto(idx, k, casting="unsafe")
+    np.bitwise_and(idx, _SINCOS_STEPS - 1, out=idx)  # k mod 1024, also for negative k
+    np.multiply(k, _SINCOS_STEP, out=d)
+    np.subtract(x_rad, d, out=d)
+    np.multiply(d, d, out=d2)
+    np.multiply(d2, -1.0 / 20.0, out=p)  # sin d = d (1 - d2/6 (1 - d2/20))
+    p += 1.0
+    p *= d2
+    p *= -1.0 / 6.0
+    p += 1.0
+    p *= d
+    np.multiply(d2, -1.0 / 12.0, out=q)  # cos d = 1 - d2/2 (1 - d2/12)
+    q += 1.0
+    q *= d2
+    q *= -0.5
+    q += 1.0
+    s0, c0 = _gather(_SINCOS_TABLE[0], idx, k), _gather(_SINCOS_TABLE[1], idx, d)
+    np.multiply(s0, q, out=s_out)
+    s_out += np.multiply(c0, p, out=d2)
+    np.multiply(c0, q, out=c_out)
+    c_out -= np.multiply(s0, p, out=d2)
+    return s_out, c_out
 
 
 def sample_droplet_radii(drop_radius_m, rng: np.random.Generator) -> np.ndarray:
@@ -488,27 +527,36 @@ def sample_splashes(
     geometry = _BlockGeometry(
         sin_a=np.sin(a_rad),
         cos_a=np.cos(a_rad),
-        frame=frame,
+        frame_columns=None
+        if frame is None
+        else tuple(tuple(np.ascontiguousarray(axis[:, c]) for axis in frame) for c in range(3)),
         drop_radius_m=a0[:1] if np.all(a0 == a0[:1]) else a0,
     )
     out = _Outputs.empty(m, with_frame=frame is not None)
     # Blocks write their kept droplets back to back (a block never writes past its own
     # start), so droplets dropped into the surface cost no copy of the outputs.
-    n_kept = 0
+    n_kept, resample, dropped = 0, int(max_resample), []
+    work = _Scratch(min(m, _BLOCK_DROPLETS))
     for start in range(0, m, _BLOCK_DROPLETS):
         stop = min(m, start + _BLOCK_DROPLETS)
-        n_kept += _draw_block(
-            tables, geometry, event, sector[start:stop], start, stop, rng, out, n_kept, int(max_resample)
+        kept, dropped_events = _draw_block(
+            tables, geometry, event, sector[start:stop], start, stop, rng, out, n_kept, resample, work
         )
+        n_kept += kept
+        if dropped_events is not None:
+            dropped.append(dropped_events)
     del sector
     n_dropped = m - n_kept
     event = event[:n_kept]
     out = out.head(n_kept)
 
     # Droplet index within its event (event is non-decreasing by construction).
-    per_event = np.bincount(event, minlength=n_ev)
+    per_event = counts.sum(axis=1)
+    if dropped:
+        per_event -= np.bincount(np.concatenate(dropped), minlength=n_ev)
     starts = np.cumsum(per_event) - per_event
-    droplet = np.arange(event.size, dtype=np.int64) - starts[event]
+    droplet = np.arange(n_kept, dtype=np.int64)
+    droplet -= np.repeat(starts, per_event)
     return SplashSample(
         event=event,
         droplet=droplet,
@@ -523,9 +571,18 @@ def sample_splashes(
     )
 
 
-#: Droplets per block of :func:`_draw_block`: its dozen temporaries (8 bytes per droplet
-#: each) stay in the core's cache, so the cost is arithmetic rather than memory traffic.
+#: Droplets per block of :func:`_draw_block`. Every intermediate lives in a preallocated
+#: :class:`_Scratch` row of this length (256 KB in float64), so a block's working set stays
+#: in the core's cache and no temporaries are allocated: on this VM a fresh 256 KB numpy
+#: temporary cost more (page faults) than the arithmetic done on it.
 _BLOCK_DROPLETS = 1 << 15
+
+#: The largest float64 below 1 (where a droplet's position inside its sub-bin is clipped).
+_ONE_BELOW = float(np.nextafter(1.0, 0.0))
+
+#: Largest |exponent| of the float32 GEV transform ``expm1(-shape log y)``; beyond it (a
+#: shape far outside the measured range) the block's elevations are computed in float64.
+_FLOAT32_EXP_LIMIT = 80.0
 
 
 @dataclass(frozen=True)
@@ -533,19 +590,23 @@ class _BinTables:
     """Per-(inclination, sub-bin) lookup tables of one sampler call, flattened.
 
     The surface tables are indexed by ``g = u * n_bins + s * k_sub + j`` for unique
-    inclination u, sector s and sub-bin j of the sector; the sector CDFs by ``u * 18 + s``.
+    inclination u, sector s and sub-bin j of the sector; the sector CDFs by ``u * 18 + s``;
+    the azimuth tables by ``b = s * k_sub + j``.
     """
 
     k_sub: int
     n_bins: int
     subbin_rad: float
-    bin_lo_rad: np.ndarray  # (n_bins,) lower azimuth edge of each sub-bin
+    centre_rad: np.ndarray  # (n_bins,) azimuth of each sub-bin's centre
     inner_edges: tuple  # k_sub - 1 arrays (U * 18,): the sector's CDF at its inner sub-bin edges
+    cdf_lo: np.ndarray  # (U * n_bins,) the sector's CDF at the sub-bin's lower edge
+    inv_weight: np.ndarray  # (U * n_bins,) 1 / (the sub-bin's share of its sector); 0 if none
     mu_v: np.ndarray  # (U * n_bins,) surfaces at the sub-bin centres
     sigma_v: np.ndarray
     mu_theta: np.ndarray
     sigma_theta: np.ndarray
     shape_theta: np.ndarray
+    shape_theta_f32: np.ndarray
     gumbel: bool  # some |shape_theta| is below _GUMBEL_EPS
     inv: np.ndarray | None  # (E,) unique-inclination index of each event; None for one
 
@@ -566,12 +627,18 @@ class _BinTables:
             material, unique_alpha, bin_centres, ("mu_v", "sigma_v", "mu_theta", "sigma_theta", "shape_theta")
         )
         flat = {k: np.ascontiguousarray(v.reshape(-1)) for k, v in grid.items()}
+        centre_rad = np.radians(bin_centres)
+        with np.errstate(divide="ignore"):
+            inv_weight = np.where(w > 0, 1.0 / w, 0.0).reshape(-1)
         return cls(
             k_sub=k_sub,
             n_bins=n_bins,
             subbin_rad=float(np.radians(subbin_deg)),
-            bin_lo_rad=np.radians(bin_lo),
+            centre_rad=centre_rad,
             inner_edges=tuple(np.ascontiguousarray(cdf[..., i].reshape(-1)) for i in range(k_sub - 1)),
+            cdf_lo=np.ascontiguousarray((cdf - w).reshape(-1)),
+            inv_weight=inv_weight,
+            shape_theta_f32=flat["shape_theta"].astype(np.float32),
             gumbel=bool(np.any(np.abs(flat["shape_theta"]) < _GUMBEL_EPS)),
             inv=None if unique_alpha.size == 1 else inv,
             **flat,
@@ -584,11 +651,13 @@ class _BlockGeometry:
 
     sin_a: np.ndarray  # (E,) or (1,) inclination
     cos_a: np.ndarray
-    frame: tuple | None  # (x_hat, y_hat, minus_d), each (E, 3), or None for local output
+    #: For output in the caller's frame: for each component c, the (E,) arrays
+    #: ``(x_hat[:, c], y_hat[:, c], minus_d[:, c])``; None for local output.
+    frame_columns: tuple | None
     drop_radius_m: np.ndarray  # (E,) or (1,) radius a0 of the impacting drop [m]
 
-    def per_event(self, x, ev):
-        return x[0] if x.size == 1 else np.take(x, ev)
+    def per_event(self, x, ev, out=None):
+        return x[0] if x.size == 1 else (np.take(x, ev) if out is None else _gather(x, ev, out))
 
 
 @dataclass
@@ -618,70 +687,154 @@ class _Outputs:
         return _Outputs(**{k: (None if v is None else v[:n]) for k, v in self.__dict__.items()})
 
 
-def _draw_block(tables, geometry, event, sec, start, stop, rng, out, write_at, max_resample):
+class _Scratch:
+    """Named scratch rows of :data:`_BLOCK_DROPLETS` elements, reused by every block of one
+    sampler call; ``row(name, n)`` is a view of the first ``n`` elements."""
+
+    _F64 = ("phi", "sin_p", "cos_p", "theta", "sin_t", "cos_t", "speed", "t0", "t1", "t2", "t3", "t4", "t5")
+    _F32 = ("radial", "z_speed", "z_radius", "gev", "shape")
+    _INDEX = ("q", "j", "b", "g", "sincos")
+
+    def __init__(self, capacity: int):
+        cap = max(1, int(capacity))
+        self.uniforms = np.empty(4 * cap)
+        self.mask = np.empty(cap, bool)
+        self._rows = {k: np.empty(cap) for k in self._F64}
+        self._rows.update({k: np.empty(cap, np.float32) for k in self._F32})
+        self._rows.update({k: np.empty(cap, np.intp) for k in self._INDEX})
+
+    def row(self, name: str, n: int) -> np.ndarray:
+        return self._rows[name][:n]
+
+
+def _draw_block(tables, geometry, event, sec, start, stop, rng, out, write_at, max_resample, work):
     """Droplets ``start:stop`` of one call (``event[start:stop]``, sectors ``sec``): sub-bin,
     azimuth, speed, elevation, direction and radius of each. The droplets that still point
     into the surface after ``max_resample`` redraws are dropped; the others are written to
     ``out`` and ``event`` from ``write_at`` on (``write_at <= start``). Returns their number.
 
-    Each droplet uses five uniforms: one picks its sub-bin (the inverse of the sector's
-    sub-bin CDF), one its azimuth inside the sub-bin, two give a Box-Muller pair of
-    independent standard normals (speed, log-radius), one the GEV elevation by inversion.
-    Sines and cosines come from :func:`_sincos` (float64 accurate).
-    """
-    t, ev = tables, event[start:stop]
-    n = ev.size
-    u = rng.random((5, n))
-    inv = None if t.inv is None else np.take(t.inv, ev)
-    q = sec if inv is None else inv * N_SECTORS + sec
-    j = np.zeros(n, np.intp)
-    for edges in t.inner_edges:
-        j += u[0] >= np.take(edges, q)
-    b = sec * t.k_sub + j
-    g = b if inv is None else b + inv * t.n_bins
-    bin_lo = np.take(t.bin_lo_rad, b)
-    phi_r = bin_lo + t.subbin_rad * u[4]
-    del j
+    Each droplet uses four uniforms:
 
-    radial = np.sqrt(-2.0 * np.log1p(-u[1]))  # 1 - u in (0, 1]
-    sin_turn, cos_turn = _sincos(2.0 * np.pi * u[2])
-    mu_v, sd_v = np.take(t.mu_v, g), np.take(t.sigma_v, g)
-    speed_mm_s = _positive_normal(mu_v, sd_v, radial * cos_turn, rng)
-    log_radius = radial * sin_turn
-    del radial, sin_turn, cos_turn, mu_v, sd_v
-    th_params = (np.take(t.mu_theta, g), np.take(t.sigma_theta, g), np.take(t.shape_theta, g))
-    theta = _gev_from_uniform(u[3], *th_params, t.gumbel)
-    del u
+    - ``u0`` picks its sub-bin by the inverse of the sector's sub-bin CDF; where it falls
+      inside that sub-bin's share of the CDF is itself uniform and independent of the
+      choice, and places the azimuth inside the sub-bin (inversion of the piecewise-uniform
+      azimuth law of the sector);
+    - ``u1, u2`` give a Box-Muller pair of independent standard normals (speed, log-radius);
+    - ``u3`` gives the GEV elevation by inversion.
+
+    Precision: the uniforms are float64 (53 bits). The transforms that only shape a
+    variate's law (Box-Muller, the GEV quantile after ``-log u``) run in float32, which
+    numpy vectorises about 10x faster here; their relative error (~1e-7) is far below what
+    any sample can resolve. Everything that ties outputs together (the sines and cosines of
+    the returned angles, the velocities) is float64, so ``velocity`` agrees with
+    ``(phi, theta, speed)`` to float64 rounding.
+    """
+    t, ev, w = tables, event[start:stop], work
+    n = ev.size
+    row = w.row
+    u = rng.random(out=w.uniforms[: 4 * n]).reshape(4, n)
+    t0, t1, t2, t3, t4 = (row(k, n) for k in ("t0", "t1", "t2", "t3", "t4"))
+    mask = w.mask[:n]
+
+    # Sub-bin b (sector-major) and its surface-table row g.
+    if t.inv is None:
+        q = sec
+    else:
+        q = _gather(t.inv, ev, row("q", n))
+        q *= N_SECTORS
+        q += sec
+    j = row("j", n)
+    j[...] = 0
+    for edges in t.inner_edges:
+        np.greater_equal(u[0], _gather(edges, q, t0), out=mask)
+        j += mask
+    b = np.multiply(sec, t.k_sub, out=row("b", n))
+    b += j
+    if t.inv is None:
+        g = b
+    else:
+        g = _gather(t.inv, ev, row("g", n))
+        g *= t.n_bins
+        g += b
+
+    # Azimuth: phi = centre + dphi (r - 1/2), r = where u0 falls inside the sub-bin's share
+    # of the sector CDF (uniform on [0, 1), independent of the sub-bin chosen).
+    r = np.subtract(u[0], _gather(t.cdf_lo, g, t0), out=t0)
+    r *= _gather(t.inv_weight, g, t1)
+    np.minimum(r, _ONE_BELOW, out=r)
+    r -= 0.5
+    r *= t.subbin_rad
+    phi_r = np.add(_gather(t.centre_rad, b, row("phi", n)), r, out=row("phi", n))
+    sin_p, cos_p = _sincos(
+        phi_r, out=(row("sin_p", n), row("cos_p", n)), tmp=(t0, t1, t2, t3, t4), idx=row("sincos", n)
+    )
+
+    # Speed and log-radius: one Box-Muller pair (float32 transform of float64 uniforms;
+    # 1 - u1 lies in (0, 1], so its log is finite).
+    radial = row("radial", n)
+    radial[...] = np.subtract(1.0, u[1], out=t0)
+    np.log(radial, out=radial)
+    radial *= -2.0
+    np.sqrt(radial, out=radial)
+    z_speed, z_radius = row("z_speed", n), row("z_radius", n)
+    z_speed[...] = np.multiply(u[2], 2.0 * np.pi, out=t0)
+    np.sin(z_speed, out=z_radius)
+    np.cos(z_speed, out=z_speed)
+    z_speed *= radial
+    z_radius *= radial
+    speed_mm_s = _gather(t.mu_v, g, row("speed", n))
+    speed_mm_s += np.multiply(_gather(t.sigma_v, g, t0), z_speed, out=t0)
+    _redraw_nonpositive(speed_mm_s, lambda i: (t.mu_v[g[i]], t.sigma_v[g[i]]), rng)
+
+    # Elevation: GEV by inversion, theta = loc + scale z, z = expm1(-shape log y) / shape,
+    # y = -log u3 ~ Exp(1) (float64), the rest in float32 unless it could overflow.
+    theta = row("theta", n)
+    y = np.maximum(u[3], np.finfo(float).tiny, out=t0)
+    np.log(y, out=y)
+    np.negative(y, out=y)
+    z = row("gev", n)
+    z[...] = y
+    np.log(z, out=z)
+    shape32 = _gather(t.shape_theta_f32, g, row("shape", n))
+    z *= shape32
+    np.negative(z, out=z)
+    if t.gumbel or max(z.max(initial=0.0), -z.min(initial=0.0)) > _FLOAT32_EXP_LIMIT:
+        gev_params = (np.take(t.mu_theta, g), np.take(t.sigma_theta, g), np.take(t.shape_theta, g))
+        theta[...] = _gev_from_uniform(u[3], *gev_params, t.gumbel)
+    else:
+        np.expm1(z, out=z)
+        z /= shape32
+        _gather(t.mu_theta, g, theta)
+        theta += np.multiply(_gather(t.sigma_theta, g, t0), z, out=t0)
+    theta_rad = np.multiply(theta, np.pi / 180.0, out=row("t5", n))
+    sin_t, cos_t = _sincos(
+        theta_rad, out=(row("sin_t", n), row("cos_t", n)), tmp=(t0, t1, t2, t3, t4), idx=row("sincos", n)
+    )
 
     # Directions into the surface: redraw phi (within its sub-bin) and theta, then drop.
     # n = sin(a) x_hat + cos(a) (-d) in the local frame, so dir . n =
     # sin(a) cos(th) cos(ph) + cos(a) sin(th).
-    sin_a, cos_a = geometry.per_event(geometry.sin_a, ev), geometry.per_event(geometry.cos_a, ev)
-    sin_p, cos_p = _sincos(phi_r)
-    sin_t, cos_t = _sincos(np.radians(theta))
-    bad = np.flatnonzero(sin_a * cos_t * cos_p + cos_a * sin_t <= 0)
-    for _ in range(max_resample):
-        if bad.size == 0:
-            break
-        p_new = bin_lo[bad] + t.subbin_rad * rng.random(bad.size)
-        t_new = sample_gev(*(x[bad] for x in th_params), rng)
-        phi_r[bad], theta[bad] = p_new, t_new
-        sin_p[bad], cos_p[bad] = _sincos(p_new)
-        sin_t[bad], cos_t[bad] = _sincos(np.radians(t_new))
-        sa = sin_a if np.ndim(sin_a) == 0 else sin_a[bad]
-        ca = cos_a if np.ndim(cos_a) == 0 else cos_a[bad]
-        bad = bad[sa * cos_t[bad] * cos_p[bad] + ca * sin_t[bad] <= 0]
-    del th_params, bin_lo
+    sin_a = geometry.per_event(geometry.sin_a, ev, out=t1)
+    cos_a = geometry.per_event(geometry.cos_a, ev, out=t2)
+    test = np.multiply(cos_t, cos_p, out=t0)
+    test *= sin_a
+    test += np.multiply(sin_t, cos_a, out=t3)
+    bad = np.flatnonzero(np.less_equal(test, 0.0, out=mask))
+    if bad.size and max_resample:
+        bad = _redraw_into_surface(
+            bad, t, b, g, sin_a, cos_a, rng, max_resample, phi_r, theta, sin_p, cos_p, sin_t, cos_t
+        )
 
+    dropped_events = ev[bad] if bad.size else None
     if bad.size:
         keep = np.ones(n, bool)
         keep[bad] = False
         idx = np.flatnonzero(keep)
-        ev, phi_r, theta, speed_mm_s, log_radius = (
-            x[idx] for x in (ev, phi_r, theta, speed_mm_s, log_radius)
+        ev, phi_r, theta, speed_mm_s, z_radius, cos_p, sin_p, cos_t, sin_t = (
+            x[idx] for x in (ev, phi_r, theta, speed_mm_s, z_radius, cos_p, sin_p, cos_t, sin_t)
         )
-        cos_p, sin_p, cos_t, sin_t = (x[idx] for x in (cos_p, sin_p, cos_t, sin_t))
         n = idx.size
+        t0, t1, t2, t3 = (x[:n] for x in (t0, t1, t2, t3))
     sl = slice(write_at, write_at + n)
     if write_at != start or bad.size:
         event[sl] = ev
@@ -690,17 +843,56 @@ def _draw_block(tables, geometry, event, sec, start, stop, rng, out, write_at, m
     out.theta_deg[sl] = theta
     speed_m_s = np.multiply(speed_mm_s, 1.0e-3, out=out.speed_m_s[sl])
     vl = out.velocity_local_m_s[sl]
-    horiz = speed_m_s * cos_t
+    horiz = np.multiply(speed_m_s, cos_t, out=t0)
     np.multiply(horiz, cos_p, out=vl[:, 0])
     np.multiply(horiz, sin_p, out=vl[:, 1])
     np.multiply(speed_m_s, sin_t, out=vl[:, 2])
-    if geometry.frame is not None:
+    if geometry.frame_columns is not None:
         vw = out.velocity_m_s[sl]
-        for c in range(3):
-            x_c, y_c, d_c = (np.take(axis[:, c], ev) for axis in geometry.frame)
-            vw[:, c] = vl[:, 0] * x_c + vl[:, 1] * y_c + vl[:, 2] * d_c
-    _lognormal_radii(log_radius, geometry.per_event(geometry.drop_radius_m, ev), out=out.radius_m[sl])
-    return n
+        for c, axes in enumerate(geometry.frame_columns):
+            acc = np.multiply(vl[:, 0], _gather(axes[0], ev, t1), out=t2)
+            acc += np.multiply(vl[:, 1], _gather(axes[1], ev, t1), out=t3)
+            acc += np.multiply(vl[:, 2], _gather(axes[2], ev, t1), out=t3)
+            vw[:, c] = acc
+    a0 = geometry.per_event(geometry.drop_radius_m, ev, out=t1)
+    _lognormal_radii(z_radius, a0, out=out.radius_m[sl])
+    return n, dropped_events
+
+
+def _redraw_into_surface(
+    bad, t, b, g, sin_a, cos_a, rng, max_resample, phi_r, theta, sin_p, cos_p, sin_t, cos_t
+):
+    """Redraw the azimuth (inside its sub-bin) and elevation of the droplets ``bad`` of a
+    block, whose direction points into the surface, up to ``max_resample`` times; write the
+    first draw that leaves the surface into ``phi_r, theta`` and their sines and cosines.
+    Returns the indices still pointing into the surface (to be dropped).
+
+    All ``max_resample`` candidates of a droplet are drawn at once and the first one that
+    leaves the surface is kept: the same law as redrawing one at a time until success.
+    """
+    k, r = bad.size, int(max_resample)
+    bb, gb = b[bad], g[bad]
+    p_new = t.centre_rad[bb] + t.subbin_rad * (rng.random((r, k)) - 0.5)
+    t_new = _gev_from_uniform(
+        rng.random((r, k)), t.mu_theta[gb], t.sigma_theta[gb], t.shape_theta[gb], t.gumbel
+    )
+    sp, cp = (x.reshape(r, k) for x in _sincos(p_new.reshape(-1)))
+    st, ct = (x.reshape(r, k) for x in _sincos(np.radians(t_new).reshape(-1)))
+    sa = sin_a if np.ndim(sin_a) == 0 else sin_a[bad]
+    ca = cos_a if np.ndim(cos_a) == 0 else cos_a[bad]
+    ok = sa * ct * cp + ca * st > 0
+    first = ok.argmax(axis=0)
+    col = np.arange(k)
+    found = ok[first, col]
+    at, first, col = bad[found], first[found], col[found]
+    phi_r[at], theta[at] = p_new[first, col], t_new[first, col]
+    sin_p[at], cos_p[at], sin_t[at], cos_t[at] = (
+        sp[first, col],
+        cp[first, col],
+        st[first, col],
+        ct[first, col],
+    )
+    return bad[~found]
 
 
 def benchmark_sampler(

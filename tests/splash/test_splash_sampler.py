@@ -253,9 +253,14 @@ def test_camera_frame_velocities_leave_the_surface(wood):
         + s.velocity_local_m_s[:, 2:] * md[s.event]
     )
     np.testing.assert_allclose(s.velocity_m_s, rebuilt)
-    # Equivalent to a vertical drop on a 30 deg slope (EGSR07 §6.1): same statistics.
+    # Equivalent to a vertical drop on a 30 deg slope (EGSR07 §6.1): the same droplets. The
+    # inclination from the frame is 30° only to within 1e-14, and every drawn quantity (the
+    # azimuth too: it shares its uniform with the sub-bin, whose weights depend on alpha)
+    # moves by that much; the droplet counts and events are identical.
     t = sample_splashes(wood, 30.0, np.random.default_rng(4), n_events=e)
-    np.testing.assert_array_equal(s.phi_deg, t.phi_deg)
+    np.testing.assert_array_equal(s.event, t.event)
+    for key in ("phi_deg", "theta_deg", "speed_m_s", "radius_m"):
+        np.testing.assert_allclose(getattr(s, key), getattr(t, key), rtol=1e-12, atol=1e-12, err_msg=key)
 
 
 def test_droplet_radii_lognormal_with_documented_median():
