@@ -182,6 +182,7 @@ def run_benchmark(
     results["splash_sampler_impacts_per_s"] = benchmark_sampler()
     results["splash_sampler_impacts_per_s_plastic"] = benchmark_sampler("plastic")
     results["splash_sampler_droplets_per_impact"] = {m: _droplets_per_impact(m) for m in ("wood", "plastic")}
+    results["splash_sampler_by_preset"] = sampler_by_preset(n_events=10_000 if quick else 100_000)
     results["streak_appearance_build_s"] = _appearance_build_seconds(scene)
     results["self_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     tmp.cleanup()
@@ -213,6 +214,42 @@ def _appearance_build_seconds(paths: dict) -> float:
     t0 = time.perf_counter()
     build_streak_appearance(env, np.array([0.0, 1.0, 0.0]), 1 / 48, cache_dir=None)
     return time.perf_counter() - t0
+
+
+def sampler_by_preset(n_events: int = 100_000, names=None, alpha_deg: float = 30.0) -> dict:
+    """Seconds to sample ``n_events`` impacts at ``alpha_deg`` for every preset (or ``names``).
+
+    Returns ``{name: {"droplets_per_impact": ..., "seconds": ..., "seconds_per_100k": ...}}``;
+    one run each, in chunks of 10,000 impacts (:func:`~compositor.splash.sampler.benchmark_sampler`).
+    """
+    from .splash.model import preset_names
+    from .splash.sampler import benchmark_sampler
+
+    out = {}
+    for name in names or preset_names():
+        rate = benchmark_sampler(name, alpha_deg, n_events, chunk_events=10_000)
+        out[name] = {
+            "droplets_per_impact": _droplets_per_impact(name, alpha_deg),
+            "seconds": n_events / rate,
+            "seconds_per_100k": 1e5 / rate,
+        }
+    return out
+
+
+def _sampler_presets_line(r: dict) -> list[str]:
+    by = r.get("splash_sampler_by_preset")
+    if not by:
+        return []
+    secs = {k: v["seconds_per_100k"] for k, v in by.items()}
+    slow = max(secs, key=secs.get)
+    fast = min(secs, key=secs.get)
+    under = sum(v < 2.0 for v in secs.values())
+    return [
+        f"  all {len(secs)} presets, 100,000 impacts at 30°: median {np.median(list(secs.values())):.2f} s, "
+        f"{under} of {len(secs)} under 2 s; fastest {fast} {secs[fast]:.2f} s "
+        f"({by[fast]['droplets_per_impact']:.0f} droplets per impact), slowest {slow} {secs[slow]:.2f} s "
+        f"({by[slow]['droplets_per_impact']:.0f})"
+    ]
 
 
 def _sampler_detail(r: dict) -> list[str]:
@@ -248,6 +285,7 @@ def format_results(r: dict) -> str:
         f"splash sampler (alpha = 30°, one core): wood {r['splash_sampler_impacts_per_s']:,.0f} impacts/s, "
         f"plastic {r['splash_sampler_impacts_per_s_plastic']:,.0f} impacts/s",
         *_sampler_detail(r),
+        *_sampler_presets_line(r),
         f"streak appearance build: {r['streak_appearance_build_s']:.2f} s",
     ]
     if "scaling" in r:

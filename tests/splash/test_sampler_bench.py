@@ -1,0 +1,19 @@
+"""The benchmark's per-preset sampler table (``rainify bench``, issue 3's speed figure)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from compositor.bench import _sampler_presets_line, sampler_by_preset
+
+
+def test_sampler_by_preset_reports_every_named_material_and_the_summary_line():
+    by = sampler_by_preset(n_events=200, names=["plastic", "wood"])
+    assert set(by) == {"plastic", "wood"}
+    for row in by.values():
+        assert row["seconds"] > 0
+        np.testing.assert_allclose(row["seconds_per_100k"], row["seconds"] * 500)
+    # wood throws several times more droplets per splash than plastic (figure12.md)
+    assert by["wood"]["droplets_per_impact"] > 3 * by["plastic"]["droplets_per_impact"]
+    (line,) = _sampler_presets_line({"splash_sampler_by_preset": by})
+    assert "all 2 presets" in line and "slowest wood" in line and "fastest plastic" in line
