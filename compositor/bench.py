@@ -87,27 +87,31 @@ def _run_job_timed(paths: dict, output: str, **settings) -> tuple[float, int]:
 
 
 def _peak_rss_of_run(paths: dict, output: str, frames: int, rain_rate: float) -> float:
-    """Peak RSS [MiB] of a whole render in a fresh process.
+    """Peak RSS [MiB] of a whole ``rainify`` command (the CLI, as a user runs it) in a fresh
+    process.
 
     Read from the child's own ``VmHWM`` (Linux): ``ru_maxrss`` is not used because a child
     started by fork + exec keeps the parent's high-water mark in it.
     """
     code = (
         "import sys, json\n"
-        "from compositor.pipeline import run_job\n"
-        "from compositor.settings import RenderJob\n"
-        "a = json.loads(sys.argv[1])\n"
-        "run_job(RenderJob(progress=False, **a))\n"
+        "from compositor.cli import main\n"
+        "rc = main(json.loads(sys.argv[1]))\n"
         "hwm = [ln for ln in open('/proc/self/status') if ln.startswith('VmHWM:')][0]\n"
         "print(int(hwm.split()[1]))\n"
+        "sys.exit(rc)\n"
     )
-    args = dict(paths, output=output, rain_rate=rain_rate, frames=f"1-{frames}")
+    argv = [paths["input"], "-o", output, "--rain-rate", f"{rain_rate:g}", "--frames", f"1-{frames}"]
+    for key in ("depth", "mask", "materials", "env"):
+        if paths.get(key):
+            argv += [f"--{key}", paths[key]]
+    args = [*argv, "--no-progress"]
     package_parent = str(Path(__file__).resolve().parent.parent)
     env = dict(
         os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package_parent, os.environ.get("PYTHONPATH")]))
     )
     out = subprocess.run(
-        [sys.executable, "-c", code, json.dumps(args)],
+        [sys.executable, "-c", code, json.dumps(["composite", *args])],
         capture_output=True,
         text=True,
         env=env,

@@ -514,7 +514,10 @@ def render(job_or_scene: RenderJob | Scene, frames: Sequence[int] | None = None)
         for i, ((_index, background), number) in enumerate(frames):
             inputs = pending.result()
             pending = pool.submit(renderer.prepare, numbers[i + 1]) if i + 1 < len(numbers) else None
-            yield renderer.render(number, background, inputs)
+            rendered = renderer.render(number, background, inputs)
+            del background, inputs  # neither is held while the caller has the frame
+            yield rendered
+            del rendered  # nor the frame while the next one is rendered
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         renderer.release()
@@ -631,6 +634,7 @@ def run_job(
             if job.export_particles and frame.particles is not None:
                 particle_tables.append(frame.particles)
             result.frames_written.append(frame.number)
+            del frame  # not held while the next frame is rendered (its layers are 100 MB at 1080p)
             if bar is not None:
                 bar.update(1)
         sink.close()

@@ -63,6 +63,9 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):  #
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rainify`` script; returns the exit status."""
+    from .._process import limit_malloc_arenas
+
+    limit_malloc_arenas()
     warnings.showwarning = _show_warning
     try:
         cli.main(args=argv, prog_name="rainify", standalone_mode=False)

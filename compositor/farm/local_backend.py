@@ -89,6 +89,9 @@ def _limit_threads(threads: int) -> None:
 
 def _worker_main(job, tasks, results, threads: int | None = None) -> None:
     """Body of one spawned worker: render the chunks handed to it until told to stop."""
+    from .._process import limit_malloc_arenas
+
+    limit_malloc_arenas()  # this process is ours (spawned for the farm)
     if threads is not None:
         _limit_threads(threads)
     try:

@@ -201,7 +201,8 @@ class Renderer:
         # integer-code background textures and targets, per code width, made on first use
         self._code_bg: dict[str, moderngl.Texture] = {}
         self._code_fbo: dict[str, moderngl.Framebuffer] = {}
-        self._layer_texs = [tex(4) for _ in range(MAX_GL_LAYERS)]
+        # layer textures (33 MB each at 1080p on llvmpipe) are made as composites first need them
+        self._layer_texs: list[moderngl.Texture] = []
         self._bg_float_tex = tex(3)
         self._luts: dict[tuple[str, int], moderngl.Texture] = {}
         self._tex = tex
@@ -604,6 +605,8 @@ class Renderer:
         checked = [self._check_image(layer, 4, f"layer {i}") for i, layer in enumerate(layers)]
         if len(checked) > MAX_GL_LAYERS:
             checked = checked[: MAX_GL_LAYERS - 1] + [merge_over(checked[MAX_GL_LAYERS - 1 :])]
+        while len(self._layer_texs) < len(checked):
+            self._layer_texs.append(self._tex(4))
         for i, layer in enumerate(checked):
             self._layer_texs[i].write(np.ascontiguousarray(layer, np.float32))
             self._layer_texs[i].use(2 + i)
