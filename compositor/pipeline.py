@@ -283,7 +283,8 @@ class RenderedFrame:
     beauty : (H, W, 3) float32
         Scene-linear composite.
     layers : dict[str, (H, W, 4) float32]
-        Premultiplied passes: ``"rain"`` (streaks) and ``"splash"`` (droplets and crowns).
+        Premultiplied passes: ``"rain"`` (streaks and the rain fog) and ``"splash"``
+        (droplets and crowns); empty when rendered with ``layers=False``.
     particles : object or None
         The splash stage's particle table for this frame (for --export-particles).
     """
@@ -333,7 +334,9 @@ class FrameRenderer:
         self._field = None
         self._appearance = None
         self._fog_radiance = None
-        self._fog_cache: tuple[int, np.ndarray] | None = None
+        # (depth map, its fog): the map itself is held, so the key cannot be a reused id
+        self._fog_cache: tuple[np.ndarray, np.ndarray] | None = None
+        self._fog_gpu: tuple[np.ndarray, object] | None = None
         self._depth_uploaded: np.ndarray | None = None
         self._splash = None
         self._splash_geometry = None
@@ -414,11 +417,19 @@ class FrameRenderer:
         return FrameInputs(frame_number, streaks, droplets, crowns, particles)
 
     def render(
-        self, frame_number: int, background_linear: np.ndarray, inputs: FrameInputs | None = None
+        self,
+        frame_number: int,
+        background_linear: np.ndarray,
+        inputs: FrameInputs | None = None,
+        *,
+        layers: bool = True,
     ) -> RenderedFrame:
         """Render frame ``frame_number`` over ``background_linear`` (H, W, 3) scene-linear.
 
         ``inputs`` is :meth:`prepare`'s result for this frame (computed here when None).
+        With ``layers=False`` the rain and splash passes stay on the GL side and only the
+        beauty is read back (``RenderedFrame.layers`` is empty): the same beauty, to float32
+        rounding, for less memory and time.
         """
         if inputs is None:
             inputs = self.prepare(frame_number)
@@ -430,39 +441,79 @@ class FrameRenderer:
         if depth is not self._depth_uploaded:  # a static camera's one depth map: uploaded once
             self.renderer.set_scene_depth(depth)
             self._depth_uploaded = depth
+        if not layers:
+            return RenderedFrame(
+                frame_number, self._beauty_on_gpu(background_linear, inputs, depth), {}, inputs.particles
+            )
         h, w = depth.shape
-        layers: dict[str, np.ndarray] = {}
+        passes: dict[str, np.ndarray] = {}
         if inputs.streaks is not None:
-            layers["rain"] = self.renderer.render_streaks(inputs.streaks)
+            passes["rain"] = self.renderer.render_streaks(inputs.streaks)
             if self._fog_radiance is not None:
-                layers["rain"] = self._with_fog(layers["rain"], depth)
+                passes["rain"] = self._with_fog(passes["rain"], depth)
         else:
-            layers["rain"] = np.zeros((h, w, 4), np.float32)
+            passes["rain"] = np.zeros((h, w, 4), np.float32)
         if inputs.droplets is not None:
             # sub-pixel droplets (nearly all of a street's) are merged into point energies;
             # crowns are drawn into the same layer
-            vertices, radiance, alpha = inputs.crowns
-            layers["splash"] = self.renderer.render_droplets(
+            passes["splash"] = self.renderer.render_droplets(
                 inputs.droplets,
                 mode="subframes",
                 merge_subpixel=True,
-                sheets=(vertices, radiance, alpha) if len(vertices) else None,
+                sheets=self._crown_sheets(inputs),
             )
         else:
-            layers["splash"] = np.zeros((h, w, 4), np.float32)
-        beauty = self.renderer.composite(background_linear, [layers["rain"], layers["splash"]])
-        return RenderedFrame(frame_number, beauty, layers, inputs.particles)
+            passes["splash"] = np.zeros((h, w, 4), np.float32)
+        beauty = self.renderer.composite(background_linear, [passes["rain"], passes["splash"]])
+        return RenderedFrame(frame_number, beauty, passes, inputs.particles)
+
+    @staticmethod
+    def _crown_sheets(inputs: FrameInputs):
+        vertices, radiance, alpha = inputs.crowns
+        return (vertices, radiance, alpha) if len(vertices) else None
+
+    def _beauty_on_gpu(
+        self, background_linear: np.ndarray, inputs: FrameInputs, depth: np.ndarray
+    ) -> np.ndarray:
+        """The beauty of :meth:`render` with the passes left on the GL side: [rain, fog, splash]
+        over the background, which equals [rain over fog, splash] ("over" is associative)."""
+        parts = []
+        if inputs.streaks is not None:
+            parts.append(self.renderer.render_streaks(inputs.streaks, keep_on_gpu=True))
+            if self._fog_radiance is not None:
+                parts.append(self._fog_on_gpu(depth))
+        if inputs.droplets is not None:
+            parts.append(
+                self.renderer.render_droplets(
+                    inputs.droplets,
+                    mode="subframes",
+                    merge_subpixel=True,
+                    sheets=self._crown_sheets(inputs),
+                    keep_on_gpu=True,
+                )
+            )
+        return self.renderer.composite(background_linear, parts)
+
+    def _fog_on_gpu(self, depth: np.ndarray):
+        """The rain-fog layer of ``depth`` as a GpuLayer, uploaded once per depth map."""
+        if self._fog_gpu is None or self._fog_gpu[0] is not depth:
+            self._fog_gpu = (depth, self.renderer.upload_layer("fog", self._fog_layer(depth)))
+        return self._fog_gpu[1]
+
+    def _fog_layer(self, depth: np.ndarray) -> np.ndarray:
+        """(H, W, 4) premultiplied fog of the drops beyond --far (DESIGN §7)."""
+        from .rain.fog import rain_fog_transmittance
+
+        t = rain_fog_transmittance(depth, self.rain_rate_mm_h, self.scene.job.far).astype(np.float32)
+        fog = np.empty(depth.shape + (4,), np.float32)
+        fog[..., :3] = self._fog_radiance * (1.0 - t)[..., None]
+        fog[..., 3] = 1.0 - t
+        return fog
 
     def _with_fog(self, streaks: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """Streaks over the rain fog of the drops beyond --far (premultiplied, DESIGN §7)."""
-        from .rain.fog import rain_fog_transmittance
-
-        if self._fog_cache is None or self._fog_cache[0] != id(depth):
-            t = rain_fog_transmittance(depth, self.rain_rate_mm_h, self.scene.job.far).astype(np.float32)
-            fog = np.empty(depth.shape + (4,), np.float32)
-            fog[..., :3] = self._fog_radiance * (1.0 - t)[..., None]
-            fog[..., 3] = 1.0 - t
-            self._fog_cache = (id(depth), fog)
+        if self._fog_cache is None or self._fog_cache[0] is not depth:
+            self._fog_cache = (depth, self._fog_layer(depth))
         fog = self._fog_cache[1]
         # in place, a channel at a time: no full-frame RGBA temporaries
         behind = 1.0 - np.clip(streaks[..., 3], 0.0, 1.0)
@@ -487,7 +538,9 @@ def _cache_dir() -> Path:
     return Path(base)
 
 
-def render(job_or_scene: RenderJob | Scene, frames: Sequence[int] | None = None) -> Iterator[RenderedFrame]:
+def render(
+    job_or_scene: RenderJob | Scene, frames: Sequence[int] | None = None, *, layers: bool = True
+) -> Iterator[RenderedFrame]:
     """Render frames one at a time (streaming), yielding :class:`RenderedFrame`.
 
     While a frame is drawn and handed to the caller, a worker thread prepares the next one
@@ -498,6 +551,10 @@ def render(job_or_scene: RenderJob | Scene, frames: Sequence[int] | None = None)
     job_or_scene : RenderJob or Scene
     frames : sequence of int, optional
         Output frame numbers; default all (or ``job.frames``).
+    layers : bool
+        Read the rain and splash passes back into ``RenderedFrame.layers``; False leaves
+        them on the GL side and yields the beauty only (the same, to float32 rounding),
+        as ``run_job`` does unless the passes are written (``--aov``).
     """
     scene = job_or_scene if isinstance(job_or_scene, Scene) else Scene.load(job_or_scene)
     numbers = _select_frames(scene, frames)
@@ -514,7 +571,7 @@ def render(job_or_scene: RenderJob | Scene, frames: Sequence[int] | None = None)
         for i, ((_index, background), number) in enumerate(frames):
             inputs = pending.result()
             pending = pool.submit(renderer.prepare, numbers[i + 1]) if i + 1 < len(numbers) else None
-            rendered = renderer.render(number, background, inputs)
+            rendered = renderer.render(number, background, inputs, layers=layers)
             del background, inputs  # neither is held while the caller has the frame
             yield rendered
             del rendered  # nor the frame while the next one is rendered
@@ -621,7 +678,8 @@ def run_job(
     previous = signal.getsignal(signal.SIGINT)
     try:
         signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-        for frame in render(scene, todo):
+        # the passes are read back only when they are written (--aov)
+        for frame in render(scene, todo, layers=bool(job.aov)):
             sink.write(frame.beauty, frame.number)
             if job.aov:
                 io.write_exr_layers(

@@ -7,6 +7,9 @@
 // Specialised at compile time (the renderer prepends the #defines): N_LAYERS 0..4,
 // ENCODED_IN 0/1 (linear float or integer-code background), TRANSFER_OUT -1 (linear float
 // out), 0 linear, 1 sRGB, 2 BT.709 codes; CODE_MAX 255 or 65535 (8- or 16-bit codes).
+// POINTS_LAYER: the layer (0..3) that also gets the point energies of sub-pixel droplets,
+// u_points x u_point_rgba (compositor/render/_prep.py point_energy_map), before its alpha
+// normalisation; -1 for none.
 // Software GL runs both sides of run-time branches, hence the specialisation.
 #ifndef N_LAYERS
 #define N_LAYERS 0
@@ -20,6 +23,9 @@
 #ifndef CODE_MAX
 #define CODE_MAX 255
 #endif
+#ifndef POINTS_LAYER
+#define POINTS_LAYER -1
+#endif
 #if ENCODED_IN == 1
 uniform usampler2D u_background;  // RGB8UI / RGB16UI codes
 uniform sampler2D u_lut;          // R32F, 256 x (CODE_MAX + 1) / 256: linear of code
@@ -31,6 +37,8 @@ uniform sampler2D u_layer0;
 uniform sampler2D u_layer1;
 uniform sampler2D u_layer2;
 uniform sampler2D u_layer3;
+uniform sampler2D u_points;   // R32F point energies
+uniform vec4 u_point_rgba;    // what a unit of point energy adds (mean premultiplied sprite)
 uniform float u_srgb_linear_break;
 uniform float u_srgb_slope;
 uniform float u_srgb_offset;
@@ -48,6 +56,13 @@ out uvec4 f_codes;
 
 vec3 over(sampler2D layer, vec3 behind) {
     vec4 c = texelFetch(layer, ivec2(gl_FragCoord.xy), 0);
+    if (c.a > 1.0) c /= c.a;
+    return c.rgb + (1.0 - c.a) * behind;
+}
+
+vec3 over_with_points(sampler2D layer, vec3 behind) {
+    ivec2 px = ivec2(gl_FragCoord.xy);
+    vec4 c = texelFetch(layer, px, 0) + texelFetch(u_points, px, 0).r * u_point_rgba;
     if (c.a > 1.0) c /= c.a;
     return c.rgb + (1.0 - c.a) * behind;
 }
@@ -80,16 +95,32 @@ void main() {
     vec3 c = texelFetch(u_background, ivec2(gl_FragCoord.xy), 0).rgb;
 #endif
 #if N_LAYERS > 3
+#if POINTS_LAYER == 3
+    c = over_with_points(u_layer3, c);
+#else
     c = over(u_layer3, c);
 #endif
+#endif
 #if N_LAYERS > 2
+#if POINTS_LAYER == 2
+    c = over_with_points(u_layer2, c);
+#else
     c = over(u_layer2, c);
 #endif
+#endif
 #if N_LAYERS > 1
+#if POINTS_LAYER == 1
+    c = over_with_points(u_layer1, c);
+#else
     c = over(u_layer1, c);
 #endif
+#endif
 #if N_LAYERS > 0
+#if POINTS_LAYER == 0
+    c = over_with_points(u_layer0, c);
+#else
     c = over(u_layer0, c);
+#endif
 #endif
 #if TRANSFER_OUT < 0
     f_colour = vec4(c, 1.0);

@@ -6,6 +6,6 @@ every pass live in :mod:`compositor.render.reference`.
 
 from .batches import DropletBatch, StreakBatch
 from .context import get_context, gl_renderer_name
-from .renderer import Renderer
+from .renderer import GpuLayer, Renderer
 
-__all__ = ["DropletBatch", "Renderer", "StreakBatch", "get_context", "gl_renderer_name"]
+__all__ = ["DropletBatch", "GpuLayer", "Renderer", "StreakBatch", "get_context", "gl_renderer_name"]

@@ -327,9 +327,40 @@ def add_point_splats(
     out : (H, W, 4) float32 ndarray
         Premultiplied layer, added to in place.
     """
-    h, w = scene_z.shape
     if splats.shape[0] == 0:
         return
+    energy_map = point_energy_map(splats, fx, fy, cx, cy, scene_z).reshape(-1)
+    # added to the few pixels it touches (the four channels are the sprite mean times the
+    # same energy): no full-frame RGBA temporaries
+    lit = np.flatnonzero(energy_map)
+    rgba = out.reshape(-1, 4)
+    rgba[lit] += energy_map[lit, None] * np.asarray(sprite_mean_rgba, np.float32)
+
+
+def point_energy_map(
+    splats: np.ndarray, fx: float, fy: float, cx: float, cy: float, scene_z: np.ndarray
+) -> np.ndarray:
+    """(H, W) float32 map of the point energies of sub-pixel splats (see :func:`add_point_splats`).
+
+    A layer gets ``energy * sprite_mean_rgba`` at each pixel: :func:`add_point_splats` adds
+    it in numpy, the composite shader adds it on the GL side (``Renderer.render_droplets``
+    with ``keep_on_gpu=True``); both from this float32 map.
+
+    Parameters
+    ----------
+    splats : (M,) ndarray of SPLAT_DTYPE
+    fx, fy, cx, cy : float
+        Intrinsics [px].
+    scene_z : (H, W) ndarray
+        Scene planar depth with "no surface" as a huge value [m].
+
+    Returns
+    -------
+    (H, W) float32
+    """
+    h, w = scene_z.shape
+    if splats.shape[0] == 0:
+        return np.zeros((h, w), np.float32)
     p = splats["centre"].astype(np.float64)
     z = p[:, 2]
     r = splats["radius"].astype(np.float64)
@@ -340,9 +371,4 @@ def add_point_splats(
     inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
     flat = np.where(inside, row * w + col, 0).astype(np.intp)
     energy *= inside & (z <= scene_z.reshape(-1)[flat])
-    # one energy map (the four channels are the sprite mean times the same energy), added to
-    # the few pixels it touches: no full-frame RGBA temporaries
-    energy_map = np.bincount(flat, energy, minlength=h * w)
-    lit = np.flatnonzero(energy_map)
-    rgba = out.reshape(-1, 4)
-    rgba[lit] += energy_map[lit, None].astype(np.float32) * np.asarray(sprite_mean_rgba, np.float32)
+    return np.bincount(flat, energy, minlength=h * w).astype(np.float32).reshape(h, w)

@@ -101,6 +101,7 @@ the drop field's level-of-detail budget, is what sets the time on software GL.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import moderngl
 import numpy as np
@@ -124,6 +125,7 @@ from ._prep import (
     pack_segments,
     pack_sheets,
     pack_splats,
+    point_energy_map,
     subpixel_splats,
 )
 from ._programs import build_program, set_uniform
@@ -141,6 +143,31 @@ MAX_GL_LAYERS: int = 4
 
 _TRANSFER_CODES = {"linear": 0, "srgb": 1, "rec709": 2}
 _INITIAL_INSTANCES = 1024
+
+
+@dataclass(frozen=True)
+class GpuLayer:
+    """A premultiplied layer left on the GL side (no read-back) for :meth:`Renderer.composite`.
+
+    Made by ``render_streaks(..., keep_on_gpu=True)``, ``render_droplets(..., keep_on_gpu=True)``
+    and :meth:`Renderer.upload_layer`. It lives in the renderer's target of that name and is
+    valid until the next pass into the same target: composite refuses a stale one. Its alpha
+    is clamped by the composite shader (a > 1 normalised), as the read-back passes clamp it.
+
+    Attributes
+    ----------
+    target : str
+        Name of the renderer's target holding it.
+    generation : int
+        Which pass into the target made it.
+    with_points : bool
+        Whether the renderer's point-energy map of that pass belongs to it (sub-pixel
+        droplets, added by the composite shader).
+    """
+
+    target: str
+    generation: int
+    with_points: bool = False
 
 
 class Renderer:
@@ -194,8 +221,6 @@ class Renderer:
         self._depth_tex = tex(1)
         self._scene_z = np.full((h, w), NO_SURFACE_DEPTH_M, np.float32)  # what _depth_tex holds
         self._depth_tex.write(self._scene_z)
-        self._accum_tex = tex(4)
-        self._accum_fbo = keep(ctx.framebuffer([self._accum_tex]))
         self._comp_tex = tex(4)
         self._comp_fbo = keep(ctx.framebuffer([self._comp_tex]))
         # integer-code background textures and targets, per code width, made on first use
@@ -203,6 +228,11 @@ class Renderer:
         self._code_fbo: dict[str, moderngl.Framebuffer] = {}
         # layer textures (33 MB each at 1080p on llvmpipe) are made as composites first need them
         self._layer_texs: list[moderngl.Texture] = []
+        # GL-side layers (GpuLayer): name -> (texture, framebuffer), made on first use
+        self._targets: dict[str, tuple[moderngl.Texture, moderngl.Framebuffer]] = {}
+        self._generations: dict[str, int] = {}
+        self._points_tex: moderngl.Texture | None = None  # R32F point energies of a GpuLayer
+
         self._bg_float_tex = tex(3)
         self._luts: dict[tuple[str, int], moderngl.Texture] = {}
         self._tex = tex
@@ -310,7 +340,9 @@ class Renderer:
 
     # ------------------------------------------------------------------ passes
 
-    def render_streaks(self, batch: StreakBatch, out: np.ndarray | None = None) -> np.ndarray:
+    def render_streaks(
+        self, batch: StreakBatch, out: np.ndarray | None = None, *, keep_on_gpu: bool = False
+    ) -> np.ndarray | GpuLayer:
         """GN06 streaks of one exposure.
 
         Parameters
@@ -318,10 +350,13 @@ class Renderer:
         batch : StreakBatch
         out : (H, W, 4) float32 ndarray, optional
             Written in place and returned.
+        keep_on_gpu : bool
+            Leave the layer in the target ``"rain"`` and return a :class:`GpuLayer` (no
+            read-back, for :meth:`composite`).
 
         Returns
         -------
-        (H, W, 4) float32
+        (H, W, 4) float32 or GpuLayer
             Premultiplied scene-linear rain layer, alpha clamped.
         """
         self._check_alive()
@@ -333,8 +368,10 @@ class Renderer:
                 f"streak layer {int(data['layer'].min())}..{int(data['layer'].max())} outside "
                 f"the texture array's 0..{self._streak_layers - 1}"
             )
-        self._begin_accumulation()
+        self._begin_accumulation(self._target("rain") if keep_on_gpu else None)
         self._draw_segments(data, self._streak_tex)
+        if keep_on_gpu:
+            return self._made("rain")
         return self._resolve_into(out)
 
     def render_droplets(
@@ -345,7 +382,8 @@ class Renderer:
         *,
         merge_subpixel: bool = False,
         sheets: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-    ) -> np.ndarray:
+        keep_on_gpu: bool = False,
+    ) -> np.ndarray | GpuLayer:
         """Motion-blurred splash droplets of one exposure.
 
         Parameters
@@ -362,10 +400,14 @@ class Renderer:
         sheets : (vertices, radiance, alpha), optional
             Thin sheets (crowns) drawn into the same layer, as :meth:`render_triangles` draws
             them, before the alpha clamp: one read-back for the whole splash layer.
+        keep_on_gpu : bool
+            Leave the layer in the target ``"splash"`` and return a :class:`GpuLayer`; the
+            merged sub-pixel splats go with it as a point-energy map (uploaded, 4 bytes a
+            pixel) that the composite shader adds before the alpha clamp.
 
         Returns
         -------
-        (H, W, 4) float32
+        (H, W, 4) float32 or GpuLayer
             Premultiplied scene-linear splash layer, alpha clamped.
         """
         self._check_alive()
@@ -373,7 +415,7 @@ class Renderer:
             raise SettingsError(f"droplet mode must be one of {', '.join(DROPLET_MODES)}, got {mode!r}")
         if self._sprite_tex is None:
             raise SettingsError("set_droplet_sprite() must be called before render_droplets()")
-        self._begin_accumulation()
+        self._begin_accumulation(self._target("splash") if keep_on_gpu else None)
         points = None
         if len(batch) and batch.positions_cam_m.shape[0]:
             if mode == "subframes":
@@ -394,6 +436,15 @@ class Renderer:
                 self._draw_segments(pack_segments(start, end, radius, weight, 0), self._mean_tex)
         if sheets is not None:
             self._draw_sheets(*sheets)
+        if keep_on_gpu:
+            if points is None or not points.shape[0]:
+                return self._made("splash")
+            k = self.intrinsics
+            energy = point_energy_map(points, k.fx, k.fy, k.cx, k.cy, self._scene_z)
+            if self._points_tex is None:
+                self._points_tex = self._tex(1)
+            self._points_tex.write(energy)
+            return self._made("splash", with_points=True)
         if points is None or not points.shape[0]:
             return self._resolve_into(out)
         out = self._read_rgba(self._accum_fbo, out)
@@ -451,6 +502,17 @@ class Renderer:
             self._depth_tex.use(0)
             self._sheet_vao.render(moderngl.TRIANGLES, vertices=int(data.shape[0]))
 
+    def upload_layer(self, name: str, layer: np.ndarray) -> GpuLayer:
+        """Put a premultiplied (H, W, 4) layer into the target ``name`` (e.g. a static rain
+        fog, uploaded once) and return it as a :class:`GpuLayer`."""
+        self._check_alive()
+        if name in ("rain", "splash", "_accum"):
+            raise SettingsError(f"target {name!r} belongs to the render passes")
+        a = self._check_image(layer, 4, f"layer {name!r}")
+        tex, _ = self._target_pair(name)
+        tex.write(np.ascontiguousarray(a, np.float32))
+        return self._made(name)
+
     # ------------------------------------------------------------------ compositing
 
     def composite(
@@ -475,10 +537,12 @@ class Renderer:
         """
         self._check_alive()
         bg = self._check_image(background_linear, 3, "background")
-        gl_layers = self._upload_layers(layers)
+        gl_layers, points_layer = self._bind_layers(layers)
         self._bg_float_tex.write(np.ascontiguousarray(bg, np.float32))
         self._bg_float_tex.use(0)
-        self._run_composite(gl_layers, encoded_in=False, transfer_out=-1, fbo=self._comp_fbo)
+        self._run_composite(
+            gl_layers, encoded_in=False, transfer_out=-1, fbo=self._comp_fbo, points_layer=points_layer
+        )
         if out is None:
             out = np.empty((self.height, self.width, 3), np.float32)
         self._check_out(out, 3, np.float32)
@@ -522,7 +586,7 @@ class Renderer:
         bg = self._check_image(bg, 3, "background")
         kind = "u1" if bg.dtype == np.uint8 else "u2"
         bits = 8 if kind == "u1" else 16
-        gl_layers = self._upload_layers(layers)
+        gl_layers, points_layer = self._bind_layers(layers)
         if kind not in self._code_bg:
             self._code_bg[kind] = self._tex(3, kind)
             self._code_fbo[kind] = self.ctx.framebuffer([self._tex(4, kind)])
@@ -537,6 +601,7 @@ class Renderer:
             transfer_out=_TRANSFER_CODES[transfer],
             fbo=fbo,
             code_max=(1 << bits) - 1,
+            points_layer=points_layer,
         )
         if out is None:
             out = np.empty((self.height, self.width, 3), bg.dtype)
@@ -572,9 +637,32 @@ class Renderer:
         if self._released:
             raise RuntimeError("this Renderer has been released")
 
-    def _begin_accumulation(self) -> None:
-        self._accum_fbo.use()
-        self._accum_fbo.clear(0.0, 0.0, 0.0, 0.0)
+    def _target_pair(self, name: str) -> tuple[moderngl.Texture, moderngl.Framebuffer]:
+        if name not in self._targets:
+            tex = self._tex(4)
+            fbo = self.ctx.framebuffer([tex])
+            self._objects.append(fbo)
+            self._targets[name] = (tex, fbo)
+        return self._targets[name]
+
+    def _target(self, name: str) -> moderngl.Framebuffer:
+        return self._target_pair(name)[1]
+
+    @property
+    def _accum_fbo(self) -> moderngl.Framebuffer:
+        """Where the passes that are read back accumulate (made on first use: a render that
+        keeps every pass on the GL side never needs it)."""
+        return self._target_pair("_accum")[1]
+
+    def _made(self, name: str, with_points: bool = False) -> GpuLayer:
+        """A new GpuLayer for what was just drawn into target ``name`` (older ones go stale)."""
+        self._generations[name] = self._generations.get(name, 0) + 1
+        return GpuLayer(name, self._generations[name], with_points)
+
+    def _begin_accumulation(self, fbo: moderngl.Framebuffer | None = None) -> None:
+        fbo = self._accum_fbo if fbo is None else fbo  # the read-back passes' target
+        fbo.use()
+        fbo.clear(0.0, 0.0, 0.0, 0.0)
         self.ctx.enable_only(moderngl.BLEND)
         self.ctx.blend_equation = moderngl.FUNC_ADD
         self.ctx.blend_func = moderngl.ONE, moderngl.ONE
@@ -601,16 +689,42 @@ class Renderer:
         fbo.read_into(out, components=4, dtype="f4")
         return out
 
-    def _upload_layers(self, layers: Sequence[np.ndarray]) -> int:
-        checked = [self._check_image(layer, 4, f"layer {i}") for i, layer in enumerate(layers)]
-        if len(checked) > MAX_GL_LAYERS:
-            checked = checked[: MAX_GL_LAYERS - 1] + [merge_over(checked[MAX_GL_LAYERS - 1 :])]
-        while len(self._layer_texs) < len(checked):
+    def _bind_layers(self, layers: Sequence[np.ndarray | GpuLayer]) -> tuple[int, int]:
+        """Bind the composite's layers to texture units 2.. (arrays are uploaded, GpuLayers
+        used where they are); returns (number of layers, index of the layer with point
+        energies or -1)."""
+        layers = list(layers)
+        on_gpu = [isinstance(layer, GpuLayer) for layer in layers]
+        if len(layers) > MAX_GL_LAYERS:
+            if any(on_gpu):
+                raise SettingsError(f"composite takes at most {MAX_GL_LAYERS} layers when some are GpuLayers")
+            checked = [self._check_image(layer, 4, f"layer {i}") for i, layer in enumerate(layers)]
+            layers = checked[: MAX_GL_LAYERS - 1] + [merge_over(checked[MAX_GL_LAYERS - 1 :])]
+            on_gpu = [False] * len(layers)
+        uploads = sum(1 for g in on_gpu if not g)
+        while len(self._layer_texs) < uploads:
             self._layer_texs.append(self._tex(4))
-        for i, layer in enumerate(checked):
-            self._layer_texs[i].write(np.ascontiguousarray(layer, np.float32))
-            self._layer_texs[i].use(2 + i)
-        return len(checked)
+        points_layer, free = -1, iter(self._layer_texs)
+        for i, layer in enumerate(layers):
+            if isinstance(layer, GpuLayer):
+                current = self._generations.get(layer.target)
+                if current != layer.generation or layer.target not in self._targets:
+                    raise SettingsError(
+                        f"GpuLayer {layer.target!r} #{layer.generation} is stale: its target was drawn "
+                        "into again (composite a GpuLayer before the next pass into its target)"
+                    )
+                self._targets[layer.target][0].use(2 + i)
+                if layer.with_points:
+                    if points_layer >= 0:
+                        raise SettingsError("only one layer of a composite can carry point energies")
+                    points_layer = i
+            else:
+                tex = next(free)
+                tex.write(np.ascontiguousarray(self._check_image(layer, 4, f"layer {i}"), np.float32))
+                tex.use(2 + i)
+        if points_layer >= 0:
+            self._points_tex.use(2 + MAX_GL_LAYERS)
+        return len(layers), points_layer
 
     def _run_composite(
         self,
@@ -619,15 +733,21 @@ class Renderer:
         transfer_out: int,
         fbo: moderngl.Framebuffer,
         code_max: int = 255,
+        points_layer: int = -1,
     ) -> None:
-        _, vao = self._composite_program(n_layers, int(encoded_in), transfer_out, code_max)
+        prog, vao = self._composite_program(n_layers, int(encoded_in), transfer_out, code_max, points_layer)
+        if points_layer >= 0:
+            mean = self._sprite_mean_rgba.astype(np.float32)
+            set_uniform(prog, "u_point_rgba", tuple(float(x) for x in mean))
         fbo.use()
         self.ctx.enable_only(moderngl.NOTHING)
         vao.render(moderngl.TRIANGLES, vertices=3)
 
-    def _composite_program(self, n_layers: int, encoded_in: int, transfer_out: int, code_max: int):
+    def _composite_program(
+        self, n_layers: int, encoded_in: int, transfer_out: int, code_max: int, points_layer: int = -1
+    ):
         """The composite shader specialised for one configuration (compiled on first use)."""
-        key = (n_layers, encoded_in, transfer_out, code_max)
+        key = (n_layers, encoded_in, transfer_out, code_max, points_layer)
         if key not in self._composites:
             from ..io import _transfer as tf
 
@@ -640,8 +760,10 @@ class Renderer:
                     "ENCODED_IN": encoded_in,
                     "TRANSFER_OUT": transfer_out,
                     "CODE_MAX": code_max,
+                    "POINTS_LAYER": points_layer,
                 },
             )
+            set_uniform(prog, "u_points", 2 + MAX_GL_LAYERS)
             set_uniform(prog, "u_background", 0)
             set_uniform(prog, "u_lut", 1)
             for i in range(MAX_GL_LAYERS):

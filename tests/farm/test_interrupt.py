@@ -29,12 +29,12 @@ if _hang or _kill:
     from compositor.farm import manifest as _manifest
 if _hang:
     _render = _pipeline.FrameRenderer.render
-    def render(self, frame_number, background, *inputs):
+    def render(self, frame_number, background, *inputs, **options):
         if frame_number == int(_hang):
             with open(os.environ["RAINIFY_TEST_READY"], "w") as fh:
                 fh.write(str(os.getpid()))
             time.sleep(120)  # a very long frame; SIGINT interrupts it
-        return _render(self, frame_number, background, *inputs)
+        return _render(self, frame_number, background, *inputs, **options)
     _pipeline.FrameRenderer.render = render
 if _kill:
     _where, _frame = _kill.split(":")
