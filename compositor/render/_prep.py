@@ -246,7 +246,12 @@ def pack_splats(
     w = np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,)) / n_sub
     ok_droplet = np.isfinite(radius) & (radius > 0) & np.isfinite(w) & (w > 0)
     ok = np.isfinite(pos).all(2) & (pos[..., 2] >= near_m) & ok_droplet[None, :]
-    flat = np.flatnonzero(ok)  # sub-frame-major, as np.nonzero(ok) orders them
+    return _packed(pos, radius, w, np.flatnonzero(ok))  # sub-frame-major, as np.nonzero orders
+
+
+def _packed(pos: np.ndarray, radius: np.ndarray, w: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """SPLAT_DTYPE records of the (sub-frame, droplet) entries ``flat`` of (S, N, 3) ``pos``."""
+    n = pos.shape[1]
     i = flat % n
     out = np.empty(flat.shape[0], SPLAT_DTYPE)
     out["centre"] = np.take(pos.reshape(-1, 3), flat, axis=0)
@@ -281,94 +286,96 @@ def pack_sheets(vertices_cam_m: np.ndarray, radiance: np.ndarray, alpha: np.ndar
     return out.reshape(-1)
 
 
-def subpixel_splats(splats: np.ndarray, fx: float, fy: float) -> np.ndarray:
-    """(M,) bool: splats whose projected disc is smaller than :data:`MIN_SPLAT_RADIUS_PX`.
-
-    These are the splats the sprite shader would draw enlarged to ``MIN_SPLAT_RADIUS_PX`` with
-    their weight scaled down: only their energy reaches the image (see :func:`add_point_splats`).
-    """
-    z = splats["centre"][:, 2].astype(np.float64)
-    r = splats["radius"].astype(np.float64)
-    return (np.maximum(fx, fy) * r / z) < MIN_SPLAT_RADIUS_PX
-
-
-def add_point_splats(
-    splats: np.ndarray,
+def split_splats(
+    positions_cam_m: np.ndarray,
+    radius_m: np.ndarray,
+    weight: np.ndarray,
     fx: float,
     fy: float,
     cx: float,
     cy: float,
     scene_z: np.ndarray,
-    sprite_mean_rgba: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """Add sub-pixel sprite splats to a premultiplied layer as point energies (level of detail).
+    near_m: float = NEAR_PLANE_M,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The splats of :func:`pack_splats`, split by size: sprites, and point energies (level of detail).
 
-    The sprite shader draws a disc of projected radii ``(rx, ry) < MIN_SPLAT_RADIUS_PX``
-    enlarged by ``s`` with weight ``w / s^2``: its quad of area ``4 rx ry s^2`` sampled at
-    pixel centres adds about ``4 w rx ry`` times the sprite texture's mean (premultiplied
-    RGBA). Here that energy goes to the pixel that holds the projected centre, unless the
-    scene depth there is in front of the droplet (a fragment's test) or it is outside the
-    image. The energy is exact (the sampled disc's only on average: it lights 0 to 4 pixel
-    centres), the shape is lost, as pixel-centre sampling of a sub-pixel disc loses it anyway;
-    the S sub-frame samples of a moving droplet still spread it along its path. Pure numpy:
-    one ``np.bincount``.
+    A splat whose projected disc is smaller than :data:`MIN_SPLAT_RADIUS_PX`
+    (``max(fx, fy) r / z``) would be drawn by the sprite shader enlarged by ``s`` with weight
+    ``w / s^2``: its quad of area ``4 rx ry s^2`` sampled at pixel centres adds about
+    ``4 w rx ry`` times the sprite texture's mean (premultiplied RGBA). Such a splat becomes
+    that energy at the pixel holding its projected centre, unless the scene depth there is
+    in front of it (a fragment's test) or it is outside the image. The energy is exact (the
+    sampled disc's only on average: it lights 0 to 4 pixel centres); the shape is lost, as
+    pixel-centre sampling of a sub-pixel disc loses it anyway; the S sub-frame samples of a
+    moving droplet still spread it along its path.
+
+    The arithmetic is float64 on the radius and weight as :func:`pack_splats` stores them
+    (float32), so the split and the energies are those of the packed splats. The sub-pixel
+    splats are never packed: one pass over the (S, N) positions and one ``np.bincount``.
 
     Parameters
     ----------
-    splats : (M,) ndarray of SPLAT_DTYPE
-        Sub-pixel splats (see :func:`subpixel_splats`), weights already divided by S.
+    positions_cam_m : (S, N, 3) ndarray
+    radius_m, weight : (N,) ndarray
+        As for :func:`pack_splats` (weights are divided by S here).
     fx, fy, cx, cy : float
         Intrinsics [px].
     scene_z : (H, W) ndarray
         Scene planar depth with "no surface" as a huge value [m].
-    sprite_mean_rgba : (4,) ndarray
-        Mean of the premultiplied sprite texture.
-    out : (H, W, 4) float32 ndarray
-        Premultiplied layer, added to in place.
-    """
-    if splats.shape[0] == 0:
-        return
-    energy_map = point_energy_map(splats, fx, fy, cx, cy, scene_z).reshape(-1)
-    # added to the few pixels it touches (the four channels are the sprite mean times the
-    # same energy): no full-frame RGBA temporaries
-    lit = np.flatnonzero(energy_map)
-    rgba = out.reshape(-1, 4)
-    rgba[lit] += energy_map[lit, None] * np.asarray(sprite_mean_rgba, np.float32)
-
-
-def point_energy_map(
-    splats: np.ndarray, fx: float, fy: float, cx: float, cy: float, scene_z: np.ndarray
-) -> np.ndarray:
-    """(H, W) float32 map of the point energies of sub-pixel splats (see :func:`add_point_splats`).
-
-    A layer gets ``energy * sprite_mean_rgba`` at each pixel: :func:`add_point_splats` adds
-    it in numpy, the composite shader adds it on the GL side (``Renderer.render_droplets``
-    with ``keep_on_gpu=True``); both from this float32 map.
-
-    Parameters
-    ----------
-    splats : (M,) ndarray of SPLAT_DTYPE
-    fx, fy, cx, cy : float
-        Intrinsics [px].
-    scene_z : (H, W) ndarray
-        Scene planar depth with "no surface" as a huge value [m].
+    near_m : float
 
     Returns
     -------
-    (H, W) float32
+    sprites : (M,) ndarray of SPLAT_DTYPE
+        The splats drawn as sprites, in :func:`pack_splats` order.
+    energy : (H, W) float32 ndarray or None
+        Point energy of each pixel (a layer gets ``energy * sprite_mean_rgba``); None when
+        no splat is sub-pixel.
     """
-    h, w = scene_z.shape
-    if splats.shape[0] == 0:
-        return np.zeros((h, w), np.float32)
-    p = splats["centre"].astype(np.float64)
-    z = p[:, 2]
-    r = splats["radius"].astype(np.float64)
-    energy = 4.0 * splats["weight"].astype(np.float64) * (fx * r / z) * (fy * r / z)
-    # the pixel that holds the projected centre: [col, col + 1) x [row, row + 1)
-    col = np.floor(fx * p[:, 0] / z + cx)
-    row = np.floor(fy * p[:, 1] / z + cy)
-    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
-    flat = np.where(inside, row * w + col, 0).astype(np.intp)
-    energy *= inside & (z <= scene_z.reshape(-1)[flat])
-    return np.bincount(flat, energy, minlength=h * w).astype(np.float32).reshape(h, w)
+    pos = np.asarray(positions_cam_m)
+    if pos.ndim != 3 or pos.shape[2] != 3:
+        raise ValueError(f"positions_cam_m must be (S, N, 3), got {pos.shape}")
+    n_sub, n = pos.shape[:2]
+    radius = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
+    w = np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,)) / n_sub
+    ok_droplet = np.isfinite(radius) & (radius > 0) & np.isfinite(w) & (w > 0)
+    r32 = radius.astype(np.float32).astype(np.float64)  # as packed
+    w32 = w.astype(np.float32).astype(np.float64)
+    x, y, z = (pos[..., c].astype(np.float64) for c in range(3))  # (S, N)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        valid = np.isfinite(x + y + z)  # NaN in any coordinate: the droplet is absent
+        valid &= z >= near_m
+        valid &= ok_droplet
+        small = (max(fx, fy) * r32) / z < MIN_SPLAT_RADIUS_PX
+        small &= valid
+        sprites = _packed(pos, radius, w, np.flatnonzero(valid & ~small))
+        if not small.any():
+            return sprites, None
+        h, wd = scene_z.shape
+        energy = 4.0 * w32 * (fx * r32 / z) * (fy * r32 / z)
+        # the pixel that holds the projected centre: [col, col + 1) x [row, row + 1)
+        col = np.floor(fx * x / z + cx)
+        row = np.floor(fy * y / z + cy)
+    small &= (col >= 0) & (col < wd) & (row >= 0) & (row < h)
+    flat = np.where(small, row * wd + col, 0).astype(np.intp)
+    small &= z <= scene_z.reshape(-1)[flat]
+    energy = np.where(small, energy, 0.0)
+    emap = np.bincount(flat.reshape(-1), energy.reshape(-1), minlength=h * wd)
+    return sprites, emap.astype(np.float32).reshape(h, wd)
+
+
+def add_point_energies(energy: np.ndarray, sprite_mean_rgba: np.ndarray, out: np.ndarray) -> None:
+    """``out += energy * sprite_mean_rgba`` at the pixels with energy (see :func:`split_splats`).
+
+    Parameters
+    ----------
+    energy : (H, W) float32 ndarray
+    sprite_mean_rgba : (4,) ndarray
+        Mean of the premultiplied sprite texture.
+    out : (H, W, 4) float32 ndarray
+        Premultiplied layer, added to in place (only the lit pixels are touched).
+    """
+    flat = energy.reshape(-1)
+    lit = np.flatnonzero(flat)
+    rgba = out.reshape(-1, 4)
+    rgba[lit] += flat[lit, None] * np.asarray(sprite_mean_rgba, np.float32)

@@ -120,13 +120,12 @@ from ._prep import (
     SPLAT_ATTRIBUTES,
     SPLAT_DTYPE,
     SPLAT_FORMAT,
-    add_point_splats,
+    add_point_energies,
     droplet_segments,
     pack_segments,
     pack_sheets,
     pack_splats,
-    point_energy_map,
-    subpixel_splats,
+    split_splats,
 )
 from ._programs import build_program, set_uniform
 from .batches import DropletBatch, StreakBatch
@@ -394,7 +393,7 @@ class Renderer:
         out : (H, W, 4) float32 ndarray, optional
         merge_subpixel : bool
             ("subframes" only) Splats smaller than ``MIN_SPLAT_RADIUS_PX`` are added as point
-            energies to the pixel holding their centre (``_prep.add_point_splats``: the same
+            energies to the pixel holding their centre (``_prep.split_splats``: the same
             energy, no disc shape) instead of as enlarged sprites; far cheaper on software GL,
             where most splash droplets of a street scene are such splats.
         sheets : (vertices, radiance, alpha), optional
@@ -416,14 +415,23 @@ class Renderer:
         if self._sprite_tex is None:
             raise SettingsError("set_droplet_sprite() must be called before render_droplets()")
         self._begin_accumulation(self._target("splash") if keep_on_gpu else None)
-        points = None
+        energy = None
         if len(batch) and batch.positions_cam_m.shape[0]:
             if mode == "subframes":
-                data = pack_splats(batch.positions_cam_m, batch.radius_m, batch.weight)
-                if merge_subpixel and data.shape[0]:
+                if merge_subpixel:
                     k = self.intrinsics
-                    small = subpixel_splats(data, k.fx, k.fy)
-                    points, data = data[small], data[~small]
+                    data, energy = split_splats(
+                        batch.positions_cam_m,
+                        batch.radius_m,
+                        batch.weight,
+                        k.fx,
+                        k.fy,
+                        k.cx,
+                        k.cy,
+                        self._scene_z,
+                    )
+                else:
+                    data = pack_splats(batch.positions_cam_m, batch.radius_m, batch.weight)
                 if data.shape[0]:
                     _upload(self._splat_buf, data)
                     self._depth_tex.use(0)
@@ -437,19 +445,16 @@ class Renderer:
         if sheets is not None:
             self._draw_sheets(*sheets)
         if keep_on_gpu:
-            if points is None or not points.shape[0]:
+            if energy is None:
                 return self._made("splash")
-            k = self.intrinsics
-            energy = point_energy_map(points, k.fx, k.fy, k.cx, k.cy, self._scene_z)
             if self._points_tex is None:
                 self._points_tex = self._tex(1)
             self._points_tex.write(energy)
             return self._made("splash", with_points=True)
-        if points is None or not points.shape[0]:
+        if energy is None:
             return self._resolve_into(out)
         out = self._read_rgba(self._accum_fbo, out)
-        k = self.intrinsics
-        add_point_splats(points, k.fx, k.fy, k.cx, k.cy, self._scene_z, self._sprite_mean_rgba, out)
+        add_point_energies(energy, self._sprite_mean_rgba, out)
         clamp_alpha_inplace(out)
         return out
 

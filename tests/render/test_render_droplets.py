@@ -199,3 +199,50 @@ def test_merged_subpixel_droplets_are_occluded_and_leave_big_ones_alone(renderer
     np.testing.assert_array_equal(
         renderer.render_droplets(big, merge_subpixel=True), renderer.render_droplets(big)
     )
+
+
+def _split_by_hand(pos, radius, weight, k, scene_z):
+    """split_splats one packed splat at a time: sprites, and the sub-pixel ones' energies."""
+    from compositor.render._prep import MIN_SPLAT_RADIUS_PX, pack_splats
+
+    packed = pack_splats(pos, radius, weight)
+    h, w = scene_z.shape
+    energy = np.zeros((h, w))
+    sprites = []
+    for s in packed:
+        x, y, z = (float(v) for v in s["centre"])
+        r, wt = float(s["radius"]), float(s["weight"])
+        if max(k.fx, k.fy) * r / z >= MIN_SPLAT_RADIUS_PX:
+            sprites.append(s)
+            continue
+        col, row = int(np.floor(k.fx * x / z + k.cx)), int(np.floor(k.fy * y / z + k.cy))
+        if 0 <= col < w and 0 <= row < h and z <= scene_z[row, col]:
+            energy[row, col] += 4.0 * wt * (k.fx * r / z) * (k.fy * r / z)
+    return np.array(sprites, packed.dtype), energy
+
+
+def test_split_splats_matches_a_splat_by_splat_reference(camera):
+    from compositor.render._prep import split_splats
+
+    rng = np.random.default_rng(79)
+    small = _subpixel_scene(camera, rng, n=300)
+    big = ballistic_droplets(rng, 20, 3, radius_m=(0.02, 0.06), speed_m_s=2.0)
+    pos = np.concatenate([small.positions_cam_m, big.positions_cam_m], axis=1)
+    pos[1, :40] = np.nan  # absent in one sub-frame
+    pos[2, 40:50, 0] = np.nan  # a NaN in one coordinate only
+    pos[0, 50:60, 0] += 3.0  # outside the image
+    radius = np.concatenate([small.radius_m, big.radius_m])
+    weight = np.concatenate([small.weight, big.weight])
+    scene_z = np.full((camera.height, camera.width), 3.0e38, np.float32)
+    scene_z[:, :20] = 3.5  # in front of the 4 m droplets on the left
+    sprites, energy = split_splats(pos, radius, weight, camera.fx, camera.fy, camera.cx, camera.cy, scene_z)
+    ref_sprites, ref_energy = _split_by_hand(pos, radius, weight, camera, scene_z)
+    assert 0 < sprites.shape[0] < 100 and ref_energy.sum() > 0.1
+    np.testing.assert_array_equal(sprites, ref_sprites)
+    np.testing.assert_allclose(energy, ref_energy, rtol=1e-6, atol=1e-12)
+    # the wall hides the 4 m droplets on its side, not the nearer ones
+    _, open_energy = split_splats(
+        pos, radius, weight, camera.fx, camera.fy, camera.cx, camera.cy, np.full_like(scene_z, 3.0e38)
+    )
+    assert open_energy[:, :20].sum() > 2.0 * energy[:, :20].sum()
+    np.testing.assert_array_equal(open_energy[:, 20:], energy[:, 20:])
