@@ -238,15 +238,21 @@ def pack_splats(
     -------
     (M,) ndarray of SPLAT_DTYPE
     """
+    pos, radius, w, ok_droplet = _splat_inputs(positions_cam_m, radius_m, weight)
+    ok = np.isfinite(pos).all(2) & (pos[..., 2] >= near_m) & ok_droplet[None, :]
+    return _packed(pos, radius, w, np.flatnonzero(ok))  # sub-frame-major, as np.nonzero orders
+
+
+def _splat_inputs(positions_cam_m, radius_m, weight):
+    """(S, N, 3) positions, (N,) float64 radius and weight / S, and (N,) which droplets have a
+    positive finite radius and weight (:func:`pack_splats`, :func:`split_splats`)."""
     pos = np.asarray(positions_cam_m)
     if pos.ndim != 3 or pos.shape[2] != 3:
         raise ValueError(f"positions_cam_m must be (S, N, 3), got {pos.shape}")
     n_sub, n = pos.shape[:2]
     radius = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
     w = np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,)) / n_sub
-    ok_droplet = np.isfinite(radius) & (radius > 0) & np.isfinite(w) & (w > 0)
-    ok = np.isfinite(pos).all(2) & (pos[..., 2] >= near_m) & ok_droplet[None, :]
-    return _packed(pos, radius, w, np.flatnonzero(ok))  # sub-frame-major, as np.nonzero orders
+    return pos, radius, w, np.isfinite(radius) & (radius > 0) & np.isfinite(w) & (w > 0)
 
 
 def _packed(pos: np.ndarray, radius: np.ndarray, w: np.ndarray, flat: np.ndarray) -> np.ndarray:
@@ -332,13 +338,7 @@ def split_splats(
         Point energy of each pixel (a layer gets ``energy * sprite_mean_rgba``); None when
         no splat is sub-pixel.
     """
-    pos = np.asarray(positions_cam_m)
-    if pos.ndim != 3 or pos.shape[2] != 3:
-        raise ValueError(f"positions_cam_m must be (S, N, 3), got {pos.shape}")
-    n_sub, n = pos.shape[:2]
-    radius = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
-    w = np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,)) / n_sub
-    ok_droplet = np.isfinite(radius) & (radius > 0) & np.isfinite(w) & (w > 0)
+    pos, radius, w, ok_droplet = _splat_inputs(positions_cam_m, radius_m, weight)
     r32 = radius.astype(np.float32).astype(np.float64)  # as packed
     w32 = w.astype(np.float32).astype(np.float64)
     x, y, z = (pos[..., c].astype(np.float64) for c in range(3))  # (S, N)

@@ -35,6 +35,14 @@ def make_small_street(out: Path) -> dict[str, Path]:
     }
 
 
+def street_job(scene: dict, output: Path, **settings):
+    """A RenderJob of a :func:`make_small_street` scene (no progress bar)."""
+    from compositor.settings import RenderJob
+
+    paths = {k: str(scene[k]) for k in ("input", "depth", "mask", "materials", "env")}
+    return RenderJob(output=str(output), progress=False, **paths, **settings)
+
+
 def write_exr(path: Path, array: np.ndarray, channels: list[str]) -> None:
     a = np.ascontiguousarray(array, np.float32).reshape(array.shape[0], array.shape[1], len(channels))
     spec = oiio.ImageSpec(a.shape[1], a.shape[0], len(channels), oiio.FLOAT)

@@ -4,23 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from e2e_helpers import street_job
 
 from compositor.pipeline import FrameRenderer, Scene, render
-from compositor.settings import RenderJob
 
 
 @pytest.mark.filterwarnings("ignore:.*pixels have no surface")
 def test_the_beauty_is_the_same_with_the_passes_left_on_the_gl_side(small_street, tmp_path):
-    job = RenderJob(
-        input=str(small_street["input"]),
-        depth=str(small_street["depth"]),
-        mask=str(small_street["mask"]),
-        materials=str(small_street["materials"]),
-        env=str(small_street["env"]),
-        output=str(tmp_path / "out.####.exr"),
-        rain_rate=60.0,
-        progress=False,
-    )
+    job = street_job(small_street, tmp_path / "out.####.exr", rain_rate=60.0)
     scene = Scene.load(job)
     probe = FrameRenderer(scene)
     try:

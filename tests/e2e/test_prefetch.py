@@ -4,22 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from e2e_helpers import street_job
 
 from compositor.pipeline import FrameRenderer, Scene, render
-from compositor.settings import RenderJob
 
 
 def _job(scene, tmp_path):
-    return RenderJob(
-        input=str(scene["input"]),
-        depth=str(scene["depth"]),
-        mask=str(scene["mask"]),
-        materials=str(scene["materials"]),
-        env=str(scene["env"]),
-        output=str(tmp_path / "out.####.exr"),
-        rain_rate=60.0,
-        progress=False,
-    )
+    return street_job(scene, tmp_path / "out.####.exr", rain_rate=60.0)
 
 
 def test_prepared_inputs_give_the_same_frame_in_any_order(small_street, tmp_path):
