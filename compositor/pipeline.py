@@ -431,20 +431,10 @@ class FrameRenderer:
         beauty is read back (``RenderedFrame.layers`` is empty): the same beauty, to float32
         rounding, for less memory and time.
         """
-        if inputs is None:
-            inputs = self.prepare(frame_number)
-        if inputs.frame_number != frame_number:
-            raise ValueError(f"inputs of frame {inputs.frame_number} given for frame {frame_number}")
-        scene = self.scene
-        index = scene.index_of(frame_number)
-        depth = scene.depth.for_index(index)
-        if depth is not self._depth_uploaded:  # a static camera's one depth map: uploaded once
-            self.renderer.set_scene_depth(depth)
-            self._depth_uploaded = depth
+        inputs, depth = self._begin(frame_number, inputs)
         if not layers:
-            return RenderedFrame(
-                frame_number, self._beauty_on_gpu(background_linear, inputs, depth), {}, inputs.particles
-            )
+            beauty = self.renderer.composite(background_linear, self._gpu_passes(inputs, depth))
+            return RenderedFrame(frame_number, beauty, {}, inputs.particles)
         h, w = depth.shape
         passes: dict[str, np.ndarray] = {}
         if inputs.streaks is not None:
@@ -472,11 +462,60 @@ class FrameRenderer:
         vertices, radiance, alpha = inputs.crowns
         return (vertices, radiance, alpha) if len(vertices) else None
 
-    def _beauty_on_gpu(
-        self, background_linear: np.ndarray, inputs: FrameInputs, depth: np.ndarray
+    def render_codes(
+        self,
+        frame_number: int,
+        background_codes: np.ndarray,
+        inputs: FrameInputs | None = None,
+        *,
+        transfer: str,
+        dtype=np.uint8,
     ) -> np.ndarray:
-        """The beauty of :meth:`render` with the passes left on the GL side: [rain, fog, splash]
-        over the background, which equals [rain over fog, splash] ("over" is associative)."""
+        """Frame ``frame_number`` over a plate given as its integer code values, as codes.
+
+        The passes stay on the GL side and one shader pass decodes the plate, composites in
+        linear light and encodes (``Renderer.composite_encoded``): the beauty of
+        :meth:`render`, encoded, to a code value at rounding boundaries. A plate of another
+        bit depth than ``dtype`` goes through :meth:`render` and ``encode_integers``.
+
+        Parameters
+        ----------
+        frame_number : int
+        background_codes : (H, W, 3) uint8 or uint16 ndarray
+            The plate's ``transfer``-encoded RGB codes.
+        inputs : FrameInputs, optional
+        transfer : {"srgb", "rec709", "linear"}
+        dtype : uint8 or uint16
+            Code values of the result.
+
+        Returns
+        -------
+        (H, W, 3) ndarray of ``dtype``
+        """
+        from .io._transfer import decode_integers, encode_integers
+
+        if np.asarray(background_codes).dtype != np.dtype(dtype):
+            linear = decode_integers(background_codes, transfer)
+            beauty = self.render(frame_number, linear, inputs, layers=False).beauty
+            return encode_integers(beauty, transfer, dtype)
+        inputs, depth = self._begin(frame_number, inputs)
+        return self.renderer.composite_encoded(background_codes, self._gpu_passes(inputs, depth), transfer)
+
+    def _begin(self, frame_number: int, inputs: FrameInputs | None):
+        """This frame's inputs (prepared here when None) and depth map, uploaded if new."""
+        if inputs is None:
+            inputs = self.prepare(frame_number)
+        if inputs.frame_number != frame_number:
+            raise ValueError(f"inputs of frame {inputs.frame_number} given for frame {frame_number}")
+        depth = self.scene.depth.for_index(self.scene.index_of(frame_number))
+        if depth is not self._depth_uploaded:  # a static camera's one depth map: uploaded once
+            self.renderer.set_scene_depth(depth)
+            self._depth_uploaded = depth
+        return inputs, depth
+
+    def _gpu_passes(self, inputs: FrameInputs, depth) -> list:
+        """The passes of :meth:`render` left on the GL side, front first: [rain, fog, splash]
+        over the background equals [rain over fog, splash] ("over" is associative)."""
         parts = []
         if inputs.streaks is not None:
             parts.append(self.renderer.render_streaks(inputs.streaks, keep_on_gpu=True))
@@ -492,7 +531,7 @@ class FrameRenderer:
                     keep_on_gpu=True,
                 )
             )
-        return self.renderer.composite(background_linear, parts)
+        return parts
 
     def _fog_on_gpu(self, depth: np.ndarray):
         """The rain-fog layer of ``depth`` as a GpuLayer, uploaded once per depth map."""
@@ -560,21 +599,33 @@ def render(
     numbers = _select_frames(scene, frames)
     for notice in scene.notices:
         warnings.warn(RainifyWarning(notice), stacklevel=2)
+    yield from _stream(
+        scene,
+        numbers,
+        scene.source.iter_frames,
+        lambda r, k, bg, inputs: r.render(k, bg, inputs, layers=layers),
+    )
+
+
+def _stream(scene: Scene, numbers: list[int], read, draw) -> Iterator:
+    """``draw(renderer, number, plate, inputs)`` for each frame, plates from ``read(indices)``.
+
+    One worker thread prepares frame i + 1 (numpy: streak geometry, splash simulation) while
+    this thread draws, composites and hands frame i to the caller (GL, encoding).
+    """
     renderer = FrameRenderer(scene)
-    # One worker thread prepares frame i + 1 (numpy: streak geometry, splash simulation) while
-    # this thread draws, composites and hands frame i to the caller (GL, encoding).
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rainify-prepare")
     try:
         indices = [scene.index_of(k) for k in numbers]
         pending = pool.submit(renderer.prepare, numbers[0]) if numbers else None
-        frames = zip(scene.source.iter_frames(indices), numbers, strict=True)
+        frames = zip(read(indices), numbers, strict=True)
         for i, ((_index, background), number) in enumerate(frames):
             inputs = pending.result()
             pending = pool.submit(renderer.prepare, numbers[i + 1]) if i + 1 < len(numbers) else None
-            rendered = renderer.render(number, background, inputs, layers=layers)
+            result = draw(renderer, number, background, inputs)
             del background, inputs  # neither is held while the caller has the frame
-            yield rendered
-            del rendered  # nor the frame while the next one is rendered
+            yield result
+            del result  # nor the frame while the next one is rendered
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         renderer.release()
@@ -678,9 +729,11 @@ def run_job(
     previous = signal.getsignal(signal.SIGINT)
     try:
         signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-        # the passes are read back only when they are written (--aov)
-        for frame in render(scene, todo, layers=bool(job.aov)):
-            sink.write(frame.beauty, frame.number)
+        for frame in _job_frames(scene, todo, job, sink):
+            if frame.beauty is None:
+                sink.write_codes(frame.codes, frame.number)
+            else:
+                sink.write(frame.beauty, frame.number)
             if job.aov:
                 io.write_exr_layers(
                     _frame_path(job.aov, frame.number),
@@ -708,6 +761,48 @@ def run_job(
         if bar is not None:
             bar.close()
     return result
+
+
+@dataclass
+class _JobFrame:
+    """A frame of ``run_job``: the beauty (with the passes when ``--aov`` writes them), or
+    only the plate-encoded codes."""
+
+    number: int
+    beauty: np.ndarray | None
+    layers: dict
+    particles: object
+    codes: np.ndarray | None = None
+
+
+def _job_frames(scene: Scene, numbers: list[int], job: RenderJob, sink) -> Iterator[_JobFrame]:
+    """The frames ``run_job`` writes. The passes are read back only when they are written
+    (``--aov``). A video plate going into a video of the same transfer is composited from
+    its code values to code values (``FrameRenderer.render_codes``): no float plate, no
+    float beauty, one 8-bit read-back."""
+    for notice in scene.notices:
+        warnings.warn(RainifyWarning(notice), stacklevel=3)
+    codes_out = (
+        not job.aov
+        and getattr(scene.source, "has_codes", False)
+        and hasattr(sink, "write_codes")
+        and getattr(sink, "transfer", None) == scene.source.transfer
+    )
+    if codes_out:
+        transfer, dtype = scene.source.transfer, sink.code_dtype
+
+        def draw_codes(renderer, number, codes, inputs):
+            out = renderer.render_codes(number, codes, inputs, transfer=transfer, dtype=dtype)
+            return _JobFrame(number, None, {}, inputs.particles, out)
+
+        yield from _stream(scene, numbers, scene.source.iter_codes, draw_codes)
+        return
+
+    def draw_linear(renderer, number, background, inputs):
+        f = renderer.render(number, background, inputs, layers=bool(job.aov))
+        return _JobFrame(number, f.beauty, f.layers, f.particles)
+
+    yield from _stream(scene, numbers, scene.source.iter_frames, draw_linear)
 
 
 def _raise_keyboard_interrupt(signum, frame):  # noqa: ARG001 - signal handler signature

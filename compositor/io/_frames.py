@@ -119,6 +119,21 @@ class FrameSource:
         """Frame ``index`` as a (H, W, 3) float32 scene-linear array."""
         raise NotImplementedError
 
+    #: Whether :meth:`read_codes` gives the frames' integer code values (videos).
+    has_codes: bool = False
+
+    def read_codes(self, index: int) -> np.ndarray:
+        """Frame ``index`` as its (H, W, 3) uint8 or uint16 code values (``transfer``-encoded);
+        only where :attr:`has_codes`. :meth:`read` is ``decode_integers`` of these."""
+        raise NotImplementedError(f"{type(self).__name__} has no integer code values")
+
+    def iter_codes(
+        self, indices: Sequence[int] | Iterable[int] | None = None
+    ) -> Iterator[tuple[int, np.ndarray]]:
+        """Like :meth:`iter_frames`, yielding :meth:`read_codes`."""
+        for i in range(self.n_frames) if indices is None else indices:
+            yield int(i), self.read_codes(i)
+
     def iter_frames(
         self, indices: Sequence[int] | Iterable[int] | None = None
     ) -> Iterator[tuple[int, np.ndarray]]:

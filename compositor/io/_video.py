@@ -301,15 +301,20 @@ class VideoSource(FrameSource):
         self._pending = None
         self._next_index = 0
 
+    has_codes = True
+
     def read(self, index: int) -> np.ndarray:
         """Frame ``index`` as (H, W, 3) float32 scene-linear."""
+        return decode_integers(self.read_codes(index), self.transfer)
+
+    def read_codes(self, index: int) -> np.ndarray:
+        """Frame ``index`` as (H, W, 3) uint8 (uint16 for > 8-bit video) RGB code values."""
         i = self._check_index(index)
         if self._container is None:
             raise RuntimeError(f"{self.path}: the video source is closed")
-        frame = self._frame_at(i)
-        return self._to_linear(frame)
+        return self._codes(self._frame_at(i))
 
-    def _to_linear(self, frame) -> np.ndarray:
+    def _codes(self, frame) -> np.ndarray:
         deep = _bits(frame.format.name) > 8
         kwargs = {"format": "rgb48le" if deep else "rgb24"}
         if not _is_rgb(frame.format.name):
@@ -320,7 +325,7 @@ class VideoSource(FrameSource):
             codes = frame.to_ndarray(**kwargs)
         except _FFMPEG_ERRORS as exc:
             raise InputError(self.path, f"cannot convert a frame to RGB: {_reason(exc)}") from None
-        return decode_integers(codes, self.transfer)
+        return codes
 
     def close(self) -> None:
         """Close the file; idempotent."""
@@ -523,12 +528,27 @@ class VideoSink(FrameSink):
         if self._closed:
             raise RuntimeError(f"{self.path}: sink is closed")
         rgb = self._check_frame(frame_linear)[:, :, :3]
-        if self._deep:
-            frame = av.VideoFrame.from_ndarray(
-                encode_integers(rgb, self.transfer, np.uint16), format="rgb48le"
+        self.write_codes(encode_integers(rgb, self.transfer, self.code_dtype))
+
+    @property
+    def code_dtype(self):
+        """The dtype of :meth:`write_codes`' frames: uint16 for > 8-bit formats, else uint8."""
+        return np.dtype(np.uint16 if self._deep else np.uint8)
+
+    def write_codes(self, codes: np.ndarray, frame_number: int | None = None) -> None:
+        """Encode the next frame given as (H, W, 3) code values of :attr:`code_dtype`
+        (``transfer``-encoded RGB, as :meth:`write` makes them from linear light)."""
+        if self._closed:
+            raise RuntimeError(f"{self.path}: sink is closed")
+        codes = np.asarray(codes)
+        if codes.shape != (self.height, self.width, 3) or codes.dtype != self.code_dtype:
+            raise SettingsError(
+                f"{self.path}: frames must be ({self.height}, {self.width}, 3) {self.code_dtype}, "
+                f"got {codes.shape} {codes.dtype}"
             )
-        else:
-            frame = av.VideoFrame.from_ndarray(encode_integers(rgb, self.transfer, np.uint8), format="rgb24")
+        frame = av.VideoFrame.from_ndarray(
+            np.ascontiguousarray(codes), format="rgb48le" if self._deep else "rgb24"
+        )
         if self._rgb_target:
             frame = frame.reformat(format=self.pix_fmt)
         else:

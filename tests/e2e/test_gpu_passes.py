@@ -27,3 +27,30 @@ def test_the_beauty_is_the_same_with_the_passes_left_on_the_gl_side(small_street
         np.testing.assert_allclose(on_gpu[k].beauty, read_back[k].beauty, rtol=2e-6, atol=2e-6)
     # the comparison has teeth: the next frame's beauty is not within it
     assert np.abs(on_gpu[3].beauty - read_back[2].beauty).max() > 1e-3
+
+
+@pytest.mark.filterwarnings("ignore:.*pixels have no surface")
+def test_a_video_plate_is_composited_from_its_codes_to_codes(small_street, tmp_path):
+    from compositor.io._transfer import decode_integers, encode_integers
+
+    scene = Scene.load(street_job(small_street, tmp_path / "out.mp4", rain_rate=60.0))
+    assert scene.source.has_codes and scene.source.transfer == "srgb"
+    renderer = FrameRenderer(scene)
+    try:
+        for k in (2, 3):
+            plate = scene.source.read_codes(scene.index_of(k))
+            assert plate.dtype == np.uint8
+            inputs = renderer.prepare(k)
+            codes = renderer.render_codes(k, plate, inputs, transfer="srgb", dtype=np.uint8)
+            beauty = renderer.render(k, decode_integers(plate, "srgb"), inputs, layers=False).beauty
+            expected = encode_integers(beauty, "srgb", np.uint8)
+            diff = np.abs(codes.astype(int) - expected.astype(int))
+            # float32 pow in the shader vs numpy: a code at rounding boundaries (the contract of
+            # composite_encoded, tests/render/test_render_composite.py)
+            assert diff.max() <= 1 and (diff > 0).mean() <= 0.01
+            assert (codes != plate).mean() > 0.01  # and rain was drawn
+            # 16-bit codes out of an 8-bit plate go through the float path
+            deep = renderer.render_codes(k, plate, inputs, transfer="srgb", dtype=np.uint16)
+            np.testing.assert_array_equal(deep, encode_integers(beauty, "srgb", np.uint16))
+    finally:
+        renderer.release()
