@@ -64,7 +64,11 @@ def passthrough_floor(video: str, output: str, *, codec: str = "libx264", crf: i
     dst = av.open(output, "w")
     vout = dst.add_stream(codec, rate=vin.average_rate or Fraction(24))
     vout.width, vout.height, vout.pix_fmt = vin.codec_context.width, vin.codec_context.height, "yuv420p"
+    from .io._video import X264_RC_LOOKAHEAD
+
     vout.options = {"crf": str(crf)}
+    if codec == "libx264":  # the same encoder settings as rainify's VideoSink
+        vout.options = {**vout.options, "rc-lookahead": str(X264_RC_LOOKAHEAD)}
     for frame in src.decode(video=0):
         rgb = frame.to_ndarray(format="rgb24")
         for packet in vout.encode(av.VideoFrame.from_ndarray(rgb, format="rgb24")):

@@ -49,6 +49,12 @@ CRF_CODECS: frozenset[str] = frozenset(
     {"libx264", "libx264rgb", "libx265", "libvpx-vp9", "libaom-av1", "libsvtav1"}
 )
 
+#: x264's rate-control lookahead [frames] (its own default for preset "medium" is 40, its
+#: "faster" preset uses 20). Every frame in it holds about 4.5 MB at 1080p, and the lookahead
+#: thread competes for the cores. Measured on the 1080p street, 48 frames at crf 18: peak RSS
+#: 1633 -> 1460 MiB, 52 -> 50 s, and the file 9.19 -> 9.18 MB.
+X264_RC_LOOKAHEAD = 20
+
 #: FFmpeg colour tags for what rainify writes (values of the AVCOL_* enums).
 _AVCOL_PRI_BT709 = 1
 _AVCOL_SPC_BT709 = 1
@@ -508,6 +514,8 @@ class VideoSink(FrameSink):
         options = {}
         if crf is not None and self.codec in CRF_CODECS:
             options["crf"] = str(int(crf))
+        if self.codec in ("libx264", "libx264rgb"):
+            options["rc-lookahead"] = str(X264_RC_LOOKAHEAD)
         stream.options = options
         cc = stream.codec_context
         cc.time_base = Fraction(1) / self.fps_fraction

@@ -548,3 +548,24 @@ def test_avi_frame_count_comes_from_packets_not_the_header(clip_with_audio, tmp_
         assert back.n_frames == 8, header_count
         frames = [f for _, f in back.iter_frames()]  # every index decodes
     assert len(frames) == 8
+
+
+def test_x264_gets_the_shorter_lookahead_and_codes_go_in_as_they_are(tmp_path):
+    from compositor.io._video import X264_RC_LOOKAHEAD
+
+    out = tmp_path / "codes.mp4"
+    codes = np.zeros((8, 16, 3), np.uint8)
+    codes[:, :8] = (200, 30, 90)
+    with open_sink(out, width=16, height=8, fps=24, crf=18, pix_fmt="yuv444p") as sink:
+        assert sink.code_dtype == np.uint8
+        for _ in range(3):
+            sink.write_codes(codes)
+        with pytest.raises(SettingsError, match="uint8"):
+            sink.write_codes(codes.astype(np.uint16))
+    # x264 writes its settings into the stream
+    assert f"rc_lookahead={X264_RC_LOOKAHEAD} ".encode() in out.read_bytes()
+    with open_source(out) as src:
+        assert src.has_codes
+        back = src.read_codes(1)
+    err = np.abs(back.astype(int) - codes.astype(int))
+    assert err[:, :6].max() <= 3 and err[:, 10:].max() <= 3  # two flat colours (crf 18, 4:4:4)
