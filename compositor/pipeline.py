@@ -597,14 +597,19 @@ def render(
     """
     scene = job_or_scene if isinstance(job_or_scene, Scene) else Scene.load(job_or_scene)
     numbers = _select_frames(scene, frames)
-    for notice in scene.notices:
-        warnings.warn(RainifyWarning(notice), stacklevel=2)
+    _warn_notices(scene, stacklevel=3)
     yield from _stream(
         scene,
         numbers,
         scene.source.iter_frames,
         lambda r, k, bg, inputs: r.render(k, bg, inputs, layers=layers),
     )
+
+
+def _warn_notices(scene: Scene, stacklevel: int) -> None:
+    """The scene's notices (e.g. depth holes) as RainifyWarnings, once per render."""
+    for notice in scene.notices:
+        warnings.warn(RainifyWarning(notice), stacklevel=stacklevel)
 
 
 def _stream(scene: Scene, numbers: list[int], read, draw) -> Iterator:
@@ -780,8 +785,7 @@ def _job_frames(scene: Scene, numbers: list[int], job: RenderJob, sink) -> Itera
     (``--aov``). A video plate going into a video of the same transfer is composited from
     its code values to code values (``FrameRenderer.render_codes``): no float plate, no
     float beauty, one 8-bit read-back."""
-    for notice in scene.notices:
-        warnings.warn(RainifyWarning(notice), stacklevel=3)
+    _warn_notices(scene, stacklevel=4)
     codes_out = (
         not job.aov
         and getattr(scene.source, "has_codes", False)

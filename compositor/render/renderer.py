@@ -220,8 +220,6 @@ class Renderer:
         self._depth_tex = tex(1)
         self._scene_z = np.full((h, w), NO_SURFACE_DEPTH_M, np.float32)  # what _depth_tex holds
         self._depth_tex.write(self._scene_z)
-        self._comp_tex = tex(4)
-        self._comp_fbo = keep(ctx.framebuffer([self._comp_tex]))
         # integer-code background textures and targets, per code width, made on first use
         self._code_bg: dict[str, moderngl.Texture] = {}
         self._code_fbo: dict[str, moderngl.Framebuffer] = {}
@@ -231,8 +229,7 @@ class Renderer:
         self._targets: dict[str, tuple[moderngl.Texture, moderngl.Framebuffer]] = {}
         self._generations: dict[str, int] = {}
         self._points_tex: moderngl.Texture | None = None  # R32F point energies of a GpuLayer
-
-        self._bg_float_tex = tex(3)
+        self._bg_float: moderngl.Texture | None = None  # float background of composite()
         self._luts: dict[tuple[str, int], moderngl.Texture] = {}
         self._tex = tex
 
@@ -511,7 +508,7 @@ class Renderer:
         """Put a premultiplied (H, W, 4) layer into the target ``name`` (e.g. a static rain
         fog, uploaded once) and return it as a :class:`GpuLayer`."""
         self._check_alive()
-        if name in ("rain", "splash", "_accum"):
+        if name in ("rain", "splash") or name.startswith("_"):
             raise SettingsError(f"target {name!r} belongs to the render passes")
         a = self._check_image(layer, 4, f"layer {name!r}")
         tex, _ = self._target_pair(name)
@@ -543,15 +540,16 @@ class Renderer:
         self._check_alive()
         bg = self._check_image(background_linear, 3, "background")
         gl_layers, points_layer = self._bind_layers(layers)
-        self._bg_float_tex.write(np.ascontiguousarray(bg, np.float32))
-        self._bg_float_tex.use(0)
-        self._run_composite(
-            gl_layers, encoded_in=False, transfer_out=-1, fbo=self._comp_fbo, points_layer=points_layer
-        )
+        if self._bg_float is None:
+            self._bg_float = self._tex(3)
+        self._bg_float.write(np.ascontiguousarray(bg, np.float32))
+        self._bg_float.use(0)
+        fbo = self._target("_composite")
+        self._run_composite(gl_layers, encoded_in=False, transfer_out=-1, fbo=fbo, points_layer=points_layer)
         if out is None:
             out = np.empty((self.height, self.width, 3), np.float32)
         self._check_out(out, 3, np.float32)
-        self._comp_fbo.read_into(out, components=3, dtype="f4")
+        fbo.read_into(out, components=3, dtype="f4")
         return out
 
     def composite_encoded(
@@ -643,6 +641,9 @@ class Renderer:
             raise RuntimeError("this Renderer has been released")
 
     def _target_pair(self, name: str) -> tuple[moderngl.Texture, moderngl.Framebuffer]:
+        """The RGBA32F texture and framebuffer named ``name``, made on first use ("rain" and
+        "splash" for the passes, "_accum" for the read-back passes, "_composite" for the
+        float composite, others for :meth:`upload_layer`)."""
         if name not in self._targets:
             tex = self._tex(4)
             fbo = self.ctx.framebuffer([tex])
@@ -699,21 +700,18 @@ class Renderer:
         used where they are); returns (number of layers, index of the layer with point
         energies or -1)."""
         layers = list(layers)
-        on_gpu = [isinstance(layer, GpuLayer) for layer in layers]
         if len(layers) > MAX_GL_LAYERS:
-            if any(on_gpu):
+            if any(isinstance(layer, GpuLayer) for layer in layers):
                 raise SettingsError(f"composite takes at most {MAX_GL_LAYERS} layers when some are GpuLayers")
             checked = [self._check_image(layer, 4, f"layer {i}") for i, layer in enumerate(layers)]
             layers = checked[: MAX_GL_LAYERS - 1] + [merge_over(checked[MAX_GL_LAYERS - 1 :])]
-            on_gpu = [False] * len(layers)
-        uploads = sum(1 for g in on_gpu if not g)
+        uploads = sum(not isinstance(layer, GpuLayer) for layer in layers)
         while len(self._layer_texs) < uploads:
             self._layer_texs.append(self._tex(4))
         points_layer, free = -1, iter(self._layer_texs)
         for i, layer in enumerate(layers):
             if isinstance(layer, GpuLayer):
-                current = self._generations.get(layer.target)
-                if current != layer.generation or layer.target not in self._targets:
+                if self._generations.get(layer.target) != layer.generation:
                     raise SettingsError(
                         f"GpuLayer {layer.target!r} #{layer.generation} is stale: its target was drawn "
                         "into again (composite a GpuLayer before the next pass into its target)"

@@ -656,8 +656,9 @@ class _BlockGeometry:
     frame_columns: tuple | None
     drop_radius_m: np.ndarray  # (E,) or (1,) radius a0 of the impacting drop [m]
 
-    def per_event(self, x, ev, out=None):
-        return x[0] if x.size == 1 else (np.take(x, ev) if out is None else _gather(x, ev, out))
+    def per_event(self, x, ev, out):
+        """``x`` of each droplet of events ``ev`` (into ``out``), or its one value."""
+        return x[0] if x.size == 1 else _gather(x, ev, out)
 
 
 @dataclass
