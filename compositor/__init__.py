@@ -13,7 +13,7 @@ Splashing of Water Drops" (EGSR 2007). The few names a compositing script needs:
 
 The stages live in their own packages: :mod:`compositor.io`, :mod:`compositor.scene`,
 :mod:`compositor.splash` (the EGSR07 model), :mod:`compositor.rain` (GN06 streaks),
-:mod:`compositor.impacts` (splashes in the scene), :mod:`compositor.render` (moderngl),
+:mod:`compositor.impacts` (splashes in the scene), :mod:`compositor.gl` (moderngl),
 :mod:`compositor.farm`.
 """
 

@@ -129,7 +129,7 @@ def run_benchmark(
     *, quick: bool = False, memory_frames: tuple[int, ...] = (48, 480), workdir: str | None = None
 ) -> dict:
     """Run every measurement and return them as a dict (see module docstring)."""
-    from .render.context import gl_renderer_name
+    from .gl.context import gl_renderer_name
     from .splash.sampler import benchmark_sampler
 
     results: dict = {

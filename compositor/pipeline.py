@@ -323,7 +323,7 @@ class FrameRenderer:
     """Per-process rendering state for one scene; ``render(k)`` renders frame number k alone."""
 
     def __init__(self, scene: Scene):
-        from .render import Renderer
+        from .gl import Renderer
 
         self.scene = scene
         job = scene.job

@@ -22,7 +22,7 @@ import numpy as np
 
 from .._constants import SPLASH_DROPLET_LOG_SIGMA, SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
 from ..errors import SettingsError
-from ..render.batches import DropletBatch
+from ..gl.batches import DropletBatch
 from ._ballistics import (
     LANDING_COARSE_STEPS,
     LANDING_STEP_S,

@@ -42,7 +42,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from ..errors import SettingsError
-from ..render.batches import StreakBatch
+from ..gl.batches import StreakBatch
 from ..scene.camera import Intrinsics, normalise_up
 from .drops import (
     D_MAX_MM,

@@ -46,7 +46,7 @@ def test_a_video_plate_is_composited_from_its_codes_to_codes(small_street, tmp_p
             expected = encode_integers(beauty, "srgb", np.uint8)
             diff = np.abs(codes.astype(int) - expected.astype(int))
             # float32 pow in the shader vs numpy: a code at rounding boundaries (the contract of
-            # composite_encoded, tests/render/test_render_composite.py)
+            # composite_encoded, tests/gl/test_render_composite.py)
             assert diff.max() <= 1 and (diff > 0).mean() <= 0.01
             assert (codes != plate).mean() > 0.01  # and rain was drawn
             # 16-bit codes out of an 8-bit plate go through the float path

@@ -8,9 +8,9 @@ from render_helpers import assert_pass_close, ballistic_droplets, disc_sprite
 from scipy.ndimage import gaussian_filter
 
 from compositor.errors import SettingsError
-from compositor.render import DropletBatch, Renderer
-from compositor.render._prep import droplet_segments
-from compositor.render.reference import droplets_numpy
+from compositor.gl import DropletBatch, Renderer
+from compositor.gl._prep import droplet_segments
+from compositor.gl.reference import droplets_numpy
 
 
 def _textured_sprite(rng, size=12):
@@ -203,7 +203,7 @@ def test_merged_subpixel_droplets_are_occluded_and_leave_big_ones_alone(renderer
 
 def _split_by_hand(pos, radius, weight, k, scene_z):
     """split_splats one packed splat at a time: sprites, and the sub-pixel ones' energies."""
-    from compositor.render._prep import MIN_SPLAT_RADIUS_PX, pack_splats
+    from compositor.gl._prep import MIN_SPLAT_RADIUS_PX, pack_splats
 
     packed = pack_splats(pos, radius, weight)
     h, w = scene_z.shape
@@ -222,7 +222,7 @@ def _split_by_hand(pos, radius, weight, k, scene_z):
 
 
 def test_split_splats_matches_a_splat_by_splat_reference(camera):
-    from compositor.render._prep import split_splats
+    from compositor.gl._prep import split_splats
 
     rng = np.random.default_rng(79)
     small = _subpixel_scene(camera, rng, n=300)

@@ -3,7 +3,7 @@
 Every pass draws into a float32 RGBA framebuffer of the camera's size with additive
 blending and returns a **premultiplied, scene-linear** layer ``(H, W, 4)`` float32 (image
 row 0 at the top, the pixel-centre convention of :mod:`compositor.scene.camera`). The
-numpy module :mod:`compositor.render.reference` computes the same images pixel by pixel;
+numpy module :mod:`compositor.gl.reference` computes the same images pixel by pixel;
 the tests hold the two together.
 
 Coverage of a moving drop (streaks, analytic droplets)
@@ -60,7 +60,7 @@ and sampled bilinearly; each covered pixel gets ``w/S / k^2`` times that sample,
 droplet's depth is behind the scene. NaN positions are skipped.
 
 "analytic" draws the droplet's path through its samples as segments with the coverage
-above (see :func:`compositor.render._prep.droplet_segments` for how the S time slots map to
+above (see :func:`compositor.gl._prep.droplet_segments` for how the S time slots map to
 segments) and the sprite's coverage-weighted mean radiance ``sum(A RGB) / sum(A)``. The two
 agree when the sprite's A is the disc's coverage (mean A = pi/4).
 
@@ -91,7 +91,7 @@ shader once per configuration of layer count and transfer, on first use); instan
 goes into persistent buffers that are orphaned (grown when needed) each frame, and results
 are read with ``Framebuffer.read_into`` (into ``out=`` when given).
 
-Cost (``python -m compositor.render.bench``; Mesa llvmpipe on 2 shared cores, 1080p): a
+Cost (``python -m compositor.gl.bench``; Mesa llvmpipe on 2 shared cores, 1080p): a
 streak costs about 1 microsecond of set-up plus the shading of its quad, ``(L + 2 r_eff)
 x 2 r_eff`` pixels; 100 000 drops spread through a 0.25-40 m frustum take ~0.5 s, the
 sample scene's 250 000 (``max_drops``) at 640x360 ~1.3 s. The number of instances, i.e.
@@ -177,7 +177,7 @@ class Renderer:
     intrinsics : Intrinsics
         The camera; every pass renders ``(intrinsics.height, intrinsics.width)`` images.
     ctx : moderngl.Context, optional
-        Defaults to the process context of :func:`compositor.render.context.get_context`.
+        Defaults to the process context of :func:`compositor.gl.context.get_context`.
     """
 
     def __init__(self, intrinsics: Intrinsics, ctx: moderngl.Context | None = None):

@@ -13,8 +13,8 @@ from render_helpers import (
 )
 
 from compositor.errors import SettingsError
-from compositor.render import DropletBatch, GpuLayer
-from compositor.render.renderer import merge_over
+from compositor.gl import DropletBatch, GpuLayer
+from compositor.gl.renderer import merge_over
 
 
 def _subpixel_droplets(camera, rng, n=600, z=4.0):

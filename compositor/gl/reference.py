@@ -1,6 +1,6 @@
 """Numpy references of every render pass, pixel by pixel, in float64 (for tiny test scenes).
 
-These follow the definitions in the docstring of :mod:`compositor.render.renderer` directly
+These follow the definitions in the docstring of :mod:`compositor.gl.renderer` directly
 rather than the shaders' arithmetic: the coverage interval is solved on the unclipped
 segment with the near plane as a constraint on t, the pixel ray is formed explicitly, and
 the water-sheet pass intersects each pixel's ray with each triangle in 3D (instead of
@@ -8,7 +8,7 @@ rasterising projected, clipped triangles). They loop over instances and vectoris
 pixels, so they are meant for scenes of a few thousand pixels and a few hundred drops.
 
 The analytic droplet mode shares one piece with the renderer: the time-slot-to-segment
-rule :func:`compositor.render._prep.droplet_segments` (a pure function of the sub-frame
+rule :func:`compositor.gl._prep.droplet_segments` (a pure function of the sub-frame
 positions); its agreement with the sprite average is tested separately.
 """
 

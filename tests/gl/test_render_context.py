@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from compositor.errors import RainifyError
-from compositor.render import Renderer, context, get_context, gl_renderer_name
+from compositor.gl import Renderer, context, get_context, gl_renderer_name
 from compositor.scene.camera import Intrinsics
 
 

@@ -7,9 +7,9 @@ import pytest
 from render_helpers import assert_pass_close, constant_textures, random_streaks, streak_batch
 
 from compositor.errors import SettingsError
-from compositor.render import Renderer
-from compositor.render._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M
-from compositor.render.reference import clamp_alpha_numpy, streaks_numpy
+from compositor.gl import Renderer
+from compositor.gl._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M
+from compositor.gl.reference import clamp_alpha_numpy, streaks_numpy
 from compositor.scene.camera import Intrinsics
 
 
@@ -185,7 +185,7 @@ def test_alpha_above_one_is_normalised(renderer, camera):
 
 
 def test_empty_and_invalid_batches(renderer):
-    from compositor.render import StreakBatch
+    from compositor.gl import StreakBatch
 
     renderer.set_streak_textures(constant_textures(1.0, layers=2))
     assert not renderer.render_streaks(StreakBatch.empty()).any()

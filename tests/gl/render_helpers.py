@@ -23,7 +23,7 @@ _TEXTURED = ("streaks", "droplets")
 
 
 def _software_gl() -> bool:
-    from compositor.render import gl_renderer_name
+    from compositor.gl import gl_renderer_name
 
     name = gl_renderer_name().lower()
     return "llvmpipe" in name or "softpipe" in name
@@ -54,7 +54,7 @@ def constant_textures(radiance, layers: int = 1, rows: int = 4, cols: int = 3) -
 
 def streak_batch(start, end, radius, layer=0, weight=1.0):
     """A StreakBatch from array-likes (broadcast per drop)."""
-    from compositor.render import StreakBatch
+    from compositor.gl import StreakBatch
 
     start = np.atleast_2d(np.asarray(start, np.float32))
     end = np.atleast_2d(np.asarray(end, np.float32))
@@ -92,7 +92,7 @@ def ballistic_droplets(
     exposure_s: float = 1 / 60,
 ):
     """n splash droplets flying under gravity (+y is down), sampled at the S slot centres."""
-    from compositor.render import DropletBatch
+    from compositor.gl import DropletBatch
 
     p0 = np.c_[rng.uniform(-0.3, 0.3, (n, 2)), rng.uniform(0.8, 2.5, n)]
     p0[:, :2] *= p0[:, 2:3]

@@ -7,7 +7,7 @@ import pytest
 from render_helpers import assert_pass_close
 
 from compositor.errors import SettingsError
-from compositor.render.reference import pixel_centres, triangles_numpy
+from compositor.gl.reference import pixel_centres, triangles_numpy
 
 
 def _edge_distance_px(camera, vertices):

@@ -1,7 +1,7 @@
 """render stage: moderngl offscreen passes (streaks, droplets, water sheets) and compositing.
 
-``Renderer`` draws the batches of :mod:`compositor.render.batches`; the numpy references of
-every pass live in :mod:`compositor.render.reference`.
+``Renderer`` draws the batches of :mod:`compositor.gl.batches`; the numpy references of
+every pass live in :mod:`compositor.gl.reference`.
 """
 
 from .batches import DropletBatch, StreakBatch

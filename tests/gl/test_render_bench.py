@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from compositor.render import bench
+from compositor.gl import bench
 
 
 def test_bench_prints_every_pass(capsys):

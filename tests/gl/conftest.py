@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compositor.render import Renderer, get_context
+from compositor.gl import Renderer, get_context
 from compositor.scene.camera import Intrinsics
 
 

@@ -1,4 +1,4 @@
-"""Timings of the render passes alone: ``python -m compositor.render.bench [--width W ...]``.
+"""Timings of the render passes alone: ``python -m compositor.gl.bench [--width W ...]``.
 
 Synthetic inputs (uniformly scattered falling drops and ballistic droplets, a flat scene
 depth) at a chosen resolution; each pass is timed ``--repeat`` times after a warm-up call
