@@ -7,8 +7,8 @@ import pytest
 from render_helpers import assert_pass_close
 
 from compositor.errors import SettingsError
-from compositor.io._transfer import decode_integers, linear_to_srgb
 from compositor.gl.reference import composite_encoded_numpy, over_numpy
+from compositor.io._transfer import decode_integers, linear_to_srgb
 
 
 def _layers(rng, camera, n=3):
