@@ -20,6 +20,22 @@ any frame can be rendered alone, a drop moves continuously while it is in view (
 only outside the view, inside the margin), and the uniform distribution is stationary in
 time. A streak runs from the (wrapped) position at shutter open to that plus ``v T``.
 
+Moving cameras
+--------------
+For a matchmoved plate the field lives in a fixed *shot frame* (the camera frame of one
+reference pose, the first of the track) instead of the camera's: ``up_cam`` and ``wind_m_s``
+are given in that frame and every drop's shot-frame position is the same pure function of
+``(seed, k, j, t)``, so the rain is locked to the world while the camera moves. The slabs
+and boxes then bound the convex hull of the frusta of every pose the shot will be drawn
+from (``shot_from_camera_m``), not one frustum; their keep fractions and weights are those
+of a uniform thinning of each slab, so the expected energy seen by *any* of those cameras is
+still that of the full field (slabs ordered by the reference camera's depth put less
+detail where a camera far from the reference looks: noise, not bias). A streak's ends are
+the drop at shutter open seen from the camera at shutter open and the drop at shutter close
+seen from the camera at shutter close: the camera's own motion during the exposure smears
+it (a straight segment between those two points; over one exposure a pan turns by a degree
+or two, where the curvature of the true path is below a pixel).
+
 Level of detail (energy-preserving thinning)
 --------------------------------------------
 The Marshall–Palmer density gives millions of drops out to 30 m. Slab ``k`` expects
@@ -105,6 +121,11 @@ class DropField:
     margin_s : float
         Lateral margin of each box, in seconds of travel of the fastest drop; drops wrap only
         inside this margin, out of view, as long as frames are less than ``margin_s`` apart.
+    shot_from_camera_m : (F, 4, 4) array_like, optional
+        A moving camera: the rigid transforms [m] from the camera at every time the field
+        will be drawn from (shutter open and close of every frame) to the field's shot
+        frame, in which ``up_cam`` and ``wind_m_s`` are then given. None: a static camera
+        whose frame is the shot frame.
 
     Attributes
     ----------
@@ -131,6 +152,7 @@ class DropField:
         d_max_mm: float = D_MAX_MM,
         n_slabs: int = 24,
         margin_s: float = 0.05,
+        shot_from_camera_m=None,
     ):
         if not (0.0 < near_m < far_m) or not math.isfinite(far_m):
             raise SettingsError(f"rain depth range must satisfy 0 < near < far, got {near_m}, {far_m}")
@@ -156,6 +178,19 @@ class DropField:
 
         self.frame, moves_across_slabs = self._slab_frame()
         corners = self._frustum_corners()
+        self._hull_vertices = None
+        if shot_from_camera_m is not None:
+            poses = np.asarray(shot_from_camera_m, dtype=np.float64).reshape(-1, 4, 4)
+            if not np.all(np.isfinite(poses)):
+                raise SettingsError("camera poses must be finite")
+            every = np.concatenate([corners @ m[:3, :3].T + m[:3, 3] for m in poses])
+            try:
+                hull = ConvexHull(every)
+                corners = every[hull.vertices]
+                frustum_volume_m3 = float(hull.volume)  # the union's hull: what the field covers
+            except QhullError:  # every pose the same (or collinear corners): one frustum
+                corners = every[:8]
+            self._hull_vertices = corners
         q = corners @ self.frame[2]
         q_lo, q_hi = float(q.min()), float(q.max())
         s0 = max(q_lo, self.near_m)
@@ -248,12 +283,21 @@ class DropField:
         return np.concatenate([rays * self.near_m, rays * self.far_m])
 
     def _slab_polytope(self, corners: np.ndarray, qa: float, qb: float) -> np.ndarray:
-        """Vertices of frustum ∩ {qa <= q <= qb}: corners inside plus edge/plane crossings."""
+        """Vertices of frustum ∩ {qa <= q <= qb}: corners inside plus edge/plane crossings.
+
+        For a moving camera ``corners`` are the vertices of the frusta's convex hull; the
+        crossings of every vertex pair then include those of every hull edge (the other
+        pairs' crossings lie inside the hull and do not change the slab's hull).
+        """
         n_s = self.frame[2]
         q = corners @ n_s
         eps = 1e-12 * max(1.0, abs(qb))
         pts = [c for c, qc in zip(corners, q, strict=True) if qa - eps <= qc <= qb + eps]
-        for i, j in _FRUSTUM_EDGES:
+        if self._hull_vertices is None:
+            pairs = _FRUSTUM_EDGES
+        else:
+            pairs = [(i, j) for i in range(len(corners)) for j in range(i + 1, len(corners))]
+        for i, j in pairs:
             for plane in (qa, qb):
                 dq = q[j] - q[i]
                 if abs(dq) < 1e-15:
@@ -285,7 +329,15 @@ class DropField:
         f = np.where(s.wrap_axes, np.mod(f, s.box_size_m), f) + s.box_lo_m
         return f @ self.frame
 
-    def batch(self, time_open_s: float, exposure_s: float, appearance=None) -> StreakBatch:
+    def batch(
+        self,
+        time_open_s: float,
+        exposure_s: float,
+        appearance=None,
+        *,
+        camera_from_shot_open_m=None,
+        camera_from_shot_close_m=None,
+    ) -> StreakBatch:
         """The streaks of one exposure.
 
         Parameters
@@ -296,6 +348,11 @@ class DropField:
             Exposure T [s].
         appearance : StreakAppearance or None
             Chooses each drop's texture layer (view elevation x oscillation phase); 0 if None.
+        camera_from_shot_open_m, camera_from_shot_close_m : (4, 4) array_like, optional
+            A moving camera: the rigid transforms from the shot frame to the camera at
+            shutter open and at shutter close (both or neither). The streak starts at the
+            drop's shutter-open position in the shutter-open camera and ends at its
+            shutter-close position in the shutter-close camera.
 
         Returns
         -------
@@ -307,10 +364,19 @@ class DropField:
         if not (exposure_s >= 0.0) or not math.isfinite(exposure_s):
             raise SettingsError(f"exposure must be a non-negative number of seconds, got {exposure_s}")
         k = self.intrinsics
+        moving = camera_from_shot_open_m is not None or camera_from_shot_close_m is not None
+        if moving:
+            if camera_from_shot_open_m is None or camera_from_shot_close_m is None:
+                raise ValueError("give the camera at shutter open and at shutter close, or neither")
+            m_open = np.asarray(camera_from_shot_open_m, dtype=np.float64)
+            m_close = np.asarray(camera_from_shot_close_m, dtype=np.float64)
         starts, ends, radii, weights, layers = [], [], [], [], []
         for s in self._slabs:
             p0 = self._slab_positions(s, time_open_s)
             p1 = p0 + s.velocity_cam_m_s * float(exposure_s)
+            if moving:
+                p0 = p0 @ m_open[:3, :3].T + m_open[:3, 3]
+                p1 = p1 @ m_close[:3, :3].T + m_close[:3, 3]
             ok = (p0[:, 2] >= self.near_m) & (p0[:, 2] <= self.far_m) & (p1[:, 2] > 0.0)
             z0 = np.where(ok, p0[:, 2], 1.0)
             z1 = np.where(ok, p1[:, 2], 1.0)
