@@ -399,6 +399,8 @@ class DropField:
                 ph = np.mod(s.phase0[sel] + time_open_s / appearance.oscillation_period_s, 1.0)
                 phase = np.minimum((ph * n_ph).astype(np.int64), n_ph - 1)
                 d = p0[sel] / np.linalg.norm(p0[sel], axis=1, keepdims=True)
+                if moving:  # the database is indexed in the shot frame, where the fall is
+                    d = d @ m_open[:3, :3]
                 layers.append(appearance.layer_for(d, phase))
         if not starts:
             return StreakBatch.empty()

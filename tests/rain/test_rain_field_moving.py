@@ -126,3 +126,28 @@ def test_thinning_keeps_the_coverage_for_a_camera_that_looks_away(scale, inside)
     target = scale * drops.rain_optical_depth(25.0, 10.0 - 0.5)
     assert se < 0.012 * target  # 12 seeds: ~0.9 % measured, so a 5 % error is > 4 se
     assert (abs(mean - target) < 4.0 * se) == inside
+
+
+def test_streak_layers_follow_the_view_direction_in_the_shot_frame():
+    class Recorder:
+        n_phases = 1
+        oscillation_period_s = 1.0
+
+        def __init__(self):
+            self.parts = []
+
+        def layer_for(self, dirs, phase):  # called once per slab
+            self.parts.append(dirs)
+            return np.zeros(len(dirs), np.int32)
+
+    poses = [_pan(math.radians(40.0))] * 2
+    f = DropField(K, LEVEL_UP, 25.0, seed=3, far_m=8.0, max_drops=3000, shot_from_camera_m=poses)
+    rec = Recorder()
+    cam = np.linalg.inv(poses[0])
+    b = f.batch(0.0, EXPOSURE_S, rec, camera_from_shot_open_m=cam, camera_from_shot_close_m=cam)
+    start = b.start_cam_m.astype(np.float64)
+    shot_dirs = (start / np.linalg.norm(start, axis=1, keepdims=True)) @ cam[:3, :3]
+    rec.dirs = np.concatenate(rec.parts)
+    np.testing.assert_allclose(rec.dirs, shot_dirs, atol=1e-6)  # float32 positions: ~1e-7
+    # the panned camera looks 40 degrees to the reference camera's right, and so do its drops
+    assert np.median(np.degrees(np.arctan2(rec.dirs[:, 0], rec.dirs[:, 2]))) == pytest.approx(40.0, abs=8.0)
