@@ -150,4 +150,6 @@ def test_streak_layers_follow_the_view_direction_in_the_shot_frame():
     rec.dirs = np.concatenate(rec.parts)
     np.testing.assert_allclose(rec.dirs, shot_dirs, atol=1e-6)  # float32 positions: ~1e-7
     # the panned camera looks 40 degrees to the reference camera's right, and so do its drops
-    assert np.median(np.degrees(np.arctan2(rec.dirs[:, 0], rec.dirs[:, 2]))) == pytest.approx(40.0, abs=8.0)
+    # (weighted: slabs follow the reference camera's depth, so counts alone lean to one side)
+    azimuth = np.degrees(np.arctan2(rec.dirs[:, 0], rec.dirs[:, 2]))
+    assert np.average(azimuth, weights=b.weight) == pytest.approx(40.0, abs=4.0)
