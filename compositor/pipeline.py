@@ -161,7 +161,24 @@ class Scene:
     envmap: object
     frame_numbers: list[int]
     notices: list[str] = field(default_factory=list)
+    camera_track: object = None
     _geometry_cache: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def camera_moves(self) -> bool:
+        """True for a moving camera track (the rain is then world-locked)."""
+        return self.camera_track is not None and not self.camera_track.is_static
+
+    def shot_from_camera(self, frame: float) -> np.ndarray:
+        """(4, 4) rigid transform from the camera at (fractional) ``frame`` to the shot frame.
+
+        The shot frame is the camera frame of the track's first pose, fixed for the whole
+        shot so that every chunk of a farm job sees the same drops.
+        """
+        track = self.camera_track
+        if track is None:
+            return np.eye(4)
+        return np.linalg.inv(track.pose(float(track.frames[0]))) @ track.pose(float(frame))
 
     @classmethod
     def load(cls, job: RenderJob) -> Scene:
@@ -170,11 +187,28 @@ class Scene:
 
         source = io.open_source(job.input, transfer=job.transfer)
         w, h = source.width, source.height
+        track = None
+        if job.camera is not None:
+            from .scene.tracks import read_camera_track
+
+            track = read_camera_track(job.camera, units_per_metre=job.units_per_metre, image_size=(w, h))
         if job.focal_px is not None:
             intrinsics = Intrinsics.from_focal(w, h, job.focal_px)
+        elif track is not None and track.focal_px is not None:
+            focal = track.focal_px
+            # 0.1 %: a matchmove's printed field of view; a real zoom changes it by far more
+            if np.ptp(focal) > 1e-3 * focal.mean():
+                raise InputError(
+                    job.camera,
+                    f"the focal length changes ({focal.min():.1f}-{focal.max():.1f} px): "
+                    "zooming cameras are not supported; pass --focal-px to use one value",
+                )
+            intrinsics = Intrinsics.from_focal(w, h, float(focal[0]))
         else:
             intrinsics = Intrinsics.from_fov(w, h, job.fov)
-        up = up_vector(job)
+        # with a track: world up in the camera frame of the track's first pose, the shot frame
+        # of a moving camera (the frame the drop field lives in; see compositor.rain.field)
+        up = track.up_in_camera(float(track.frames[0])) if track is not None else up_vector(job)
         depth = io.read_depth(
             job.depth,
             channel=job.depth_channel,
@@ -220,7 +254,12 @@ class Scene:
             if source.frame_numbers
             else [job.start_frame + i for i in range(source.n_frames)]
         )
-        return cls(job, source, depth, labels, material_map, intrinsics, up, envmap, numbers, notices)
+        if track is not None:
+            _check_track(job, track, depth, numbers, labels)
+        return cls(
+            job, source, depth, labels, material_map, intrinsics, up, envmap, numbers, notices,
+            camera_track=track,
+        )  # fmt: skip
 
     @property
     def fps(self) -> float:
@@ -262,6 +301,29 @@ class Scene:
             for label in self.material_map.materials:
                 vel.setdefault(label, np.asarray(self.job.surface_velocity, np.float64))
         return vel
+
+
+def _check_track(job: RenderJob, track, depth, numbers: list[int], labels) -> None:
+    """A camera track must cover the input's frames; a moving one needs per-frame depth."""
+    have = set(int(f) for f in track.frames)
+    missing = [n for n in numbers if n not in have]
+    if missing:
+        raise InputError(
+            job.camera,
+            f"has no pose for {len(missing)} of the input's frames (first {missing[0]}; the track "
+            f"covers {int(track.frames[0])}-{int(track.frames[-1])}); check --start-frame",
+        )
+    if track.is_static:
+        return
+    if depth.is_static:
+        raise InputError(
+            job.depth, "is one depth map but the camera moves (--camera): give a per-frame depth sequence"
+        )
+    if job.splashes and labels is not None:
+        raise SettingsError(
+            "--camera: splashes are not yet world-locked for a moving camera; "
+            "add --no-splashes (the streaks and the rain fog are world-locked)"
+        )
 
 
 def _read_labels(mask_path: str, material_map: MaterialMap | None) -> np.ndarray:
@@ -329,6 +391,9 @@ class FrameRenderer:
         job = scene.job
         self.rain_rate_mm_h, self.wind_m_s = rain_parameters(job)
         self.exposure_s = exposure_seconds(job, scene.fps)
+        if scene.camera_track is not None:  # --wind is in the track's world frame
+            world_from_shot = scene.camera_track.pose(float(scene.camera_track.frames[0]))
+            self.wind_m_s = world_from_shot[:3, :3].T @ self.wind_m_s
         self.renderer = Renderer(scene.intrinsics)
         self.fall_dir_cam = self._fall_direction()
         self._field = None
@@ -353,6 +418,7 @@ class FrameRenderer:
                 near_m=job.near,
                 far_m=job.far,
                 max_drops=job.max_drops or streak_budget(scene.intrinsics),
+                shot_from_camera_m=self._shutter_poses() if scene.camera_moves else None,
             )
             self._appearance = build_streak_appearance(
                 scene.envmap, self.fall_dir_cam, self.exposure_s, cache_dir=_cache_dir()
@@ -366,6 +432,20 @@ class FrameRenderer:
             from .optics import sphere_sprite
 
             self.renderer.set_droplet_sprite(sphere_sprite(scene.envmap))
+
+    def _shutter_span_frames(self) -> float:
+        return self.exposure_s * self.scene.fps
+
+    def _shutter_poses(self) -> np.ndarray:
+        """(2 F, 4, 4): the camera at shutter open and close of every input frame, in the shot frame.
+
+        Every frame of the input, not only those rendered, so that the drop field (its slabs
+        and boxes) is the same in every farm chunk.
+        """
+        span = self._shutter_span_frames()
+        return np.stack(
+            [self.scene.shot_from_camera(n + dt) for n in self.scene.frame_numbers for dt in (0.0, span)]
+        )
 
     def _fall_direction(self) -> np.ndarray:
         from .rain.drops import terminal_speed_m_s
@@ -408,7 +488,15 @@ class FrameRenderer:
         scene = self.scene
         streaks = None
         if self._field is not None:
-            streaks = self._field.batch(frame_number / scene.fps, self.exposure_s, self._appearance)
+            moving = {}
+            if scene.camera_moves:
+                moving = dict(
+                    camera_from_shot_open_m=np.linalg.inv(scene.shot_from_camera(frame_number)),
+                    camera_from_shot_close_m=np.linalg.inv(
+                        scene.shot_from_camera(frame_number + self._shutter_span_frames())
+                    ),
+                )
+            streaks = self._field.batch(frame_number / scene.fps, self.exposure_s, self._appearance, **moving)
         droplets = crowns = particles = None
         if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
             sim = self._splash_simulator(scene.index_of(frame_number))

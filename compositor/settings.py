@@ -66,6 +66,12 @@ class RenderJob:
         Number of the input's first frame.
     seed : int
         Seed of every random choice; frame k is a pure function of (inputs, settings, seed, k).
+    camera : str or None
+        Camera track (Nuke .chan, USD, JSON or CSV of world-from-camera matrices; see
+        :mod:`compositor.scene.tracks`). A static track gives the up vector and focal length;
+        a moving one makes the rain world-locked (then ``wind`` is in the track's world frame).
+    units_per_metre : float
+        Scene units per metre of the camera track's translations.
     """
 
     input: str
@@ -82,6 +88,8 @@ class RenderJob:
     focal_px: float | None = None
     up: Vec3 | None = None
     pitch: float | None = None
+    camera: str | None = None
+    units_per_metre: float = 1.0
     shutter: float = 180.0
     exposure: float | None = None
     frames: str | None = None
@@ -130,6 +138,7 @@ class RenderJob:
         finite("fov", self.fov, 0.0, 179.0, lo_open=True)
         finite("focal_px", self.focal_px, 0.0, 1e6, lo_open=True)
         finite("pitch", self.pitch, -90.0, 90.0)
+        finite("units_per_metre", self.units_per_metre, 0.0, None, lo_open=True)
         finite("shutter", self.shutter, 0.0, 360.0, lo_open=True)
         finite("exposure", self.exposure, 0.0, 10.0, lo_open=True)
         finite("splash_density", self.splash_density, 0.0, 100.0)
@@ -167,6 +176,8 @@ class RenderJob:
             )
         if self.up is not None and self.pitch is not None:
             raise SettingsError("give either --up or --pitch, not both")
+        if self.camera is not None and (self.up is not None or self.pitch is not None):
+            raise SettingsError("--camera gives the camera's orientation: drop --up / --pitch")
         if self.up is not None and math.hypot(*self.up) == 0.0:
             raise SettingsError("--up must be a non-zero vector")
         for name in ("input", "depth", "output"):
@@ -211,7 +222,7 @@ class RenderJob:
     def pixel_hash(self) -> str:
         """Hash of every setting that changes pixels (inputs by path, size and mtime)."""
         d = {k: v for k, v in self.to_dict().items() if k not in _NON_PIXEL_FIELDS}
-        for key in ("input", "depth", "mask", "materials", "env", "drips"):
+        for key in ("input", "depth", "mask", "materials", "env", "drips", "camera"):
             path = d.get(key)
             if path and os.path.isfile(path):
                 st = os.stat(path)

@@ -105,6 +105,23 @@ _OPTIONS = [
         ),
     ),
     (
+        ("--camera",),
+        dict(
+            default=None,
+            metavar="TRACK",
+            help="Camera track: Nuke .chan, USD camera, JSON/CSV of 4x4 world-from-camera matrices.",
+        ),
+    ),
+    (
+        ("--units-per-metre",),
+        dict(
+            type=float,
+            default=1.0,
+            show_default=True,
+            help="Scene units per metre of the camera track (100 for centimetres).",
+        ),
+    ),
+    (
         ("--shutter",),
         dict(type=float, default=180.0, show_default=True, metavar="DEG", help="Shutter angle."),
     ),

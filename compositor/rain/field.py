@@ -68,6 +68,12 @@ from .drops import (
     terminal_speed_m_s,
 )
 
+#: How many times ``max_drops`` the field of a moving camera may hold: the hull of a shot's
+#: frusta is a few frusta for a pan or a short dolly (each view then keeps about
+#: ``max_drops``); for a long travelling shot the bound keeps memory and time per frame at
+#: most this many times a static camera's, and the views get sparser (heavier) far drops.
+MAX_HULL_BUDGET_GROWTH = 8.0
+
 #: Edges of the view frustum as pairs of corner indices (0-3 near face, 4-7 far face).
 _FRUSTUM_EDGES = (
     (0, 1), (1, 2), (2, 3), (3, 0),
@@ -113,7 +119,9 @@ class DropField:
     near_m, far_m : float
         Planar depth range of the simulated rain. Beyond ``far_m`` rain is not drawn as drops.
     max_drops : int
-        Expected number of drops in view after thinning (the level-of-detail budget).
+        Expected number of drops in view after thinning (the level-of-detail budget). For a
+        moving camera, per view: the field's budget grows with the hull of the frusta, up to
+        :data:`MAX_HULL_BUDGET_GROWTH` times.
     d_min_mm, d_max_mm : float
         Diameter truncation (see :mod:`compositor.rain.drops`).
     n_slabs : int
@@ -184,6 +192,7 @@ class DropField:
             if not np.all(np.isfinite(poses)):
                 raise SettingsError("camera poses must be finite")
             every = np.concatenate([corners @ m[:3, :3].T + m[:3, 3] for m in poses])
+            one_view_m3 = frustum_volume_m3
             try:
                 hull = ConvexHull(every)
                 corners = every[hull.vertices]
@@ -191,6 +200,10 @@ class DropField:
             except QhullError:  # every pose the same (or collinear corners): one frustum
                 corners = every[:8]
             self._hull_vertices = corners
+            # max_drops is a budget per view: spread over the hull it would leave each camera a
+            # fraction of it (sparse, heavy drops), so it grows with the hull, up to a bound
+            growth = min(frustum_volume_m3 / one_view_m3, MAX_HULL_BUDGET_GROWTH)
+            max_drops = int(round(int(max_drops) * max(growth, 1.0)))
         q = corners @ self.frame[2]
         q_lo, q_hi = float(q.min()), float(q.max())
         s0 = max(q_lo, self.near_m)
