@@ -12,7 +12,6 @@ the same frame number gets the same rain in every chunk of a farm job.
 from __future__ import annotations
 
 import os
-import signal
 import warnings
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ._resources import presets_dir
+from ._signals import install_stop_handlers, restore_handlers
 from ._tomlfile import read_toml
 from .errors import InputError, RainifyError, RainifyWarning, SettingsError
 from .scene.camera import Intrinsics, normalise_up, up_from_pitch
@@ -731,9 +731,8 @@ def run_job(
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), unit="frame", desc="rainify", leave=False, dynamic_ncols=True)
-    previous = signal.getsignal(signal.SIGINT)
+    previous = install_stop_handlers()  # SIGTERM and SIGHUP stop a render like Ctrl-C
     try:
-        signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
         for frame in _job_frames(scene, todo, job, sink):
             if frame.beauty is None:
                 sink.write_codes(frame.codes, frame.number)
@@ -762,7 +761,7 @@ def run_job(
         sink.abort()
         raise
     finally:
-        signal.signal(signal.SIGINT, previous)
+        restore_handlers(previous)
         if bar is not None:
             bar.close()
     return result
@@ -807,10 +806,6 @@ def _job_frames(scene: Scene, numbers: list[int], job: RenderJob, sink) -> Itera
         return _JobFrame(number, f.beauty, f.layers, f.particles)
 
     yield from _stream(scene, numbers, scene.source.iter_frames, draw_linear)
-
-
-def _raise_keyboard_interrupt(signum, frame):  # noqa: ARG001 - signal handler signature
-    raise KeyboardInterrupt
 
 
 def _inputs(job: RenderJob) -> list[str]:

@@ -8,6 +8,7 @@ sub-command name is taken as the main job's INPUT.
 
 from __future__ import annotations
 
+import signal
 import sys
 import warnings
 
@@ -64,25 +65,29 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):  #
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rainify`` script; returns the exit status."""
     from .._process import limit_malloc_arenas
+    from .._signals import install_stop_handlers, restore_handlers
 
     limit_malloc_arenas()
     warnings.showwarning = _show_warning
+    previous = install_stop_handlers()  # SIGTERM and SIGHUP (farms, timeout) act as Ctrl-C does
     try:
         cli.main(args=argv, prog_name="rainify", standalone_mode=False)
     except RainifyError as exc:
         click.echo(f"rainify: error: {exc}", err=True)
         return exc.exit_code
-    except click.exceptions.Abort:
-        click.echo("rainify: interrupted", err=True)
-        return 130
-    except KeyboardInterrupt:
-        click.echo("rainify: interrupted", err=True)
-        return 130
+    except (click.exceptions.Abort, KeyboardInterrupt) as exc:
+        # click turns a KeyboardInterrupt into Abort; the signal is on the original
+        signum = getattr(exc, "signum", None) or getattr(exc.__cause__, "signum", signal.SIGINT)
+        named = "" if signum == signal.SIGINT else f" ({signal.Signals(signum).name})"
+        click.echo(f"rainify: interrupted{named}", err=True)
+        return 128 + signum
     except click.ClickException as exc:
         exc.show()
         return exc.exit_code
     except click.exceptions.Exit as exc:
         return exc.exit_code
+    finally:
+        restore_handlers(previous)
     return 0
 
 

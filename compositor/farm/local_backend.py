@@ -10,7 +10,9 @@ held when it died: a chunk whose worker raised or was killed is handed out again
 ``max_retries`` times, to a fresh worker. Ctrl-C (SIGINT) reaches the workers (they share
 the terminal's process group, and the driver forwards it to any that missed it); each
 stops its current frame, which the pipeline discards, and finished frames stay on disk
-with their manifest records, so a re-run resumes.
+with their manifest records, so a re-run resumes. SIGTERM and SIGHUP to the driver do the
+same (``compositor._signals``); a driver killed outright (SIGKILL) takes its workers with it
+(``compositor._process.exit_with_parent``).
 """
 
 from __future__ import annotations
@@ -87,10 +89,13 @@ def _limit_threads(threads: int) -> None:
         os.environ.setdefault(name, str(threads))
 
 
-def _worker_main(job, tasks, results, threads: int | None = None) -> None:
-    """Body of one spawned worker: render the chunks handed to it until told to stop."""
-    from .._process import limit_malloc_arenas
+def _worker_main(job, tasks, results, threads: int | None = None, parent_pid: int | None = None) -> None:
+    """Body of one spawned worker: render the chunks handed to it until told to stop, or
+    until the driver ``parent_pid`` goes away (SIGKILL, SIGTERM: no worker outlives it)."""
+    from .._process import exit_with_parent, limit_malloc_arenas
 
+    if parent_pid is not None:
+        exit_with_parent(parent_pid)
     limit_malloc_arenas()  # this process is ours (spawned for the farm)
     if threads is not None:
         _limit_threads(threads)
@@ -115,7 +120,9 @@ def _worker_main(job, tasks, results, threads: int | None = None) -> None:
 class _Worker:
     def __init__(self, ctx, job, results, threads):
         self.tasks = ctx.Queue()
-        self.process = ctx.Process(target=_worker_main, args=(job, self.tasks, results, threads), daemon=True)
+        self.process = ctx.Process(
+            target=_worker_main, args=(job, self.tasks, results, threads, os.getpid()), daemon=True
+        )
         self.process.start()
         self.current: int | None = None
 

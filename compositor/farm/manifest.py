@@ -27,7 +27,7 @@ import os
 import re
 from collections.abc import Iterable
 
-from .._atomic import atomic_write_text
+from .._atomic import atomic_write_text, write_error
 
 #: Name of the hidden folder beside a sequence that holds the manifests of its patterns.
 MANIFEST_DIRNAME = ".rainify"
@@ -148,6 +148,8 @@ class FrameManifest:
         ------
         FileNotFoundError
             If one of the files does not exist (marking it done would be a lie).
+        InputError
+            The record cannot be written (full disk, permissions).
         """
         files = []
         for p in paths:
@@ -162,7 +164,10 @@ class FrameManifest:
             "settings_hash": str(settings_hash),
             "files": files,
         }
-        os.makedirs(self.directory, exist_ok=True)
+        try:
+            os.makedirs(self.directory, exist_ok=True)
+        except OSError as exc:  # a full disk, a read-only folder: one line, as for every write
+            raise write_error(self.record_path(frame_number), exc) from exc
         atomic_write_text(self.record_path(frame_number), json.dumps(record, sort_keys=True), durable=True)
 
     def forget(self, frame_number: int) -> None:

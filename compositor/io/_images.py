@@ -352,7 +352,8 @@ def write_image(
         spec.attribute("Compression", f"jpeg:{JPEG_QUALITY}")
     elif fmt == "openexr":
         spec.attribute("compression", "zip")
-    with atomic_target(path) as tmp:
+    # staged: OpenImageIO's PNG writer reports success on a full disk (compositor._atomic)
+    with atomic_target(path, staged=True) as tmp:
         out = oiio.ImageOutput.create(path)
         if out is None or not out.open(tmp, spec):
             message = out.geterror() if out is not None else oiio.geterror()

@@ -2,7 +2,8 @@
 
 Outputs are written to a temporary file in the destination folder and moved into place
 with :func:`os.replace` (atomic on POSIX within one file system), so a crash, Ctrl-C or a
-full disk never leaves a truncated file under the final name (DESIGN §9, issue 7).
+full disk never leaves a truncated file under the final name (DESIGN §9, issues 7 and 13);
+that write path is :mod:`compositor._atomic`, whose helpers are re-exported here.
 """
 
 from __future__ import annotations
@@ -11,8 +12,10 @@ import contextlib
 import os
 import re
 import secrets
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 
+# the one atomic write path (re-exported: readers and writers import it from here)
+from .._atomic import atomic_target, remove_quietly, temp_path_for, write_error  # noqa: F401
 from ..errors import InputError, SettingsError
 
 
@@ -74,19 +77,6 @@ def check_input_file(path: str | os.PathLike, what: str = "file") -> str:
     return p
 
 
-def temp_path_for(final: str | os.PathLike) -> str:
-    """A unique hidden temporary name beside ``final`` that keeps its extension.
-
-    The extension is kept so that libraries choosing a format by file name (OpenImageIO,
-    FFmpeg) pick the same format as for the final name.
-    """
-    final = os.fspath(final)
-    folder, name = os.path.split(final)
-    stem, ext = os.path.splitext(name)
-    token = f"{os.getpid()}-{secrets.token_hex(4)}"
-    return os.path.join(folder, f".{stem}.rainify-tmp-{token}{ext}")
-
-
 def remove_stale_temps(final: str | os.PathLike, stem_regex: str | None = None) -> list[str]:
     """Delete temporary files of ``final`` left by processes that no longer run.
 
@@ -138,32 +128,6 @@ def _pid_alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
-
-
-def remove_quietly(path: str | os.PathLike) -> None:
-    """Delete ``path`` if it exists; never raises."""
-    with contextlib.suppress(OSError):
-        os.remove(path)
-
-
-@contextlib.contextmanager
-def atomic_target(final: str | os.PathLike) -> Iterator[str]:
-    """Yield a temporary path; on success move it onto ``final``, on any error delete it.
-
-    ``OSError`` while writing (disk full, permission) is reported as an
-    :class:`InputError` naming the final path.
-    """
-    final = os.fspath(final)
-    tmp = temp_path_for(final)
-    try:
-        yield tmp
-        os.replace(tmp, final)
-    except OSError as exc:
-        remove_quietly(tmp)
-        raise InputError(final, f"cannot write ({exc.strerror or one_line(exc)})") from exc
-    except BaseException:
-        remove_quietly(tmp)
-        raise
 
 
 def prepare_output_folder(final: str | os.PathLike) -> list[str]:

@@ -30,6 +30,7 @@ from fractions import Fraction
 import av
 import numpy as np
 
+from .._atomic import commit
 from ..errors import InputError, SettingsError
 from ._frames import FrameSink, FrameSource
 from ._paths import (
@@ -597,7 +598,7 @@ class VideoSink(FrameSink):
             if self._audio is not None:
                 self._audio.mux_until(None)
             self._container.close()
-            os.replace(self._tmp, self.path)
+            commit(self._tmp, self.path)
 
         self._guard(finish)
         if self._audio is not None:

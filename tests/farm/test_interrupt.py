@@ -119,14 +119,19 @@ def test_sigint_keeps_finished_frames_and_a_rerun_resumes(
     assert temp_files(out) == []
 
 
-def test_sigint_removes_a_half_written_video(tiny_scene, cache_dir, tmp_path, hooks, capsys):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_a_stop_signal_removes_a_half_written_video(tiny_scene, cache_dir, tmp_path, hooks, capsys, signum):
+    """SIGTERM (farm managers, `timeout`) and SIGHUP (a closed terminal) act as Ctrl-C does."""
     video = tmp_path / "out" / "rain.mp4"
     job = write_job(tiny_scene, video, tmp_path / "job.toml")
     ready = tmp_path / "ready"
     proc = _start(job, hooks, cache_dir, RAINIFY_TEST_HANG_FRAME="3", RAINIFY_TEST_READY=str(ready))
     _wait_for([ready], proc)
-    _interrupt(proc)
-    assert proc.returncode == 130, proc.stderr.read()
+    proc.send_signal(signum)
+    proc.wait(timeout=30)
+    stderr = proc.stderr.read()
+    assert proc.returncode == 128 + signum, stderr  # the shell's status for a signal
+    assert "rainify: interrupted" in stderr and "Traceback" not in stderr
     folder = video.parent
     assert not folder.exists() or os.listdir(folder) == []
     code, err = cli(capsys, "render", job, "--frames", "1-4")
@@ -154,6 +159,36 @@ def test_sigkill_mid_frame_then_rerun_equals_an_uninterrupted_run(
     assert frame_files(out) == [f"rain.{k:04d}.exr" for k in range(1, 5)]
     assert_same_frames(out, reference["beauty"], range(1, 5))
     assert manifest.done_frames(_hash(job)) == [1, 2, 3, 4]
+
+
+def test_sigkill_of_the_driver_takes_its_workers_along(tiny_scene, cache_dir, tmp_path, hooks):
+    """kill -9 of `rainify render --workers 2`: every worker (one busy with a frame, one idle
+    on its task pipe) and multiprocessing's helper are gone within 5 s."""
+    import psutil
+
+    out = tmp_path / "out"
+    job = write_job(tiny_scene, out / "rain.####.exr", tmp_path / "job.toml")
+    ready = tmp_path / "ready"
+    proc = _start(
+        job,
+        hooks,
+        cache_dir,
+        "--workers",
+        "2",
+        "--chunk",
+        "2",
+        RAINIFY_TEST_HANG_FRAME="3",
+        RAINIFY_TEST_READY=str(ready),
+    )
+    _wait_for([ready, out / "rain.0001.exr", out / "rain.0002.exr"], proc)
+    children = psutil.Process(proc.pid).children(recursive=True)
+    assert len(children) >= 2, children
+    proc.kill()
+    proc.wait(timeout=30)
+    gone, alive = psutil.wait_procs(children, timeout=5.0)
+    for p in alive:  # do not leave them behind for the next test, whatever happens
+        p.kill()
+    assert not alive, f"{len(alive)} of {len(children)} child processes outlived the killed driver by 5 s"
 
 
 def _hash(job_path) -> str:
