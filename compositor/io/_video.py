@@ -77,6 +77,36 @@ _SEEK_AHEAD_S = 2.0
 
 _FFMPEG_ERRORS = (av.FFmpegError, OSError, ValueError, UnicodeDecodeError)
 
+#: (extension, FFmpeg muxer) of the containers suggested when a codec does not fit the output's.
+_CONTAINERS = ((".mp4", "mp4"), (".mov", "mov"), (".mkv", "matroska"), (".webm", "webm"), (".avi", "avi"))
+#: Encoders suggested for a container (those it takes and this FFmpeg has).
+_USUAL_ENCODERS = (
+    "libx264",
+    "libx265",
+    "prores_ks",
+    "ffv1",
+    "dnxhd",
+    "png",
+    "mpeg4",
+    "libvpx-vp9",
+    "libaom-av1",
+)
+
+
+def _codecs_of(muxer: str) -> frozenset[str]:
+    """Codecs the FFmpeg muxer ``muxer`` can hold (nothing is written: an in-memory container)."""
+    import io
+
+    try:
+        container = av.open(io.BytesIO(), "w", format=muxer)
+    except _FFMPEG_ERRORS:
+        return frozenset()
+    try:
+        return frozenset(container.supported_codecs)
+    finally:
+        with contextlib.suppress(*_FFMPEG_ERRORS):
+            container.close()
+
 
 def _reason(exc: BaseException) -> str:
     """FFmpeg's own words for an error, without the errno and the repeated file name."""
@@ -501,12 +531,30 @@ class VideoSink(FrameSink):
                 "use .mp4, .mov or .mkv, or a sequence pattern such as out.####.exr"
             ) from None
         try:
+            self._check_codec_fits()
             self._setup_video(crf)
             if audio_from is not None:
                 self._audio = _AudioCopier(os.fspath(audio_from), self._container, audio_span_s)
         except BaseException:
             self.abort()
             raise
+
+    def _check_codec_fits(self) -> None:
+        """Refuse, before any frame, a codec the container cannot hold (``prores_ks`` in .mp4,
+        ``ffv1`` in .mov, ``png`` in .mkv), naming what would work (FFmpeg's
+        ``avformat_query_codec``, through PyAV's ``supported_codecs``)."""
+        supported = self._container.supported_codecs
+        if self.codec in supported:
+            return
+        ext = os.path.splitext(self.path)[1].lower() or self._container.format.name
+        homes = [e for e, fmt in _CONTAINERS if self.codec in _codecs_of(fmt)]
+        usual = [c for c in _USUAL_ENCODERS if c in supported and c in av.codecs_available]
+        either = ", ".join(homes[:-1]) + f" or {homes[-1]}" if len(homes) > 1 else "".join(homes)
+        where = f"use {either} for {self.codec}" if homes else f"no usual container takes {self.codec}"
+        raise SettingsError(
+            f"--codec {self.codec}: a {ext} file cannot hold it; {where}, "
+            f"or for {ext} one of {', '.join(usual) or 'the default libx264'}"
+        )
 
     def _setup_video(self, crf: int | None) -> None:
         stream = self._container.add_stream(self.codec, rate=self.fps_fraction)
