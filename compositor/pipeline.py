@@ -706,6 +706,10 @@ def run_job(
         (result.frames_skipped if done else todo).append(k)
     if not todo:
         return result
+    audio_from = job.input if not sequence_out and scene.source.has_audio else None
+    audio_span_s = _audio_span_s(scene, todo) if audio_from else None
+    if audio_span_s == ():
+        audio_from, audio_span_s = None, None
     sink = io.open_sink(
         job.output,
         width=scene.source.width,
@@ -713,7 +717,8 @@ def run_job(
         fps=scene.source.fps_fraction,
         codec=job.codec,
         crf=job.crf,
-        audio_from=job.input if not sequence_out and scene.source.has_audio else None,
+        audio_from=audio_from,
+        audio_span_s=audio_span_s,
         transfer=scene.source.transfer if scene.source.transfer != "linear" else "srgb",
         protect=_inputs(job),
     )
@@ -765,6 +770,16 @@ def run_job(
         if bar is not None:
             bar.close()
     return result
+
+
+def _audio_span_s(scene: Scene, numbers: list[int]):
+    """The span of the input's audio that goes with ``numbers`` (``compositor.io.audio_span_s``)."""
+    from .farm.framespec import format_frame_spec
+    from .io import audio_span_s
+
+    indices = [scene.index_of(k) for k in numbers]
+    what = f"--frames {format_frame_spec(numbers)}"
+    return audio_span_s(indices, scene.source.n_frames, scene.fps, scene.source.start_s, what)
 
 
 @dataclass

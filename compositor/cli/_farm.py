@@ -152,7 +152,14 @@ job_group = _make_job_group()
 @click.option("--crf", type=int, default=18, show_default=True, help="Constant rate factor.")
 @click.option("--frames", default=None, metavar="SPEC", help="Only these frames of the sequence.")
 @click.option("--progress/--no-progress", default=True, help="Progress bar on stderr.")
-def assemble_cmd(sequence, output, audio_from, fps, codec, crf, frames, progress):
+@click.option(
+    "--start-frame",
+    type=int,
+    default=1,
+    show_default=True,
+    help="Number of the --audio video's first frame (as rendered); the audio is cut to the frames.",
+)
+def assemble_cmd(sequence, output, audio_from, fps, codec, crf, frames, progress, start_frame):
     """Turn a finished image SEQUENCE (shot.####.exr) into a video, keeping fps and audio."""
     from ..farm.assemble import assemble_sequence
 
@@ -165,6 +172,7 @@ def assemble_cmd(sequence, output, audio_from, fps, codec, crf, frames, progress
         crf=crf,
         frames=frames,
         progress=progress,
+        start_frame=start_frame,
     )
     click.echo(f"wrote {n} frame(s) to {output}", err=True)
 

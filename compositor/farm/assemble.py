@@ -40,6 +40,7 @@ def assemble_sequence(
     crf: int = 18,
     frames: str | None = None,
     progress: bool = True,
+    start_frame: int = 1,
 ) -> int:
     """Encode the frames of ``sequence`` into the video ``output``.
 
@@ -62,6 +63,12 @@ def assemble_sequence(
         Frame spec limiting the frames taken from the sequence.
     progress : bool
         Progress bar on stderr.
+    start_frame : int
+        Number of the ``audio_from`` video's first frame, as in the render (``--start-frame``):
+        frame k of the sequence goes with the audio of the video's frame index
+        ``k - start_frame``. The audio is cut to the frames assembled
+        (``compositor.io.audio_span_s``): all of it for the whole clip, the matching part for
+        a contiguous range, none (with a warning) for frames with gaps or steps.
 
     Returns
     -------
@@ -90,16 +97,36 @@ def assemble_sequence(
         indices = [numbers.index(k) for k in wanted]
         rate = None
         has_audio = False
+        span = None
         if audio_from is not None:
             plate = io.open_source(audio_from)
             try:
                 has_audio = bool(plate.has_audio)
                 if fps is None:
                     rate = plate.fps_fraction
+                plate_indices = [k - start_frame for k in wanted]
+                n_plate = plate.n_frames
+                beyond = [k for k, i in zip(wanted, plate_indices, strict=True) if not 0 <= i < n_plate]
+                if has_audio and beyond:
+                    raise InputError(
+                        audio_from,
+                        f"has frames {start_frame}-{start_frame + n_plate - 1} (--start-frame "
+                        f"{start_frame}); frame {beyond[0]} of the sequence has no audio there",
+                    )
+                if has_audio:
+                    span = io.audio_span_s(
+                        plate_indices,
+                        n_plate,
+                        plate.fps,
+                        plate.start_s,
+                        f"--frames {frames}" if frames else sequence,
+                    )
             finally:
                 _close(plate)
             if not has_audio:
                 raise InputError(audio_from, "has no audio track to take (leave out --audio)")
+            if span == ():
+                has_audio, span = False, None
         if fps is not None:
             rate = _fps_fraction(fps)
         if rate is None:
@@ -113,6 +140,7 @@ def assemble_sequence(
             codec=codec,
             crf=crf,
             audio_from=audio_from if has_audio else None,
+            audio_span_s=span,
             transfer=transfer,
             protect=[p for p in (sequence, audio_from) if p],
         )

@@ -42,7 +42,7 @@ from ._transfer import (
     rec709_to_linear,
     srgb_to_linear,
 )
-from ._video import VideoSink, VideoSource, choose_pix_fmt
+from ._video import VideoSink, VideoSource, audio_span_s, choose_pix_fmt
 
 __all__ = [
     "TRANSFERS",
@@ -55,6 +55,7 @@ __all__ = [
     "SequencePattern",
     "VideoSink",
     "VideoSource",
+    "audio_span_s",
     "choose_pix_fmt",
     "estimate_envmap",
     "find_sequence",

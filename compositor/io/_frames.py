@@ -102,6 +102,12 @@ class FrameSource:
         return float(self.fps_fraction)
 
     @property
+    def start_s(self) -> float:
+        """Time of frame index 0 on the file's own clock [s] (a video's first timestamp; 0
+        for sequences), where an audio span of the same file starts counting."""
+        return float(getattr(self, "_start_s", 0.0))
+
+    @property
     def duration_s(self) -> float:
         """Length [s] (n_frames / fps)."""
         return float(self.n_frames / self.fps_fraction)

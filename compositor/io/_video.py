@@ -24,14 +24,15 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-from collections.abc import Iterator
+import warnings
+from collections.abc import Iterator, Sequence
 from fractions import Fraction
 
 import av
 import numpy as np
 
 from .._atomic import commit
-from ..errors import InputError, SettingsError
+from ..errors import InputError, RainifyWarning, SettingsError
 from ._frames import FrameSink, FrameSource
 from ._paths import (
     check_input_file,
@@ -373,6 +374,54 @@ class VideoSource(FrameSource):
             self._container = None
             self._decoder = None
             self._pending = None
+
+
+def audio_span_s(
+    frame_indices: Sequence[int], n_frames: int, fps: float, start_s: float = 0.0, what: str = "--frames"
+) -> tuple[float, float] | tuple[()] | None:
+    """The part of a clip's audio that goes with the rendered frames (issue 13).
+
+    Parameters
+    ----------
+    frame_indices : sequence of int
+        Indices (0-based) in the clip of the frames written to the video, in order.
+    n_frames : int
+        The clip's frame count.
+    fps : float
+        The clip's frame rate [frames/s].
+    start_s : float
+        Time of the clip's frame 0 on its own clock [s].
+    what : str
+        The flag or spec named in the warning.
+
+    Returns
+    -------
+    None
+        Every frame of the clip, in order: the audio is kept as it is.
+    (start, end)
+        A contiguous run of frames ``a..b``: the audio of ``[a / fps, (b + 1) / fps)``
+        (plus ``start_s``), moved to 0, so a sound at frame k plays at the k-th frame of the
+        video (``compositor.io.VideoSink``, exact to one audio packet).
+    ()
+        Frames with gaps or steps (``1-10,20-30``, ``1-100x2``): the video is a montage whose
+        frames do not follow the clip's time, and no cut of the audio fits it, so the video
+        is written without audio (and a RainifyWarning says so).
+    """
+    idx = [int(i) for i in frame_indices]
+    if not idx:
+        return None
+    if idx == list(range(n_frames)):
+        return None
+    if idx != list(range(idx[0], idx[0] + len(idx))):
+        warnings.warn(
+            RainifyWarning(
+                f"{what} has gaps or steps: the video is written without audio "
+                "(the audio is kept only for a contiguous range of frames)"
+            ),
+            stacklevel=3,
+        )
+        return ()
+    return (start_s + idx[0] / fps, start_s + (idx[-1] + 1) / fps)
 
 
 class _AudioCopier:

@@ -30,3 +30,122 @@ def test_a_codec_the_container_cannot_hold_is_one_line_and_nothing_is_written(
     assert lines[0].startswith(f"rainify: error: --codec {codec}: a {ext} file cannot hold it"), lines[0]
     assert works in lines[0]  # what would work
     assert not (tmp_path / "out").exists() or os.listdir(tmp_path / "out") == []
+
+
+# ---------------------------------------------------------------- audio for a frame range
+FPS = 24
+SAMPLE_RATE = 48000
+PACKET_SAMPLES = 480  # 10 ms PCM packets: the audio is cut to whole packets
+CLICK_FRAME = 7  # the clip's frame numbers start at 1 (--start-frame 1)
+CLICK_SAMPLES = 48
+
+
+def _clip_with_click(path, n_frames=24):
+    """64x36 H.264 at 24 fps with PCM audio: silence, and a 1 ms click where frame 7 starts."""
+    import av
+    import numpy as np
+
+    n = SAMPLE_RATE * n_frames // FPS
+    samples = np.zeros(n, np.int16)
+    click_at = (CLICK_FRAME - 1) * SAMPLE_RATE // FPS
+    samples[click_at : click_at + CLICK_SAMPLES] = 20000
+    with av.open(str(path), "w") as out:
+        vs = out.add_stream("libx264", rate=FPS)
+        vs.width, vs.height, vs.pix_fmt = 64, 36, "yuv420p"
+        a_stream = out.add_stream("pcm_s16le", rate=SAMPLE_RATE, layout="mono")
+        for i in range(n_frames):
+            img = np.full((36, 64, 3), 40 + 5 * i, np.uint8)
+            out.mux(vs.encode(av.VideoFrame.from_ndarray(img, format="rgb24").reformat(format="yuv420p")))
+        out.mux(vs.encode(None))
+        for s in range(0, n, PACKET_SAMPLES):
+            frame = av.AudioFrame.from_ndarray(
+                samples[None, s : s + PACKET_SAMPLES], format="s16", layout="mono"
+            )
+            frame.sample_rate, frame.pts = SAMPLE_RATE, s
+            out.mux(a_stream.encode(frame))
+        out.mux(a_stream.encode(None))
+    return path
+
+
+def _audio_of(path):
+    """(click time [s], end of the audio [s]) of a video, or None without audio."""
+    import av
+    import numpy as np
+
+    with av.open(str(path)) as c:
+        if not c.streams.audio:
+            return None
+        stream = c.streams.audio[0]
+        click, end = None, 0.0
+        for frame in c.decode(stream):
+            t0 = float(frame.pts * frame.time_base)
+            data = frame.to_ndarray().reshape(-1)
+            loud = np.flatnonzero(np.abs(data.astype(np.int32)) > 10000)
+            if click is None and loud.size:
+                click = t0 + loud[0] / frame.sample_rate
+            end = max(end, t0 + frame.samples / frame.sample_rate)
+    return click, end
+
+
+#: One audio packet: the cut is made at whole packets (compositor.io.VideoSink).
+AUDIO_TOLERANCE_S = PACKET_SAMPLES / SAMPLE_RATE
+
+
+def test_audio_of_a_frame_range_is_cut_to_it(tiny_scene, tmp_path, capsys):
+    clip = _clip_with_click(tmp_path / "plate.mov")
+    out = tmp_path / "rain.mov"
+    s = job_settings(tiny_scene, out)
+    code, err = cli(
+        capsys,
+        clip,
+        "--depth",
+        s["depth"],
+        "--mask",
+        s["mask"],
+        "-o",
+        out,
+        "--no-progress",
+        "--frames",
+        "5-10",
+    )
+    assert code == 0, err
+    click_s, end_s = _audio_of(out)
+    # the click of frame 7 sounds at the video's 3rd frame (7 - 5 frames in), not 4 frames late
+    assert abs(click_s - (CLICK_FRAME - 5) / FPS) <= AUDIO_TOLERANCE_S, click_s
+    assert abs(end_s - 6 / FPS) <= AUDIO_TOLERANCE_S, end_s  # 6 frames long, not the clip's 1 s
+
+
+def test_assemble_cuts_the_audio_to_the_frames(tiny_scene, tmp_path, capsys):
+    clip = _clip_with_click(tmp_path / "plate.mov")
+    out = tmp_path / "o.mov"
+    args = ["assemble", tiny_scene["input"], "-o", out, "--audio", clip, "--no-progress", "--frames", "5-10"]
+    code, err = cli(capsys, *args)
+    assert code == 0, err
+    click_s, end_s = _audio_of(out)
+    assert abs(click_s - (CLICK_FRAME - 5) / FPS) <= AUDIO_TOLERANCE_S, click_s
+    assert abs(end_s - 6 / FPS) <= AUDIO_TOLERANCE_S, end_s
+    code, err = cli(capsys, *args[:-2], "--start-frame", "1001")
+    assert code == 2 and "frame 1 of the sequence has no audio there" in err, err
+    assert not out.exists() or _audio_of(out) is not None  # the earlier video is untouched
+
+
+def test_frames_with_steps_are_written_without_audio(tiny_scene, tmp_path, capsys):
+    clip = _clip_with_click(tmp_path / "plate.mov")
+    out = tmp_path / "rain.mov"
+    s = job_settings(tiny_scene, out)
+    code, err = cli(
+        capsys,
+        clip,
+        "--depth",
+        s["depth"],
+        "--mask",
+        s["mask"],
+        "-o",
+        out,
+        "--no-progress",
+        "--frames",
+        "1-9x2",
+    )
+    assert code == 0, err
+    assert "rainify: warning: --frames 1-9x2 has gaps or steps: the video is written without audio" in err
+    assert _audio_of(out) is None
