@@ -7,6 +7,7 @@ found the same way from an editable install, a wheel, or a source checkout.
 
 from __future__ import annotations
 
+import os
 from functools import cache
 from pathlib import Path
 
@@ -24,6 +25,18 @@ def _data_dir(package: str, folder: str) -> Path:
     if installed.is_dir():
         return installed
     return _REPO_ROOT / folder
+
+
+def user_cache_dir() -> Path:
+    """rainify's cache folder: ``$RAINIFY_CACHE``, else ``$XDG_CACHE_HOME/rainify`` (``~/.cache``).
+
+    Holds what is expensive to rebuild and safe to share (content-addressed streak
+    databases, input-file digests); it may not exist yet, nor be creatable.
+    """
+    base = os.environ.get("RAINIFY_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "rainify"
+    )
+    return Path(base)
 
 
 def shaders_dir() -> Path:

@@ -571,10 +571,9 @@ def _mean_radiance(envmap) -> np.ndarray:
 
 
 def _cache_dir() -> Path:
-    base = os.environ.get("RAINIFY_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "rainify"
-    )
-    return Path(base)
+    from ._resources import user_cache_dir
+
+    return user_cache_dir()
 
 
 def render(

@@ -12,7 +12,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import os
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -209,13 +208,14 @@ class RenderJob:
         return cls(**kwargs)
 
     def pixel_hash(self) -> str:
-        """Hash of every setting that changes pixels (inputs by path, size and mtime)."""
+        """Hash of every setting that changes pixels, and of the contents of every input file:
+        plate, depth, mask, env, drips, the material map with the material files and presets
+        it names, the rain preset (``compositor._inputhash``; cached by size and mtime, and
+        independent of where the files are)."""
+        from ._inputhash import job_input_digests
+
         d = {k: v for k, v in self.to_dict().items() if k not in _NON_PIXEL_FIELDS}
-        for key in ("input", "depth", "mask", "materials", "env", "drips"):
-            path = d.get(key)
-            if path and os.path.isfile(path):
-                st = os.stat(path)
-                d[key] = [os.path.abspath(path), st.st_size, int(st.st_mtime)]
+        d.update(job_input_digests(self))
         blob = json.dumps(d, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 

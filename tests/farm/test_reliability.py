@@ -149,3 +149,94 @@ def test_frames_with_steps_are_written_without_audio(tiny_scene, tmp_path, capsy
     assert code == 0, err
     assert "rainify: warning: --frames 1-9x2 has gaps or steps: the video is written without audio" in err
     assert _audio_of(out) is None
+
+
+# ---------------------------------------------------------------- a stale resume
+def _same_size_edit(path, offset=-8):
+    """Change one byte of a file within the same second: the size and the whole seconds of
+    the mtime (all the old hash looked at) stay, only the nanoseconds move."""
+    st = os.stat(path)
+    data = bytearray(path.read_bytes())
+    data[offset] ^= 0x01
+    path.write_bytes(bytes(data))
+    mtime_ns = st.st_mtime_ns - st.st_mtime_ns % 1_000_000_000 + (st.st_mtime_ns + 1000) % 1_000_000_000
+    os.utime(path, ns=(st.st_atime_ns, mtime_ns))
+    assert int(os.stat(path).st_mtime) == int(st.st_mtime) and os.path.getsize(path) == st.st_size
+
+
+def _edit_material(path):
+    """Head-on mean droplet count +10 % (the first coefficient of mu_N)."""
+    lines = path.read_text().splitlines(keepends=True)
+    i = next(i for i, line in enumerate(lines) if line.startswith("mu_N = ["))
+    value = float(lines[i + 1].strip().rstrip(","))
+    lines[i + 1] = f"    {value * 1.1!r},\n"
+    path.write_text("".join(lines))
+
+
+def _job_with_material_file(tiny_scene, tmp_path):
+    import shutil
+
+    from compositor._resources import presets_dir
+    from compositor.settings import RenderJob
+
+    (tmp_path / "my_materials").mkdir()
+    tarmac = tmp_path / "my_materials" / "tarmac.toml"
+    shutil.copy(presets_dir("materials") / "asphalt.toml", tarmac)
+    (tmp_path / "map.toml").write_text('[labels]\n0 = "none"\n1 = "my_materials/tarmac.toml"\n')
+    depth, mask = tmp_path / "depth.exr", tmp_path / "mask.png"
+    shutil.copy(tiny_scene["depth"], depth)
+    shutil.copy(tiny_scene["mask"], mask)
+    settings = job_settings(
+        tiny_scene, tmp_path / "out" / "rain.####.exr", materials=str(tmp_path / "map.toml")
+    )
+    settings.update(depth=str(depth), mask=str(mask))
+    return RenderJob.from_dict(settings), tarmac
+
+
+def test_pixel_hash_follows_the_contents_of_every_input(tiny_scene, tmp_path):
+    job, tarmac = _job_with_material_file(tiny_scene, tmp_path)
+    h0 = job.pixel_hash()
+    text = tarmac.read_text()
+    _edit_material(tarmac)  # the material file the map names
+    assert job.pixel_hash() != h0
+    tarmac.write_text(text)
+    os.utime(tarmac, ns=(1, 1))  # the same contents, another mtime: the same pixels
+    assert job.pixel_hash() == h0
+    for path in (tmp_path / "depth.exr", tmp_path / "mask.png"):
+        before = job.pixel_hash()
+        _same_size_edit(path)
+        assert job.pixel_hash() != before, path.name
+    assert job.replace(rain="heavy").pixel_hash() != job.pixel_hash()
+
+
+def test_an_input_is_read_once_while_its_size_and_mtime_stay(tiny_scene, tmp_path, monkeypatch):
+    from compositor import _inputhash
+
+    monkeypatch.setenv("RAINIFY_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(_inputhash, "_DIGESTS", {})  # as in a fresh process
+    job, _ = _job_with_material_file(tiny_scene, tmp_path)
+    reads = []
+    real = _inputhash._sha256_file
+    monkeypatch.setattr(_inputhash, "_sha256_file", lambda p: reads.append(p) or real(p))
+    job.pixel_hash()
+    assert len(reads) >= 24 + 4  # the 24 plate frames, depth, mask, map, tarmac.toml
+    reads.clear()
+    job.pixel_hash()
+    _inputhash._DIGESTS.clear()  # a new process: the digests come from the cache folder
+    job.pixel_hash()
+    assert reads == []
+
+
+def test_a_rerun_after_editing_a_material_file_renders_again(tiny_scene, tmp_path, capsys):
+    from compositor.farm.jobfile import write_job_file
+
+    job, tarmac = _job_with_material_file(tiny_scene, tmp_path)
+    job_path = tmp_path / "job.toml"
+    write_job_file(job, job_path)
+    code, err = cli(capsys, "render", job_path, "--frames", "1-2")
+    assert code == 0 and "wrote 2 frame(s)" in err, err
+    code, err = cli(capsys, "render", job_path, "--frames", "1-2")
+    assert code == 0 and "wrote 0 frame(s)" in err and "2 already done" in err, err
+    _edit_material(tarmac)
+    code, err = cli(capsys, "render", job_path, "--frames", "1-2")
+    assert code == 0 and "wrote 2 frame(s)" in err and "skipped" not in err, err
