@@ -220,6 +220,7 @@ class Scene:
             if source.frame_numbers
             else [job.start_frame + i for i in range(source.n_frames)]
         )
+        _check_exposure(job, float(source.fps))
         return cls(job, source, depth, labels, material_map, intrinsics, up, envmap, numbers, notices)
 
     @property
@@ -262,6 +263,33 @@ class Scene:
             for label in self.material_map.materials:
                 vel.setdefault(label, np.asarray(self.job.surface_velocity, np.float64))
         return vel
+
+    def check_depth_covers(self, numbers: Sequence[int]) -> None:
+        """Refuse, before the first frame, output frames that a depth sequence has no frame for
+        (``compositor.farm.framespec.check_depth_covers``: in the user's frame numbers)."""
+        if getattr(self.depth, "is_static", True):
+            return
+        from .farm.framespec import check_depth_covers
+
+        check_depth_covers(numbers, self.frame_numbers, int(self.depth.n_frames), self.job.depth)
+
+
+#: Relative slack on "exposure <= frame interval": --exposure 0.0416667 at 24 fps is 1/24 s as typed.
+_EXPOSURE_SLACK = 1e-6
+
+
+def _check_exposure(job: RenderJob, fps: float) -> None:
+    """Refuse an --exposure longer than the frame interval: frame k is exposed from k / fps,
+    so a longer exposure would overlap the next frame's, which no camera does (at most
+    --shutter 360, the whole interval)."""
+    if job.exposure is None:
+        return
+    interval_s = 1.0 / fps
+    if job.exposure > interval_s * (1.0 + _EXPOSURE_SLACK):
+        raise SettingsError(
+            f"--exposure {job.exposure:g} s is longer than a frame ({interval_s:.4g} s at {fps:g} fps); "
+            f"use at most {interval_s:.4g} s (--shutter 360)"
+        )
 
 
 def _read_labels(mask_path: str, material_map: MaterialMap | None) -> np.ndarray:
@@ -644,6 +672,7 @@ def _select_frames(scene: Scene, frames: Sequence[int] | None) -> list[int]:
         except SettingsError as exc:
             raise SettingsError(f"--frames: {exc}") from None
     if frames is None:
+        scene.check_depth_covers(scene.frame_numbers)
         return list(scene.frame_numbers)
     available = set(scene.frame_numbers)
     outside = [k for k in frames if k not in available]
@@ -652,6 +681,7 @@ def _select_frames(scene: Scene, frames: Sequence[int] | None) -> list[int]:
             f"--frames: frame {outside[0]} is outside the input's frames "
             f"{scene.frame_numbers[0]}-{scene.frame_numbers[-1]}"
         )
+    scene.check_depth_covers(frames)
     return list(frames)
 
 

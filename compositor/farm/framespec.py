@@ -198,3 +198,38 @@ def check_frames_in_range(frames: Iterable[int], available: Iterable[int], *, so
     else:
         exists = "the input, which has no frames"
     raise SettingsError(f"{source}: frames {format_frame_spec(missing)} requested, outside {exists}")
+
+
+def check_depth_covers(frames: Iterable[int], available: list[int], n_depth: int, depth: str) -> None:
+    """Refuse output frames that a depth sequence of ``n_depth`` files has no frame for.
+
+    Depth file i goes with the input's frame index i (``compositor.io.DepthSource``), i.e.
+    with output frame ``available[i]``; the message counts in those output frame numbers.
+
+    Parameters
+    ----------
+    frames : iterable of int
+        Output frames to render.
+    available : list of int
+        The input's output frame numbers, in index order.
+    n_depth : int
+        Files in the depth sequence.
+    depth : str
+        The depth pattern, named in the message.
+
+    Raises
+    ------
+    InputError
+        Naming the frames without depth and the frames the depth covers.
+    """
+    from ..errors import InputError
+
+    index = {k: i for i, k in enumerate(available)}
+    missing = sorted({k for k in frames if index.get(k, -1) >= n_depth})
+    if missing:
+        raise InputError(
+            depth,
+            f"has {n_depth} depth frames, for the input's frames {format_frame_spec(available[:n_depth])}; "
+            f"frames {format_frame_spec(missing)} have no depth (the input has {len(available)} frames, "
+            f"{format_frame_spec(available)})",
+        )

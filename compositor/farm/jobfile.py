@@ -8,7 +8,9 @@ the wrong type are errors naming the file and the key.
 
 Paths in a job file are relative to the job file's folder (absolute paths stay as they
 are), so a shot folder holding its job file can be moved or mounted at another place on
-each farm node. :func:`write_job_file` writes paths that way.
+each farm node. :func:`write_job_file` (``rainify job init``) keeps what the user gave: an
+absolute path stays absolute (a job file moved elsewhere still finds it), a relative one,
+given from the current folder, is rewritten relative to the job file.
 """
 
 from __future__ import annotations
@@ -68,7 +70,8 @@ def _resolve(value: str, folder: str) -> str:
 
 
 def job_to_toml_dict(job: RenderJob, job_path: str | os.PathLike) -> dict[str, Any]:
-    """The mapping a job file holds for ``job``: every set field, paths relative to the job file.
+    """The mapping a job file holds for ``job``: every set field; relative paths made relative
+    to the job file, absolute ones kept.
 
     Fields that are None (TOML has no null) are left out; they take their defaults when read
     back, which are the same None.
@@ -85,6 +88,8 @@ def job_to_toml_dict(job: RenderJob, job_path: str | os.PathLike) -> dict[str, A
 
 
 def _relative(value: str, folder: str) -> str:
+    if os.path.isabs(os.path.expanduser(value)):
+        return value  # what the user gave: it must survive moving the job file
     absolute = os.path.abspath(os.path.expanduser(value))
     try:
         return os.path.relpath(absolute, folder)
@@ -130,7 +135,7 @@ def write_job_file(job: RenderJob, path: str | os.PathLike) -> str:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(
                 "# rainify job file: the settings of `rainify INPUT ... -o OUT`"
-                " (paths relative to this file)\n"
+                " (relative paths are relative to this file)\n"
             )
             fh.write(text)
     return path

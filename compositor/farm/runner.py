@@ -13,7 +13,7 @@ import time
 
 from ..errors import SettingsError
 from ..settings import RenderJob
-from .framespec import check_frames_in_range, parse_frame_spec
+from .framespec import check_depth_covers, check_frames_in_range, parse_frame_spec
 from .local_backend import FarmResult
 
 BACKENDS = ("local", "ray")
@@ -37,6 +37,19 @@ def input_frame_numbers(job: RenderJob) -> list[int]:
         close = getattr(source, "close", None)
         if callable(close):
             close()
+
+
+def _check_depth_length(job: RenderJob, frames: list[int], available: list[int]) -> None:
+    """A depth sequence too short for ``frames``, found before any worker starts (the workers
+    would each find it only for their own chunks, after others had rendered)."""
+    import os
+
+    from .. import io
+
+    if not job.depth or os.path.isfile(job.depth) or not io.is_pattern(job.depth):
+        return
+    depth_numbers, _files = io.find_sequence(job.depth, "depth")
+    check_depth_covers(frames, available, len(depth_numbers), job.depth)
 
 
 def default_chunk_size(n_frames: int, workers: int) -> int:
@@ -117,6 +130,7 @@ def render_frames(
     if frames is None:
         frames = available
     check_frames_in_range(frames, available, source=job.input)
+    _check_depth_length(job, frames, available)
     size = chunk_size if chunk_size is not None else default_chunk_size(len(frames), workers)
     if backend == "ray":
         from .ray_backend import render_with_ray

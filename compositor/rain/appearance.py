@@ -39,15 +39,14 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .._constants import WATER_REFRACTIVE_INDEX
-from ..errors import InputError, SettingsError
+from ..errors import SettingsError
 from ..optics.dielectric import trace_dielectric
 from ..optics.envmap import EnvironmentMap
 from .shape import (
@@ -311,9 +310,9 @@ def _cache_key(envmap: EnvironmentMap, settings: dict) -> str:
 
 def _load(path: Path, settings: dict) -> StreakAppearance | None:
     """The cached database at ``path``, or None if absent, unreadable or for other settings."""
-    if not path.is_file():
-        return None
     try:
+        if not path.is_file():
+            return None
         with np.load(path, allow_pickle=False) as z:
             if json.loads(str(z["settings"])) != json.loads(json.dumps(settings)):
                 return None
@@ -332,14 +331,15 @@ def _load(path: Path, settings: dict) -> StreakAppearance | None:
 
 
 def _save(path: Path, app: StreakAppearance, settings: dict) -> None:
-    """Write atomically (temp file + rename) so a crash never leaves a partial cache entry."""
+    """Keep the database in the cache, atomically (``compositor._atomic``: a crash never leaves
+    a partial entry). The cache only saves time: a folder that cannot be created or written
+    (read-only home, full disk) costs a warning, and the render goes on without it."""
+    from .._atomic import atomic_target
+    from ..errors import RainifyError, RainifyWarning
+
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(path.parent, f"cannot create the streak cache folder ({exc})") from exc
-    fd, tmp = tempfile.mkstemp(prefix=".streaks-", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
+        with atomic_target(path) as tmp, open(tmp, "wb") as fh:
             np.savez(
                 fh,
                 settings=np.array(json.dumps(settings)),
@@ -352,8 +352,12 @@ def _save(path: Path, app: StreakAppearance, settings: dict) -> None:
                 diameter_mm=np.array(app.diameter_mm),
                 oscillation_period_s=np.array(app.oscillation_period_s),
             )
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    except (OSError, RainifyError) as exc:
+        reason = getattr(exc, "problem", None) or getattr(exc, "strerror", None) or str(exc)
+        warnings.warn(
+            RainifyWarning(
+                f"{path.parent}: cannot keep the streak database in the cache ({reason}); "
+                "rendering without it (set RAINIFY_CACHE to a writable folder to keep it)"
+            ),
+            stacklevel=3,
+        )

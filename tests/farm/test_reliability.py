@@ -240,3 +240,100 @@ def test_a_rerun_after_editing_a_material_file_renders_again(tiny_scene, tmp_pat
     _edit_material(tarmac)
     code, err = cli(capsys, "render", job_path, "--frames", "1-2")
     assert code == 0 and "wrote 2 frame(s)" in err and "skipped" not in err, err
+
+
+# ---------------------------------------------------------------- smaller ones
+def test_a_depth_sequence_shorter_than_the_frames_is_refused_before_the_first_frame(
+    tiny_scene, tmp_path, capsys
+):
+    import shutil
+
+    for k in range(1, 5):  # depth for the plate's frames 1-4 only
+        shutil.copy(tiny_scene["depth"], tmp_path / f"depth.{k:04d}.exr")
+    out = tmp_path / "out" / "rain.####.exr"
+    s = job_settings(tiny_scene, out)
+    args = [
+        s["input"],
+        "--depth",
+        tmp_path / "depth.####.exr",
+        "--mask",
+        s["mask"],
+        "-o",
+        out,
+        "--no-progress",
+    ]
+    code, err = cli(capsys, *args, "--frames", "3-6")
+    assert code == 2, err
+    assert err.strip().splitlines() == [
+        f"rainify: error: {tmp_path}/depth.####.exr: has 4 depth frames, for the input's frames 1-4; "
+        "frames 5-6 have no depth (the input has 24 frames, 1-24)"
+    ]
+    assert not (tmp_path / "out").exists() or not [
+        n for n in os.listdir(tmp_path / "out") if n.endswith(".exr")
+    ]
+    code, err = cli(capsys, *args, "--frames", "3-4")  # the frames the depth covers render
+    assert code == 0 and "wrote 2 frame(s)" in err, err
+
+
+def test_a_depth_sequence_too_short_is_refused_before_workers_start(tiny_scene, tmp_path, capsys):
+    import shutil
+
+    from compositor.farm.jobfile import write_job_file
+    from compositor.settings import RenderJob
+
+    for k in range(1, 5):
+        shutil.copy(tiny_scene["depth"], tmp_path / f"depth.{k:04d}.exr")
+    settings = job_settings(tiny_scene, tmp_path / "out" / "rain.####.exr")
+    settings["depth"] = str(tmp_path / "depth.####.exr")
+    job_path = tmp_path / "job.toml"
+    write_job_file(RenderJob.from_dict(settings), job_path)
+    code, err = cli(capsys, "render", job_path, "--frames", "1-8", "--workers", "2")
+    assert code == 2 and "frames 5-8 have no depth" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_job_init_keeps_absolute_paths_so_a_moved_job_file_still_works(tiny_scene, tmp_path, capsys):
+    from compositor.farm.jobfile import load_job_file
+
+    s = job_settings(tiny_scene, tmp_path / "out" / "rain.####.exr")
+    job_path = tmp_path / "a" / "job.toml"
+    job_path.parent.mkdir()
+    code, err = cli(
+        capsys, "job", "init", s["input"], "--depth", s["depth"], "--mask", s["mask"],
+        "--output", s["output"], "-o", job_path,
+    )  # fmt: skip
+    assert code == 0, err
+    text = job_path.read_text()
+    assert f'depth = "{s["depth"]}"' in text and "relative paths are relative to this file" in text
+    moved = tmp_path / "elsewhere" / "deeper" / "job.toml"
+    moved.parent.mkdir(parents=True)
+    job_path.rename(moved)
+    job = load_job_file(moved)
+    assert (job.input, job.depth, job.mask, job.output) == (s["input"], s["depth"], s["mask"], s["output"])
+
+
+def test_job_init_writes_relative_paths_relative_to_the_job_file(tiny_scene, tmp_path, capsys, monkeypatch):
+    from compositor.farm.jobfile import load_job_file
+
+    monkeypatch.chdir(tiny_scene["dir"])
+    job_path = tmp_path / "jobs" / "job.toml"
+    job_path.parent.mkdir()
+    code, err = cli(capsys, "job", "init", "plate.####.png", "--depth", "depth.exr", "--output", "o.####.exr",
+                    "-o", job_path)  # fmt: skip
+    assert code == 0, err
+    assert f'depth = "{os.path.relpath(tiny_scene["depth"], job_path.parent)}"' in job_path.read_text()
+    assert load_job_file(job_path).depth == str(tiny_scene["depth"])
+
+
+@pytest.mark.parametrize(("exposure", "ok"), [("0.1", False), ("0.0417", False), ("0.041666", True)])
+def test_an_exposure_longer_than_a_frame_is_refused(tiny_scene, tmp_path, capsys, exposure, ok):
+    out = tmp_path / "rain.####.exr"
+    code, err = cli(capsys, *_main_args(tiny_scene, out, "--exposure", exposure, "--frames", "1"))
+    if ok:
+        assert code == 0, err
+        return
+    assert code == 2, err
+    assert err.strip().splitlines() == [
+        f"rainify: error: --exposure {float(exposure):g} s is longer than a frame (0.04167 s at 24 fps); "
+        "use at most 0.04167 s (--shutter 360)"
+    ]

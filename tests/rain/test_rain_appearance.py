@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from compositor.errors import SettingsError
+from compositor.errors import RainifyWarning, SettingsError
 from compositor.optics.envmap import EnvironmentMap
 from compositor.rain.appearance import build_streak_appearance
 
@@ -99,6 +99,16 @@ def test_cache_round_trip_and_invalidation(tmp_path):
     files[0].write_bytes(b"not an npz")
     c = build_streak_appearance(env, FALL, 1 / 60, cache_dir=tmp_path, **SMALL)
     np.testing.assert_array_equal(a.textures, c.textures)
+
+
+def test_a_cache_folder_that_cannot_be_made_costs_a_warning_not_the_render(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    with pytest.warns(RainifyWarning, match="cannot keep the streak database in the cache"):
+        app = build_streak_appearance(_white(), FALL, 1 / 60, cache_dir=blocker / "rainify", **SMALL)
+    reference = build_streak_appearance(_white(), FALL, 1 / 60, **SMALL)
+    np.testing.assert_array_equal(app.textures, reference.textures)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
 
 
 @pytest.mark.parametrize(
