@@ -267,8 +267,9 @@ def bench_cmd(quick, memory_frames, json_path):
     results = run_benchmark(quick=quick, memory_frames=frames)
     click.echo(format_results(results))
     if json_path:
-        with open(json_path, "w", encoding="utf-8") as fh:
-            json.dump(results, fh, indent=2)
+        from .._atomic import atomic_write_text
+
+        atomic_write_text(json_path, json.dumps(results, indent=2))
 
 
 COMMANDS.append(bench_cmd)

@@ -39,8 +39,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import shutil
-import tempfile
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -49,7 +47,7 @@ from pathlib import Path
 import numpy as np
 from scipy import special
 
-from .._atomic import atomic_write_text
+from .._atomic import atomic_target, atomic_write_bytes, atomic_write_text
 from .._constants import GRAVITY_M_S2
 from ..errors import InputError, SettingsError
 from .fit import MeasurementRows
@@ -705,46 +703,35 @@ def write_frames(frames: np.ndarray, path: str | os.PathLike, fps: float) -> lis
     if is_sequence_pattern(path):
         import cv2
 
-        tmpdir = Path(tempfile.mkdtemp(prefix=".rig-", dir=folder))
-        try:
-            written = []
-            for n, frame in enumerate(frames):
-                target = sequence_frame_path(path, n)
-                tmp = tmpdir / target.name
-                if not cv2.imwrite(str(tmp), frame):
-                    raise InputError(path, f"cannot write image {target.name} (unknown format?)")
-                written.append((tmp, target))
-            for tmp, target in written:
-                os.replace(tmp, target)
-            return [t for _, t in written]
-        finally:
-            shutil.rmtree(tmpdir, ignore_errors=True)
+        written = []
+        for n, frame in enumerate(frames):
+            target = sequence_frame_path(path, n)
+            try:
+                ok, encoded = cv2.imencode(target.suffix, frame)
+            except cv2.error:
+                ok = False
+            if not ok:
+                raise InputError(path, f"cannot write image {target.name} (unknown format?)")
+            written.append(atomic_write_bytes(target, encoded.tobytes()))
+        return written
     if path.suffix.lower() not in (".mp4", ".mov", ".mkv"):
         raise InputError(
             path,
             "video output must end in .mp4, .mov or .mkv (or use a "
             "frame pattern such as lightsheet.####.png)",
         )
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=folder)
-    os.close(fd)
-    try:
-        from fractions import Fraction
+    from fractions import Fraction
 
-        with av.open(tmp, "w") as container:
-            stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
-            stream.width = frames.shape[2]
-            stream.height = frames.shape[1]
-            stream.pix_fmt = "yuvj444p"
-            stream.options = {"qp": "0", "preset": "ultrafast"}
-            for frame in frames:
-                vf = av.VideoFrame.from_ndarray(frame, format="gray").reformat(format="yuvj444p")
-                for packet in stream.encode(vf):
-                    container.mux(packet)
-            for packet in stream.encode():
+    with atomic_target(path) as tmp, av.open(tmp, "w") as container:
+        stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
+        stream.width = frames.shape[2]
+        stream.height = frames.shape[1]
+        stream.pix_fmt = "yuvj444p"
+        stream.options = {"qp": "0", "preset": "ultrafast"}
+        for frame in frames:
+            vf = av.VideoFrame.from_ndarray(frame, format="gray").reformat(format="yuvj444p")
+            for packet in stream.encode(vf):
                 container.mux(packet)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        for packet in stream.encode():
+            container.mux(packet)
     return [path]
