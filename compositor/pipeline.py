@@ -12,7 +12,6 @@ the same frame number gets the same rain in every chunk of a farm job.
 from __future__ import annotations
 
 import os
-import signal
 import warnings
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ._resources import presets_dir
+from ._signals import install_stop_handlers, restore_handlers
 from ._tomlfile import read_toml
 from .errors import InputError, RainifyError, RainifyWarning, SettingsError
 from .scene.camera import Intrinsics, normalise_up, up_from_pitch
@@ -254,6 +254,7 @@ class Scene:
             if source.frame_numbers
             else [job.start_frame + i for i in range(source.n_frames)]
         )
+        _check_exposure(job, float(source.fps))
         if track is not None:
             _check_track(job, track, depth, numbers, labels)
         return cls(
@@ -301,6 +302,33 @@ class Scene:
             for label in self.material_map.materials:
                 vel.setdefault(label, np.asarray(self.job.surface_velocity, np.float64))
         return vel
+
+    def check_depth_covers(self, numbers: Sequence[int]) -> None:
+        """Refuse, before the first frame, output frames that a depth sequence has no frame for
+        (``compositor.farm.framespec.check_depth_covers``: in the user's frame numbers)."""
+        if getattr(self.depth, "is_static", True):
+            return
+        from .farm.framespec import check_depth_covers
+
+        check_depth_covers(numbers, self.frame_numbers, int(self.depth.n_frames), self.job.depth)
+
+
+#: Relative slack on "exposure <= frame interval": --exposure 0.0416667 at 24 fps is 1/24 s as typed.
+_EXPOSURE_SLACK = 1e-6
+
+
+def _check_exposure(job: RenderJob, fps: float) -> None:
+    """Refuse an --exposure longer than the frame interval: frame k is exposed from k / fps,
+    so a longer exposure would overlap the next frame's, which no camera does (at most
+    --shutter 360, the whole interval)."""
+    if job.exposure is None:
+        return
+    interval_s = 1.0 / fps
+    if job.exposure > interval_s * (1.0 + _EXPOSURE_SLACK):
+        raise SettingsError(
+            f"--exposure {job.exposure:g} s is longer than a frame ({interval_s:.4g} s at {fps:g} fps); "
+            f"use at most {interval_s:.4g} s (--shutter 360)"
+        )
 
 
 def _check_track(job: RenderJob, track, depth, numbers: list[int], labels) -> None:
@@ -659,10 +687,9 @@ def _mean_radiance(envmap) -> np.ndarray:
 
 
 def _cache_dir() -> Path:
-    base = os.environ.get("RAINIFY_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "rainify"
-    )
-    return Path(base)
+    from ._resources import user_cache_dir
+
+    return user_cache_dir()
 
 
 def render(
@@ -733,6 +760,7 @@ def _select_frames(scene: Scene, frames: Sequence[int] | None) -> list[int]:
         except SettingsError as exc:
             raise SettingsError(f"--frames: {exc}") from None
     if frames is None:
+        scene.check_depth_covers(scene.frame_numbers)
         return list(scene.frame_numbers)
     available = set(scene.frame_numbers)
     outside = [k for k in frames if k not in available]
@@ -741,6 +769,7 @@ def _select_frames(scene: Scene, frames: Sequence[int] | None) -> list[int]:
             f"--frames: frame {outside[0]} is outside the input's frames "
             f"{scene.frame_numbers[0]}-{scene.frame_numbers[-1]}"
         )
+    scene.check_depth_covers(frames)
     return list(frames)
 
 
@@ -794,6 +823,10 @@ def run_job(
         (result.frames_skipped if done else todo).append(k)
     if not todo:
         return result
+    audio_from = job.input if not sequence_out and scene.source.has_audio else None
+    audio_span_s = _audio_span_s(scene, todo) if audio_from else None
+    if audio_span_s == ():
+        audio_from, audio_span_s = None, None
     sink = io.open_sink(
         job.output,
         width=scene.source.width,
@@ -801,7 +834,8 @@ def run_job(
         fps=scene.source.fps_fraction,
         codec=job.codec,
         crf=job.crf,
-        audio_from=job.input if not sequence_out and scene.source.has_audio else None,
+        audio_from=audio_from,
+        audio_span_s=audio_span_s,
         transfer=scene.source.transfer if scene.source.transfer != "linear" else "srgb",
         protect=_inputs(job),
     )
@@ -819,9 +853,8 @@ def run_job(
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), unit="frame", desc="rainify", leave=False, dynamic_ncols=True)
-    previous = signal.getsignal(signal.SIGINT)
+    previous = install_stop_handlers()  # SIGTERM and SIGHUP stop a render like Ctrl-C
     try:
-        signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
         for frame in _job_frames(scene, todo, job, sink):
             if frame.beauty is None:
                 sink.write_codes(frame.codes, frame.number)
@@ -850,10 +883,20 @@ def run_job(
         sink.abort()
         raise
     finally:
-        signal.signal(signal.SIGINT, previous)
+        restore_handlers(previous)
         if bar is not None:
             bar.close()
     return result
+
+
+def _audio_span_s(scene: Scene, numbers: list[int]):
+    """The span of the input's audio that goes with ``numbers`` (``compositor.io.audio_span_s``)."""
+    from .farm.framespec import format_frame_spec
+    from .io import audio_span_s
+
+    indices = [scene.index_of(k) for k in numbers]
+    what = f"--frames {format_frame_spec(numbers)}"
+    return audio_span_s(indices, scene.source.n_frames, scene.fps, scene.source.start_s, what)
 
 
 @dataclass
@@ -895,10 +938,6 @@ def _job_frames(scene: Scene, numbers: list[int], job: RenderJob, sink) -> Itera
         return _JobFrame(number, f.beauty, f.layers, f.particles)
 
     yield from _stream(scene, numbers, scene.source.iter_frames, draw_linear)
-
-
-def _raise_keyboard_interrupt(signum, frame):  # noqa: ARG001 - signal handler signature
-    raise KeyboardInterrupt
 
 
 def _inputs(job: RenderJob) -> list[str]:

@@ -24,13 +24,15 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-from collections.abc import Iterator
+import warnings
+from collections.abc import Iterator, Sequence
 from fractions import Fraction
 
 import av
 import numpy as np
 
-from ..errors import InputError, SettingsError
+from .._atomic import commit
+from ..errors import InputError, RainifyWarning, SettingsError
 from ._frames import FrameSink, FrameSource
 from ._paths import (
     check_input_file,
@@ -75,6 +77,36 @@ _EXACT_FRAME_COUNT_FORMATS = frozenset({"mov", "mp4", "m4a", "3gp", "3g2", "mj2"
 _SEEK_AHEAD_S = 2.0
 
 _FFMPEG_ERRORS = (av.FFmpegError, OSError, ValueError, UnicodeDecodeError)
+
+#: (extension, FFmpeg muxer) of the containers suggested when a codec does not fit the output's.
+_CONTAINERS = ((".mp4", "mp4"), (".mov", "mov"), (".mkv", "matroska"), (".webm", "webm"), (".avi", "avi"))
+#: Encoders suggested for a container (those it takes and this FFmpeg has).
+_USUAL_ENCODERS = (
+    "libx264",
+    "libx265",
+    "prores_ks",
+    "ffv1",
+    "dnxhd",
+    "png",
+    "mpeg4",
+    "libvpx-vp9",
+    "libaom-av1",
+)
+
+
+def _codecs_of(muxer: str) -> frozenset[str]:
+    """Codecs the FFmpeg muxer ``muxer`` can hold (nothing is written: an in-memory container)."""
+    import io
+
+    try:
+        container = av.open(io.BytesIO(), "w", format=muxer)
+    except _FFMPEG_ERRORS:
+        return frozenset()
+    try:
+        return frozenset(container.supported_codecs)
+    finally:
+        with contextlib.suppress(*_FFMPEG_ERRORS):
+            container.close()
 
 
 def _reason(exc: BaseException) -> str:
@@ -344,6 +376,54 @@ class VideoSource(FrameSource):
             self._pending = None
 
 
+def audio_span_s(
+    frame_indices: Sequence[int], n_frames: int, fps: float, start_s: float = 0.0, what: str = "--frames"
+) -> tuple[float, float] | tuple[()] | None:
+    """The part of a clip's audio that goes with the rendered frames (issue 13).
+
+    Parameters
+    ----------
+    frame_indices : sequence of int
+        Indices (0-based) in the clip of the frames written to the video, in order.
+    n_frames : int
+        The clip's frame count.
+    fps : float
+        The clip's frame rate [frames/s].
+    start_s : float
+        Time of the clip's frame 0 on its own clock [s].
+    what : str
+        The flag or spec named in the warning.
+
+    Returns
+    -------
+    None
+        Every frame of the clip, in order: the audio is kept as it is.
+    (start, end)
+        A contiguous run of frames ``a..b``: the audio of ``[a / fps, (b + 1) / fps)``
+        (plus ``start_s``), moved to 0, so a sound at frame k plays at the k-th frame of the
+        video (``compositor.io.VideoSink``, exact to one audio packet).
+    ()
+        Frames with gaps or steps (``1-10,20-30``, ``1-100x2``): the video is a montage whose
+        frames do not follow the clip's time, and no cut of the audio fits it, so the video
+        is written without audio (and a RainifyWarning says so).
+    """
+    idx = [int(i) for i in frame_indices]
+    if not idx:
+        return None
+    if idx == list(range(n_frames)):
+        return None
+    if idx != list(range(idx[0], idx[0] + len(idx))):
+        warnings.warn(
+            RainifyWarning(
+                f"{what} has gaps or steps: the video is written without audio "
+                "(the audio is kept only for a contiguous range of frames)"
+            ),
+            stacklevel=3,
+        )
+        return ()
+    return (start_s + idx[0] / fps, start_s + (idx[-1] + 1) / fps)
+
+
 class _AudioCopier:
     """Carries the audio streams of one video into an output container, interleaved.
 
@@ -500,12 +580,30 @@ class VideoSink(FrameSink):
                 "use .mp4, .mov or .mkv, or a sequence pattern such as out.####.exr"
             ) from None
         try:
+            self._check_codec_fits()
             self._setup_video(crf)
             if audio_from is not None:
                 self._audio = _AudioCopier(os.fspath(audio_from), self._container, audio_span_s)
         except BaseException:
             self.abort()
             raise
+
+    def _check_codec_fits(self) -> None:
+        """Refuse, before any frame, a codec the container cannot hold (``prores_ks`` in .mp4,
+        ``ffv1`` in .mov, ``png`` in .mkv), naming what would work (FFmpeg's
+        ``avformat_query_codec``, through PyAV's ``supported_codecs``)."""
+        supported = self._container.supported_codecs
+        if self.codec in supported:
+            return
+        ext = os.path.splitext(self.path)[1].lower() or self._container.format.name
+        homes = [e for e, fmt in _CONTAINERS if self.codec in _codecs_of(fmt)]
+        usual = [c for c in _USUAL_ENCODERS if c in supported and c in av.codecs_available]
+        either = ", ".join(homes[:-1]) + f" or {homes[-1]}" if len(homes) > 1 else "".join(homes)
+        where = f"use {either} for {self.codec}" if homes else f"no usual container takes {self.codec}"
+        raise SettingsError(
+            f"--codec {self.codec}: a {ext} file cannot hold it; {where}, "
+            f"or for {ext} one of {', '.join(usual) or 'the default libx264'}"
+        )
 
     def _setup_video(self, crf: int | None) -> None:
         stream = self._container.add_stream(self.codec, rate=self.fps_fraction)
@@ -597,7 +695,7 @@ class VideoSink(FrameSink):
             if self._audio is not None:
                 self._audio.mux_until(None)
             self._container.close()
-            os.replace(self._tmp, self.path)
+            commit(self._tmp, self.path)
 
         self._guard(finish)
         if self._audio is not None:
