@@ -143,10 +143,12 @@ def camera_rays(width, height):
     return cam, world, f
 
 
-def render_passes(width, height, seed=7):
+def render_passes(width, height, seed=7, origin_m=None):
+    """Plate (linear RGB), planar depth and labels seen from ``origin_m`` (default: the
+    sample's camera, 1.5 m above the road at z = 0; samples/dolly moves it)."""
     rng = np.random.default_rng(seed)
     cam, world, f = camera_rays(width, height)
-    origin = np.array([0.0, CAMERA_HEIGHT_M, 0.0])
+    origin = np.array([0.0, CAMERA_HEIGHT_M, 0.0]) if origin_m is None else np.asarray(origin_m, float)
     t_best = np.full((height, width), np.inf)
     label = np.zeros((height, width), np.uint8)
     albedo = np.zeros((height, width, 3))

@@ -1,0 +1,41 @@
+"""The moving-camera sample (samples/dolly) renders through the README's command."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import av
+import numpy as np
+from e2e_helpers import REPO, rainify
+
+
+def _frames(path):
+    with av.open(str(path)) as c:
+        return [f.to_ndarray(format="rgb24").astype(np.float64) for f in c.decode(video=0)]
+
+
+def test_the_dolly_sample_renders_with_its_track(tmp_path):
+    spec = importlib.util.spec_from_file_location("make_dolly", REPO / "samples" / "dolly" / "make_dolly.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.main(["--width", "160", "--height", "90", "--frames", "4", "--out", str(tmp_path)])
+    out = tmp_path / "rain.mp4"
+    rainify(
+        tmp_path / "dolly.mp4",
+        "--depth", tmp_path / "depth.####.exr",
+        "--camera", tmp_path / "dolly.chan",
+        "--env", tmp_path / "env.exr",
+        "--rain", "heavy",
+        "-o", out,
+        "--no-progress",
+    )  # fmt: skip
+    plate, rain = _frames(tmp_path / "dolly.mp4"), _frames(out)
+    assert len(rain) == len(plate) == 4
+    for a, b in zip(plate, rain, strict=True):
+        diff = b - a
+        # rain adds light here and there (streaks, fog over the far street), it does not
+        # repaint the frame: most pixels within a few codes of the plate, some brighter
+        assert np.mean(np.abs(diff) > 6) > 0.005
+        assert np.median(np.abs(diff)) < 4
+    # the camera moves: the plates differ from frame to frame by more than the rain does
+    assert np.abs(plate[3] - plate[0]).mean() > 2.0
