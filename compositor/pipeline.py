@@ -306,8 +306,8 @@ class FrameInputs:
         The drops of the exposure (None without streaks).
     droplets : DropletBatch or None
         Splash droplets at the sub-frame times (None without splashes).
-    crowns : tuple or None
-        ``(vertices, radiance, alpha)`` of the crown sheets.
+    crowns : CrownBatch or None
+        The crown sheets of the exposure (None without splashes).
     particles : object or None
         The frame's particle table (for --export-particles).
     """
@@ -459,8 +459,8 @@ class FrameRenderer:
 
     @staticmethod
     def _crown_sheets(inputs: FrameInputs):
-        vertices, radiance, alpha = inputs.crowns
-        return (vertices, radiance, alpha) if len(vertices) else None
+        crowns = inputs.crowns
+        return crowns.sheets() if crowns.n_triangles else None
 
     def render_codes(
         self,

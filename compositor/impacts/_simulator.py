@@ -62,8 +62,8 @@ class CrownBatch:
 
     The renderer draws the triangles of each sub-frame and averages the S images (EGSR07 §6.2);
     equivalently (additive thin sheets) it draws all triangles at once with opacity
-    ``opacity x weight / n_subframes`` (:meth:`frame_opacity`). Unpacking a batch gives what
-    ``Renderer.render_triangles`` takes for that: ``vertices, radiance, alpha = crowns``.
+    ``opacity x weight / n_subframes`` (:meth:`frame_opacity`); :meth:`sheets` gives what
+    ``Renderer.render_triangles`` takes for that.
 
     Attributes
     ----------
@@ -89,22 +89,27 @@ class CrownBatch:
     times_s: np.ndarray
     radiance_rgb: np.ndarray
 
-    def __iter__(self):
-        return iter((self.vertices_cam_m, self.radiance_rgb, self.frame_opacity()))
-
-    def __getitem__(self, i):
-        return (self.vertices_cam_m, self.radiance_rgb, self.frame_opacity())[i]
-
     @property
     def n_subframes(self) -> int:
+        """S, the number of sub-frame times."""
         return int(self.times_s.shape[0])
 
-    def __len__(self) -> int:
+    @property
+    def n_triangles(self) -> int:
+        """K, the number of triangles (0 when no crown is drawn)."""
         return int(self.opacity.shape[0])
 
     def frame_opacity(self) -> np.ndarray:
         """(K,) opacity of each triangle in the time-averaged frame: opacity x weight / S."""
         return (self.opacity * self.weight / max(self.n_subframes, 1)).astype(np.float32)
+
+    def sheets(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(vertices (K, 3, 3), radiance (K, 3), alpha (K,))`` of the time-averaged frame.
+
+        The arguments of ``Renderer.render_triangles`` (and the ``sheets`` of
+        ``Renderer.render_droplets``): the vertices, the radiance and :meth:`frame_opacity`.
+        """
+        return self.vertices_cam_m, self.radiance_rgb, self.frame_opacity()
 
 
 @dataclass(frozen=True)

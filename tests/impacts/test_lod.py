@@ -119,7 +119,7 @@ def crown_energies():
 
     def measure(sim, k):
         crowns = sim.crowns_for_exposure(k)
-        n = len(crowns) // TRIANGLES_PER_CROWN
+        n = crowns.n_triangles // TRIANGLES_PER_CROWN
         return _crown_energy(crowns, geometry.intrinsics), n, crowns.weight[::TRIANGLES_PER_CROWN]
 
     return _with_and_without_lod(geometry, 25.0, 6, range(2, 40), measure)

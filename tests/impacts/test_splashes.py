@@ -221,18 +221,19 @@ def test_crowns_on_corona_materials_only_at_low_inclination(wood):
     flat, _ = patch_geometry(materials={0: wood})
     sim = SplashSimulator(flat, 50.0, FPS, 0.5 / FPS, seed=5)
     crowns = sim.crowns_for_exposure(3)
-    assert len(crowns) > 0 and crowns.n_subframes == 8
+    assert crowns.n_triangles > 0 and crowns.n_subframes == 8
     assert np.all(crowns.opacity > 0) and np.all(crowns.weight > 0)
-    vertices, radiance, alpha = crowns  # what Renderer.render_triangles takes
-    assert vertices.shape == (len(crowns), 3, 3) and radiance.shape == (len(crowns), 3)
+    vertices, radiance, alpha = crowns.sheets()  # what Renderer.render_triangles takes
+    k = crowns.n_triangles
+    assert vertices.shape == (k, 3, 3) and radiance.shape == (k, 3) and alpha.shape == (k,)
     np.testing.assert_allclose(alpha, crowns.opacity * crowns.weight / 8, rtol=1e-6)
     inclined, _ = patch_geometry(plane_tilt_deg=30.0, materials={0: wood})
-    assert len(SplashSimulator(inclined, 50.0, FPS, 0.5 / FPS, seed=5).crowns_for_exposure(3)) == 0
+    assert SplashSimulator(inclined, 50.0, FPS, 0.5 / FPS, seed=5).crowns_for_exposure(3).n_triangles == 0
     no_corona = simple_material("flat", 5.0, 2.0, forms_corona=False)
     flat2, _ = patch_geometry(materials={0: no_corona})
-    assert len(SplashSimulator(flat2, 50.0, FPS, 0.5 / FPS, seed=5).crowns_for_exposure(3)) == 0
+    assert SplashSimulator(flat2, 50.0, FPS, 0.5 / FPS, seed=5).crowns_for_exposure(3).n_triangles == 0
     off = SplashSimulator(flat, 50.0, FPS, 0.5 / FPS, seed=5, settings=SplashSettings(crowns=False))
-    assert len(off.crowns_for_exposure(3)) == 0
+    assert off.crowns_for_exposure(3).n_triangles == 0
 
 
 def test_crowns_grow_linearly_to_the_scaled_crown_size(wood):
