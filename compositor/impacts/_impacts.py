@@ -48,9 +48,6 @@ STREAM_SPLASHES: int = 0x5E1A5403
 #: Impacts per frame are numbered with ``event = frame * EVENT_STRIDE + index``.
 EVENT_STRIDE: int = 1_000_000_000
 
-#: Sample size of the fixed-seed quadrature of the number-weighted mean fall speed.
-_MEAN_SPEED_SAMPLES: int = 20_000
-
 
 def _u64(value: int) -> int:
     return int(value) & 0xFFFF_FFFF_FFFF_FFFF
@@ -189,7 +186,12 @@ class RainImpactField:
     """
 
     def __init__(self, geometry, rain_rate_mm_h: float, fps: float, wind_m_s, seed: int, splash_labels):
-        from ..rain.drops import drop_flux_per_m2_s, sample_diameters_mm, terminal_speed_m_s
+        from ..rain.drops import (
+            drop_flux_per_m2_s,
+            mean_terminal_speed_m_s,
+            sample_diameters_mm,
+            terminal_speed_m_s,
+        )
 
         self._sample_diameters_mm = sample_diameters_mm
         self._terminal_speed_m_s = terminal_speed_m_s
@@ -217,16 +219,7 @@ class RainImpactField:
         rate = np.zeros((h, wdt))
         if self.rain_rate_mm_h > 0 and usable.any():
             flux = drop_flux_per_m2_s(self.rain_rate_mm_h)
-            rng = keyed_rng(0, STREAM_RAIN_IMPACTS)  # a fixed quadrature, not a realisation
-            v_rep = float(
-                np.mean(
-                    terminal_speed_m_s(
-                        sample_diameters_mm(
-                            rng, _MEAN_SPEED_SAMPLES, self.rain_rate_mm_h, flux_weighted=False
-                        )
-                    )
-                )
-            )
+            v_rep = mean_terminal_speed_m_s(self.rain_rate_mm_h)
             v_rel = -self.up * v_rep + self.wind_horizontal_m_s - v_surf
             into = -np.sum(np.where(usable[..., None], normals, 0.0) * v_rel, axis=-1)
             rate = np.where(usable, flux / v_rep * np.maximum(into, 0.0) * np.where(usable, area, 0.0), 0.0)

@@ -89,6 +89,20 @@ def drop_flux_per_m2_s(
     )
 
 
+def mean_terminal_speed_m_s(
+    rain_rate_mm_h: float, d_min_mm: float = D_MIN_MM, d_max_mm: float = D_MAX_MM
+) -> float:
+    """Number-weighted mean fall speed of the drops in the air, ``∫ n v dD / ∫ n dD`` [m/s].
+
+    The ratio of :func:`drop_flux_per_m2_s` to :func:`number_density_per_m3`, both closed-form;
+    the Atlas fit is positive over the simulated range (2.02 m/s at 0.5 mm), so its clipping
+    at 0 plays no part.
+    """
+    return drop_flux_per_m2_s(rain_rate_mm_h, d_min_mm, d_max_mm) / number_density_per_m3(
+        rain_rate_mm_h, d_min_mm, d_max_mm
+    )
+
+
 def terminal_speed_m_s(diameter_mm: np.ndarray | float) -> np.ndarray:
     """Atlas et al. (1973) terminal fall speed [m/s] of drops of diameter ``diameter_mm`` [mm].
 

@@ -24,6 +24,31 @@ def test_lambda_formula():
     assert drops.marshall_palmer_lambda_per_mm(25.0) == pytest.approx(4.1 * 25.0**-0.21)
 
 
+@pytest.mark.parametrize("rate_mm_h", [1.0, 10.0, 25.0, 100.0])
+def test_mean_fall_speed_is_the_number_weighted_quadrature(rate_mm_h):
+    lam = drops.marshall_palmer_lambda_per_mm(rate_mm_h)
+    a, b = drops.D_MIN_MM, drops.D_MAX_MM
+    num, _ = integrate.quad(lambda d: math.exp(-lam * d) * float(drops.terminal_speed_m_s(d)), a, b)
+    den, _ = integrate.quad(lambda d: math.exp(-lam * d), a, b)
+    # quad's own error is ~1e-14 relative on these smooth integrands
+    assert drops.mean_terminal_speed_m_s(rate_mm_h) == pytest.approx(num / den, rel=1e-10)
+
+
+@pytest.mark.parametrize("rate_mm_h", [1.0, 25.0, 100.0])
+def test_mean_fall_speed_agrees_with_the_monte_carlo_it_replaced(rate_mm_h):
+    """The 20,000-sample estimate impacts used before the closed form, within 4 standard errors."""
+    from compositor.impacts._impacts import STREAM_RAIN_IMPACTS, keyed_rng
+
+    v = drops.terminal_speed_m_s(
+        drops.sample_diameters_mm(keyed_rng(0, STREAM_RAIN_IMPACTS), 20_000, rate_mm_h, flux_weighted=False)
+    )
+    standard_error = v.std(ddof=1) / math.sqrt(v.size)  # ~0.25 % of the mean
+    closed = drops.mean_terminal_speed_m_s(rate_mm_h)
+    assert abs(v.mean() - closed) < 4.0 * standard_error
+    # the companion: a mean speed 5 % off is ~20 standard errors away
+    assert abs(v.mean() - 1.05 * closed) > 4.0 * standard_error
+
+
 @pytest.mark.parametrize(
     ("d_mm", "v_m_s"), list(zip(drops.GUNN_KINZER_DIAMETER_MM, drops.GUNN_KINZER_SPEED_M_S, strict=True))
 )
