@@ -19,9 +19,23 @@ def _rate_with_lambda_scaled(rate_mm_h: float, factor: float) -> float:
     return rate_mm_h * factor ** (1.0 / drops.MARSHALL_PALMER_LAMBDA_EXPONENT)
 
 
+#: Marshall & Palmer (1948), J. Meteorol. 5, 165, in the paper's own units: N0 = 0.08 cm^-4,
+#: Lambda = 41 R^-0.21 cm^-1 (R in mm/h), and Lambda worked out by hand from that formula at
+#: four rates (four significant digits, so compared at rel 5e-4).
+MP48_N0_PER_CM4 = 0.08
+MP48_LAMBDA_PER_CM = {1.0: 41.00, 10.0: 25.28, 25.0: 20.86, 100.0: 15.59}
+
+
 def test_lambda_formula():
-    assert drops.marshall_palmer_lambda_per_mm(1.0) == pytest.approx(4.1)
-    assert drops.marshall_palmer_lambda_per_mm(25.0) == pytest.approx(4.1 * 25.0**-0.21)
+    # cm^-1 -> mm^-1: divide by 10; an error of 5 % in the slope is 100x the tolerance
+    for rate_mm_h, lam_per_cm in MP48_LAMBDA_PER_CM.items():
+        assert drops.marshall_palmer_lambda_per_mm(rate_mm_h) == pytest.approx(lam_per_cm / 10.0, rel=5e-4)
+    # N0: 0.08 cm^-3 per cm of diameter = 0.08e6 m^-3 per 10 mm = 8000 m^-3 mm^-1; untruncated,
+    # the number density is N0 / Lambda
+    n0_per_m3_mm = MP48_N0_PER_CM4 * 1e6 / 10.0
+    for rate_mm_h, lam_per_cm in MP48_LAMBDA_PER_CM.items():
+        expected = n0_per_m3_mm / (lam_per_cm / 10.0)
+        assert drops.number_density_per_m3(rate_mm_h, 1e-9, 50.0) == pytest.approx(expected, rel=5e-4)
 
 
 @pytest.mark.parametrize("rate_mm_h", [1.0, 10.0, 25.0, 100.0])
