@@ -214,8 +214,9 @@ def rig_simulate_cmd(material, alpha_deg, n_events, seed, rig_path, output) -> N
     """
     import numpy as np
 
+    from ..io import is_pattern
     from ..splash import load_material
-    from ..splash.rig import LightSheetRig, is_sequence_pattern, load_rig, simulate_lightsheet, write_frames
+    from ..splash.rig import LightSheetRig, load_rig, simulate_lightsheet, write_frames
 
     _check_alpha(alpha_deg)
     if n_events < 1:
@@ -229,7 +230,7 @@ def rig_simulate_cmd(material, alpha_deg, n_events, seed, rig_path, output) -> N
     video = simulate_lightsheet(mat, alpha_deg, n_events, np.random.default_rng(seed), rig)
     rig_out = None
     if rig_path is None:
-        stem = out.name.split(".")[0] if is_sequence_pattern(out) else out.stem
+        stem = out.name.split(".")[0] if is_pattern(out) else out.stem
         rig_out = out.with_name(f"{stem}.rig.toml")
         _guard_output(rig_out, inputs)
     written = write_frames(video.frames, out, rig.fps)

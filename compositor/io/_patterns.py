@@ -1,5 +1,17 @@
 """Image-sequence file-name patterns: ``shot.####.exr``, ``shot.%04d.png``, ``shot.@.jpg``.
 
+The one frame-pattern parser of rainify: the image sequences of ``compositor.io``, the
+light-sheet frames of ``compositor.splash.rig`` / ``measure`` and the farm all read and write
+patterns through :func:`parse_pattern` and :class:`SequencePattern`.
+
+The width a placeholder stands for is fileseq's reading of it
+(``fileseq.FileSequence.getPaddingNum`` with ``PAD_STYLE_HASH1``), so ``####``, ``@@@`` and
+printf ``%04d`` mean what they mean to every other tool built on fileseq. Where the
+placeholder sits is found here, not by ``fileseq.FileSequence``: fileseq takes the frame
+number to be the last thing before the extension and does not parse ``shot.####_v2.jpg``
+(a name rainify has always accepted), and it reads ``$F4`` and ``<UDIM>``, which rainify does
+not (a file named so is a still, as before).
+
 Padding follows the compositing convention (Nuke, Houdini, RV), not fileseq's default
 "one ``#`` = four digits":
 
@@ -26,7 +38,16 @@ import fileseq
 from ..errors import SettingsError
 from ._paths import canonical, printable
 
-_TOKEN = re.compile(r"#+|@+|%0?(\d*)d")
+#: The placeholders rainify accepts (a run of ``#``, a run of ``@``, printf ``%d`` / ``%0Nd``).
+_TOKEN = re.compile(r"#+|@+|%\d*d")
+
+
+def placeholder_digits(token: str) -> int:
+    """Minimum number of digits a placeholder stands for (1 = unpadded), as fileseq reads it.
+
+    ``#`` and ``@`` count one digit each (``PAD_STYLE_HASH1``); ``%04d`` is 4, ``%d`` 1.
+    """
+    return max(1, int(fileseq.FileSequence.getPaddingNum(token, pad_style=fileseq.PAD_STYLE_HASH1)))
 
 
 def is_pattern(path: str | os.PathLike) -> bool:
@@ -127,17 +148,12 @@ def parse_pattern(text: str | os.PathLike) -> SequencePattern:
     if len(tokens) > 1:
         raise SettingsError(f"{printable(text)}: more than one frame-number placeholder in the file name")
     tok = tokens[0]
-    t = tok.group(0)
-    if t[0] in "#@":
-        padding = len(t)
-    else:
-        padding = max(1, int(tok.group(1) or 1))
     return SequencePattern(
         text=text,
         folder=folder,
         prefix=name[: tok.start()],
         suffix=name[tok.end() :],
-        padding=padding,
+        padding=placeholder_digits(tok.group(0)),
     )
 
 

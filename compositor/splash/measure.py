@@ -31,7 +31,6 @@ Pipeline, with OpenCV for the image work:
 from __future__ import annotations
 
 import os
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,11 +39,9 @@ import numpy as np
 from ..errors import InputError, SettingsError
 from .fit import MeasurementRows
 from .rig import (
-    _SEQUENCE_RE,
     DetectionSettings,
     LightSheetRig,
     droplet_kinematics,
-    is_sequence_pattern,
 )
 
 #: Frames used for the median background.
@@ -52,21 +49,6 @@ BACKGROUND_FRAMES = 64
 
 
 # ====================================================================== reading
-def _sequence_files(pattern: Path) -> list[Path]:
-    m = _SEQUENCE_RE.search(pattern.name)
-    head, tail = pattern.name[: m.start()], pattern.name[m.end() :]
-    rx = re.compile(re.escape(head) + r"(-?\d+)" + re.escape(tail) + r"$")
-    folder = pattern.parent if str(pattern.parent) else Path(".")
-    if not folder.is_dir():
-        return []
-    found = []
-    for p in folder.iterdir():
-        mm = rx.match(p.name)
-        if mm:
-            found.append((int(mm.group(1)), p))
-    return [p for _, p in sorted(found)]
-
-
 def read_frames(path: str | os.PathLike) -> np.ndarray:
     """All frames of a video or image sequence as 8-bit grey.
 
@@ -87,9 +69,11 @@ def read_frames(path: str | os.PathLike) -> np.ndarray:
     """
     import cv2
 
+    from ..io import is_pattern, parse_pattern
+
     path = Path(path)
-    if is_sequence_pattern(path):
-        files = _sequence_files(path)
+    if is_pattern(path):
+        files = [Path(f) for f in parse_pattern(path).scan().values()]
         if not files:
             raise InputError(path, "no frames match this pattern")
         frames = []

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import shutil
 import tempfile
 import tomllib
@@ -654,32 +653,12 @@ def sample_rows(material, alphas_deg, n_events: int, rng: np.random.Generator) -
 
 
 # ====================================================================== writing frames
-_SEQUENCE_RE = re.compile(r"(#+|@+|%0?(\d*)d)")
-
-
-def is_sequence_pattern(path: str | os.PathLike) -> bool:
-    """Whether ``path`` names an image sequence (``shot.####.png``, ``f.%04d.png``, ``@``)."""
-    return bool(_SEQUENCE_RE.search(Path(path).name))
-
-
-def sequence_frame_path(pattern: str | os.PathLike, index: int) -> Path:
-    """The file of frame ``index`` of a sequence pattern (``#`` / ``@`` per digit, ``%0Nd``)."""
-    p = Path(pattern)
-    m = _SEQUENCE_RE.search(p.name)
-    token = m.group(1)
-    if token.startswith("%"):
-        digits = int(m.group(2) or 0)
-    else:
-        digits = len(token)
-    name = p.name[: m.start()] + f"{index:0{digits}d}" + p.name[m.end() :]
-    return p.with_name(name)
-
-
 def write_frames(frames: np.ndarray, path: str | os.PathLike, fps: float) -> list[Path]:
     """Write grey frames as a lossless video or an image sequence, atomically.
 
-    A path with a frame token (``lightsheet.####.png``, ``%04d``) gives an image sequence
-    (PNG/TIFF, lossless, first frame 0); anything else a video through PyAV: H.264 with
+    A path with a frame token (``lightsheet.####.png``, ``%04d``, ``@``; read by
+    :func:`compositor.io.parse_pattern`) gives an image sequence (PNG/TIFF, lossless, first
+    frame 0); anything else a video through PyAV: H.264 with
     ``qp = 0`` in full-range 4:4:4 (bit-exact luma) for ``.mp4``/``.mov``/``.mkv``.
     Everything is written to temporary files first and renamed into place, so a failure
     leaves nothing behind.
@@ -697,19 +676,22 @@ def write_frames(frames: np.ndarray, path: str | os.PathLike, fps: float) -> lis
     """
     import av
 
+    from ..io import is_pattern, parse_pattern
+
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(path, f"output folder {folder} does not exist")
     frames = np.ascontiguousarray(frames, np.uint8)
-    if is_sequence_pattern(path):
+    if is_pattern(path):
         import cv2
 
+        pattern = parse_pattern(path)
         tmpdir = Path(tempfile.mkdtemp(prefix=".rig-", dir=folder))
         try:
             written = []
             for n, frame in enumerate(frames):
-                target = sequence_frame_path(path, n)
+                target = Path(pattern.format(n))
                 tmp = tmpdir / target.name
                 if not cv2.imwrite(str(tmp), frame):
                     raise InputError(path, f"cannot write image {target.name} (unknown format?)")

@@ -199,3 +199,20 @@ def test_video_to_material(wood):
     assert head_on["mu_v"] == pytest.approx(wood.head_on()["mu_v"], rel=0.05)
     assert head_on["mu_N"] == pytest.approx(wood.head_on()["mu_N"], rel=0.15)
     assert head_on["mu_theta"] == pytest.approx(wood.head_on()["mu_theta"], rel=0.1)
+
+
+@pytest.mark.parametrize(
+    ("token", "first_name"), [("####", "s.0000.png"), ("%03d", "s.000.png"), ("@", "s.0.png")]
+)
+def test_rig_frames_use_the_one_sequence_parser(tmp_path, token, first_name):
+    """The rig writes and the measurement reads a sequence as compositor.io names it."""
+    from compositor.io import parse_pattern
+
+    frames = np.random.default_rng(3).integers(0, 256, (11, 8, 12), dtype=np.uint8)
+    pattern = tmp_path / f"s.{token}.png"
+    files = write_frames(frames, pattern, 60.0)
+    assert files[0].name == first_name
+    assert [str(f) for f in files] == [parse_pattern(pattern).format(n) for n in range(11)]
+    # a frame of another padding beside it is another sequence, not frame 99 of this one
+    (tmp_path / "s.00099.png").write_bytes(files[0].read_bytes())
+    assert np.array_equal(read_frames(pattern), frames)

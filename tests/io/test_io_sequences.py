@@ -207,6 +207,18 @@ def test_pattern_parsing():
         parse_pattern("a.##.b.##.exr")
 
 
+@pytest.mark.parametrize("token", ["#", "####", "@", "@@@", "%d", "%04d", "%4d", "%010d"])
+def test_pattern_padding_is_what_fileseq_reads(token):
+    import fileseq
+
+    # fileseq parses a pattern whose frame number comes last before the extension
+    seq = fileseq.FileSequence(f"shot.{token}.exr", pad_style=fileseq.PAD_STYLE_HASH1)
+    p = parse_pattern(f"shot.{token}.exr")
+    assert (p.prefix, p.padding, p.suffix) == (seq.basename(), seq.zfill(), seq.extension())
+    # and rainify also takes the number before other text (fileseq does not)
+    assert parse_pattern(f"shot.{token}_v2.jpg").padding == p.padding
+
+
 # ---- bad input ------------------------------------------------------------------------
 
 
