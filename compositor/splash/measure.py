@@ -1,6 +1,7 @@
 """Measuring splashes from a light-sheet video (EGSR07 §4.1–4.2, DESIGN §6).
 
-Pipeline, with OpenCV for the image work:
+Pipeline, with scikit-image for the labelling and region properties and OpenCV for the
+filtering (why each: docs/design.md §11):
 
 1. background subtraction: the per-pixel median of (up to) 64 frames spread over the video
    (the dots are sparse, so the median is the empty sheet); the noise level is the robust
@@ -157,6 +158,7 @@ def detect_dots(frames: np.ndarray, settings: DetectionSettings | None = None) -
     Dots
     """
     import cv2
+    from skimage.measure import label, regionprops
 
     settings = settings or DetectionSettings()
     bg = background_median(frames)
@@ -172,18 +174,19 @@ def detect_dots(frames: np.ndarray, settings: DetectionSettings | None = None) -
         mask = (diff > threshold).astype(np.uint8)
         if not mask.any():
             continue
-        n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         smooth = cv2.GaussianBlur(diff, (0, 0), 1.0)
         local_max = (smooth >= cv2.dilate(smooth, kernel)) & (mask > 0)
-        for lab in range(1, n_lab):
-            x0, y0, w, h, area = (int(s) for s in stats[lab])
+        # 8-connected components (connectivity=2: edges and corners) in raster order
+        for region in regionprops(label(mask, connectivity=2)):
+            area = int(region.area)
             if area < settings.min_dot_area_px:
                 continue
-            sub_lab = labels[y0 : y0 + h, x0 : x0 + w] == lab
-            weights = np.where(sub_lab, np.maximum(diff[y0 : y0 + h, x0 : x0 + w], 0.0), 0.0)
+            y0, x0, y1, x1 = region.bbox
+            sub_lab = region.image  # (h, w) bool: the component inside its bounding box
+            weights = np.where(sub_lab, np.maximum(diff[y0:y1, x0:x1], 0.0), 0.0)
             rows, cols = np.nonzero(sub_lab)
-            peaks = np.argwhere(local_max[y0 : y0 + h, x0 : x0 + w] & sub_lab)
-            peaks = _distinct_peaks(peaks, smooth[y0 : y0 + h, x0 : x0 + w], min_separation_px=2.0)
+            peaks = np.argwhere(local_max[y0:y1, x0:x1] & sub_lab)
+            peaks = _distinct_peaks(peaks, smooth[y0:y1, x0:x1], min_separation_px=2.0)
             if area >= settings.flash_min_area_px or len(peaks) <= 1:
                 groups = [(rows, cols)]
             else:

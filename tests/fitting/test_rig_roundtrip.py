@@ -216,3 +216,23 @@ def test_rig_frames_use_the_one_sequence_parser(tmp_path, token, first_name):
     # a frame of another padding beside it is another sequence, not frame 99 of this one
     (tmp_path / "s.00099.png").write_bytes(files[0].read_bytes())
     assert np.array_equal(read_frames(pattern), frames)
+
+
+def test_dots_are_8_connected_components_with_weighted_centroids():
+    """Hand-made frames: a diagonal pair is one dot (8-connectivity), a lone pixel is below
+    min_dot_area_px, and each centroid is the intensity-weighted mean of pixel centres."""
+    from compositor.splash.measure import detect_dots
+
+    frames = np.full((20, 24, 32), 10, np.uint8)  # 20 frames: the median background is 10
+    f = frames[5]
+    f[4, 4], f[5, 5] = 110, 210  # diagonal neighbours: one component of 2 px
+    f[12, 20:22] = 60  # a horizontal pair, 50 above the background each
+    f[18, 2] = 250  # a single pixel: area 1 < min_dot_area_px = 2
+    dots = detect_dots(frames)
+    assert np.all(dots.frame == 5) and dots.frame.size == 2
+    order = np.argsort(dots.v_px)
+    u, v, flux = dots.u_px[order], dots.v_px[order], dots.flux[order]
+    np.testing.assert_allclose(flux, [300.0, 100.0])
+    # (4.5, 4.5) weighted 100, (5.5, 5.5) weighted 200; float32 differences, so rtol 1e-6
+    np.testing.assert_allclose([u[0], v[0]], [(4.5 * 100 + 5.5 * 200) / 300] * 2, rtol=1e-6)
+    np.testing.assert_allclose([u[1], v[1]], [21.0, 12.5], rtol=1e-6)
