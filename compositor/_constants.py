@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import math
 
-#: Standard gravity [m/s^2]. DESIGN §3 (the paper uses 9.8, EGSR07 §4.2).
+#: Standard gravity [m/s^2]. docs/design.md §3 (the paper uses 9.8, EGSR07 §4.2).
 GRAVITY_M_S2: float = 9.81
 
 #: Refractive index of water at visible wavelengths (GN06; Garg & Nayar 2004).
 WATER_REFRACTIVE_INDEX: float = 1.333
 
-#: Surface tension of water at ~20 °C [N/m] (DESIGN §7, Rayleigh oscillation frequencies).
+#: Surface tension of water at ~20 °C [N/m] (docs/design.md §7, Rayleigh oscillation frequencies).
 WATER_SURFACE_TENSION_N_M: float = 0.0728
 
 #: Density of water [kg/m^3].
@@ -28,10 +28,10 @@ REFERENCE_DROP_RADIUS_M: float = 1.0e-3
 #: Terminal speed of the reference drop, V_T = 200 sqrt(a0 [m]) [m/s] (EGSR07 §4.1 footnote §).
 REFERENCE_IMPACT_SPEED_M_S: float = 200.0 * math.sqrt(REFERENCE_DROP_RADIUS_M)
 
-#: Marshall & Palmer (1948) intercept N0 [m^-3 mm^-1] (DESIGN §7).
+#: Marshall & Palmer (1948) intercept N0 [m^-3 mm^-1] (docs/design.md §7).
 MARSHALL_PALMER_N0_PER_M3_MM: float = 8000.0
 
-#: Marshall & Palmer slope Lambda = 4.1 R^-0.21 [mm^-1], R in mm/h (DESIGN §7).
+#: Marshall & Palmer slope Lambda = 4.1 R^-0.21 [mm^-1], R in mm/h (docs/design.md §7).
 MARSHALL_PALMER_LAMBDA_COEFF_PER_MM: float = 4.1
 MARSHALL_PALMER_LAMBDA_EXPONENT: float = -0.21
 

@@ -1,4 +1,4 @@
-"""The main job: inputs in, rain composited, outputs out (DESIGN §1, §8, §9).
+"""The main job: inputs in, rain composited, outputs out (docs/design.md §1, §8, §9).
 
 ``Scene`` loads and checks every input once; ``FrameRenderer`` owns the per-process
 state (one GL context, the drop field, the streak appearance, the splash simulator) and
@@ -103,7 +103,7 @@ def streak_budget(intrinsics: Intrinsics) -> int:
 
 
 def exposure_seconds(job: RenderJob, fps: float) -> float:
-    """Exposure time: ``--exposure`` or shutter angle / 360 / fps (DESIGN §7)."""
+    """Exposure time: ``--exposure`` or shutter angle / 360 / fps (docs/design.md §7)."""
     if job.exposure is not None:
         return float(job.exposure)
     return float(job.shutter) / 360.0 / float(fps)
@@ -132,7 +132,7 @@ def up_vector(job: RenderJob) -> np.ndarray:
 
 @dataclass
 class Scene:
-    """Every input of a job, opened and checked (DESIGN §1).
+    """Every input of a job, opened and checked (docs/design.md §1).
 
     Attributes
     ----------
@@ -540,7 +540,7 @@ class FrameRenderer:
         return self._fog_gpu[1]
 
     def _fog_layer(self, depth: np.ndarray) -> np.ndarray:
-        """(H, W, 4) premultiplied fog of the drops beyond --far (DESIGN §7)."""
+        """(H, W, 4) premultiplied fog of the drops beyond --far (docs/design.md §7)."""
         from .rain.fog import rain_fog_transmittance
 
         t = rain_fog_transmittance(depth, self.rain_rate_mm_h, self.scene.job.far).astype(np.float32)
@@ -550,7 +550,7 @@ class FrameRenderer:
         return fog
 
     def _with_fog(self, streaks: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        """Streaks over the rain fog of the drops beyond --far (premultiplied, DESIGN §7)."""
+        """Streaks over the rain fog of the drops beyond --far (premultiplied, docs/design.md §7)."""
         if self._fog_cache is None or self._fog_cache[0] is not depth:
             self._fog_cache = (depth, self._fog_layer(depth))
         fog = self._fog_cache[1]
@@ -680,7 +680,7 @@ def _frame_path(pattern: str, number: int) -> str:
 def run_job(
     job: RenderJob, *, frames: Sequence[int] | None = None, progress: bool | None = None
 ) -> JobResult:
-    """Render ``job`` in this process and write its outputs (DESIGN §9).
+    """Render ``job`` in this process and write its outputs (docs/design.md §9).
 
     Sequences are written frame by frame, atomically, and frames already written for the same
     pixel settings are skipped; a video is written to a temporary file renamed into place at

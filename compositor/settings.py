@@ -3,7 +3,7 @@
 The fields map one-to-one to the long options of the main command
 (``--rain-rate`` -> ``rain_rate``) and to the keys of a job file (``rainify render
 JOB.toml``), so a job file is exactly a saved command line. Units are in the names
-where they are not obvious; vectors are 3-tuples in the camera frame (DESIGN §3).
+where they are not obvious; vectors are 3-tuples in the camera frame (docs/design.md §3).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ _NON_PIXEL_FIELDS = frozenset({"output", "aov", "export_particles", "progress", 
 
 @dataclass(frozen=True)
 class RenderJob:
-    """All inputs and settings of one render (DESIGN §10).
+    """All inputs and settings of one render (docs/design.md §10).
 
     Attributes
     ----------

@@ -4,8 +4,8 @@
 Why reconstruct
 ---------------
 The paper's database of 22 materials ([Web07]) is unreachable and its Figure 12 prints
-four materials rounded to two decimals, which ruins the higher-order terms (DESIGN §5,
-``shared/figure12.md``). So each preset is built from a *target*, a handful of physically
+four materials rounded to two decimals, which ruins the higher-order terms
+(``docs/figure12.md``). So each preset is built from a *target*, a handful of physically
 meaningful numbers, by the procedure below. A preset never claims to be measured data.
 
 The procedure (what :func:`target_material` does)
@@ -13,7 +13,7 @@ The procedure (what :func:`target_material` does)
 1. **Head-on constants** (alpha = 0): the seven numbers ``N0, sN0`` (droplets per 20°
    sector), ``V0, sV0`` (mm/s), ``T0, sT0`` (deg), ``xi0`` (GEV shape). For wood, plastic,
    paper and mud every constant Figure 12 prints legibly is kept *exactly*
-   (figure12.md readings, incl. plastic's swapped mu_theta/shape_theta); the lost ones,
+   (docs/figure12.md readings, incl. plastic's swapped mu_theta/shape_theta); the lost ones,
    and all constants of the other materials, are chosen to honour the paper's qualitative
    statements (Fig. 14, Fig. 15, §3.3; listed in :data:`ORDERINGS` and tested).
 2. **Head-on isotropy**: the pure-phi terms (p, p², p³) are 0, so at alpha = 0 every
@@ -42,7 +42,7 @@ The procedure (what :func:`target_material` does)
 
    Expanding these in the EGSR07 basis gives exact coefficients (e.g. ``s u =
    a p / 4500 - a / 50``), so the target *is* a 54-coefficient material. Wood's
-   ``v_gain + v_dir`` is set so that mu_v(50°, 0°) = 4206 mm/s, the value figure12.md
+   ``v_gain + v_dir`` is set so that mu_v(50°, 0°) = 4206 mm/s, the value docs/figure12.md
    derives from the published alpha-trend of wood at phi = 0.
    Hydrophobic targets ("at large inclinations droplets only in the direction of
    inclination", §3.3) get ``n_dir = 0.98 (1 + n_gain + n_gain2)`` so up-slope counts
@@ -54,7 +54,7 @@ The procedure (what :func:`target_material` does)
 
 Task B's fitting pipeline (``compositor.splash.fit``) can regenerate the presets as
 *fitted* materials: synthesise measurement sets from ``target_material(name)`` and fit
-them (DESIGN §5 last bullet). Run: ``python tools/build_presets.py [-o DIR]``.
+them (docs/figure12.md §4). Run: ``python tools/build_presets.py [-o DIR]``.
 """
 
 from __future__ import annotations
@@ -131,7 +131,7 @@ def _hydrophobic(**kw) -> dict:
 
 _FIG12 = "EGSR07 Fig. 12"
 
-#: The fifteen materials EGSR07 names (Fig. 6 text, Fig. 14, Fig. 15; figure12.md).
+#: The fifteen materials EGSR07 names (Fig. 6 text, Fig. 14, Fig. 15; docs/figure12.md).
 PAPER_MATERIALS = frozenset(
     {
         "wood",
@@ -174,7 +174,7 @@ TARGETS: dict[str, MaterialTarget] = {
             published=("mu_N", "sigma_N", "mu_v", "sigma_v"),
             basis="Fig. 12 head-on N and v; theta lost in print, chosen between plastic's "
             "flat 32.6 deg and metal's bouncy splashes; mu_v(50,0) = 4206 mm/s from the "
-            "published alpha-trend (figure12.md)",
+            "published alpha-trend (docs/figure12.md)",
             **dict(_RIGID, v_gain=0.6015, v_dir=0.85),
         ),
         MaterialTarget(
@@ -315,7 +315,7 @@ TARGETS: dict[str, MaterialTarget] = {
             True,
             published=("mu_N", "sigma_N", "mu_v", "mu_theta", "sigma_theta", "shape_theta"),
             basis="Fig. 12 head-on N, mu_v, theta (mu_theta 32.56 and shape 0.05 read as "
-            "swapped, figure12.md); sigma_v lost, chosen at the ratio of the other "
+            "swapped, docs/figure12.md); sigma_v lost, chosen at the ratio of the other "
             "materials; 'very few droplets with flat trajectories' (Fig. 14)",
             **_RIGID,
         ),
@@ -562,7 +562,7 @@ TARGETS: dict[str, MaterialTarget] = {
     ]
 }
 
-#: Qualitative statements of EGSR07 (figure12.md) the presets must obey, in words; the
+#: Qualitative statements of EGSR07 (docs/figure12.md) the presets must obey, in words; the
 #: checks are in tests/splash/test_presets.py and :func:`check_orderings`.
 ORDERINGS = (
     "brick has the most droplets of all presets (Fig. 14)",
@@ -620,7 +620,7 @@ def _provenance(t: MaterialTarget) -> str:
     if t.published:
         head = (
             f"Reconstructed (not the paper's measured coefficients). Head-on constants of "
-            f"{', '.join(t.published)} copied exactly from {_FIG12} (figure12.md readings); "
+            f"{', '.join(t.published)} copied exactly from {_FIG12} (docs/figure12.md readings); "
         )
     elif t.name in PAPER_MATERIALS:
         head = (

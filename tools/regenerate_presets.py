@@ -2,7 +2,7 @@
 """Regenerate ``presets/materials/*.toml`` through the measurement-and-fitting pipeline.
 
 For every target of ``tools/build_presets.py`` (``TARGETS``, ``target_material(name)``,
-reconstructed from EGSR07 and figure12.md there), this script
+reconstructed from EGSR07 and docs/figure12.md there), this script
 
 1. synthesises a measurement as the paper made one (EGSR07 §4.3, §5.2), but with 20 splashes
    per inclination where the paper took 10 (see ``EVENTS_PER_ALPHA``), at alpha = 0°, 10°,
@@ -19,7 +19,7 @@ Two constraints keep what the targets fix by construction:
   plastic, paper, mud) are held at their published values (``fixed_constants``) — with 10-20
   splashes per inclination a free fit moves them by a few percent (wood μN by ~±0.5
   droplets), and they are the only numbers of the paper that survive;
-* wood's μv(50°, 0°) = 4206 mm/s, the value figure12.md derives from the published
+* wood's μv(50°, 0°) = 4206 mm/s, the value docs/figure12.md derives from the published
   α-trend, is held the same way (``PUBLISHED_POINTS_DEG``, an equality constraint);
 * the pure-phi terms (p, p², p³) are held at 0 (``isotropic_head_on``), the head-on
   isotropy every target has (build_presets step 2).
@@ -60,7 +60,7 @@ from tools.build_presets import TARGETS, target_material  # noqa: E402
 #: Inclinations of the synthetic measurement [deg] (EGSR07 measured 0°–50°, §4.3).
 ALPHAS_DEG = (0.0, 10.0, 20.0, 30.0, 40.0, 50.0)
 
-#: Values away from the head-on constants that figure12.md reads from Fig. 12 and the target
+#: Values away from the head-on constants that docs/figure12.md reads from Fig. 12 and the target
 #: honours exactly: wood's mu_v at (alpha, phi) = (50°, 0°), 4206 mm/s from the published
 #: alpha-trend. Held as equality constraints of the fit like the published constants.
 PUBLISHED_POINTS_DEG = {"wood": {"mu_v": ((50.0, 0.0),)}}
@@ -119,7 +119,7 @@ def regenerate(name: str, n_events: int = EVENTS_PER_ALPHA) -> FitResult:
         else ""
     )
     point_note = "".join(
-        f"{key}({a:g}, {p:g}) held at the target's {v:.6g} (figure12.md reading); "
+        f"{key}({a:g}, {p:g}) held at the target's {v:.6g} (docs/figure12.md reading); "
         for key, pts in points.items()
         for a, p, v in pts
     )

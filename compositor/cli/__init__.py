@@ -1,6 +1,6 @@
 """The ``rainify`` command line.
 
-``rainify INPUT --depth D --mask M -o OUT`` is the main job (DESIGN §10); everything
+``rainify INPUT --depth D --mask M -o OUT`` is the main job (docs/design.md §10); everything
 else is a sub-command (``materials``, ``splash``, ``measure``, ``fit``, ``rig``,
 ``render``, ``job``, ``assemble``, ``bench``). A first argument that is not a
 sub-command name is taken as the main job's INPUT.

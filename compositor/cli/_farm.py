@@ -1,4 +1,4 @@
-"""Farm commands: ``rainify render``, ``rainify job init``, ``rainify assemble`` (DESIGN §9, §10)."""
+"""Farm commands: ``rainify render``, ``rainify job init``, ``rainify assemble`` (docs/design.md §9, §10)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """``rainify measure``, ``rainify fit`` and ``rainify rig``: measuring and fitting splashes.
 
-EGSR07 §4–5 on the command line (DESIGN §6):
+EGSR07 §4–5 on the command line (docs/design.md §6):
 
 * ``rainify measure VIDEO --rig rig.toml --alpha DEG -o rows.csv`` — droplets of a
   light-sheet video (:mod:`compositor.splash.measure`);

@@ -1,4 +1,4 @@
-"""The main job: ``rainify INPUT --depth D --mask M [options] -o OUT`` (DESIGN §10).
+"""The main job: ``rainify INPUT --depth D --mask M [options] -o OUT`` (docs/design.md §10).
 
 Its options are defined once, in :func:`main_options`, and reused by ``rainify job init``
 so that a job file is exactly a saved command line.

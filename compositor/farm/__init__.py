@@ -1,4 +1,4 @@
-"""Render farms and scale-out (DESIGN §9): frame specs, per-frame manifest, job files, backends.
+"""Render farms and scale-out (docs/design.md §9): frame specs, per-frame manifest, job files, backends.
 
 ``rainify render JOB.toml --frames SPEC`` renders a chunk of a job; frames are written
 atomically and recorded in a :class:`FrameManifest`, so re-runs skip finished frames;

@@ -2,7 +2,7 @@
 
 Kept free of GL and of the pipeline at import time, so a driver process (the CLI, a Ray
 driver, a benchmark) imports it without creating a GL context: ``compositor.pipeline`` is
-imported inside :func:`render_chunk`, which runs only in worker processes (DESIGN §8: one
+imported inside :func:`render_chunk`, which runs only in worker processes (docs/design.md §8: one
 GL context per process, workers started with spawn, never fork).
 """
 

@@ -1,4 +1,4 @@
-"""Frame specs as render farms write them (DESIGN §9): ``1-100``, ``1001-1100x2``, ``1-10,20-30``.
+"""Frame specs as render farms write them (docs/design.md §9): ``1-100``, ``1001-1100x2``, ``1-10,20-30``.
 
 Parsing is delegated to fileseq's :class:`fileseq.FrameSet`, the parser pipeline tools
 already share (OpenCue, Nuke and Houdini wrappers use the same grammar), with a thin

@@ -2,7 +2,7 @@
 
 For machines without Ray (``rainify render JOB --backend local --workers N``). Each worker
 is a fresh interpreter (``multiprocessing.get_context("spawn")``; never ``fork``, which
-would copy a GL context or driver threads into the child, DESIGN §8) that renders whole
+would copy a GL context or driver threads into the child, docs/design.md §8) that renders whole
 chunks with ``run_job`` and so holds one GL context for its lifetime.
 
 The driver hands each chunk to one named worker, so it always knows which chunk a worker

@@ -2,7 +2,7 @@
 
 A farm renders a shot chunk by chunk, often more than once (a killed task is retried, a
 setting is changed and the shot re-submitted). The manifest lets a re-run skip every frame
-already written for the same settings and re-render the others (DESIGN §9).
+already written for the same settings and re-render the others (docs/design.md §9).
 
 Layout: one small JSON record per finished frame, in a hidden folder beside the sequence::
 

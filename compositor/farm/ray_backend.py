@@ -2,7 +2,7 @@
 
 Ray (an optional extra: ``pip install 'rainify[ray]'``) schedules each chunk as a task on
 a worker process. Ray workers are separate interpreters started by the raylet, not forks
-of the driver, so each holds its own GL context (DESIGN §8); the driver imports neither
+of the driver, so each holds its own GL context (docs/design.md §8); the driver imports neither
 GL nor the pipeline. Every worker reads the job's inputs from their paths, so on a cluster
 the inputs and the output folder must be on a path every node sees (a shared file system)
 and rainify must be installed on every node. A task that raises or whose worker dies is

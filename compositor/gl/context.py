@@ -1,8 +1,8 @@
-"""The process-wide moderngl context (DESIGN §8).
+"""The process-wide moderngl context (docs/design.md §8).
 
 One offscreen EGL context per process, created on first use and cached: Mesa llvmpipe on
 CPU machines, the GPU's driver where there is one. A context does not survive ``fork``;
-worker processes are started with ``spawn`` (DESIGN §8), and a context found in a
+worker processes are started with ``spawn`` (docs/design.md §8), and a context found in a
 process other than the one that created it is replaced rather than reused.
 """
 

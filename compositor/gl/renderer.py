@@ -1,4 +1,4 @@
-"""The moderngl offscreen renderer: streaks, droplets, water sheets, compositing (DESIGN §8).
+"""The moderngl offscreen renderer: streaks, droplets, water sheets, compositing (docs/design.md §8).
 
 Every pass draws into a float32 RGBA framebuffer of the camera's size with additive
 blending and returns a **premultiplied, scene-linear** layer ``(H, W, 4)`` float32 (image

@@ -1,5 +1,5 @@
 """Splashes in the scene: raindrop and drip impacts on the depth surface, EGSR07 splash droplets
-in ballistic flight, crowns, level of detail and particle export (issue 5; DESIGN §4, §5, §9).
+in ballistic flight, crowns, level of detail and particle export (issue 5; docs/design.md §4, §5, §9).
 """
 
 from ._export import ParticleTable, read_ply, write_particles, write_particles_csv, write_particles_ply

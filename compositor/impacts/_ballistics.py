@@ -1,5 +1,5 @@
 """Droplet flight: ballistic paths under gravity (optionally quadratic drag and wind drift) and the
-test of when a droplet lands back on the depth surface or leaves the view (DESIGN §3, §4).
+test of when a droplet lands back on the depth surface or leaves the view (docs/design.md §3, §4).
 
 Pure numpy. Gravity g acts along -up. A droplet's state is a pure function of its launch state
 and its age, so a droplet born in an earlier frame is regenerated exactly in any later one.

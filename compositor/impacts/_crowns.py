@@ -2,7 +2,7 @@
 
 An open cylinder with a cusped rim, standing on the surface along its normal. Its height and
 radius are the material's fully-formed crown scaled to the impacting drop (``crown_size_m``,
-DESIGN §5) and grow linearly with time over the crown's life of 10-20 ms (EGSR07 §6.2: "we scale
+docs/design.md §5) and grow linearly with time over the crown's life of 10-20 ms (EGSR07 §6.2: "we scale
 its height and radius linearly with time"); after its life it is gone (it has broken into the
 droplets the splash model emits). Pure numpy: the mesh is triangles in the camera frame.
 """

@@ -1,4 +1,4 @@
-"""Where and when raindrops (and drips) hit the visible surfaces (DESIGN §4, §7; issue 5 §1).
+"""Where and when raindrops (and drips) hit the visible surfaces (docs/design.md §4, §7; issue 5 §1).
 
 Rain. The drops crossing a horizontal square metre per second are F = ∫ n(D) v(D) dD
 (``drop_flux_per_m2_s``). A surface element of area A with unit normal n receives the drops whose

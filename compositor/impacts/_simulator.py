@@ -1,6 +1,6 @@
 """The splash simulator: impacts -> EGSR07 splashes -> droplet flights and crowns, per exposure.
 
-Frame k is a pure function of (geometry, settings, seed, k) (DESIGN §9): the impacts of any frame
+Frame k is a pure function of (geometry, settings, seed, k) (docs/design.md §9): the impacts of any frame
 are regenerated from their (seed, frame, tile) key, the splash droplets of a frame's impacts from
 (seed, frame, material), so the droplets still flying from impacts of earlier frames are drawn
 by regenerating those frames. Consecutive frames reuse a small cache of regenerated frames.

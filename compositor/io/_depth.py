@@ -1,4 +1,4 @@
-"""Depth maps: planar z in metres from EXR channels, 16-bit PNG or .npy (DESIGN §3).
+"""Depth maps: planar z in metres from EXR channels, 16-bit PNG or .npy (docs/design.md §3).
 
 Holes — NaN, ±inf, values <= 0 and values >= the far limit — become NaN ("no surface":
 no splashes, no occlusion) and never raise; only a depth with *no* valid pixel left is
@@ -167,7 +167,7 @@ def mark_holes(depth_m: np.ndarray, far_m: float = DEFAULT_FAR_M) -> np.ndarray:
 def radial_to_planar(distance_m: np.ndarray, intrinsics) -> np.ndarray:
     """Convert distance along each pixel's ray to planar z.
 
-    z = r / |K^-1 [x, y, 1]| at the pixel centre (x + 0.5, y + 0.5), DESIGN §4.
+    z = r / |K^-1 [x, y, 1]| at the pixel centre (x + 0.5, y + 0.5), docs/design.md §4.
 
     Parameters
     ----------

@@ -2,7 +2,7 @@
 
 Outputs are written to a temporary file in the destination folder and moved into place
 with :func:`os.replace` (atomic on POSIX within one file system), so a crash, Ctrl-C or a
-full disk never leaves a truncated file under the final name (DESIGN §9, issue 7).
+full disk never leaves a truncated file under the final name (docs/design.md §9, issue 7).
 """
 
 from __future__ import annotations

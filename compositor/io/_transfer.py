@@ -1,6 +1,6 @@
 """Transfer functions between encoded (display-referred) code values and scene-linear light.
 
-rainify composites in scene-linear light (DESIGN §8): every 8/16-bit input is decoded
+rainify composites in scene-linear light (docs/design.md §8): every 8/16-bit input is decoded
 from its transfer function on read and re-encoded with the same function on write, so
 pixels the renderer leaves untouched round-trip to the same code values.
 

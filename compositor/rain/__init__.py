@@ -1,6 +1,6 @@
 """rain stage: GN06 rain drops, their deterministic field and their streak appearance.
 
-Public surface (DESIGN §7): drop sizes and speeds (:mod:`.drops`), the wrapping drop field
+Public surface (docs/design.md §7): drop sizes and speeds (:mod:`.drops`), the wrapping drop field
 (:class:`DropField`), and the ray-traced oscillating-drop streak database
 (:func:`build_streak_appearance`, :class:`StreakAppearance`), and rain fog beyond the
 drawn field (:mod:`.fog`).

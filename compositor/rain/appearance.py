@@ -1,4 +1,4 @@
-"""Streak appearance: our own database of ray-traced oscillating drops (DESIGN §7, GN06 §3–4).
+"""Streak appearance: our own database of ray-traced oscillating drops (docs/design.md §7, GN06 §3–4).
 
 GN06 render a database of streaks of oscillating drops; it cannot be shipped, so it is built
 here per scene from the scene's environment map and cached.

@@ -1,4 +1,4 @@
-"""Rain drop sizes and fall speeds (DESIGN §7).
+"""Rain drop sizes and fall speeds (docs/design.md §7).
 
 * Sizes: Marshall & Palmer (1948), ``n(D) = N0 exp(-Lambda D)`` drops per m^3 per mm of
   diameter, ``Lambda = 4.1 R^-0.21`` mm^-1 for a rain rate ``R`` in mm/h.

@@ -1,4 +1,4 @@
-"""A deterministic, wrapping field of falling rain drops (DESIGN §7).
+"""A deterministic, wrapping field of falling rain drops (docs/design.md §7).
 
 Geometry
 --------

@@ -1,4 +1,4 @@
-"""Rain fog: the drops beyond the simulated range, as a continuous medium (optional, DESIGN §7).
+"""Rain fog: the drops beyond the simulated range, as a continuous medium (optional, docs/design.md §7).
 
 Beyond ``far_m`` drops are far below a pixel, so they are not drawn one by one. Their
 effect is the limit of the field's energy-preserving thinning: along a ray, drops cover the
@@ -48,7 +48,7 @@ def rain_fog_transmittance(
     Parameters
     ----------
     depth_m : ndarray
-        Planar depth of the scene per pixel [m]; NaN, inf or <= 0 (no surface, DESIGN §3)
+        Planar depth of the scene per pixel [m]; NaN, inf or <= 0 (no surface, docs/design.md §3)
         is treated as ``sky_depth_m``.
     rain_rate_mm_h : float
     far_m : float

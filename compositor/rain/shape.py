@@ -1,4 +1,4 @@
-"""Shape of an oscillating rain drop (DESIGN §7, after GN06 §3).
+"""Shape of an oscillating rain drop (docs/design.md §7, after GN06 §3).
 
 In drop-local coordinates (``z`` = the symmetry axis, world up; ``x`` = the axis of the
 (3, 1) mode) the surface is the star-shaped radius function

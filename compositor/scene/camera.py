@@ -1,4 +1,4 @@
-"""Pinhole camera: intrinsics and the world "up" direction (DESIGN §3).
+"""Pinhole camera: intrinsics and the world "up" direction (docs/design.md §3).
 
 Camera frame is OpenCV's: x right, y down, z forward. Pixel centres are at integer
 coordinates + 0.5 in the convention used throughout rainify: pixel (col, row) covers

@@ -1,4 +1,4 @@
-"""Scene geometry from a depth map: points, normals, inclination, pixel areas (DESIGN §4).
+"""Scene geometry from a depth map: points, normals, inclination, pixel areas (docs/design.md §4).
 
 Pure numpy. Normals come from differences of back-projected neighbours: central where
 both neighbours lie on the pixel's surface, otherwise one-sided on the side (left/right,
@@ -130,7 +130,7 @@ def _normals_and_areas_block(points_cam_m, depth_m, edge_jump):
 
 
 def inclination_deg(normals_cam: np.ndarray, fall_direction_cam: np.ndarray) -> np.ndarray:
-    """Inclination alpha = angle between the normal n and -d (0° = head-on), DESIGN §4.
+    """Inclination alpha = angle between the normal n and -d (0° = head-on), docs/design.md §4.
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """The material map: which splash material each mask label (or palette colour) is.
 
-A TOML file (DESIGN §10, issue 2)::
+A TOML file (docs/design.md §10, issue 2)::
 
     [labels]
     0 = "none"                                   # no splashes (sky, people, ...)

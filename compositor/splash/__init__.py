@@ -2,7 +2,7 @@
 
 Public face of the splash stage: materials (:class:`SplashMaterial`, presets), the droplet
 sampler (:func:`sample_splashes`), crown scaling (:func:`crown_size_m`) and editing
-(:func:`blend`, :func:`add_bias`, :func:`azimuthal_scale`). Conventions: DESIGN §5.
+(:func:`blend`, :func:`add_bias`, :func:`azimuthal_scale`). Conventions: docs/design.md §5.
 """
 
 from .crown import crown_size_m

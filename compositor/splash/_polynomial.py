@@ -1,4 +1,4 @@
-"""The EGSR07 polynomial surfaces over inclination alpha and azimuth phi (DESIGN §5).
+"""The EGSR07 polynomial surfaces over inclination alpha and azimuth phi (docs/design.md §5).
 
 Terms in the paper's order ``(1, a, p, a p, a^2, p^2, a^2 p, p^2 a, a^3, p^3)`` with
 alpha (a) and phi (p) in degrees; a 2nd-order surface uses the first 6 terms, a

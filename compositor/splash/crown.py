@@ -1,4 +1,4 @@
-"""Crown size of a corona splash scaled to the impacting drop (EGSR07 §3.3, DESIGN §5).
+"""Crown size of a corona splash scaled to the impacting drop (EGSR07 §3.3, docs/design.md §5).
 
 A material stores its fully formed crown at the reference impact (a0 = 1 mm at
 V_ref = 200 sqrt(a0) ≈ 6.32 m/s, EGSR07 §4.1-4.2). Other drops use the published scaling

@@ -1,4 +1,4 @@
-"""Fitting the EGSR07 splash model to measurement rows (EGSR07 §5.2, DESIGN §6).
+"""Fitting the EGSR07 splash model to measurement rows (EGSR07 §5.2, docs/design.md §6).
 
 A measurement is a table of droplets, one row each::
 
@@ -18,7 +18,7 @@ A measurement is a table of droplets, one row each::
    surface's RMS error.
 
 Two departures from a plain reading of the paper, both to stay faithful to the model the
-sampler draws from (DESIGN §5): counts are fitted as rounded, clipped Gaussians and speeds
+sampler draws from (docs/design.md §5): counts are fitted as rounded, clipped Gaussians and speeds
 as Gaussians truncated to v > 0 (maximum likelihood, not sample moments); and on an
 inclined sample the elevations are fitted as a GEV truncated at the surface (a droplet
 cannot leave into it), with sectors that lose more than :data:`MAX_TRUNCATED_FRACTION` of
@@ -50,7 +50,7 @@ from .._constants import SPLASH_MAX_MEASURED_INCLINATION_DEG, SPLASH_SECTOR_DEG
 from ..errors import InputError, SettingsError
 from ._polynomial import TERMS_PER_ORDER, design_matrix
 
-#: Columns every measurement CSV must have (DESIGN §10).
+#: Columns every measurement CSV must have (docs/design.md §10).
 ROW_COLUMNS = ("event", "alpha_deg", "phi_deg", "theta_deg", "speed_m_s")
 
 #: The seven surfaces and their orders (EGSR07 §5.2). Kept here as well as in
@@ -198,7 +198,7 @@ def read_rows_csv(path: str | os.PathLike) -> MeasurementRows:
 
     Extra columns are ignored. A row whose ``phi_deg``, ``theta_deg`` and ``speed_m_s`` are
     all empty marks an event without droplets. Azimuths outside ``[0°, 180°]`` are folded
-    onto it by the mirror symmetry ``M(α, -φ) = M(α, φ)`` (DESIGN §5). Row numbers in
+    onto it by the mirror symmetry ``M(α, -φ) = M(α, φ)`` (docs/design.md §5). Row numbers in
     messages count the header as row 1, as a spreadsheet does.
 
     Raises
@@ -318,7 +318,7 @@ def write_rows_csv(path, rows: MeasurementRows, extra=None) -> Path:
 def fit_rounded_gaussian(counts: np.ndarray) -> tuple[float, float]:
     """Maximum-likelihood Gaussian behind integer counts drawn as ``max(0, round(G))``.
 
-    DESIGN §5 draws a sector's count as ``round(Gaussian(μN, σN))`` clipped at 0, so the
+    docs/design.md §5 draws a sector's count as ``round(Gaussian(μN, σN))`` clipped at 0, so the
     likelihood of a count k ≥ 1 is ``Φ((k+½-μ)/σ) - Φ((k-½-μ)/σ)`` and of 0 it is
     ``Φ((½-μ)/σ)``. Fitting this (rather than the sample mean and deviation) removes the bias
     that the clipping puts on sparse sectors (plastic: μN = 2.57, σN = 1.73 clips 7 %).
@@ -360,7 +360,7 @@ def fit_rounded_gaussian(counts: np.ndarray) -> tuple[float, float]:
 def fit_positive_gaussian(speed: np.ndarray) -> tuple[float, float]:
     """Maximum-likelihood Gaussian behind samples truncated to ``> 0``.
 
-    Speeds are drawn from Gaussian(μv, σv) truncated to v > 0 (DESIGN §5), and a real
+    Speeds are drawn from Gaussian(μv, σv) truncated to v > 0 (docs/design.md §5), and a real
     droplet's speed is positive too; where σv is a sizeable fraction of μv (large
     inclinations) the sample mean and deviation of such data are biased (up, down). The
     likelihood is ``φ((v-μ)/σ) / (σ Φ(μ/σ))``.
@@ -440,14 +440,14 @@ def gev_start(theta_deg: np.ndarray) -> tuple[float, float, float]:
 def fit_gev(theta_deg: np.ndarray, lower_bound_deg: np.ndarray | None = None) -> tuple[float, float, float]:
     """Maximum-likelihood generalised extreme value fit ``F(x; μ, σ, Σ)`` (EGSR07 appendix).
 
-    The same distribution as scipy's ``genextreme(c = -Σ, loc = μ, scale = σ)`` (DESIGN §5).
+    The same distribution as scipy's ``genextreme(c = -Σ, loc = μ, scale = σ)`` (docs/design.md §5).
     Started from the probability-weighted moments (:func:`gev_start`); the shape is kept in
     [-0.95, 0.95], where the maximum-likelihood estimate exists (Smith 1985).
 
     On an inclined sample a droplet cannot leave into the surface, so the elevations seen
     in an up-slope sector are the model's GEV *truncated* below
     ``θ_min = atan(-tan α cos φ)`` (the direction ``cosθ(cosφ x̂ + sinφ ŷ) + sinθ(-d)``
-    has ``· n > 0``; DESIGN §5). ``lower_bound_deg`` gives each sample's bound; the
+    has ``· n > 0``; docs/design.md §5). ``lower_bound_deg`` gives each sample's bound; the
     likelihood is then ``f(θ) / (1 - F(θ_min))``, which recovers the untruncated surfaces
     the sampler draws from.
 
@@ -538,7 +538,7 @@ def elevation_lower_bound_deg(alpha_deg: float, phi_deg: np.ndarray) -> np.ndarr
     """Lowest elevation that leaves an inclined surface, ``atan(-tan α cos φ)`` [deg].
 
     The launch direction ``cosθ (cosφ x̂ + sinφ ŷ) + sinθ (-d)`` must have ``· n > 0`` with
-    ``n = sinα x̂ + cosα (-d)`` (DESIGN §4–5). -inf for a horizontal sample.
+    ``n = sinα x̂ + cosα (-d)`` (docs/design.md §4–5). -inf for a horizontal sample.
     """
     phi = np.asarray(phi_deg, float)
     if alpha_deg <= 0.0:
@@ -682,7 +682,7 @@ def fit_surface(
         alpha = 0 (a head-on splash is isotropic, EGSR07 §5.1).
     positive_floor : float, optional
         Keep the surface at or above this value over alpha ∈ [0°, 50°] × phi ∈ [0°, 180°]
-        (for a spread or a mean speed, which must be > 0, DESIGN §5). Only when the plain
+        (for a spread or a mean speed, which must be > 0, docs/design.md §5). Only when the plain
         solution dips below it is the fit re-solved as a least-squares problem with those
         linear inequality constraints (SLSQP on a 2.5° × 5° grid); a noisy up-slope sector
         of a material whose counts nearly vanish there otherwise drives σN below 0.
@@ -847,7 +847,7 @@ _SPREAD_OF = {
 }
 
 
-#: Surfaces that must stay > 0 over the measured range (DESIGN §5; SplashMaterial.validate).
+#: Surfaces that must stay > 0 over the measured range (docs/design.md §5; SplashMaterial.validate).
 _POSITIVE_KEYS = ("sigma_N", "mu_v", "sigma_v", "sigma_theta")
 
 #: Floor of a positive surface, as a fraction of the largest of its sector estimates.

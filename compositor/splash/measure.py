@@ -1,4 +1,4 @@
-"""Measuring splashes from a light-sheet video (EGSR07 §4.1–4.2, DESIGN §6).
+"""Measuring splashes from a light-sheet video (EGSR07 §4.1–4.2, docs/design.md §6).
 
 Pipeline, with scikit-image for the labelling and region properties and OpenCV for the
 filtering (why each: docs/design.md §11):

@@ -3,11 +3,11 @@
 A material is the 54 coefficients of the seven surfaces
 ``M(alpha, phi) = [mu_N, sigma_N, mu_v, sigma_v, mu_theta, sigma_theta, shape_theta]``
 (EGSR07 §5.2, Fig. 12) in the paper's units: droplets per 20° azimuth sector for the
-counts, mm/s for the speeds, degrees for the elevation angles (DESIGN §3, §5). Terms are
+counts, mm/s for the speeds, degrees for the elevation angles (docs/design.md §3, §5). Terms are
 in the paper's order ``(1, a, p, a p, a^2, p^2, a^2 p, p^2 a, a^3, p^3)`` with alpha and
 phi in degrees (:mod:`compositor.splash._polynomial`).
 
-Conventions fixed by DESIGN §5 and applied by :meth:`SplashMaterial.evaluate`:
+Conventions fixed by docs/design.md §5 and applied by :meth:`SplashMaterial.evaluate`:
 
 * phi was measured on one half of the splash, ``[0°, 180°]``; the other half mirrors it,
   ``M(alpha, -phi) = M(alpha, phi)``. Any phi is folded to ``|phi|`` in ``[0°, 180°]``.
@@ -53,7 +53,7 @@ SURFACE_ORDERS = {
     "shape_theta": 2,
 }
 
-#: Units of each surface (paper units, DESIGN §3).
+#: Units of each surface (paper units, docs/design.md §3).
 SURFACE_UNITS = {
     "mu_N": "droplets per 20 deg sector",
     "sigma_N": "droplets per 20 deg sector",
@@ -64,7 +64,7 @@ SURFACE_UNITS = {
     "shape_theta": "1",
 }
 
-#: Floor a standard deviation is clamped to when its surface evaluates <= 0 (DESIGN §5
+#: Floor a standard deviation is clamped to when its surface evaluates <= 0 (docs/design.md §5
 #: "clamped to a small positive value"). Chosen far below any measured spread (the smallest
 #: in EGSR07 Fig. 12 are 1.73 droplets, 342 mm/s, 11.4°) so that it only ever guards the
 #: sampler against a degenerate distribution; validation rejects presets that reach it.
@@ -78,7 +78,7 @@ CATEGORIES = ("rough", "smooth", "non-rigid", "misc")
 _VALIDATION_ALPHA_DEG = np.linspace(0.0, SPLASH_MAX_MEASURED_INCLINATION_DEG, 51)
 _VALIDATION_PHI_DEG = np.linspace(0.0, 180.0, 181)
 
-#: Surfaces that must be strictly positive over the measured range (DESIGN §5).
+#: Surfaces that must be strictly positive over the measured range (docs/design.md §5).
 _POSITIVE_KEYS = ("sigma_N", "mu_v", "sigma_v", "sigma_theta")
 
 _TOP_LEVEL_KEYS = {
@@ -227,7 +227,7 @@ class SplashMaterial:
         return _evaluate_poly(self.coefficients[key], alpha_deg, phi_deg)
 
     def evaluate(self, key: str, alpha_deg, phi_deg) -> np.ndarray:
-        """One surface M(alpha, phi) under the model's conventions (DESIGN §5).
+        """One surface M(alpha, phi) under the model's conventions (docs/design.md §5).
 
         phi is folded to ``|phi|`` in ``[0°, 180°]`` (mirror symmetry), alpha is clipped to
         ``[0°, 50°]``, and a ``sigma_*`` surface is clamped to at least
@@ -287,7 +287,7 @@ class SplashMaterial:
 
     # ------------------------------------------------------------------ validation
     def validate(self, source: str | os.PathLike | None = None) -> None:
-        """Check the coefficients can drive the sampler (DESIGN §5).
+        """Check the coefficients can drive the sampler (docs/design.md §5).
 
         Checks: lengths, finiteness, ``sigma_N, sigma_v, sigma_theta > 0`` and
         ``mu_v > 0`` over alpha ∈ [0°, 50°] × phi ∈ [0°, 180°] (1° grid), category,

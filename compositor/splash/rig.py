@@ -1,6 +1,6 @@
 """The light-sheet rig of EGSR07 §4.1 (Fig. 3–4): its geometry, its file, and a virtual copy.
 
-Geometry (DESIGN §6). A camera looks straight down at the sample; a horizontal sheet of
+Geometry (docs/design.md §6). A camera looks straight down at the sample; a horizontal sheet of
 light lies ``h = sheet_depth_m`` below the impact point, at ``z_l = sheet_distance_m`` from
 the camera, on one side of the sample only (EGSR07 footnote ¶: ``y > 0``). A splash droplet
 leaving the impact point with velocity ``(v_x, v_y, v_z)`` in the sample's local frame
@@ -333,7 +333,7 @@ def droplet_kinematics(
     rig: LightSheetRig,
     gravity_m_s2: float = GRAVITY_M_S2,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Speed and elevation from a sheet crossing (EGSR07 §4.2, DESIGN §6).
+    """Speed and elevation from a sheet crossing (EGSR07 §4.2, docs/design.md §6).
 
     ``D = z_l ρ / f``, ``v_x = D / t``, ``v_y = (½ g t² - h) / t``, ``v = |(v_x, v_y)|``,
     ``θ = atan2(v_y, v_x)``.

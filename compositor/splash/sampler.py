@@ -1,6 +1,6 @@
 """Sampling splash droplets from the EGSR07 model, vectorised over many impacts (§6.1).
 
-The procedure follows DESIGN §5 exactly:
+The procedure follows docs/design.md §5 exactly:
 
 1. A splash has 18 azimuth sectors of 20° (edges at multiples of 20°, centres at
    ±10°, ±30°, ..., ±170°), the bins the counts were fitted in (EGSR07 §5.2). Each
@@ -109,7 +109,7 @@ class SplashSample:
 
 # ---------------------------------------------------------------------- geometry
 def local_frame(normal, fall_direction):
-    """The EGSR07 local frame of each impact (DESIGN §4).
+    """The EGSR07 local frame of each impact (docs/design.md §4).
 
     Parameters
     ----------
@@ -423,7 +423,7 @@ def sample_splashes(
     density_scale: float = 1.0,
     max_resample: int = 4,
 ) -> SplashSample:
-    """Sample the droplets of E splashes at once (EGSR07 §6.1, DESIGN §5).
+    """Sample the droplets of E splashes at once (EGSR07 §6.1, docs/design.md §5).
 
     Parameters
     ----------
@@ -617,7 +617,7 @@ class _BinTables:
         bin_centres = bin_lo + 0.5 * subbin_deg
         # A sector's droplets fall in its sub-bins in proportion to max(mu_N, 0) at the
         # sub-bin centres (uniformly when all are <= 0): each droplet's sub-bin is one
-        # categorical draw, which over a sector's N droplets is the multinomial of DESIGN §5.
+        # categorical draw, which over a sector's N droplets is the multinomial of docs/design.md §5.
         w = np.maximum(material.evaluate("mu_N", unique_alpha[:, None], bin_centres[None, :]), 0.0)
         w = w.reshape(unique_alpha.size, N_SECTORS, k_sub)
         w_sum = w.sum(axis=2, keepdims=True)

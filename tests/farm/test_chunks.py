@@ -1,4 +1,4 @@
-"""Determinism across chunks and processes (DESIGN §9), resume, and the local spawn backend."""
+"""Determinism across chunks and processes (docs/design.md §9), resume, and the local spawn backend."""
 
 from __future__ import annotations
 

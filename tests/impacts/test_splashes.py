@@ -30,7 +30,7 @@ def plastic():
 def _expected_count(material, alpha_deg, impact_speed_m_s, mu_scale=1.0):
     """E[droplets] of each splash: 18 sectors of round(Gaussian(mu, sigma)) clipped at 0.
 
-    E[max(0, round(Y))] = sum_{k>=1} P(Y >= k - 1/2), the counts scaled by (V/V_ref)^2 (DESIGN §5).
+    E[max(0, round(Y))] = sum_{k>=1} P(Y >= k - 1/2), the counts scaled by (V/V_ref)^2 (docs/design.md §5).
     """
     c = (impact_speed_m_s / REFERENCE_IMPACT_SPEED_M_S) ** 2 * inclination_fade(alpha_deg)
     a = np.clip(alpha_deg, 0, 50)[:, None]

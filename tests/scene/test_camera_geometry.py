@@ -1,4 +1,4 @@
-"""Camera intrinsics, back-projection, normals and inclination (DESIGN §3-4)."""
+"""Camera intrinsics, back-projection, normals and inclination (docs/design.md §3-4)."""
 
 import math
 

@@ -13,7 +13,7 @@ def test_sampler_by_preset_reports_every_named_material_and_the_summary_line():
     for row in by.values():
         assert row["seconds"] > 0
         np.testing.assert_allclose(row["seconds_per_100k"], row["seconds"] * 500)
-    # wood throws several times more droplets per splash than plastic (figure12.md)
+    # wood throws several times more droplets per splash than plastic (docs/figure12.md)
     assert by["wood"]["droplets_per_impact"] > 3 * by["plastic"]["droplets_per_impact"]
     (line,) = _sampler_presets_line({"splash_sampler_by_preset": by})
     assert "all 2 presets" in line and "slowest wood" in line and "fastest plastic" in line

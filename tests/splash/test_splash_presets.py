@@ -29,7 +29,7 @@ PAPER_NAMES = (
 )
 EXTRA_NAMES = ("asphalt", "ceramic_tile", "granite", "car_paint", "cotton", "cardboard", "grass")
 
-#: EGSR07 Fig. 12 head-on constants as figure12.md reads them (plastic's mu_theta/shape swapped).
+#: EGSR07 Fig. 12 head-on constants as docs/figure12.md reads them (plastic's mu_theta/shape swapped).
 FIG12 = {
     "wood": {"mu_N": 17.02, "sigma_N": 6.08, "mu_v": 1715.7, "sigma_v": 409.0},
     "plastic": {
@@ -99,7 +99,7 @@ def test_figure12_head_on_constants_are_kept_exactly(presets):
 
 
 def test_wood_speed_trend_at_phi0_matches_the_published_reading(presets):
-    # figure12.md: wood mu_v at phi = 0, alpha = 50 deg evaluates to 4206 mm/s.
+    # docs/figure12.md: wood mu_v at phi = 0, alpha = 50 deg evaluates to 4206 mm/s.
     assert presets["wood"].evaluate("mu_v", 50.0, 0.0) == pytest.approx(4206.0, rel=1e-3)
 
 
