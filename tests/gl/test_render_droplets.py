@@ -201,28 +201,61 @@ def test_merged_subpixel_droplets_are_occluded_and_leave_big_ones_alone(renderer
     )
 
 
-def _split_by_hand(pos, radius, weight, k, scene_z):
-    """split_splats one packed splat at a time: sprites, and the sub-pixel ones' energies."""
-    from compositor.gl._prep import MIN_SPLAT_RADIUS_PX, pack_splats
-
-    packed = pack_splats(pos, radius, weight)
-    h, w = scene_z.shape
-    energy = np.zeros((h, w))
-    sprites = []
-    for s in packed:
-        x, y, z = (float(v) for v in s["centre"])
-        r, wt = float(s["radius"]), float(s["weight"])
-        if max(k.fx, k.fy) * r / z >= MIN_SPLAT_RADIUS_PX:
-            sprites.append(s)
-            continue
-        col, row = int(np.floor(k.fx * x / z + k.cx)), int(np.floor(k.fy * y / z + k.cy))
-        if 0 <= col < w and 0 <= row < h and z <= scene_z[row, col]:
-            energy[row, col] += 4.0 * wt * (k.fx * r / z) * (k.fy * r / z)
-    return np.array(sprites, packed.dtype), energy
+def _at_pixel(camera, col, row, z_m, r_px):
+    """Camera-frame position [m] whose projection is the centre of pixel (col, row), and the
+    radius [m] that projects to ``r_px`` there (square pixels: fx = fy)."""
+    x = (col + 0.5 - camera.cx) * z_m / camera.fx
+    y = (row + 0.5 - camera.cy) * z_m / camera.fy
+    return np.array([x, y, z_m]), r_px * z_m / camera.fx
 
 
-def test_split_splats_matches_a_splat_by_splat_reference(camera):
+def test_split_splats_on_hand_placed_droplets(camera):
+    """An analytic case. A sprite splat of weight w over a projected disc of radius r_px covers
+    the square (2 r_px)^2 of the sprite texture, so a sub-pixel one carries the energy
+    w (2 r_px)^2 into the pixel under its centre; each of the S sub-frame samples has w / S.
+    Every droplet below is placed and sized by hand and its result written down from that."""
     from compositor.gl._prep import split_splats
+
+    assert camera.fx == camera.fy
+    n_sub = 4
+    scene_z = np.full((camera.height, camera.width), 3.0e38, np.float32)
+    scene_z[30:, :] = 2.0  # a wall at 2 m over the lower rows
+    cases = [  # (col, row, z [m], r [px], weight, sub-frames present)
+        (5, 5, 4.0, 0.3, 1.0, range(4)),  # 0: static, sub-pixel, all four samples
+        (5, 5, 4.0, 0.2, 0.5, range(4)),  # 1: the same pixel: energies add
+        (40, 10, 1.5, 0.1, 2.0, [0, 2]),  # 2: absent in two sub-frames: half its energy
+        (20, 35, 3.0, 0.4, 1.0, range(4)),  # 3: behind the wall: nothing
+        (21, 35, 1.0, 0.4, 1.0, range(4)),  # 4: in front of the wall: all of it
+        (30, 20, 2.0, 3.0, 0.8, range(4)),  # 5: 3 px: four sprites of weight 0.2
+        (10, 20, 0.03, 0.3, 1.0, range(4)),  # 6: in front of the near plane: dropped
+        (0, 0, 4.0, 0.3, 1.0, range(4)),  # 7: moved outside the image below: nothing
+    ]
+    pos = np.full((n_sub, len(cases), 3), np.nan)
+    radius, weight = np.zeros(len(cases)), np.zeros(len(cases))
+    for i, (col, row, z, r_px, wt, present) in enumerate(cases):
+        p, radius[i] = _at_pixel(camera, col, row, z, r_px)
+        weight[i] = wt
+        for s_ in present:
+            pos[s_, i] = p
+    pos[:, 7, 0] = -50.0  # far left of the frustum
+    sprites, energy = split_splats(pos, radius, weight, camera.fx, camera.fy, camera.cx, camera.cy, scene_z)
+    expected = np.zeros_like(energy, np.float64)
+    expected[5, 5] = 1.0 * (2 * 0.3) ** 2 + 0.5 * (2 * 0.2) ** 2
+    expected[10, 40] = 2.0 * (2 * 0.1) ** 2 * 2 / 4
+    expected[35, 21] = 1.0 * (2 * 0.4) ** 2
+    # radius and weight are stored as float32 (relative rounding ~6e-8 each, squared: ~2e-7)
+    np.testing.assert_allclose(energy, expected, rtol=1e-6, atol=1e-12)
+    assert sprites.shape == (4,)  # droplet 5 once per sub-frame, nothing else
+    centre, _ = _at_pixel(camera, 30, 20, 2.0, 3.0)
+    np.testing.assert_allclose(sprites["centre"], np.tile(centre, (4, 1)), rtol=1e-6)
+    np.testing.assert_allclose(sprites["radius"], radius[5], rtol=1e-7)
+    np.testing.assert_allclose(sprites["weight"], 0.8 / n_sub, rtol=1e-7)
+
+
+def test_split_splats_keeps_every_splat_and_hides_only_what_is_behind(camera):
+    """On a random scene: the sprites are the packed splats at least MIN_SPLAT_RADIUS_PX wide,
+    in packing order, and the wall hides the sub-pixel energy on its side only."""
+    from compositor.gl._prep import MIN_SPLAT_RADIUS_PX, pack_splats, split_splats
 
     rng = np.random.default_rng(79)
     small = _subpixel_scene(camera, rng, n=300)
@@ -236,10 +269,10 @@ def test_split_splats_matches_a_splat_by_splat_reference(camera):
     scene_z = np.full((camera.height, camera.width), 3.0e38, np.float32)
     scene_z[:, :20] = 3.5  # in front of the 4 m droplets on the left
     sprites, energy = split_splats(pos, radius, weight, camera.fx, camera.fy, camera.cx, camera.cy, scene_z)
-    ref_sprites, ref_energy = _split_by_hand(pos, radius, weight, camera, scene_z)
-    assert 0 < sprites.shape[0] < 100 and ref_energy.sum() > 0.1
-    np.testing.assert_array_equal(sprites, ref_sprites)
-    np.testing.assert_allclose(energy, ref_energy, rtol=1e-6, atol=1e-12)
+    packed = pack_splats(pos, radius, weight)
+    r_px = camera.fx * packed["radius"] / packed["centre"][:, 2]
+    assert 0 < sprites.shape[0] < 100 and energy.sum() > 0.1
+    np.testing.assert_array_equal(sprites, packed[r_px >= MIN_SPLAT_RADIUS_PX])
     # the wall hides the 4 m droplets on its side, not the nearer ones
     _, open_energy = split_splats(
         pos, radius, weight, camera.fx, camera.fy, camera.cx, camera.cy, np.full_like(scene_z, 3.0e38)
