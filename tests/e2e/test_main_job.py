@@ -88,8 +88,21 @@ def test_far_half_gets_more_rain_coverage_than_near_half(tmp_path):
     assert np.mean(far) > 3.0 * np.mean(near) > 0
 
 
+def _read_png(path):
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(str(path))
+    assert inp is not None, oiio.geterror()
+    try:
+        return inp.read_image(oiio.UINT8)
+    finally:
+        inp.close()
+
+
 def test_a_photo_with_holes_in_its_depth_renders(tmp_path):
-    """NaN, inf, zero and negative depth are 'no surface', never a crash."""
+    """NaN, inf, zero and negative depth are 'no surface', never a crash, and never poison the
+    picture: without rain the photo comes back unchanged, with rain the surfaces keep their
+    picture under sparse streaks."""
     w, h = 80, 60
     rng = np.random.default_rng(0)
     photo = (rng.random((h, w, 3)) * 255).astype(np.uint8)
@@ -102,17 +115,22 @@ def test_a_photo_with_holes_in_its_depth_renders(tmp_path):
     write_exr(tmp_path / "depth.exr", depth, ["Z"])
     mask = np.ones((h, w), np.uint8)
     write_png(tmp_path / "mask.png", mask)
-    proc = rainify(
-        tmp_path / "photo.png",
-        "--depth",
-        tmp_path / "depth.exr",
-        "--mask",
-        tmp_path / "mask.png",
-        "-o",
-        tmp_path / "out.png",
-        "--no-progress",
-    )
-    assert (tmp_path / "out.png").is_file(), proc.stderr
+    common = [tmp_path / "photo.png", "--depth", tmp_path / "depth.exr", "--mask", tmp_path / "mask.png"]
+    rainify(*common, "--rain-rate", "0", "-o", tmp_path / "dry.png", "--no-progress")
+    proc = rainify(*common, "-o", tmp_path / "out.png", "--no-progress")
+    dry, out = _read_png(tmp_path / "dry.png"), _read_png(tmp_path / "out.png")
+    assert dry.shape == out.shape == (h, w, 3) and out.dtype == np.uint8, proc.stderr
+    # no rain: every pixel, holes included, is the photo's (8-bit decode/encode is exact)
+    np.testing.assert_array_equal(dry, photo)
+    surface = np.isfinite(depth) & (depth > 0)
+    changed = np.abs(out.astype(int) - photo).max(axis=-1) > 0
+    # rain over the 4 m wall (43 % of its pixels touched at 10 mm/h) and in front of the holes
+    assert changed[surface].mean() > 0.1 and changed[~surface].mean() > 0.1
+    # ... as sparse streaks, not a veil: the wall's picture survives (measured: correlation
+    # 1.000, mean change 0.3 codes)
+    a, b = out[surface].astype(float).ravel(), photo[surface].astype(float).ravel()
+    assert np.corrcoef(a, b)[0, 1] > 0.99
+    assert np.abs(a - b).mean() < 3.0
 
 
 @pytest.mark.parametrize("spec", ["2-3", "1-5x2"])
@@ -133,13 +151,26 @@ def test_frames_option_renders_exactly_those_frames(small_street, tmp_path, spec
 
 
 def test_preview_writes_one_still(small_street, tmp_path):
+    """The still is frame 3 exactly as a render of the shot gives it: the plate's size, RGB,
+    with rain over the plate's picture."""
     s = small_street
-    rainify(
-        *street_args(s),
-        "--preview",
-        "3",
-        "-o",
-        tmp_path / "still.png",
-        "--no-progress",
-    )
-    assert (tmp_path / "still.png").is_file()
+    rainify(*street_args(s), "--preview", "3", "-o", tmp_path / "still.png", "--no-progress")
+    rainify(*street_args(s), "--frames", "3", "-o", tmp_path / "f.####.png", "--no-progress")
+    still = _read_png(tmp_path / "still.png")
+    n_in, _, w_in, h_in, _ = _video_facts(s["input"])
+    assert still.shape == (h_in, w_in, 3) and still.dtype == np.uint8
+    frame3 = _read_png(tmp_path / "f.0003.png")
+    # the still goes through the float composite, the sequence through the code-value one
+    # (README, "Passes on the GL side"): they agree to one code where a value rounds apart
+    # (measured: 0.4 % of the values)
+    off = np.abs(still.astype(int) - frame3)
+    assert off.max() <= 1 and (off > 0).mean() < 0.02, ((off > 0).mean(), off.max())
+    with av.open(str(s["input"])) as c:
+        plate = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)][2]  # frame 3 of 1..n
+    diff = np.abs(still.astype(int) - plate).max(axis=-1)
+    # rain: pixels change by more than the few codes two decoders of the plate can differ by
+    # (measured at 10 mm/h: 13.7 % of the pixels by more than 8 codes) ...
+    assert (diff > 8).mean() > 0.02, (diff > 8).mean()
+    # ... over the plate's frame 3, not a veil (measured: correlation 0.997)
+    corr = np.corrcoef(still.astype(float).ravel(), plate.astype(float).ravel())[0, 1]
+    assert corr > 0.98, corr
