@@ -2,7 +2,7 @@
 
 Outputs are written to a temporary file in the destination folder and moved into place
 with :func:`os.replace` (atomic on POSIX within one file system), so a crash, Ctrl-C or a
-full disk never leaves a truncated file under the final name (DESIGN §9, issues 7 and 13);
+full disk never leaves a truncated file under the final name (docs/design.md §9, issues 7 and 13);
 that write path is :mod:`compositor._atomic`, whose helpers are re-exported here.
 """
 

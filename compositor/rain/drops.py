@@ -1,4 +1,4 @@
-"""Rain drop sizes and fall speeds (DESIGN §7).
+"""Rain drop sizes and fall speeds (docs/design.md §7).
 
 * Sizes: Marshall & Palmer (1948), ``n(D) = N0 exp(-Lambda D)`` drops per m^3 per mm of
   diameter, ``Lambda = 4.1 R^-0.21`` mm^-1 for a rain rate ``R`` in mm/h.
@@ -86,6 +86,20 @@ def drop_flux_per_m2_s(
     a, b = _check_range(d_min_mm, d_max_mm)
     return MARSHALL_PALMER_N0_PER_M3_MM * (
         ATLAS_A_M_S * _exp_integral(lam, a, b) - ATLAS_B_M_S * _exp_integral(lam + ATLAS_C_PER_MM, a, b)
+    )
+
+
+def mean_terminal_speed_m_s(
+    rain_rate_mm_h: float, d_min_mm: float = D_MIN_MM, d_max_mm: float = D_MAX_MM
+) -> float:
+    """Number-weighted mean fall speed of the drops in the air, ``∫ n v dD / ∫ n dD`` [m/s].
+
+    The ratio of :func:`drop_flux_per_m2_s` to :func:`number_density_per_m3`, both closed-form;
+    the Atlas fit is positive over the simulated range (2.02 m/s at 0.5 mm), so its clipping
+    at 0 plays no part.
+    """
+    return drop_flux_per_m2_s(rain_rate_mm_h, d_min_mm, d_max_mm) / number_density_per_m3(
+        rain_rate_mm_h, d_min_mm, d_max_mm
     )
 
 

@@ -1,6 +1,7 @@
-"""Measuring splashes from a light-sheet video (EGSR07 §4.1–4.2, DESIGN §6).
+"""Measuring splashes from a light-sheet video (EGSR07 §4.1–4.2, docs/design.md §6).
 
-Pipeline, with OpenCV for the image work:
+Pipeline, with scikit-image for the labelling and region properties and OpenCV for the
+filtering (why each: docs/design.md §11):
 
 1. background subtraction: the per-pixel median of (up to) 64 frames spread over the video
    (the dots are sparse, so the median is the empty sheet); the noise level is the robust
@@ -31,7 +32,6 @@ Pipeline, with OpenCV for the image work:
 from __future__ import annotations
 
 import os
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,11 +40,9 @@ import numpy as np
 from ..errors import InputError, SettingsError
 from .fit import MeasurementRows
 from .rig import (
-    _SEQUENCE_RE,
     DetectionSettings,
     LightSheetRig,
     droplet_kinematics,
-    is_sequence_pattern,
 )
 
 #: Frames used for the median background.
@@ -52,21 +50,6 @@ BACKGROUND_FRAMES = 64
 
 
 # ====================================================================== reading
-def _sequence_files(pattern: Path) -> list[Path]:
-    m = _SEQUENCE_RE.search(pattern.name)
-    head, tail = pattern.name[: m.start()], pattern.name[m.end() :]
-    rx = re.compile(re.escape(head) + r"(-?\d+)" + re.escape(tail) + r"$")
-    folder = pattern.parent if str(pattern.parent) else Path(".")
-    if not folder.is_dir():
-        return []
-    found = []
-    for p in folder.iterdir():
-        mm = rx.match(p.name)
-        if mm:
-            found.append((int(mm.group(1)), p))
-    return [p for _, p in sorted(found)]
-
-
 def read_frames(path: str | os.PathLike) -> np.ndarray:
     """All frames of a video or image sequence as 8-bit grey.
 
@@ -87,9 +70,11 @@ def read_frames(path: str | os.PathLike) -> np.ndarray:
     """
     import cv2
 
+    from ..io import is_pattern, parse_pattern
+
     path = Path(path)
-    if is_sequence_pattern(path):
-        files = _sequence_files(path)
+    if is_pattern(path):
+        files = [Path(f) for f in parse_pattern(path).scan().values()]
         if not files:
             raise InputError(path, "no frames match this pattern")
         frames = []
@@ -173,6 +158,7 @@ def detect_dots(frames: np.ndarray, settings: DetectionSettings | None = None) -
     Dots
     """
     import cv2
+    from skimage.measure import label, regionprops
 
     settings = settings or DetectionSettings()
     bg = background_median(frames)
@@ -188,18 +174,19 @@ def detect_dots(frames: np.ndarray, settings: DetectionSettings | None = None) -
         mask = (diff > threshold).astype(np.uint8)
         if not mask.any():
             continue
-        n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         smooth = cv2.GaussianBlur(diff, (0, 0), 1.0)
         local_max = (smooth >= cv2.dilate(smooth, kernel)) & (mask > 0)
-        for lab in range(1, n_lab):
-            x0, y0, w, h, area = (int(s) for s in stats[lab])
+        # 8-connected components (connectivity=2: edges and corners) in raster order
+        for region in regionprops(label(mask, connectivity=2)):
+            area = int(region.area)
             if area < settings.min_dot_area_px:
                 continue
-            sub_lab = labels[y0 : y0 + h, x0 : x0 + w] == lab
-            weights = np.where(sub_lab, np.maximum(diff[y0 : y0 + h, x0 : x0 + w], 0.0), 0.0)
+            y0, x0, y1, x1 = region.bbox
+            sub_lab = region.image  # (h, w) bool: the component inside its bounding box
+            weights = np.where(sub_lab, np.maximum(diff[y0:y1, x0:x1], 0.0), 0.0)
             rows, cols = np.nonzero(sub_lab)
-            peaks = np.argwhere(local_max[y0 : y0 + h, x0 : x0 + w] & sub_lab)
-            peaks = _distinct_peaks(peaks, smooth[y0 : y0 + h, x0 : x0 + w], min_separation_px=2.0)
+            peaks = np.argwhere(local_max[y0:y1, x0:x1] & sub_lab)
+            peaks = _distinct_peaks(peaks, smooth[y0:y1, x0:x1], min_separation_px=2.0)
             if area >= settings.flash_min_area_px or len(peaks) <= 1:
                 groups = [(rows, cols)]
             else:

@@ -1,6 +1,6 @@
 """The light-sheet rig of EGSR07 §4.1 (Fig. 3–4): its geometry, its file, and a virtual copy.
 
-Geometry (DESIGN §6). A camera looks straight down at the sample; a horizontal sheet of
+Geometry (docs/design.md §6). A camera looks straight down at the sample; a horizontal sheet of
 light lies ``h = sheet_depth_m`` below the impact point, at ``z_l = sheet_distance_m`` from
 the camera, on one side of the sample only (EGSR07 footnote ¶: ``y > 0``). A splash droplet
 leaving the impact point with velocity ``(v_x, v_y, v_z)`` in the sample's local frame
@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -332,7 +331,7 @@ def droplet_kinematics(
     rig: LightSheetRig,
     gravity_m_s2: float = GRAVITY_M_S2,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Speed and elevation from a sheet crossing (EGSR07 §4.2, DESIGN §6).
+    """Speed and elevation from a sheet crossing (EGSR07 §4.2, docs/design.md §6).
 
     ``D = z_l ρ / f``, ``v_x = D / t``, ``v_y = (½ g t² - h) / t``, ``v = |(v_x, v_y)|``,
     ``θ = atan2(v_y, v_x)``.
@@ -652,32 +651,12 @@ def sample_rows(material, alphas_deg, n_events: int, rng: np.random.Generator) -
 
 
 # ====================================================================== writing frames
-_SEQUENCE_RE = re.compile(r"(#+|@+|%0?(\d*)d)")
-
-
-def is_sequence_pattern(path: str | os.PathLike) -> bool:
-    """Whether ``path`` names an image sequence (``shot.####.png``, ``f.%04d.png``, ``@``)."""
-    return bool(_SEQUENCE_RE.search(Path(path).name))
-
-
-def sequence_frame_path(pattern: str | os.PathLike, index: int) -> Path:
-    """The file of frame ``index`` of a sequence pattern (``#`` / ``@`` per digit, ``%0Nd``)."""
-    p = Path(pattern)
-    m = _SEQUENCE_RE.search(p.name)
-    token = m.group(1)
-    if token.startswith("%"):
-        digits = int(m.group(2) or 0)
-    else:
-        digits = len(token)
-    name = p.name[: m.start()] + f"{index:0{digits}d}" + p.name[m.end() :]
-    return p.with_name(name)
-
-
 def write_frames(frames: np.ndarray, path: str | os.PathLike, fps: float) -> list[Path]:
     """Write grey frames as a lossless video or an image sequence, atomically.
 
-    A path with a frame token (``lightsheet.####.png``, ``%04d``) gives an image sequence
-    (PNG/TIFF, lossless, first frame 0); anything else a video through PyAV: H.264 with
+    A path with a frame token (``lightsheet.####.png``, ``%04d``, ``@``; read by
+    :func:`compositor.io.parse_pattern`) gives an image sequence (PNG/TIFF, lossless, first
+    frame 0); anything else a video through PyAV: H.264 with
     ``qp = 0`` in full-range 4:4:4 (bit-exact luma) for ``.mp4``/``.mov``/``.mkv``.
     Everything is written to temporary files first and renamed into place, so a failure
     leaves nothing behind.
@@ -695,17 +674,20 @@ def write_frames(frames: np.ndarray, path: str | os.PathLike, fps: float) -> lis
     """
     import av
 
+    from ..io import is_pattern, parse_pattern
+
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(path, f"output folder {folder} does not exist")
     frames = np.ascontiguousarray(frames, np.uint8)
-    if is_sequence_pattern(path):
+    if is_pattern(path):
         import cv2
 
+        pattern = parse_pattern(path)
         written = []
         for n, frame in enumerate(frames):
-            target = sequence_frame_path(path, n)
+            target = Path(pattern.format(n))
             try:
                 ok, encoded = cv2.imencode(target.suffix, frame)
             except cv2.error:

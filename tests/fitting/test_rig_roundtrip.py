@@ -199,3 +199,40 @@ def test_video_to_material(wood):
     assert head_on["mu_v"] == pytest.approx(wood.head_on()["mu_v"], rel=0.05)
     assert head_on["mu_N"] == pytest.approx(wood.head_on()["mu_N"], rel=0.15)
     assert head_on["mu_theta"] == pytest.approx(wood.head_on()["mu_theta"], rel=0.1)
+
+
+@pytest.mark.parametrize(
+    ("token", "first_name"), [("####", "s.0000.png"), ("%03d", "s.000.png"), ("@", "s.0.png")]
+)
+def test_rig_frames_use_the_one_sequence_parser(tmp_path, token, first_name):
+    """The rig writes and the measurement reads a sequence as compositor.io names it."""
+    from compositor.io import parse_pattern
+
+    frames = np.random.default_rng(3).integers(0, 256, (11, 8, 12), dtype=np.uint8)
+    pattern = tmp_path / f"s.{token}.png"
+    files = write_frames(frames, pattern, 60.0)
+    assert files[0].name == first_name
+    assert [str(f) for f in files] == [parse_pattern(pattern).format(n) for n in range(11)]
+    # a frame of another padding beside it is another sequence, not frame 99 of this one
+    (tmp_path / "s.00099.png").write_bytes(files[0].read_bytes())
+    assert np.array_equal(read_frames(pattern), frames)
+
+
+def test_dots_are_8_connected_components_with_weighted_centroids():
+    """Hand-made frames: a diagonal pair is one dot (8-connectivity), a lone pixel is below
+    min_dot_area_px, and each centroid is the intensity-weighted mean of pixel centres."""
+    from compositor.splash.measure import detect_dots
+
+    frames = np.full((20, 24, 32), 10, np.uint8)  # 20 frames: the median background is 10
+    f = frames[5]
+    f[4, 4], f[5, 5] = 110, 210  # diagonal neighbours: one component of 2 px
+    f[12, 20:22] = 60  # a horizontal pair, 50 above the background each
+    f[18, 2] = 250  # a single pixel: area 1 < min_dot_area_px = 2
+    dots = detect_dots(frames)
+    assert np.all(dots.frame == 5) and dots.frame.size == 2
+    order = np.argsort(dots.v_px)
+    u, v, flux = dots.u_px[order], dots.v_px[order], dots.flux[order]
+    np.testing.assert_allclose(flux, [300.0, 100.0])
+    # (4.5, 4.5) weighted 100, (5.5, 5.5) weighted 200; float32 differences, so rtol 1e-6
+    np.testing.assert_allclose([u[0], v[0]], [(4.5 * 100 + 5.5 * 200) / 300] * 2, rtol=1e-6)
+    np.testing.assert_allclose([u[1], v[1]], [21.0, 12.5], rtol=1e-6)
