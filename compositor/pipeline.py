@@ -182,14 +182,12 @@ class Scene:
             kind=job.depth_kind,
             intrinsics=intrinsics,
             resize_to=(w, h) if job.resize_depth else None,
+            holes=job.holes,
+            depth_range=job.depth_range,
+            shift_per_m=job.depth_shift,
+            baseline_m=job.baseline_m,
         )
         notices = []
-        holes = float(depth.hole_fraction(0))
-        if holes > 0.0:
-            notices.append(
-                f"{job.depth}: {100 * holes:.1f} % of the pixels have no surface (NaN, inf or <= 0):"
-                " no splashes and no occlusion there"
-            )
         if (depth.width, depth.height) != (w, h):
             if not job.resize_depth:
                 raise InputError(
@@ -210,6 +208,12 @@ class Scene:
             material_map.check_labels(labels, job.mask)
         else:
             material_map = MaterialMap({}, source="<no mask>")
+        # the sky is where the material map says so; every other hole is filled (issue 16)
+        if labels is not None and material_map.sky_labels:
+            depth.set_sky(material_map.sky_mask(labels), f"{job.mask} (material 'sky' of {job.materials})")
+        notice = depth.notice(0)
+        if notice:
+            notices.append(notice)
         if job.env is not None:
             envmap = io.read_envmap(job.env, up)
         else:

@@ -19,6 +19,8 @@ from typing import Any
 from .errors import SettingsError
 
 Vec3 = tuple[float, float, float]
+#: Two numbers (e.g. ``--depth-range NEAR,FAR``).
+Pair = tuple[float, float]
 
 #: Which settings change pixels; the rest (output paths, progress) do not enter the hash.
 _NON_PIXEL_FIELDS = frozenset({"output", "aov", "export_particles", "progress", "frames", "preview"})
@@ -93,6 +95,10 @@ class RenderJob:
     depth_channel: str | None = None
     depth_scale: float | None = None
     depth_kind: str = "planar"
+    depth_range: Pair | None = None
+    depth_shift: float | None = None
+    baseline_m: float | None = None
+    holes: str = "fill"
     resize_depth: bool = False
     near: float = 0.25
     far: float = 40.0
@@ -151,8 +157,31 @@ class RenderJob:
             raise SettingsError(f"--max-splashes must be a positive integer, got {self.max_splashes!r}")
         if self.far <= self.near:
             raise SettingsError(f"--far ({self.far}) must be larger than --near ({self.near})")
-        if self.depth_kind not in ("planar", "radial"):
-            raise SettingsError(f"--depth-kind must be 'planar' or 'radial', got {self.depth_kind!r}")
+        from .io._depth import DEPTH_KINDS, HOLE_MODES, check_depth_kind_settings
+
+        if self.depth_kind not in DEPTH_KINDS:
+            raise SettingsError(
+                f"--depth-kind must be one of {', '.join(DEPTH_KINDS)}, got {self.depth_kind!r}"
+            )
+        if self.holes not in HOLE_MODES:
+            raise SettingsError(f"--holes must be one of {', '.join(HOLE_MODES)}, got {self.holes!r}")
+        finite("depth_shift", self.depth_shift)
+        finite("baseline_m", self.baseline_m, 0.0, None, lo_open=True)
+        if self.depth_range is not None:
+            v = self.depth_range
+            if len(v) != 2 or not all(isinstance(c, int | float) and math.isfinite(c) for c in v):
+                raise SettingsError(f"--depth-range must be two finite numbers NEAR,FAR in metres, got {v!r}")
+            if not 0.0 < v[0] < v[1]:
+                raise SettingsError(f"--depth-range must be 0 < NEAR < FAR (metres), got {v[0]:g},{v[1]:g}")
+        check_depth_kind_settings(
+            self.depth_kind,
+            self.depth_scale,
+            self.depth_range,
+            self.depth_shift,
+            self.baseline_m,
+            self.focal_px,
+            need_focal=True,
+        )
         if self.transfer not in (None, "srgb", "rec709", "linear"):
             raise SettingsError(f"--transfer must be srgb, rec709 or linear, got {self.transfer!r}")
         for name in ("wind", "up", "surface_velocity"):
@@ -230,6 +259,18 @@ def _coerce(name: str, value: Any, annotation: str, source: str) -> Any:
     where = f"{source}: key '{name}'"
     if value is None:
         return None
+    if "Pair" in ann:
+        if isinstance(value, str):
+            try:
+                value = [float(v) for v in value.split(",")]
+            except ValueError:
+                raise SettingsError(f"{where} must be two numbers, got {value!r}") from None
+        if not isinstance(value, list | tuple) or len(value) != 2:
+            raise SettingsError(f"{where} must be two numbers [a, b], got {value!r}")
+        try:
+            return tuple(float(v) for v in value)
+        except (TypeError, ValueError):
+            raise SettingsError(f"{where} must be two numbers, got {value!r}") from None
     if "Vec3" in ann:
         if isinstance(value, str):
             try:

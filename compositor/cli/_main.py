@@ -23,6 +23,18 @@ def _vec3(ctx, param, value):
     return tuple(parts)
 
 
+def _pair(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        parts = [float(v) for v in value.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"expected NEAR,FAR, got {value!r}") from None
+    if len(parts) != 2:
+        raise click.BadParameter(f"expected two numbers NEAR,FAR, got {value!r}")
+    return tuple(parts)
+
+
 #: (decorator args, RenderJob field) for every option of the main command.
 _OPTIONS = [
     (
@@ -128,14 +140,55 @@ _OPTIONS = [
         dict(type=float, default=1.0, show_default=True, help="Scale the number of splashes."),
     ),
     (("--depth-channel",), dict(default=None, help="EXR channel holding depth.")),
-    (("--depth-scale",), dict(type=float, default=None, help="Metres per unit for 16-bit PNG / .npy depth.")),
+    (
+        ("--depth-scale",),
+        dict(
+            type=float,
+            default=None,
+            help="Units per stored unit: metres (planar/radial, 16-bit PNG / .npy), pixels (disparity), "
+            "1/m (inverse, with --depth-shift).",
+        ),
+    ),
     (
         ("--depth-kind",),
         dict(
-            type=click.Choice(["planar", "radial"]),
+            type=click.Choice(["planar", "radial", "inverse", "disparity"]),
             default="planar",
             show_default=True,
-            help="Planar z or distance along the ray.",
+            help="Planar z, distance along the ray, relative inverse depth (MiDaS, Depth Anything) "
+            "or stereo disparity in pixels.",
+        ),
+    ),
+    (
+        ("--depth-range",),
+        dict(
+            default=None,
+            callback=_pair,
+            metavar="NEAR,FAR",
+            help="Inverse depth: the metres its largest and smallest values stand for.",
+        ),
+    ),
+    (
+        ("--depth-shift",),
+        dict(
+            type=float,
+            default=None,
+            metavar="PER_M",
+            help="Inverse depth: 1/z = scale x value + shift, in 1/m (with --depth-scale).",
+        ),
+    ),
+    (
+        ("--baseline-m",),
+        dict(type=float, default=None, metavar="M", help="Disparity: the stereo baseline in metres."),
+    ),
+    (
+        ("--holes",),
+        dict(
+            type=click.Choice(["fill", "sky", "error"]),
+            default="fill",
+            show_default=True,
+            help="Depth holes (NaN, inf, <= 0): filled from the surrounding surface (occlusion-aware), "
+            "no surface (sky), or an error. The sky is a material named 'sky' in the material map.",
         ),
     ),
     (

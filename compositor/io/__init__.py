@@ -15,7 +15,13 @@ User errors raise :class:`compositor.errors.InputError` (naming the file) or
 """
 
 from ._depth import (
+    DEPTH_KINDS,
+    HOLE_MODES,
     DepthSource,
+    check_depth_kind_settings,
+    disparity_to_planar,
+    inverse_range_to_planar,
+    inverse_to_planar,
     load_depth_values,
     mark_holes,
     radial_to_planar,
@@ -24,6 +30,7 @@ from ._depth import (
 )
 from ._envmap import estimate_envmap, read_envmap
 from ._frames import FrameSink, FrameSource, fps_fraction, is_image_path, open_sink, open_source
+from ._holes import fill_depth_holes
 from ._images import (
     ImageInfo,
     image_info,
@@ -45,6 +52,8 @@ from ._transfer import (
 from ._video import VideoSink, VideoSource, choose_pix_fmt
 
 __all__ = [
+    "DEPTH_KINDS",
+    "HOLE_MODES",
     "TRANSFERS",
     "DepthSource",
     "FrameSink",
@@ -55,11 +64,16 @@ __all__ = [
     "SequencePattern",
     "VideoSink",
     "VideoSource",
+    "check_depth_kind_settings",
     "choose_pix_fmt",
+    "disparity_to_planar",
     "estimate_envmap",
+    "fill_depth_holes",
     "find_sequence",
     "fps_fraction",
     "image_info",
+    "inverse_range_to_planar",
+    "inverse_to_planar",
     "is_image_path",
     "is_pattern",
     "linear_to_rec709",

@@ -3,7 +3,8 @@
 A TOML file (DESIGN §10, issue 2)::
 
     [labels]
-    0 = "none"                                   # no splashes (sky, people, ...)
+    0 = "sky"                                    # no surface: no splashes, no occlusion, full fog
+    9 = "none"                                   # no splashes (people, ...)
     1 = "concrete"                               # a preset name
     2 = "my_materials/tarmac.toml"               # a material file (relative to the map)
     3 = { blend = ["wood", "brick"], beta = 0.3 }                      # EGSR07 eq. 2
@@ -16,6 +17,10 @@ A TOML file (DESIGN §10, issue 2)::
     "#c04020" = "brick"                          # or directly a material / table
 
 Without a material map every non-zero label is concrete and label 0 is "none".
+
+``"sky"`` is the one material that is not a surface: its pixels have no depth whatever the
+depth map says there (stereo and monocular depth is unreliable in a textureless sky), and
+the holes of the depth are filled everywhere else (compositor.io, issue 16).
 """
 
 from __future__ import annotations
@@ -35,6 +40,9 @@ from ..errors import InputError, RainifyError
 #: Material of every non-zero label when no material map is given.
 DEFAULT_MATERIAL = "concrete"
 
+#: The material name that marks the sky (no surface) in a material map.
+SKY_MATERIAL = "sky"
+
 
 @dataclass(frozen=True)
 class MaterialMap:
@@ -49,12 +57,21 @@ class MaterialMap:
     colors : dict[tuple[int, int, int], int]
         Palette colour -> label (palette masks only).
     source : str
+    sky_labels : frozenset[int]
+        Labels whose material is ``"sky"`` (no surface; their material is None).
     """
 
     materials: dict[int, Any]
     velocities_m_s: dict[int, np.ndarray] = field(default_factory=dict)
     colors: dict[tuple[int, int, int], int] = field(default_factory=dict)
     source: str = "<default>"
+    sky_labels: frozenset[int] = frozenset()
+
+    def sky_mask(self, labels: np.ndarray) -> np.ndarray | None:
+        """(H, W) bool: the pixels of ``labels`` (H, W) that are sky; None if no label is."""
+        if not self.sky_labels:
+            return None
+        return np.isin(labels, np.fromiter(self.sky_labels, np.int64))
 
     def labels_from_rgb(self, rgb: np.ndarray, mask_path: str) -> np.ndarray:
         """Convert a colour-palette mask (H, W, 3) uint8 to labels; unknown colours are an error."""
@@ -109,8 +126,11 @@ def load_material_map(path: str | os.PathLike) -> MaterialMap:
     labels_table = data.get("labels", {})
     if not isinstance(labels_table, dict):
         raise InputError(path, "[labels] must be a table of label = material")
+    sky: set[int] = set()
     for key, spec in labels_table.items():
         label = _parse_label(key, path)
+        if _is_sky(spec):
+            sky.add(label)
         materials[label], vel = _resolve(spec, base, path, f"labels.{key}")
         if vel is not None:
             velocities[label] = vel
@@ -126,6 +146,8 @@ def load_material_map(path: str | os.PathLike) -> MaterialMap:
                 raise InputError(path, f'colors."{key}" refers to label {spec}, which is not in [labels]')
             colors[rgb] = spec
         else:
+            if _is_sky(spec):
+                sky.add(next_label)
             materials[next_label], vel = _resolve(spec, base, path, f'colors."{key}"')
             if vel is not None:
                 velocities[next_label] = vel
@@ -133,7 +155,13 @@ def load_material_map(path: str | os.PathLike) -> MaterialMap:
             next_label += 1
     if not materials:
         raise InputError(path, "has no [labels] or [colors] entries")
-    return MaterialMap(materials, velocities, colors, source=path)
+    return MaterialMap(materials, velocities, colors, source=path, sky_labels=frozenset(sky))
+
+
+def _is_sky(spec: Any) -> bool:
+    """A label entry ``"sky"`` or ``{ material = "sky" }`` (_resolve refuses edits of it)."""
+    name = spec.get("material") if isinstance(spec, Mapping) else spec
+    return isinstance(name, str) and name.strip().lower() == SKY_MATERIAL
 
 
 def _parse_label(key: str, path: str) -> int:
@@ -160,7 +188,7 @@ def _parse_colour(key: str, path: str) -> tuple[int, int, int]:
 def _load_one(name: str, base: Path, path: str, where: str):
     from ..splash import list_materials, load_material
 
-    if name.lower() == "none":
+    if name.strip().lower() in ("none", SKY_MATERIAL):
         return None
     candidate = base / name
     if name.endswith(".toml"):
@@ -193,6 +221,8 @@ def _resolve(spec: Any, base: Path, path: str, where: str):
             raise InputError(path, f"{where}.material must be a material name or file")
         material = _load_one(spec["material"], base, path, where)
         if material is None:
+            if spec["material"].strip().lower() == SKY_MATERIAL and set(spec) - {"material", "name"}:
+                raise InputError(path, f'{where}: "sky" is no surface and takes no edits or velocity')
             return None, None
     else:
         names = spec["blend"]
@@ -200,7 +230,7 @@ def _resolve(spec: Any, base: Path, path: str, where: str):
             raise InputError(path, f"{where}.blend must list two or more materials")
         parts = [_load_one(n, base, path, where) for n in names]
         if any(p is None for p in parts):
-            raise InputError(path, f'{where}.blend cannot include "none"')
+            raise InputError(path, f'{where}.blend cannot include "none" or "sky"')
         if "weights" in spec:
             weights = spec["weights"]
             if not isinstance(weights, list) or len(weights) != len(parts):

@@ -4,7 +4,7 @@ Run from anywhere: ``python samples/street/make_sample.py [--width 640 --height 
 It writes, beside this script:
 
 * ``street.mp4``   - the "wet scene without rain" video (H.264, 24 fps, with a quiet audio track),
-* ``depth.exr``    - planar z-depth in metres (channel Z; the sky is +inf = no surface),
+* ``depth.exr``    - planar z-depth in metres (channel Z; +inf in the sky, which the map names "sky"),
 * ``mask.png``     - 8-bit material labels,
 * ``materials.toml`` - label -> material,
 * ``env.exr``      - a lat-long environment map (overcast sky, street lamps, dark ground).
@@ -33,7 +33,7 @@ FOV_DEG = 60.0
 
 # label: (material name for the map, description)
 LABELS = {
-    0: ("none", "sky"),
+    0: ("sky", "sky: no surface, the full rain fog"),
     1: ("asphalt", "road"),
     2: ("concrete", "pavement"),
     3: ("brick", "wall"),

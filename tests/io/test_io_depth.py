@@ -60,7 +60,7 @@ def test_16_bit_png_with_scale(tmp_path):
     mm = np.array([[0, 1000, 2500], [65535, 500, 12]], np.uint16)
     path = tmp_path / "d.png"
     write_raw(path, mm)
-    z = read_depth(path, scale=0.001).for_index(0)
+    z = read_depth(path, scale=0.001, holes="sky").for_index(0)
     expected = mm.astype(np.float64) * 0.001
     np.testing.assert_allclose(z[0, 1:], expected[0, 1:], rtol=1e-6)
     np.testing.assert_allclose(z[1], expected[1], rtol=1e-6)
@@ -109,13 +109,13 @@ def test_holes_become_nan_and_are_counted(tmp_path):
     z[1, 0] = 2.0e4  # beyond the far limit: sky
     path = tmp_path / "holes.exr"
     write_raw(path, z, channels=["Z"])
-    depth = read_depth(path)
+    depth = read_depth(path, holes="sky")  # holes kept as "no surface" (filling: test_io_depth_kinds)
     out = depth.for_index(0)
     assert np.isnan(out[0, :5]).all() and np.isnan(out[1, 0])
     assert np.isfinite(out).sum() == z.size - 6
     assert depth.hole_fraction(0) == pytest.approx(6 / z.size)
     assert not out.flags.writeable
-    near = read_depth(path, far_m=3.0).for_index(0)
+    near = read_depth(path, far_m=3.0, holes="sky").for_index(0)
     assert np.all(np.isnan(near) | (near < 3.0))
 
 
@@ -206,7 +206,7 @@ def test_resize_to_uses_nearest_pixel_and_keeps_edges_and_holes(tmp_path):
     z[0, 0] = np.nan
     path = tmp_path / "d.exr"
     write_raw(path, z, channels=["Z"])
-    depth = read_depth(path, resize_to=(12, 8))
+    depth = read_depth(path, resize_to=(12, 8), holes="sky")
     out = depth.for_index(0)
     assert (depth.width, depth.height) == (12, 8) and out.shape == (8, 12)
     assert set(np.unique(out[np.isfinite(out)])) == {1.0, 30.0}  # no blended 15.5 m surface
