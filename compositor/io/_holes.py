@@ -10,19 +10,25 @@ The rule, per hole pixel, along two lines through it (its row and its column):
 
 1. On each line, find the nearest pixel with depth on either side (a sky pixel, or the
    image border, ends the search on that side: the sky is no surface to fill from).
-2. If both ends exist and their depths are one surface (relative difference at most
-   :data:`~compositor.scene.geometry.DEPTH_EDGE_RELATIVE_JUMP`, the same test the
-   normals use), interpolate linearly in *inverse* depth between them, which is exact on
-   any plane (1/z is an affine function of the pixel coordinates there). If they are
-   not (the line crosses a depth edge hidden in the hole), take the **farther** one:
+2. If both ends exist and are one surface, interpolate linearly in *inverse* depth
+   between them, which is exact on any plane (1/z is an affine function of the pixel
+   coordinates there). They are one surface when the trend of 1/z at either end (from
+   its next pixel outward, where that pixel is on the end's surface) predicts the other
+   end within :data:`~compositor.scene.geometry.DEPTH_EDGE_RELATIVE_JUMP`, the relative
+   jump the normals treat as an edge (a plain relative jump where an end has no such
+   neighbour): a ground plane changes depth fast across a hole, an edge breaks the
+   trend. If they are not (the line crosses a depth edge hidden in the hole), take the **farther** one:
    the hole lies on the background side of the edge, as the background-favouring
    interpolation of stereo post-processing assumes (an occlusion hole is background
    that the other view could not see, so the foreground must not grow into it).
 3. With one end only (a strip at the image border, a hole against the sky), extend
-   that end's depth.
+   that end's depth unchanged: extrapolating the trend over a wide border strip would
+   amplify the noise of real depth; a slanted surface's strip gets its edge depth.
 4. Of the two lines, use the one whose span across the hole is shorter (a one-sided
    span counts twice its length): the line that crosses the hole most narrowly is its
-   most local estimate. At equal spans the farther estimate wins.
+   most local estimate. At equal spans an interpolation wins over an extension, and
+   that over a line crossing an edge (a one-pixel hole in the road below a wall is
+   road), then the farther estimate.
 
 A pixel whose row and column are both all holes up to the sky or the border is filled
 in a second pass from the pixels filled in the first (repeated until none is left).
@@ -53,6 +59,9 @@ def _line_estimate(z: np.ndarray, known: np.ndarray, stop: np.ndarray, edge_jump
     -------
     estimate, span : (H, W) float64
         NaN / inf where the line gives nothing.
+    rank : (H, W) int8
+        0: two ends on one surface (interpolated), 1: one end (extended), 2: two ends
+        on different surfaces (the farther one taken); the lower wins at equal spans.
     """
     h, w = z.shape
     cols = np.broadcast_to(np.arange(w, dtype=np.int32), (h, w))
@@ -75,10 +84,21 @@ def _line_estimate(z: np.ndarray, known: np.ndarray, stop: np.ndarray, edge_jump
     span = np.full((h, w), np.inf)
     both = has_left & has_right
     with np.errstate(invalid="ignore", divide="ignore"):
+        inv_left, inv_right = 1.0 / z_left, 1.0 / z_right
+        slope_left = _end_slope(z, known, rows, li, li - 1, edge_jump)  # d(1/z)/d(col) at the left end
+        slope_right = _end_slope(z, known, rows, ri, ri + 1, edge_jump)
+        gap = (right - left).astype(np.float64)
+        # one surface if either end's own trend reaches the other end (a zero trend where
+        # the end has no neighbour on its surface: then the plain relative jump)
+        smooth = _close(inv_left + slope_left * gap, inv_right, edge_jump) | _close(
+            inv_right - slope_right * gap, inv_left, edge_jump
+        )
         t = d_left / (d_left + d_right)
-        inverse = (1.0 - t) / z_left + t / z_right
-        smooth = np.abs(z_left - z_right) <= edge_jump * np.fmin(z_left, z_right)
+        inverse = (1.0 - t) * inv_left + t * inv_right
     estimate[both] = np.where(smooth, 1.0 / inverse, np.fmax(z_left, z_right))[both]
+    rank = np.full((h, w), 1, np.int8)
+    rank[both & smooth] = 0
+    rank[both & ~smooth] = 2
     span[both] = (d_left + d_right)[both]
     only_left = has_left & ~has_right
     estimate[only_left] = z_left[only_left]
@@ -86,7 +106,31 @@ def _line_estimate(z: np.ndarray, known: np.ndarray, stop: np.ndarray, edge_jump
     only_right = has_right & ~has_left
     estimate[only_right] = z_right[only_right]
     span[only_right] = 2.0 * d_right[only_right]
-    return estimate, span
+    return estimate, span, rank
+
+
+def _close(predicted_inverse: np.ndarray, inverse: np.ndarray, edge_jump: float) -> np.ndarray:
+    """Two inverse depths within ``edge_jump`` of each other, relative (as depths are)."""
+    return (predicted_inverse > 0) & (
+        np.abs(predicted_inverse - inverse) <= edge_jump * np.fmin(predicted_inverse, inverse)
+    )
+
+
+def _end_slope(z, known, rows, end, outer, edge_jump) -> np.ndarray:
+    """d(1/z) per pixel from ``outer`` to ``end`` (index arrays along axis 1), 0 where the
+    outer pixel is outside, unknown, or across a depth edge from the end."""
+    w = z.shape[1]
+    inside = (outer >= 0) & (outer < w)
+    o = np.clip(outer, 0, w - 1)
+    e = np.clip(end, 0, w - 1)
+    z_end, z_out = z[rows, e], z[rows, o]
+    same = (
+        inside
+        & known[rows, o]
+        & known[rows, e]
+        & (np.abs(z_end - z_out) <= edge_jump * np.fmin(z_end, z_out))
+    )
+    return np.where(same, (1.0 / z_end - 1.0 / z_out) * np.sign(end - outer), 0.0)
 
 
 def fill_depth_holes(
@@ -131,10 +175,12 @@ def fill_depth_holes(
         raise ValueError("no pixel with depth to fill the holes from")
     todo = holes.copy()
     while todo.any():
-        est_h, span_h = _line_estimate(z, known, stop, edge_jump)
-        est_v, span_v = _line_estimate(z.T, known.T, stop.T, edge_jump)
-        est_v, span_v = est_v.T, span_v.T
-        use_v = (span_v < span_h) | ((span_v == span_h) & (np.nan_to_num(est_v) > np.nan_to_num(est_h)))
+        est_h, span_h, rank_h = _line_estimate(z, known, stop, edge_jump)
+        est_v, span_v, rank_v = _line_estimate(z.T, known.T, stop.T, edge_jump)
+        est_v, span_v, rank_v = est_v.T, span_v.T, rank_v.T
+        tie = span_v == span_h
+        farther_v = np.nan_to_num(est_v) > np.nan_to_num(est_h)
+        use_v = (span_v < span_h) | (tie & (rank_v < rank_h)) | (tie & (rank_v == rank_h) & farther_v)
         estimate = np.where(use_v, est_v, est_h)
         filled = todo & np.isfinite(estimate)
         if not filled.any():  # only when holes are sealed off from every surface by sky
