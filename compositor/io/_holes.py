@@ -21,9 +21,12 @@ The rule, per hole pixel, along two lines through it (its row and its column):
    the hole lies on the background side of the edge, as the background-favouring
    interpolation of stereo post-processing assumes (an occlusion hole is background
    that the other view could not see, so the foreground must not grow into it).
-3. With one end only (a strip at the image border, a hole against the sky), extend
-   that end's depth unchanged: extrapolating the trend over a wide border strip would
-   amplify the noise of real depth; a slanted surface's strip gets its edge depth.
+3. With one end only (a strip at the image border), extend that end's depth unchanged:
+   extrapolating the trend over a wide border strip would amplify the noise of real
+   depth; a slanted surface's strip gets its edge depth. A line whose other end is the
+   sky is used only where no other line gives anything: that the surface ends at the sky
+   says nothing about the hole (a band between a post's top and the sky is the wall
+   behind it, not the post).
 4. Of the two lines, use the one whose span across the hole is shorter (a one-sided
    span counts twice its length): the line that crosses the hole most narrowly is its
    most local estimate. At equal spans an interpolation wins over an extension, and
@@ -100,12 +103,15 @@ def _line_estimate(z: np.ndarray, known: np.ndarray, stop: np.ndarray, edge_jump
     rank[both & smooth] = 0
     rank[both & ~smooth] = 2
     span[both] = (d_left + d_right)[both]
+    # a line whose other end is the sky says only that the surface ends there: a last resort
+    # (behind any line with an end on each side or at the image border)
+    last_resort = 2.0 * (h + w)
     only_left = has_left & ~has_right
     estimate[only_left] = z_left[only_left]
-    span[only_left] = 2.0 * d_left[only_left]
+    span[only_left] = (2.0 * d_left + np.where(right < w, last_resort, 0.0))[only_left]
     only_right = has_right & ~has_left
     estimate[only_right] = z_right[only_right]
-    span[only_right] = 2.0 * d_right[only_right]
+    span[only_right] = (2.0 * d_right + np.where(left >= 0, last_resort, 0.0))[only_right]
     return estimate, span, rank
 
 

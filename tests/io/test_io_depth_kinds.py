@@ -103,6 +103,18 @@ def test_the_sky_is_never_filled_nor_filled_from():
     np.testing.assert_array_equal(filled[sky], 5.0)  # returned as given (the caller makes it NaN)
 
 
+def test_a_band_between_a_post_top_and_the_sky_is_the_wall_behind():
+    z = np.full((30, 40), 60.0)
+    z[:6] = np.nan  # sky
+    z[12:, 10:30] = 3.0  # the post
+    sky = np.zeros(z.shape, bool)
+    sky[:6] = True
+    holes = np.zeros(z.shape, bool)
+    holes[6:12, 10:30] = True  # from the sky down to the post's top: its column sees only the post
+    filled = fill_depth_holes(np.where(holes, np.nan, z), holes, sky=sky)
+    np.testing.assert_array_equal(filled[holes], 60.0)
+
+
 def test_filling_errors_without_a_surface():
     with pytest.raises(ValueError, match="no pixel with depth"):
         fill_depth_holes(np.full((3, 3), np.nan), np.ones((3, 3), bool))
