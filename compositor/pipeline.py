@@ -210,7 +210,7 @@ class Scene:
             material_map = MaterialMap({}, source="<no mask>")
         # the sky is where the material map says so; every other hole is filled (issue 16)
         if labels is not None and material_map.sky_labels:
-            depth.set_sky(material_map.sky_mask(labels), f"{job.mask} (material 'sky' of {job.materials})")
+            depth.set_sky(material_map.sky_mask(labels), f"labels of material 'sky' in {job.materials}")
         notice = depth.notice(0)
         if notice:
             notices.append(notice)

@@ -555,15 +555,18 @@ class DepthSource:
             return None
         if not (c.sky or c.filled):
             return None
-        sky = (
-            f"{c.sky} pixels ({100 * c.sky / c.total:.1f} %) are sky, in {self._sky_source}: no surface, "
-            "no splashes, no occlusion, the full rain fog"
-            if c.sky
-            else "no pixel is sky (name the sky's label 'sky' in the material map, or pass --holes sky)"
+        filled = (
+            f"{c.filled} pixels ({100 * c.filled / c.total:.1f} %) without depth were filled from "
+            "the surrounding surface"
         )
+        if not c.sky:
+            return (
+                f"{self.path}{where}: {filled}; no pixel is sky "
+                "(name the sky's label 'sky' in the material map, or pass --holes sky)"
+            )
         return (
-            f"{self.path}{where}: {c.filled} pixels ({100 * c.filled / c.total:.1f} %) without depth "
-            f"were filled from the surrounding surface; {sky}"
+            f"{self.path}{where}: {100 * c.sky / c.total:.1f} % of the pixels have no surface ({c.sky} "
+            f"pixels of sky, {self._sky_source}: no splashes, no occlusion, the full rain fog); {filled}"
         )
 
     def __repr__(self) -> str:

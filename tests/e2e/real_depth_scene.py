@@ -22,35 +22,43 @@ SKY, WALL, GROUND, POST = 0, 1, 2, 3
 MATERIALS = '[labels]\n0 = "sky"\n1 = "brick"\n2 = "asphalt"\n3 = "metal"\n'
 
 
-def truth_depth() -> tuple[np.ndarray, np.ndarray]:
+def _scaled(cols: slice, scale: int) -> slice:
+    return slice(cols.start * scale, cols.stop * scale)
+
+
+def truth_depth(scale: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """(depth [m] with +inf in the sky, labels) of the scene, by ray casting at pixel centres.
 
     A level pinhole camera (x right, y down) 1.5 m above a ground plane; a fronto-parallel
-    wall at 60 m, 10 m high; a post at 3 m in front of it (columns 60-99, from row 30 down).
+    wall at 60 m, 10 m high; a post at 3 m in front of it (columns 60-99, from row 30 down,
+    at ``scale`` 1: the image is 160 x 90 times ``scale``).
     """
-    f = 0.5 * WIDTH / np.tan(np.radians(FOV_DEG) / 2)
-    y = (np.arange(HEIGHT) + 0.5 - HEIGHT / 2) / f  # ray direction's y per unit z
-    ray_y = np.repeat(y[:, None], WIDTH, axis=1)
+    width, height = WIDTH * scale, HEIGHT * scale
+    f = 0.5 * width / np.tan(np.radians(FOV_DEG) / 2)
+    y = (np.arange(height) + 0.5 - height / 2) / f  # ray direction's y per unit z
+    ray_y = np.repeat(y[:, None], width, axis=1)
     with np.errstate(divide="ignore"):
         z_ground = np.where(ray_y > 0, CAMERA_HEIGHT_M / ray_y, np.inf)
     wall_y = WALL_Z_M * ray_y  # the camera-frame height of the ray at the wall (y down)
     on_wall = (wall_y <= CAMERA_HEIGHT_M) & (wall_y >= CAMERA_HEIGHT_M - WALL_TOP_M)
-    depth = np.full((HEIGHT, WIDTH), np.inf)
-    labels = np.full((HEIGHT, WIDTH), SKY, np.uint8)
+    depth = np.full((height, width), np.inf)
+    labels = np.full((height, width), SKY, np.uint8)
     wall = on_wall & (z_ground >= WALL_Z_M)
     depth[wall], labels[wall] = WALL_Z_M, WALL
     ground = np.isfinite(z_ground) & (z_ground < WALL_Z_M)
     depth[ground], labels[ground] = z_ground[ground], GROUND
-    depth[POST_TOP_ROW:, POST_COLS], labels[POST_TOP_ROW:, POST_COLS] = POST_Z_M, POST
+    post = (slice(POST_TOP_ROW * scale, None), _scaled(POST_COLS, scale))
+    depth[post], labels[post] = POST_Z_M, POST
     return depth.astype(np.float32), labels
 
 
-def stereo_holes(labels: np.ndarray) -> np.ndarray:
+def stereo_holes(labels: np.ndarray, scale: int = 1) -> np.ndarray:
     """(H, W) bool: where a stereo matcher has no depth (none of it in the sky)."""
     holes = np.zeros(labels.shape, bool)
-    holes[POST_TOP_ROW:, POST_COLS.start - 8 : POST_COLS.start] = True  # occluded left of the post
-    holes[POST_TOP_ROW - 4 : POST_TOP_ROW, POST_COLS] = True  # above its top edge
-    holes[:, :12] = True  # the left border the right camera does not see
+    top, cols = POST_TOP_ROW * scale, _scaled(POST_COLS, scale)
+    holes[top:, cols.start - 8 * scale : cols.start] = True  # occluded left of the post
+    holes[top - 4 * scale : top, cols] = True  # above its top edge
+    holes[:, : 12 * scale] = True  # the left border the right camera does not see
     rng = np.random.default_rng(16)
     holes |= rng.random(labels.shape) < 0.03  # mismatches
     return holes & (labels != SKY)
@@ -67,10 +75,10 @@ def plate(labels: np.ndarray) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def write_scene(out: Path) -> dict[str, Path]:
+def write_scene(out: Path, scale: int = 1) -> dict[str, Path]:
     """Write photo.png, depth.exr (stereo-like), truth.exr, mask.png, materials.toml, env.exr."""
-    depth, labels = truth_depth()
-    holes = stereo_holes(labels)
+    depth, labels = truth_depth(scale)
+    holes = stereo_holes(labels, scale)
     stereo = depth.copy()
     stereo[holes] = np.nan
     rng = np.random.default_rng(7)

@@ -196,7 +196,8 @@ def test_filled_pixels_keep_their_labels_for_splashes(renders):
     # up-facing there, as the ground is (the camera is level: up = -y)
     assert (geometry.normals_cam[ground_holes][:, 1] < -0.99).mean() > 0.95
     assert np.isnan(geometry.depth_m[labels == SKY]).all() and geometry.materials[SKY] is None
-    assert "pixels" in scene.notices[0] and "are sky" in scene.notices[0]
+    assert "27.8 % of the pixels have no surface (4000 pixels of sky" in scene.notices[0]
+    assert "1693 pixels (11.8 %) without depth were filled" in scene.notices[0]
 
 
 def test_bad_depth_settings_are_one_line_and_write_nothing(tmp_path):
