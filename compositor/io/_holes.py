@@ -45,8 +45,10 @@ import numpy as np
 from ..scene.geometry import DEPTH_EDGE_RELATIVE_JUMP
 
 
-def _line_estimate(z: np.ndarray, known: np.ndarray, stop: np.ndarray, edge_jump: float):
-    """Estimate and span along axis 1 (rows) for every pixel.
+def _line_estimate(
+    z: np.ndarray, known: np.ndarray, stop: np.ndarray, edge_jump: float, r: np.ndarray, c: np.ndarray
+):
+    """Estimate and span along axis 1 (the rows) at the pixels ``(r, c)``.
 
     Parameters
     ----------
@@ -57,39 +59,42 @@ def _line_estimate(z: np.ndarray, known: np.ndarray, stop: np.ndarray, edge_jump
     stop : (H, W) bool
         Pixels that end a search without giving a value (sky).
     edge_jump : float
+    r, c : (N,) int
+        The pixels to estimate (the holes left to fill).
 
     Returns
     -------
-    estimate, span : (H, W) float64
+    estimate, span : (N,) float64
         NaN / inf where the line gives nothing.
-    rank : (H, W) int8
+    rank : (N,) int8
         0: two ends on one surface (interpolated), 1: one end (extended), 2: two ends
         on different surfaces (the farther one taken); the lower wins at equal spans.
     """
     h, w = z.shape
-    cols = np.broadcast_to(np.arange(w, dtype=np.int32), (h, w))
+    index = np.arange(w, dtype=np.int32)[None, :]
     ends = known | stop
-    left = np.maximum.accumulate(np.where(ends, cols, np.int32(-1)), axis=1)
-    right = np.minimum.accumulate(np.where(ends, cols, np.int32(w))[:, ::-1], axis=1)[:, ::-1]
-    rows = np.arange(h)[:, None]
+    # nearest end at or left / right of every pixel: running max / min of the ends' columns
+    left = np.maximum.accumulate(np.where(ends, index, np.int32(-1)), axis=1)[r, c]
+    right = np.minimum.accumulate(np.where(ends, index, np.int32(w))[:, ::-1], axis=1)[:, ::-1][r, c]
     has_left = left >= 0
     has_right = right < w
     li = np.where(has_left, left, 0)
     ri = np.where(has_right, right, 0)
-    has_left &= known[rows, li]
-    has_right &= known[rows, ri]
-    z_left = np.where(has_left, z[rows, li], np.nan)
-    z_right = np.where(has_right, z[rows, ri], np.nan)
-    d_left = (cols - left).astype(np.float64)
-    d_right = (right - cols).astype(np.float64)
+    has_left &= known[r, li]
+    has_right &= known[r, ri]
+    z_left = np.where(has_left, z[r, li], np.nan)
+    z_right = np.where(has_right, z[r, ri], np.nan)
+    d_left = (c - left).astype(np.float64)
+    d_right = (right - c).astype(np.float64)
 
-    estimate = np.full((h, w), np.nan)
-    span = np.full((h, w), np.inf)
+    n = len(r)
+    estimate = np.full(n, np.nan)
+    span = np.full(n, np.inf)
     both = has_left & has_right
     with np.errstate(invalid="ignore", divide="ignore"):
         inv_left, inv_right = 1.0 / z_left, 1.0 / z_right
-        slope_left = _end_slope(z, known, rows, li, li - 1, edge_jump)  # d(1/z)/d(col) at the left end
-        slope_right = _end_slope(z, known, rows, ri, ri + 1, edge_jump)
+        slope_left = _end_slope(z, known, r, li, li - 1, edge_jump)  # d(1/z)/d(col) at the left end
+        slope_right = _end_slope(z, known, r, ri, ri + 1, edge_jump)
         gap = (right - left).astype(np.float64)
         # one surface if either end's own trend reaches the other end (a zero trend where
         # the end has no neighbour on its surface: then the plain relative jump)
@@ -99,7 +104,7 @@ def _line_estimate(z: np.ndarray, known: np.ndarray, stop: np.ndarray, edge_jump
         t = d_left / (d_left + d_right)
         inverse = (1.0 - t) * inv_left + t * inv_right
     estimate[both] = np.where(smooth, 1.0 / inverse, np.fmax(z_left, z_right))[both]
-    rank = np.full((h, w), 1, np.int8)
+    rank = np.full(n, 1, np.int8)
     rank[both & smooth] = 0
     rank[both & ~smooth] = 2
     span[both] = (d_left + d_right)[both]
@@ -181,17 +186,17 @@ def fill_depth_holes(
         raise ValueError("no pixel with depth to fill the holes from")
     todo = holes.copy()
     while todo.any():
-        est_h, span_h, rank_h = _line_estimate(z, known, stop, edge_jump)
-        est_v, span_v, rank_v = _line_estimate(z.T, known.T, stop.T, edge_jump)
-        est_v, span_v, rank_v = est_v.T, span_v.T, rank_v.T
+        r, c = np.nonzero(todo)
+        est_h, span_h, rank_h = _line_estimate(z, known, stop, edge_jump, r, c)
+        est_v, span_v, rank_v = _line_estimate(z.T, known.T, stop.T, edge_jump, c, r)
         tie = span_v == span_h
         farther_v = np.nan_to_num(est_v) > np.nan_to_num(est_h)
         use_v = (span_v < span_h) | (tie & (rank_v < rank_h)) | (tie & (rank_v == rank_h) & farther_v)
         estimate = np.where(use_v, est_v, est_h)
-        filled = todo & np.isfinite(estimate)
-        if not filled.any():  # only when holes are sealed off from every surface by sky
+        ok = np.isfinite(estimate)
+        if not ok.any():  # only when holes are sealed off from every surface by sky
             raise ValueError("holes enclosed by sky have no surface to fill from")
-        z[filled] = estimate[filled]
-        known |= filled
-        todo &= ~filled
+        z[r[ok], c[ok]] = estimate[ok]
+        known[r[ok], c[ok]] = True
+        todo[r[ok], c[ok]] = False
     return z.astype(np.float32)
