@@ -44,6 +44,8 @@ def _read_rgb8(path: Path) -> np.ndarray:
 def _write_rgb8(path: Path, image: np.ndarray) -> None:
     image = np.ascontiguousarray(image)
     out = oiio.ImageOutput.create(str(path))
+    if out is None:
+        raise SystemExit(f"{path}: cannot write ({oiio.geterror()})")
     out.open(str(path), oiio.ImageSpec(image.shape[1], image.shape[0], 3, oiio.UINT8))
     out.write_image(image)
     out.close()
@@ -112,6 +114,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=REPO / "docs" / "images")
     args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         hole_scene_image(Path(tmp), args.out)
         sample_image(Path(tmp), args.out)

@@ -13,7 +13,8 @@ The rule, per hole pixel, along two lines through it (its row and its column):
 2. If both ends exist and are one surface, interpolate linearly in *inverse* depth
    between them, which is exact on any plane (1/z is an affine function of the pixel
    coordinates there). They are one surface when the trend of 1/z at either end (from
-   its next pixel outward, where that pixel is on the end's surface) predicts the other
+   the next pixel with depth beyond it, up to :data:`SLOPE_BASE_MAX_PX` away and on the
+   end's surface: sparse depth has gaps between its samples) predicts the other
    end within :data:`~compositor.scene.geometry.DEPTH_EDGE_RELATIVE_JUMP`, the relative
    jump the normals treat as an edge (a plain relative jump where an end has no such
    neighbour): a ground plane changes depth fast across a hole, an edge breaks the
@@ -21,15 +22,17 @@ The rule, per hole pixel, along two lines through it (its row and its column):
    the hole lies on the background side of the edge, as the background-favouring
    interpolation of stereo post-processing assumes (an occlusion hole is background
    that the other view could not see, so the foreground must not grow into it).
-3. With one end only (a strip at the image border), extend that end's depth unchanged:
-   extrapolating the trend over a wide border strip would amplify the noise of real
-   depth; a slanted surface's strip gets its edge depth. A line whose other end is the
+3. With one end only (a strip at the image border), extend that end: along its 1/z
+   trend for as many pixels as the trend was measured over (at most
+   :data:`SLOPE_BASE_MAX_PX`), then unchanged: extrapolating the trend over a wide
+   border strip would amplify the noise of real depth. A line whose other end is the
    sky is used only where no other line gives anything: that the surface ends at the sky
    says nothing about the hole (a band between a post's top and the sky is the wall
    behind it, not the post).
 4. Of the two lines, use the one whose span across the hole is shorter (a one-sided
-   span counts twice its length): the line that crosses the hole most narrowly is its
-   most local estimate. At equal spans an interpolation wins over an extension, and
+   span counts twice its length, and so does a line across an edge, from its farther
+   end: only that end counts): the line that crosses the hole most narrowly is its most
+   local estimate. At equal spans an interpolation wins over an extension, and
    that over a line crossing an edge (a one-pixel hole in the road below a wall is
    road), then the farther estimate.
 
@@ -74,8 +77,9 @@ def _line_estimate(
     index = np.arange(w, dtype=np.int32)[None, :]
     ends = known | stop
     # nearest end at or left / right of every pixel: running max / min of the ends' columns
-    left = np.maximum.accumulate(np.where(ends, index, np.int32(-1)), axis=1)[r, c]
-    right = np.minimum.accumulate(np.where(ends, index, np.int32(w))[:, ::-1], axis=1)[:, ::-1][r, c]
+    left_of = np.maximum.accumulate(np.where(ends, index, np.int32(-1)), axis=1)
+    right_of = np.minimum.accumulate(np.where(ends, index, np.int32(w))[:, ::-1], axis=1)[:, ::-1]
+    left, right = left_of[r, c], right_of[r, c]
     has_left = left >= 0
     has_right = right < w
     li = np.where(has_left, left, 0)
@@ -93,8 +97,13 @@ def _line_estimate(
     both = has_left & has_right
     with np.errstate(invalid="ignore", divide="ignore"):
         inv_left, inv_right = 1.0 / z_left, 1.0 / z_right
-        slope_left = _end_slope(z, known, r, li, li - 1, edge_jump)  # d(1/z)/d(col) at the left end
-        slope_right = _end_slope(z, known, r, ri, ri + 1, edge_jump)
+        # d(1/z)/d(col) at each end, from the next end beyond it (sparse depth: not adjacent)
+        slope_left, base_left = _end_slope(
+            z, known, r, li, left_of[r, np.maximum(li - 1, 0)], li >= 1, edge_jump
+        )
+        slope_right, base_right = _end_slope(
+            z, known, r, ri, right_of[r, np.minimum(ri + 1, w - 1)], ri < w - 1, edge_jump
+        )
         gap = (right - left).astype(np.float64)
         # one surface if either end's own trend reaches the other end (a zero trend where
         # the end has no neighbour on its surface: then the plain relative jump)
@@ -103,19 +112,26 @@ def _line_estimate(
         )
         t = d_left / (d_left + d_right)
         inverse = (1.0 - t) * inv_left + t * inv_right
-    estimate[both] = np.where(smooth, 1.0 / inverse, np.fmax(z_left, z_right))[both]
+        # one end only: its trend, for no farther than the base that measured it
+        ext_left = inv_left + slope_left * np.minimum(d_left, base_left)
+        ext_right = inv_right - slope_right * np.minimum(d_right, base_right)
+        ext_left = np.where(ext_left > 0, 1.0 / ext_left, z_left)
+        ext_right = np.where(ext_right > 0, 1.0 / ext_right, z_right)
+    left_farther = z_left >= z_right
+    estimate[both] = np.where(smooth, 1.0 / inverse, np.where(left_farther, z_left, z_right))[both]
     rank = np.full(n, 1, np.int8)
     rank[both & smooth] = 0
     rank[both & ~smooth] = 2
-    span[both] = (d_left + d_right)[both]
+    # across an edge only the farther end counts: as one-sided, from that end
+    span[both] = np.where(smooth, d_left + d_right, 2.0 * np.where(left_farther, d_left, d_right))[both]
     # a line whose other end is the sky says only that the surface ends there: a last resort
     # (behind any line with an end on each side or at the image border)
     last_resort = 2.0 * (h + w)
     only_left = has_left & ~has_right
-    estimate[only_left] = z_left[only_left]
+    estimate[only_left] = ext_left[only_left]
     span[only_left] = (2.0 * d_left + np.where(right < w, last_resort, 0.0))[only_left]
     only_right = has_right & ~has_left
-    estimate[only_right] = z_right[only_right]
+    estimate[only_right] = ext_right[only_right]
     span[only_right] = (2.0 * d_right + np.where(left >= 0, last_resort, 0.0))[only_right]
     return estimate, span, rank
 
@@ -127,21 +143,32 @@ def _close(predicted_inverse: np.ndarray, inverse: np.ndarray, edge_jump: float)
     )
 
 
-def _end_slope(z, known, rows, end, outer, edge_jump) -> np.ndarray:
-    """d(1/z) per pixel from ``outer`` to ``end`` (index arrays along axis 1), 0 where the
-    outer pixel is outside, unknown, or across a depth edge from the end."""
+#: Farthest [px] an end's outer neighbour may be for its 1/z trend (sparse depth has gaps).
+SLOPE_BASE_MAX_PX = 8
+
+
+def _end_slope(z, known, rows, end, outer, has_outer, edge_jump) -> tuple[np.ndarray, np.ndarray]:
+    """d(1/z) per pixel along axis 1 from ``outer`` to ``end`` (column index arrays), and
+    the distance between them [px]; both 0 where there is no outer pixel, it is unknown (sky) or farther than
+    :data:`SLOPE_BASE_MAX_PX`, or across a depth edge from the end (a relative jump above
+    ``edge_jump`` per pixel between them)."""
     w = z.shape[1]
-    inside = (outer >= 0) & (outer < w)
     o = np.clip(outer, 0, w - 1)
     e = np.clip(end, 0, w - 1)
+    k = np.abs(e - o).astype(np.float64)
     z_end, z_out = z[rows, e], z[rows, o]
     same = (
-        inside
+        has_outer
+        & (outer >= 0)
+        & (outer < w)
+        & (k >= 1)
+        & (k <= SLOPE_BASE_MAX_PX)
         & known[rows, o]
         & known[rows, e]
-        & (np.abs(z_end - z_out) <= edge_jump * np.fmin(z_end, z_out))
+        & (np.abs(z_end - z_out) <= edge_jump * k * np.fmin(z_end, z_out))
     )
-    return np.where(same, (1.0 / z_end - 1.0 / z_out) * np.sign(end - outer), 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(same, (1.0 / z_end - 1.0 / z_out) / (e - o), 0.0), np.where(same, k, 0.0)
 
 
 def fill_depth_holes(

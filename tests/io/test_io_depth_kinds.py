@@ -91,6 +91,27 @@ def test_a_missing_border_strip_extends_the_surface_next_to_it():
     np.testing.assert_allclose(filled, truth, rtol=1e-6)
 
 
+def test_sparse_depth_fills_the_street_and_keeps_most_of_the_post():
+    """LiDAR-like depth: 20 % of the pixels of a street (ground, a wall at 40 m, a post at 4 m).
+    Measured when written: 6 of the ~177,600 street pixels and 544 of the ~6,700 post pixels
+    off by more than 25 % (the post's edges go to the background, the documented rule); the
+    bounds leave room for a different sampling, not for the first version of the fill, whose
+    trends came from adjacent pixels only (312
+    street pixels) or the edges."""
+    h, w = 360, 640
+    k = Intrinsics.from_focal(w, h, 554.0)
+    truth = _ground_plane(h, w, k.fx)
+    truth[:200] = np.where(np.isnan(truth[:200]), 40.0, np.minimum(truth[:200], 40.0))
+    post = np.zeros(truth.shape, bool)
+    post[150:, 300:340] = True
+    truth[post] = 4.0
+    holes = np.random.default_rng(0).random(truth.shape) > 0.2
+    filled = fill_depth_holes(np.where(holes, np.nan, truth), holes)
+    off = np.abs(filled - truth) > 0.25 * truth
+    assert (off & holes & ~post).sum() <= 60
+    assert (off & holes & post).sum() <= 0.15 * (holes & post).sum()
+
+
 def test_the_sky_is_never_filled_nor_filled_from():
     z = np.full((20, 20), 30.0)
     z[:8] = 5.0  # garbage the stereo matcher found in the sky (finite, near)
