@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -328,16 +329,25 @@ def resize_depth_nearest(depth_m: np.ndarray, width: int, height: int) -> np.nda
     return np.ascontiguousarray(np.asarray(depth_m, np.float32)[rows[:, None], cols[None, :]])
 
 
+@dataclass(frozen=True)
 class HoleCounts:
-    """What the hole handling did to one depth frame (pixel counts)."""
+    """What the hole handling did to one depth frame, in pixels.
 
-    def __init__(self, filled: int, sky: int, unfilled: int, total: int):
-        self.filled, self.sky, self.unfilled, self.total = filled, sky, unfilled, total
+    Attributes
+    ----------
+    filled : int
+        Holes filled from the surrounding surface (``holes="fill"``).
+    sky : int
+        Sky pixels (no surface), from :meth:`DepthSource.set_sky`.
+    unfilled : int
+        Holes outside the sky left as no surface (``holes="sky"``).
+    total : int
+    """
 
-    def __repr__(self) -> str:
-        return (
-            f"HoleCounts(filled={self.filled}, sky={self.sky}, unfilled={self.unfilled}, total={self.total})"
-        )
+    filled: int
+    sky: int
+    unfilled: int
+    total: int
 
 
 class DepthSource:
@@ -504,7 +514,7 @@ class DepthSource:
                 "as sky (--holes sky, or a material named 'sky' in the material map)",
             )
         else:
-            if holes.all() or (holes | sky).all():
+            if (holes | sky).all():
                 raise InputError(path, f"has no valid depth outside the sky ({self._sky_source})")
             try:
                 z = fill_depth_holes(raw, holes, sky=sky)

@@ -342,3 +342,19 @@ def test_the_material_sky_marks_sky_labels(tmp_path):
     path.write_text('[labels]\n0 = { blend = ["sky", "wood"] }\n')
     with pytest.raises(InputError, match='cannot include "none" or "sky"'):
         load_material_map(path)
+
+
+def test_a_depth_with_nothing_but_sky_and_holes_is_an_error(tmp_path):
+    z = np.full((6, 8), np.nan, np.float32)
+    z[:3] = 9.0  # depth only where the mask says sky
+    path = tmp_path / "d.exr"
+    write_raw(path, z, channels=["Z"])
+    depth = read_depth(path)
+    sky = np.zeros(z.shape, bool)
+    sky[:3] = True
+    depth.set_sky(sky, "map.toml")
+    with pytest.raises(InputError, match=r"has no valid depth outside the sky \(map.toml\)") as e:
+        depth.for_index(0)
+    assert_one_line_naming(e, path)
+    with pytest.raises(SettingsError, match="sky mask is 3x3"):
+        depth.set_sky(np.zeros((3, 3), bool))
