@@ -5,7 +5,8 @@ It writes, beside this script:
 
 * ``dolly.mp4``        - the plate: the street of ``samples/street`` seen from a camera that
   dollies forward at ``DOLLY_SPEED_M_S`` (H.264, 24 fps),
-* ``depth.####.exr``   - planar z-depth of every frame (channel Z; +inf in the sky),
+* ``depth.####.exr``   - planar z-depth of every frame (channel Z; +inf in the sky, so render
+  with ``--holes sky``: there is no mask to name the sky),
 * ``dolly.chan``       - the camera track as Nuke exports it (``frame tx ty tz rx ry rz vfov``),
 * ``env.exr``          - the street's environment map.
 

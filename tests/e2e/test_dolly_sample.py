@@ -25,6 +25,7 @@ def test_the_dolly_sample_renders_with_its_track(tmp_path):
         "--depth", tmp_path / "depth.####.exr",
         "--camera", tmp_path / "dolly.chan",
         "--env", tmp_path / "env.exr",
+        "--holes", "sky",  # a CG depth: +inf is the sky (no mask names it)
         "--rain", "heavy",
         "-o", out,
         "--no-progress",
