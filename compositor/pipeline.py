@@ -287,12 +287,15 @@ class RenderedFrame:
         (droplets and crowns); empty when rendered with ``layers=False``.
     particles : object or None
         The splash stage's particle table for this frame (for --export-particles).
+    splash_events : object or None
+        The frame's splash events (``SplashEventTable``, for --export-splashes).
     """
 
     number: int
     beauty: np.ndarray
     layers: dict[str, np.ndarray]
     particles: object = None
+    splash_events: object = None
 
 
 @dataclass
@@ -310,6 +313,8 @@ class FrameInputs:
         ``(vertices, radiance, alpha)`` of the crown sheets.
     particles : object or None
         The frame's particle table (for --export-particles).
+    splash_events : object or None
+        The frame's splash events (for --export-splashes).
     """
 
     frame_number: int
@@ -317,6 +322,7 @@ class FrameInputs:
     droplets: object
     crowns: object
     particles: object = None
+    splash_events: object = None
 
 
 class FrameRenderer:
@@ -392,8 +398,10 @@ class FrameRenderer:
                     density_scale=job.splash_density,
                     lod_min_radius_px=SPLASH_LOD_MIN_RADIUS_PX,
                     max_splashes_per_frame=job.max_splashes or splash_budget(self.scene.intrinsics),
+                    lod=job.splash_lod,
                 ),
                 drips=drips,
+                export_particles=bool(job.export_particles),
             )
             self._splash_geometry = geometry
         return self._splash
@@ -409,12 +417,16 @@ class FrameRenderer:
         streaks = None
         if self._field is not None:
             streaks = self._field.batch(frame_number / scene.fps, self.exposure_s, self._appearance)
-        droplets = crowns = particles = None
+        droplets = crowns = particles = splash_events = None
         if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
             sim = self._splash_simulator(scene.index_of(frame_number))
             droplets, particles = sim.droplets_for_exposure(frame_number)
             crowns = sim.crowns_for_exposure(frame_number)
-        return FrameInputs(frame_number, streaks, droplets, crowns, particles)
+            if scene.job.export_splashes:
+                from .impacts import splash_event_table
+
+                splash_events = splash_event_table(sim, frame_number)
+        return FrameInputs(frame_number, streaks, droplets, crowns, particles, splash_events)
 
     def render(
         self,
@@ -434,7 +446,7 @@ class FrameRenderer:
         inputs, depth = self._begin(frame_number, inputs)
         if not layers:
             beauty = self.renderer.composite(background_linear, self._gpu_passes(inputs, depth))
-            return RenderedFrame(frame_number, beauty, {}, inputs.particles)
+            return RenderedFrame(frame_number, beauty, {}, inputs.particles, inputs.splash_events)
         h, w = depth.shape
         passes: dict[str, np.ndarray] = {}
         if inputs.streaks is not None:
@@ -455,7 +467,7 @@ class FrameRenderer:
         else:
             passes["splash"] = np.zeros((h, w, 4), np.float32)
         beauty = self.renderer.composite(background_linear, [passes["rain"], passes["splash"]])
-        return RenderedFrame(frame_number, beauty, passes, inputs.particles)
+        return RenderedFrame(frame_number, beauty, passes, inputs.particles, inputs.splash_events)
 
     @staticmethod
     def _crown_sheets(inputs: FrameInputs):
@@ -690,6 +702,7 @@ def run_job(
     from .farm.manifest import FrameManifest
 
     _refuse_overwriting_inputs(job)
+    _check_exports(job)
     scene = Scene.load(job)
     numbers = _select_frames(scene, frames)
     show = job.progress if progress is None else progress
@@ -698,14 +711,18 @@ def run_job(
     sequence_out = _is_sequence(job.output)
     manifest = FrameManifest(job.output) if sequence_out else None
     aov_manifest = FrameManifest(job.aov) if job.aov else None
+    export_manifests = [(p, FrameManifest(p)) for p in _export_paths(job) if _is_sequence(p)]
     todo = []
     for k in numbers:
         done = manifest is not None and manifest.is_done(k, settings_hash, [_frame_path(job.output, k)])
         if done and aov_manifest is not None:
             done = aov_manifest.is_done(k, settings_hash, [_frame_path(job.aov, k)])
+        for pattern, export_manifest in export_manifests:
+            done = done and export_manifest.is_done(k, settings_hash, [_frame_path(pattern, k)])
         (result.frames_skipped if done else todo).append(k)
     if not todo:
         return result
+    _refuse_partial_single_file_exports(job, scene, todo)
     sink = io.open_sink(
         job.output,
         width=scene.source.width,
@@ -717,7 +734,7 @@ def run_job(
         transfer=scene.source.transfer if scene.source.transfer != "linear" else "srgb",
         protect=_inputs(job),
     )
-    for extra in (job.aov, job.export_particles):
+    for extra in (job.aov, job.export_particles, job.export_splashes):
         folder = os.path.dirname(os.path.abspath(extra)) if extra else None
         if folder and not os.path.isdir(folder):
             try:
@@ -725,7 +742,7 @@ def run_job(
             except OSError as exc:
                 sink.abort()
                 raise InputError(extra, f"cannot create its folder ({exc.strerror})") from None
-    particle_tables = []
+    exports = _open_exports(job, scene, sink)
     bar = None
     if show:
         from tqdm import tqdm
@@ -747,19 +764,18 @@ def run_job(
                 aov_manifest.mark_done(frame.number, settings_hash, [_frame_path(job.aov, frame.number)])
             if manifest is not None:
                 manifest.mark_done(frame.number, settings_hash, [_frame_path(job.output, frame.number)])
-            if job.export_particles and frame.particles is not None:
-                particle_tables.append(frame.particles)
+            _write_exports(exports, frame, scene, settings_hash)
             result.frames_written.append(frame.number)
             del frame  # not held while the next frame is rendered (its layers are 100 MB at 1080p)
             if bar is not None:
                 bar.update(1)
         sink.close()
-        if job.export_particles:
-            from .impacts import write_particles
-
-            write_particles(job.export_particles, particle_tables)
+        for export, _ in exports:
+            export.close()
     except BaseException:
         sink.abort()
+        for export, _ in exports:
+            export.abort()
         raise
     finally:
         signal.signal(signal.SIGINT, previous)
@@ -778,6 +794,7 @@ class _JobFrame:
     layers: dict
     particles: object
     codes: np.ndarray | None = None
+    splash_events: object = None
 
 
 def _job_frames(scene: Scene, numbers: list[int], job: RenderJob, sink) -> Iterator[_JobFrame]:
@@ -797,16 +814,88 @@ def _job_frames(scene: Scene, numbers: list[int], job: RenderJob, sink) -> Itera
 
         def draw_codes(renderer, number, codes, inputs):
             out = renderer.render_codes(number, codes, inputs, transfer=transfer, dtype=dtype)
-            return _JobFrame(number, None, {}, inputs.particles, out)
+            return _JobFrame(number, None, {}, inputs.particles, out, inputs.splash_events)
 
         yield from _stream(scene, numbers, scene.source.iter_codes, draw_codes)
         return
 
     def draw_linear(renderer, number, background, inputs):
         f = renderer.render(number, background, inputs, layers=bool(job.aov))
-        return _JobFrame(number, f.beauty, f.layers, f.particles)
+        return _JobFrame(number, f.beauty, f.layers, f.particles, splash_events=f.splash_events)
 
     yield from _stream(scene, numbers, scene.source.iter_frames, draw_linear)
+
+
+def _export_paths(job: RenderJob) -> list[str]:
+    return [p for p in (job.export_particles, job.export_splashes) if p]
+
+
+def _check_exports(job: RenderJob) -> None:
+    """Refuse an export path of the wrong type before anything is rendered (issue 18)."""
+    from .impacts._export import check_export_path
+
+    if job.export_particles:
+        check_export_path(job.export_particles, "--export-particles")
+    if job.export_splashes:
+        check_export_path(job.export_splashes, "--export-splashes")
+
+
+def _refuse_partial_single_file_exports(job: RenderJob, scene: Scene, todo: list[int]) -> None:
+    """A single export file holds the whole shot: refuse it for a chunk or a resumed job, which
+    would write only some of the frames over the file of the whole shot."""
+    from .impacts._export import is_single_file
+
+    missing = sorted(set(scene.frame_numbers) - set(todo))
+    for flag, path in (
+        ("--export-particles", job.export_particles),
+        ("--export-splashes", job.export_splashes),
+    ):
+        if path and is_single_file(path) and missing:
+            from .io import frame_set_text
+
+            raise SettingsError(
+                f"{flag} {path}: one file holds the whole shot, but this run renders only some of its "
+                f"frames (not {frame_set_text(missing)}: a farm chunk or a resumed job); "
+                "use a per-frame pattern such as p.####.ply or p.####.csv"
+            )
+
+
+def _open_exports(job: RenderJob, scene: Scene, sink) -> list:
+    """(ExportSink, kind) of each export of the job; the video sink is aborted on a bad path."""
+    from .impacts import ExportSink
+
+    exports = []
+    try:
+        for path, kind in ((job.export_particles, "particles"), (job.export_splashes, "splashes")):
+            if path:
+                export = ExportSink(
+                    path, kind, frame_space=job.particle_frame, up_cam=scene.up_cam, fps=scene.fps
+                )
+                exports.append((export, kind))
+    except BaseException:
+        sink.abort()
+        for export, _ in exports:
+            export.abort()
+        raise
+    return exports
+
+
+def _write_exports(exports: list, frame, scene: Scene, settings_hash: str) -> None:
+    """Write a rendered frame's particles / splash events (empty tables where there are none)."""
+    from .farm.manifest import FrameManifest
+    from .impacts import ParticleTable, SplashEventTable
+
+    for export, kind in exports:
+        if kind == "particles":
+            table = frame.particles if frame.particles is not None else ParticleTable.empty(frame.number)
+        else:
+            table = frame.splash_events
+            if table is None:
+                table = SplashEventTable.empty(frame.number)
+        export.write(table)
+        path = export.frame_path(frame.number)
+        if path is not None:
+            FrameManifest(export.path).mark_done(frame.number, settings_hash, [path])
 
 
 def _raise_keyboard_interrupt(signum, frame):  # noqa: ARG001 - signal handler signature
@@ -818,7 +907,7 @@ def _inputs(job: RenderJob) -> list[str]:
 
 
 def _refuse_overwriting_inputs(job: RenderJob) -> None:
-    outputs = [p for p in (job.output, job.aov, job.export_particles) if p]
+    outputs = [p for p in (job.output, job.aov, job.export_particles, job.export_splashes) if p]
     for out in outputs:
         for inp in _inputs(job):
             if os.path.abspath(out) == os.path.abspath(inp):

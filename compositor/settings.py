@@ -21,7 +21,18 @@ from .errors import SettingsError
 Vec3 = tuple[float, float, float]
 
 #: Which settings change pixels; the rest (output paths, progress) do not enter the hash.
-_NON_PIXEL_FIELDS = frozenset({"output", "aov", "export_particles", "progress", "frames", "preview"})
+_NON_PIXEL_FIELDS = frozenset(
+    {
+        "output",
+        "aov",
+        "export_particles",
+        "progress",
+        "frames",
+        "preview",
+        "export_splashes",
+        "particle_frame",
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -66,6 +77,16 @@ class RenderJob:
         Number of the input's first frame.
     seed : int
         Seed of every random choice; frame k is a pure function of (inputs, settings, seed, k).
+    splash_lod : bool
+        Level of detail of the splashes (``--splash-lod on|off``); off draws (and exports)
+        every splash droplet with weight 1.
+    export_particles : str or None
+        The drawn splash droplets: a per-frame ``.ply``/``.csv`` pattern, or one ``.csv`` /
+        ``.usd``/``.usdc``/``.usda`` file for the shot (``compositor.impacts._export``).
+    export_splashes : str or None
+        One row per splash event at its impact: a ``.csv`` file or per-frame pattern.
+    particle_frame : {"camera", "world"}
+        Axes of the exported positions, velocities and normals.
     """
 
     input: str
@@ -90,6 +111,7 @@ class RenderJob:
     streaks: bool = True
     splashes: bool = True
     splash_density: float = 1.0
+    splash_lod: bool = True
     depth_channel: str | None = None
     depth_scale: float | None = None
     depth_kind: str = "planar"
@@ -106,6 +128,8 @@ class RenderJob:
     drips: str | None = None
     surface_velocity: Vec3 | None = None
     export_particles: str | None = None
+    export_splashes: str | None = None
+    particle_frame: str = "camera"
     preview: int | None = None
     progress: bool = True
 
@@ -153,6 +177,8 @@ class RenderJob:
             raise SettingsError(f"--far ({self.far}) must be larger than --near ({self.near})")
         if self.depth_kind not in ("planar", "radial"):
             raise SettingsError(f"--depth-kind must be 'planar' or 'radial', got {self.depth_kind!r}")
+        if self.particle_frame not in ("camera", "world"):
+            raise SettingsError(f"--particle-frame must be 'camera' or 'world', got {self.particle_frame!r}")
         if self.transfer not in (None, "srgb", "rec709", "linear"):
             raise SettingsError(f"--transfer must be srgb, rec709 or linear, got {self.transfer!r}")
         for name in ("wind", "up", "surface_velocity"):

@@ -127,6 +127,16 @@ _OPTIONS = [
         ("--splash-density",),
         dict(type=float, default=1.0, show_default=True, help="Scale the number of splashes."),
     ),
+    (
+        ("--splash-lod",),
+        dict(
+            type=click.Choice(["on", "off"]),
+            default="on",
+            show_default=True,
+            callback=lambda ctx, param, value: value == "on",
+            help="Level of detail of far splashes (thinned, weighted); off draws every droplet.",
+        ),
+    ),
     (("--depth-channel",), dict(default=None, help="EXR channel holding depth.")),
     (("--depth-scale",), dict(type=float, default=None, help="Metres per unit for 16-bit PNG / .npy depth.")),
     (
@@ -204,7 +214,24 @@ _OPTIONS = [
     ),
     (
         ("--export-particles",),
-        dict(default=None, metavar="FILE", help="Write splash droplets per frame (.csv, or .ply pattern)."),
+        dict(
+            default=None,
+            metavar="FILE",
+            help="Write the drawn splash droplets: p.####.ply / p.####.csv per frame, or p.csv / p.usd.",
+        ),
+    ),
+    (
+        ("--export-splashes",),
+        dict(default=None, metavar="FILE", help="Write one row per splash event: s.csv or s.####.csv."),
+    ),
+    (
+        ("--particle-frame",),
+        dict(
+            type=click.Choice(["camera", "world"]),
+            default="camera",
+            show_default=True,
+            help="Axes of the exports: camera (x right, y down, z forward) or world (y up).",
+        ),
     ),
     (("--progress/--no-progress",), dict(default=True, help="Progress bar on stderr.")),
 ]

@@ -23,7 +23,18 @@ from ..errors import InputError, SettingsError
 from ..settings import RenderJob
 
 #: RenderJob fields holding file paths or sequence patterns (resolved against the job file).
-PATH_FIELDS = ("input", "depth", "output", "mask", "materials", "env", "aov", "drips", "export_particles")
+PATH_FIELDS = (
+    "input",
+    "depth",
+    "output",
+    "mask",
+    "materials",
+    "env",
+    "aov",
+    "drips",
+    "export_particles",
+    "export_splashes",
+)
 
 
 def load_job_file(path: str | os.PathLike) -> RenderJob:

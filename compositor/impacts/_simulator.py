@@ -42,7 +42,7 @@ from ._crowns import (
     crown_triangles,
     perpendicular_unit,
 )
-from ._export import ParticleTable
+from ._export import ParticleTable, particle_table
 from ._impacts import STREAM_SPLASHES, DripSources, Impacts, RainImpactField, keyed_rng
 from ._lod import lod_keep_probability, lod_weights
 from ._settings import SplashSettings
@@ -124,34 +124,6 @@ class _Born:
     n_dropped: int
 
 
-class DeferredParticleTable:
-    """A frame's :class:`ParticleTable`, computed by its simulator on first use.
-
-    Behaves like the table (attributes, ``len``, ``columns()``); :meth:`materialise` returns it.
-    The table is a pure function of (simulator inputs, seed, frame), so computing it late (e.g.
-    when the export is written at the end of a job) gives the same rows.
-    """
-
-    def __init__(self, simulator: SplashSimulator, frame: int):
-        self._simulator = simulator
-        self.frame = int(frame)
-        self._table: ParticleTable | None = None
-
-    def materialise(self) -> ParticleTable:
-        if self._table is None:
-            self._table = self._simulator.particle_table(self.frame)
-            self._simulator = None
-        return self._table
-
-    def __len__(self) -> int:
-        return len(self.materialise())
-
-    def __getattr__(self, name):
-        if name.startswith("__"):
-            raise AttributeError(name)
-        return getattr(self.materialise(), name)
-
-
 #: Threads that simulate missing birth frames at once (:meth:`SplashSimulator._prefetch_births`).
 _BIRTH_THREADS = 2
 
@@ -181,8 +153,8 @@ class SplashSimulator:
     settings : SplashSettings
     drips : sequence of Drip
     export_particles : bool
-        Return particle tables (``--export-particles``); they are computed lazily (the thinned
-        splashes are simulated only when a table is used). False returns empty tables. The drawn
+        Return each frame's particle table (``--export-particles``: the drawn splashes' droplets,
+        :func:`compositor.impacts._export.particle_table`); False returns empty tables. The drawn
         droplets are the same either way.
     crown_radiance_rgb : (3,) array_like, optional
         Scene-linear radiance given to crown sheets (:class:`CrownBatch`); default 1.
@@ -251,7 +223,6 @@ class SplashSimulator:
         self._drips = DripSources(geometry, drips, self.fps, self.seed, drip_ids)
         self.lod_radius_px, self.lod_min_keep_fraction = self._budgeted_lod()
         self._cache: OrderedDict[int, _Born] = OrderedDict()
-        self._thinned_cache: OrderedDict[int, _Born] = OrderedDict()
         self._cache_size = int(math.ceil(self.settings.max_droplet_age_s * self.fps)) + 4
 
     # ------------------------------------------------------------------ impacts
@@ -320,15 +291,14 @@ class SplashSimulator:
             lo, hi = (mid, hi) if kept_per_frame(mid, p_min) > budget else (lo, mid)
         return hi, p_min
 
-    def _born(self, frame: int, thinned: bool = False) -> _Born:
-        """The splashes born in ``frame``: those the level of detail keeps (drawn), or the ones
-        it thins out (``thinned=True``, needed only for the particle export)."""
-        cache = self._thinned_cache if thinned else self._cache
-        if frame in cache:
-            cache.move_to_end(frame)
-            return cache[frame]
-        born = self._simulate_births(frame, thinned)
-        self._remember(cache, frame, born)
+    def _born(self, frame: int) -> _Born:
+        """The splashes born in ``frame`` that the level of detail keeps (the drawn ones; the
+        thinned ones are never sampled)."""
+        if frame in self._cache:
+            self._cache.move_to_end(frame)
+            return self._cache[frame]
+        born = self._simulate_births(frame)
+        self._remember(self._cache, frame, born)
         return born
 
     def _remember(self, cache: OrderedDict, frame: int, born: _Born) -> None:
@@ -349,7 +319,7 @@ class SplashSimulator:
         if len(missing) < 2:
             return
         with ThreadPoolExecutor(max_workers=_BIRTH_THREADS, thread_name_prefix="rainify-births") as pool:
-            born = list(pool.map(lambda f: self._simulate_births(f, False), missing))
+            born = list(pool.map(lambda f: self._simulate_births(f), missing))
         for f, b in zip(missing, born, strict=True):
             self._remember(self._cache, f, b)
 
@@ -387,13 +357,12 @@ class SplashSimulator:
             parts.append((idx[sample.event], sample.droplet, sample.velocity_m_s, sample.radius_m))
         return parts, n_dropped
 
-    def _simulate_births(self, frame: int, thinned: bool) -> _Born:
+    def _simulate_births(self, frame: int) -> _Born:
         imp = self.impacts_for_frame(frame)
         weight = self._event_weights(imp)
-        # Splashes kept by the level of detail and thinned ones come from separate random
-        # streams, so the drawn droplets do not depend on whether particles are exported.
-        events = np.flatnonzero(weight <= 0) if thinned else np.flatnonzero(weight > 0)
-        parts, n_dropped = self._sample(imp, frame, events, 1 if thinned else 0)
+        # only the splashes the level of detail keeps are sampled (random stream 0)
+        events = np.flatnonzero(weight > 0)
+        parts, n_dropped = self._sample(imp, frame, events, 0)
         if parts:
             ev = np.concatenate([p[0] for p in parts])
             order = np.argsort(ev, kind="stable")
@@ -463,10 +432,9 @@ class SplashSimulator:
             Droplets visible at any sub-frame time (after level of detail), positions NaN where
             a droplet does not exist (unborn, landed, out of view, or behind the surface in the
             coarse landing step it lands in).
-        DeferredParticleTable or ParticleTable
-            Every droplet alive in the frame's interval, before level of detail
-            (:meth:`particle_table`), computed when first used: rendering without exporting
-            never simulates the thinned splashes. Empty when ``export_particles`` is False.
+        ParticleTable
+            The drawn splashes' droplets alive in the frame's interval, with their weights
+            (:meth:`particle_table`). Empty when ``export_particles`` is False.
         """
         k = int(frame_number)
         times = self.subframe_times_s(k)
@@ -509,61 +477,15 @@ class SplashSimulator:
                 np.zeros((s, 0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
             )
         if self.export_particles:
-            table = DeferredParticleTable(self, k)
+            table = self.particle_table(k)
         else:
             table = ParticleTable.empty(k, self.material_names)
         return batch, table
 
     def particle_table(self, frame_number: int) -> ParticleTable:
-        """Every droplet alive in frame ``frame_number``'s interval, before level of detail.
-
-        Kept and thinned splashes alike; each row's state is at ``max(k/fps, birth)``.
-        """
-        k = int(frame_number)
-        t0, t1 = k / self.fps, (k + 1) / self.fps
-        rows = []
-        for f in self._birth_frames(k, self.settings.max_droplet_age_s):
-            for thinned in (False, True):
-                born = self._born(f, thinned)
-                end = born.birth_s + born.landing_age_s
-                sel = np.flatnonzero((born.birth_s < t1) & (end > t0))
-                if sel.size == 0:
-                    continue
-                t_row = np.maximum(t0, born.birth_s[sel])
-                age = t_row - born.birth_s[sel]
-                p, v = self._state(born, sel, age[None, :])
-                ev = born.event_index[sel]
-                rows.append(
-                    (
-                        born.impacts.event[ev],
-                        np.full(sel.size, f, np.int64),
-                        born.droplet[sel],
-                        born.impacts.material_id[ev],
-                        p[0],
-                        v[0],
-                        born.radius_m[sel],
-                        age,
-                        t_row,
-                    )
-                )
-        if not rows:
-            return ParticleTable.empty(k, self.material_names)
-        c = [np.concatenate([r[i] for r in rows]) for i in range(9)]
-        order = np.lexsort((c[2], c[0]))  # by event, then droplet
-        c = [col[order] for col in c]
-        return ParticleTable(
-            frame=k,
-            event=c[0].astype(np.int64),
-            birth_frame=c[1],
-            droplet=c[2].astype(np.int32),
-            material_id=c[3].astype(np.int32),
-            position_cam_m=c[4],
-            velocity_m_s=c[5],
-            radius_m=c[6],
-            age_s=c[7],
-            time_s=c[8],
-            material_names=dict(self.material_names),
-        )
+        """The drawn splashes' droplets alive in frame ``frame_number``'s interval, with their
+        level-of-detail weights and stable ids (:func:`compositor.impacts._export.particle_table`)."""
+        return particle_table(self, frame_number)
 
     def _crown_weights(self, radius_px: np.ndarray, uniform: np.ndarray) -> np.ndarray:
         """Level-of-detail weight of crowns of fully-grown radius ``radius_px`` (0: not drawn).
@@ -577,6 +499,33 @@ class SplashSimulator:
         threshold = CROWN_LOD_RADIUS_PX * self.lod_radius_px / self.settings.lod_min_radius_px
         return lod_weights(radius_px, uniform, threshold, self.lod_min_keep_fraction)
 
+    def _crown_selection(self, imp: Impacts):
+        """The impacts of ``imp`` whose crowns are drawn: (C,) indices, height and radius [m] of
+        the fully grown crown, level-of-detail weight (> 0).
+
+        Corona materials below ``settings.crown_max_inclination_deg``; crowns below the
+        rasteriser's resolution are not drawn (``CROWN_MIN_RADIUS_PX``), small ones are thinned,
+        energy-preserving (``CROWN_LOD_RADIUS_PX``). Also what ``--export-splashes`` reports.
+        """
+        from ..splash import crown_size_m
+
+        corona = np.array(
+            [bool(getattr(self.materials[int(m)], "forms_corona", False)) for m in imp.material_id], bool
+        )
+        sel = np.flatnonzero(corona & (imp.alpha_deg < self.settings.crown_max_inclination_deg))
+        height = np.empty(sel.size)
+        radius = np.empty(sel.size)
+        for mid in np.unique(imp.material_id[sel]):
+            g = imp.material_id[sel] == mid
+            h_m, r_m = crown_size_m(
+                self.materials[int(mid)], imp.drop_radius_m[sel][g], imp.impact_speed_m_s[sel][g]
+            )
+            height[g], radius[g] = h_m, r_m
+        radius_px = self.geometry.intrinsics.fx * radius / imp.position_cam_m[sel, 2]
+        crown_weight = self._crown_weights(radius_px, imp.lod_uniform[sel])
+        big = (radius_px >= CROWN_MIN_RADIUS_PX) & (crown_weight > 0)
+        return sel[big], height[big], radius[big], crown_weight[big]
+
     def crowns_for_exposure(self, frame_number: int) -> CrownBatch:
         """Crowns of corona splashes at the sub-frame times of frame ``frame_number``'s exposure.
 
@@ -588,8 +537,6 @@ class SplashSimulator:
         (kept with probability (R / CROWN_LOD_RADIUS_PX)^2, weight 1/p: energy-preserving), a
         larger one is always drawn with weight 1.
         """
-        from ..splash import crown_size_m
-
         k = int(frame_number)
         times = self.subframe_times_s(k)
         verts, opac, wts, subs = [], [], [], []
@@ -599,32 +546,11 @@ class SplashSimulator:
                 imp = born.impacts
                 if not len(imp):
                     continue
-                corona = np.array(
-                    [bool(getattr(self.materials[int(m)], "forms_corona", False)) for m in imp.material_id]
-                )
-                sel = np.flatnonzero(corona & (imp.alpha_deg < self.settings.crown_max_inclination_deg))
+                sel, height, radius, crown_weight = self._crown_selection(imp)
                 if sel.size == 0:
                     continue
                 ages = times[:, None] - imp.time_s[None, sel]
                 scale = crown_scale(ages, imp.crown_life_s[None, sel])
-                live = np.isfinite(scale)
-                if not live.any():
-                    continue
-                height = np.empty(sel.size)
-                radius = np.empty(sel.size)
-                for mid in np.unique(imp.material_id[sel]):
-                    g = imp.material_id[sel] == mid
-                    h_m, r_m = crown_size_m(
-                        self.materials[int(mid)], imp.drop_radius_m[sel][g], imp.impact_speed_m_s[sel][g]
-                    )
-                    height[g], radius[g] = h_m, r_m
-                # crowns below the rasteriser's resolution are not drawn (see CROWN_MIN_RADIUS_PX);
-                # small ones are thinned, energy-preserving (CROWN_LOD_RADIUS_PX)
-                radius_px = self.geometry.intrinsics.fx * radius / imp.position_cam_m[sel, 2]
-                crown_weight = self._crown_weights(radius_px, imp.lod_uniform[sel])
-                big = (radius_px >= CROWN_MIN_RADIUS_PX) & (crown_weight > 0)
-                sel, height, radius, scale = sel[big], height[big], radius[big], scale[:, big]
-                crown_weight = crown_weight[big]
                 live = np.isfinite(scale)
                 if not live.any():
                     continue
