@@ -851,7 +851,7 @@ def _refuse_partial_single_file_exports(job: RenderJob, scene: Scene, todo: list
         ("--export-splashes", job.export_splashes),
     ):
         if path and is_single_file(path) and missing:
-            from .io import frame_set_text
+            from .io._patterns import frame_set_text
 
             raise SettingsError(
                 f"{flag} {path}: one file holds the whole shot, but this run renders only some of its "

@@ -1,4 +1,4 @@
-"""Particle export: CSV and binary PLY point caches with the documented columns."""
+"""Particle and splash-event export (issue 18): the render's own droplets, stable ids, formats."""
 
 from __future__ import annotations
 
@@ -10,91 +10,275 @@ import pytest
 from impacts_helpers import patch_geometry
 
 from compositor.errors import SettingsError
-from compositor.impacts import SplashSimulator, read_ply, write_particles, write_particles_csv
-from compositor.impacts._export import CSV_COLUMNS, frame_path
+from compositor.impacts import (
+    ExportSink,
+    SplashSimulator,
+    read_ply,
+    splash_event_table,
+    world_rotation,
+)
+from compositor.impacts._export import (
+    CSV_DECIMALS,
+    PARTICLE_COLUMNS,
+    SPLASH_COLUMNS,
+    check_export_path,
+    csv_bytes,
+    id_period_frames,
+)
 from compositor.splash import load_material
 
 FPS = 24.0
-REQUIRED = ("frame", "event", "droplet", "material", "x", "y", "z", "vx", "vy", "vz", "radius_m")
+FRAMES = (7, 8)
 
 
 @pytest.fixture(scope="module")
-def tables():
+def scene():
     wood = load_material("wood")
     geometry, _ = patch_geometry(materials={0: wood})
-    sim = SplashSimulator(geometry, 20.0, FPS, 0.5 / FPS, seed=4)
-    return [sim.droplets_for_exposure(k)[1] for k in (7, 8)]
+    return geometry
 
 
-def test_csv_has_the_required_columns_and_round_trips(tmp_path, tables):
-    path = tmp_path / "particles.csv"
-    write_particles_csv(path, tables)
-    with open(path, newline="") as fh:
+def _sim(geometry, **kw):
+    return SplashSimulator(geometry, 20.0, FPS, 0.5 / FPS, seed=4, **kw)
+
+
+@pytest.fixture(scope="module")
+def tables(scene):
+    sim = _sim(scene)
+    return [sim.droplets_for_exposure(k)[1] for k in FRAMES]
+
+
+# --------------------------------------------------------------------------- the render's own data
+def test_export_holds_only_the_drawn_splashes_with_their_weights(scene):
+    sim = _sim(scene)
+    batch, table = sim.droplets_for_exposure(7)
+    assert len(table) > 0
+    for f in np.unique(table.birth_frame):
+        imp = sim.impacts_for_frame(int(f))
+        weight = sim._event_weights(imp)
+        rows = table.birth_frame == f
+        index = np.searchsorted(imp.event, table.event[rows])
+        np.testing.assert_array_equal(imp.event[index], table.event[rows])
+        # every exported droplet belongs to a kept splash and carries that splash's 1/p
+        assert np.all(weight[index] > 0)
+        np.testing.assert_array_equal(table.weight[rows], weight[index])
+    assert np.any(table.weight > 1.0)  # this scene is thinned: weights 1/p > 1
+    # the droplets drawn at the first sub-frame are among the exported ones: (radius, weight) pairs
+    drawn = np.isfinite(batch.positions_cam_m[0, :, 0])
+    pairs = set(zip(batch.radius_m[drawn].tolist(), batch.weight[drawn].tolist(), strict=True))
+    exported = set(
+        zip(
+            table.radius_m.astype(np.float32).tolist(),
+            table.weight.astype(np.float32).tolist(),
+            strict=True,
+        )
+    )
+    assert drawn.sum() > 0 and pairs <= exported
+
+
+def test_splash_lod_off_exports_every_splash_with_weight_one(scene):
+    from compositor.impacts import SplashSettings
+
+    sim = _sim(scene, settings=SplashSettings(lod=False))
+    _, table = sim.droplets_for_exposure(7)
+    np.testing.assert_array_equal(table.weight, 1.0)
+    events = splash_event_table(sim, 7)
+    assert len(events) == len(sim.impacts_for_frame(7)) > 0  # nothing thinned
+    lod_on = splash_event_table(_sim(scene), 7)
+    assert len(lod_on) < len(events)
+
+
+def test_ids_are_stable_over_frames_and_chunks_and_unique_in_a_frame(scene, tables):
+    a, b = tables
+    for t in tables:
+        assert len(np.unique(t.id)) == len(t)
+        assert t.id.min() >= 0 and t.id.max() < 2**31
+    key_a = {(e, d): i for e, d, i in zip(a.event.tolist(), a.droplet.tolist(), a.id.tolist(), strict=True)}
+    common = [
+        (key_a[(e, d)], i)
+        for e, d, i in zip(b.event.tolist(), b.droplet.tolist(), b.id.tolist(), strict=True)
+        if (e, d) in key_a
+    ]
+    assert len(common) > 0.5 * len(b)
+    assert all(x == y for x, y in common)
+    # a farm chunk that starts at frame 8 gives the same ids
+    alone = _sim(scene).droplets_for_exposure(8)[1]
+    np.testing.assert_array_equal(alone.id, b.id)
+    np.testing.assert_array_equal(alone.event, b.event)
+
+
+def test_particle_droplets_per_event_agree_with_the_splash_file(scene):
+    sim = _sim(scene)
+    k = 7
+    events = splash_event_table(sim, k)
+    assert len(events) > 0
+    # every droplet of a splash lives in some frame's interval: the union over the frames of
+    # its flight holds each droplet exactly once per id
+    seen: dict[int, set] = {}
+    last = k + int(np.ceil(sim.settings.max_droplet_age_s * FPS)) + 1
+    for f in range(k, last + 1):
+        t = sim.particle_table(f)
+        born = t.birth_frame == k
+        for e, i in zip(t.event[born].tolist(), t.id[born].tolist(), strict=True):
+            seen.setdefault(e, set()).add(i)
+    counts = np.array([len(seen.get(int(e), ())) for e in events.event])
+    np.testing.assert_array_equal(counts, events.droplets)
+
+
+def test_world_frame_is_up_aligned_and_right_handed(scene):
+    r = world_rotation(scene.up_cam)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(r @ scene.up_cam, [0.0, 1.0, 0.0], atol=1e-12)
+    # the camera's forward axis points along -z (and down, the camera is pitched 40 deg)
+    fwd = r @ np.array([0.0, 0.0, 1.0])
+    assert fwd[2] < 0 and fwd[1] < 0 and abs(fwd[0]) < 1e-12
+    # impacts on the level ground plane 1.5 m below the camera all have world y = -1.5
+    from compositor.impacts._export import splash_columns
+
+    ev = splash_event_table(_sim(scene), 7)
+    cols = splash_columns(ev, "world", r)
+    np.testing.assert_allclose(cols["y"], -1.5, atol=2e-3)  # the depth map is float32 (~1e-7 rel)
+    normals = np.stack([cols["nx"], cols["ny"], cols["nz"]], 1)
+    np.testing.assert_allclose(normals, np.broadcast_to([0.0, 1.0, 0.0], normals.shape), atol=1e-3)
+
+
+# --------------------------------------------------------------------------- the writers
+def test_csv_formatter_matches_python_formatting():
+    rng = np.random.default_rng(0)
+    ints = np.concatenate([rng.integers(-(10**12), 10**12, 500), [0, -1, 1, 10, -10, 2**31 - 1]])
+    floats = np.concatenate(
+        [rng.normal(0, 30, 500) * 10.0 ** rng.integers(-9, 3, 500), [0.0, -0.0, 1.0, -1e-9]]
+    )
+    n = min(len(ints), len(floats))
+    cols = {"frame": ints[:n], "x": floats[:n], "pscale": np.abs(floats[:n]), "material": np.zeros(n, int)}
+    text = csv_bytes(cols, ("frame", "x", "pscale", "material"), {0: 'a,"b'}).decode()
+    rows = list(csv.reader(text.splitlines()))
+    assert len(rows) == n
+    for row, i, x, p in zip(rows, ints[:n], floats[:n], np.abs(floats[:n]), strict=True):
+        assert int(row[0]) == i
+        # fixed decimals: within half a unit of the last decimal (+ float64 rounding of x * 10^d)
+        assert abs(float(row[1]) - x) <= 0.5 * 10.0 ** -CSV_DECIMALS["x"] * (1 + 1e-9) + 1e-15 * abs(x)
+        assert abs(float(row[2]) - p) <= 0.5 * 10.0 ** -CSV_DECIMALS["pscale"] * (1 + 1e-9) + 1e-15 * p
+        assert row[3] == 'a,"b'
+    with pytest.raises(ValueError, match="non-finite"):
+        csv_bytes({"x": np.array([np.nan])}, ("x",), {})
+
+
+def test_csv_per_frame_and_single_file_round_trip(tmp_path, tables):
+    single = ExportSink(str(tmp_path / "all.csv"), "particles")
+    per_frame = ExportSink(str(tmp_path / "p.####.csv"), "particles")
+    for t in tables:
+        single.write(t)
+        per_frame.write(t)
+        assert os.path.exists(tmp_path / f"p.{t.frame:04d}.csv")  # written as soon as it comes
+    assert not (tmp_path / "all.csv").exists()  # the single file appears only when complete
+    single.close()
+    per_frame.close()
+    with open(tmp_path / "all.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert set(REQUIRED) <= set(rows[0]) and tuple(rows[0]) == CSV_COLUMNS
+    assert tuple(rows[0]) == PARTICLE_COLUMNS
     assert len(rows) == sum(len(t) for t in tables)
-    first = tables[0]
-    r = rows[0]
-    assert int(r["frame"]) == 7 and int(r["event"]) == first.event[0] and r["material"] == "wood"
-    np.testing.assert_allclose([float(r[c]) for c in ("x", "y", "z")], first.position_cam_m[0], rtol=1e-8)
-    np.testing.assert_allclose([float(r[c]) for c in ("vx", "vy", "vz")], first.velocity_m_s[0], rtol=1e-8)
-    assert float(r["radius_m"]) == pytest.approx(first.radius_m[0], rel=1e-8)
-    assert [p for p in os.listdir(tmp_path) if p.startswith(".tmp")] == []
-
-
-def test_ply_per_frame_is_binary_little_endian_and_round_trips(tmp_path, tables):
-    written = write_particles(tmp_path / "splash.####.ply", tables)
-    assert [os.path.basename(p) for p in written] == ["splash.0007.ply", "splash.0008.ply"]
-    with open(written[0], "rb") as fh:
-        head = fh.read(200)
-    assert head.startswith(b"ply\nformat binary_little_endian 1.0\n")
-    cols, comments = read_ply(written[0])
     t = tables[0]
-    assert {"x", "y", "z", "vx", "vy", "vz", "radius_m", "frame", "event", "droplet", "material_id"} <= set(
+    got = np.array([[float(r[c]) for c in ("x", "y", "z", "vx", "vy", "vz")] for r in rows[: len(t)]])
+    want = np.concatenate([t.position_cam_m, t.velocity_m_s], axis=1)
+    np.testing.assert_allclose(got, want, atol=0.5e-6 + 1e-12)  # 6 decimals
+    np.testing.assert_array_equal([int(r["id"]) for r in rows[: len(t)]], t.id)
+    np.testing.assert_array_equal([int(r["event"]) for r in rows[: len(t)]], t.event)
+    assert {r["material"] for r in rows} == {"wood"}
+    with open(tmp_path / "p.0008.csv", newline="") as fh:
+        assert sum(1 for _ in csv.DictReader(fh)) == len(tables[1])
+    assert [p for p in os.listdir(tmp_path) if p.startswith(".")] == []
+
+
+def test_aborted_single_file_leaves_nothing(tmp_path, tables):
+    sink = ExportSink(str(tmp_path / "all.csv"), "particles")
+    sink.write(tables[0])
+    sink.abort()
+    usd = ExportSink(str(tmp_path / "all.usd"), "particles")
+    usd.write(tables[0])
+    usd.abort()
+    assert os.listdir(tmp_path) == []
+
+
+def test_ply_has_houdini_attributes_and_round_trips(tmp_path, tables, scene):
+    sink = ExportSink(
+        str(tmp_path / "splash.####.ply"), "particles", frame_space="world", up_cam=scene.up_cam
+    )
+    for t in tables:
+        sink.write(t)
+    sink.close()
+    assert [os.path.basename(p) for p in sink.written] == ["splash.0007.ply", "splash.0008.ply"]
+    with open(sink.written[0], "rb") as fh:
+        assert fh.read(40).startswith(b"ply\nformat binary_little_endian 1.0\n")
+    cols, comments = read_ply(sink.written[0])
+    assert {"x", "y", "z", "vx", "vy", "vz", "pscale", "id", "age", "life", "weight", "material_id"} <= set(
         cols
     )
-    np.testing.assert_allclose(np.stack([cols["x"], cols["y"], cols["z"]], 1), t.position_cam_m, rtol=1e-6)
-    np.testing.assert_array_equal(cols["event"].astype(np.int64), t.event)
-    np.testing.assert_array_equal(cols["frame"], 7)
-    assert "material 0 wood" in comments
+    t = tables[0]
+    r = world_rotation(scene.up_cam)
+    np.testing.assert_allclose(
+        np.stack([cols["x"], cols["y"], cols["z"]], 1), t.position_cam_m @ r.T, rtol=1e-6
+    )
+    np.testing.assert_array_equal(cols["id"], t.id)
+    np.testing.assert_allclose(cols["weight"], t.weight, rtol=1e-6)
+    np.testing.assert_allclose(cols["pscale"], t.radius_m, rtol=1e-6)
+    assert np.all(cols["age"] >= 0) and np.all(cols["age"] < cols["life"])
+    assert "material 0 wood" in comments and any(c.startswith("frame world") for c in comments)
 
 
-def test_particle_paths_and_formats(tmp_path, tables):
-    assert frame_path("a.%04d.ply", 12) == "a.0012.ply"
-    assert frame_path("a.{frame:05d}.ply", 12) == "a.00012.ply"
-    with pytest.raises(SettingsError, match="frame number"):
-        write_particles(tmp_path / "flat.ply", tables)
-    with pytest.raises(SettingsError, match="format"):
-        write_particles(tmp_path / "p.abc", tables)
+def test_usd_points_read_back_with_pxr(tmp_path, tables):
+    from pxr import Usd, UsdGeom
+
+    sink = ExportSink(str(tmp_path / "shot.usdc"), "particles", fps=FPS)
+    for t in tables:
+        sink.write(t)
+    sink.close()
+    stage = Usd.Stage.Open(str(tmp_path / "shot.usdc"))
+    assert stage.GetTimeCodesPerSecond() == FPS
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == FRAMES
+    points = UsdGeom.Points(stage.GetPrimAtPath("/rainify/splash_droplets"))
+    api = UsdGeom.PrimvarsAPI(points.GetPrim())
+    for t in tables:
+        k = t.frame
+        np.testing.assert_allclose(np.array(points.GetPointsAttr().Get(k)), t.position_cam_m, rtol=1e-6)
+        np.testing.assert_allclose(np.array(points.GetVelocitiesAttr().Get(k)), t.velocity_m_s, rtol=1e-6)
+        np.testing.assert_array_equal(np.array(points.GetIdsAttr().Get(k)), t.id)
+        np.testing.assert_allclose(np.array(points.GetWidthsAttr().Get(k)), 2 * t.radius_m, rtol=1e-6)
+        np.testing.assert_allclose(np.array(api.GetPrimvar("weight").Get(k)), t.weight, rtol=1e-6)
+
+
+def test_splash_file_columns(tmp_path, scene):
+    sim = _sim(scene)
+    sink = ExportSink(str(tmp_path / "s.csv"), "splashes")
+    tables = [splash_event_table(sim, k) for k in FRAMES]
+    for t in tables:
+        sink.write(t)
+    sink.close()
+    with open(tmp_path / "s.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert tuple(rows[0]) == SPLASH_COLUMNS
+    assert len(rows) == sum(len(t) for t in tables) > 0
+    np.testing.assert_array_equal([int(r["droplets"]) for r in rows[: len(tables[0])]], tables[0].droplets)
+    np.testing.assert_array_equal(
+        [int(r["frame"]) for r in rows], np.repeat(FRAMES, [len(t) for t in tables])
+    )
+
+
+def test_bad_export_paths_are_refused(tmp_path):
+    with pytest.raises(SettingsError, match="per-frame pattern"):
+        check_export_path("flat.ply", "--export-particles")
+    with pytest.raises(SettingsError, match="unknown file type '.abc'"):
+        check_export_path("p.abc", "--export-particles")
+    with pytest.raises(SettingsError, match="whole shot"):
+        check_export_path("p.####.usd", "--export-particles")
+    with pytest.raises(SettingsError, match="--export-splashes"):
+        check_export_path("s.ply", "--export-splashes")
     assert not list(tmp_path.iterdir())
 
 
-def test_export_is_before_level_of_detail(tables):
-    wood = load_material("wood")
-    geometry, _ = patch_geometry(materials={0: wood})
-    sim = SplashSimulator(geometry, 20.0, FPS, 0.5 / FPS, seed=4)
-    batch, table = sim.droplets_for_exposure(7)
-    imp = sim.impacts_for_frame(7)
-    born = table.birth_frame == 7
-    # every impact of the frame with droplets is in the table, thinned or not
-    assert np.all(np.isin(np.unique(table.event[born]), imp.event))
-    assert len(np.unique(table.event[born])) > 0.9 * len(imp)
-    assert np.any(batch.weight > 1.0)  # the drawn pass is thinned ...
-    assert len(table) > len(batch)  # ... the export is not
-
-
-def test_drawn_droplets_do_not_depend_on_the_export_and_tables_are_lazy():
-    wood = load_material("wood")
-    geometry, _ = patch_geometry(materials={0: wood})
-    on = SplashSimulator(geometry, 20.0, FPS, 0.5 / FPS, seed=4, export_particles=True)
-    off = SplashSimulator(geometry, 20.0, FPS, 0.5 / FPS, seed=4, export_particles=False)
-    b_on, deferred = on.droplets_for_exposure(9)
-    assert not on._thinned_cache  # nothing thinned was simulated for drawing
-    b_off, empty = off.droplets_for_exposure(9)
-    np.testing.assert_array_equal(b_on.positions_cam_m, b_off.positions_cam_m)
-    np.testing.assert_array_equal(b_on.weight, b_off.weight)
-    assert len(empty) == 0
-    eager = SplashSimulator(geometry, 20.0, FPS, 0.5 / FPS, seed=4).particle_table(9)
-    assert len(deferred) == len(eager) > 0
-    np.testing.assert_array_equal(deferred.event, eager.event)
-    np.testing.assert_array_equal(deferred.position_cam_m, eager.position_cam_m)
+def test_id_period_covers_a_droplet_lifetime(scene):
+    sim = _sim(scene)
+    period = id_period_frames(sim)
+    assert period & (period - 1) == 0
+    assert period > sim.settings.max_droplet_age_s * FPS + 2

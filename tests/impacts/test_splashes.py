@@ -43,13 +43,17 @@ def _expected_count(material, alpha_deg, impact_speed_m_s, mu_scale=1.0):
 
 @pytest.fixture(scope="module")
 def split_ground(wood, plastic):
-    """Exported particles of a ground plane split into wood (left) and plastic (right)."""
+    """Exported particles of a ground plane split into wood (left) and plastic (right).
+
+    The export holds the drawn splashes only (issue 18): with the level of detail off every
+    splash is drawn and exported, with weight 1.
+    """
     geometry, _ = patch_geometry(materials={})
     labels = np.where(np.isfinite(geometry.depth_m), 1, -1).astype(np.int32)
     labels[:, 32:] = np.where(labels[:, 32:] >= 0, 2, -1)
     geometry, _ = patch_geometry(labels=labels, materials={1: wood, 2: plastic})
     sim = SplashSimulator(
-        geometry, 50.0, FPS, 0.5 / FPS, seed=21, settings=SplashSettings(max_droplet_age_s=0.02)
+        geometry, 50.0, FPS, 0.5 / FPS, seed=21, settings=SplashSettings(max_droplet_age_s=0.02, lod=False)
     )
     droplets = {1: 0, 2: 0}
     events = {1: 0, 2: 0}
@@ -58,6 +62,7 @@ def split_ground(wood, plastic):
         imp = sim.impacts_for_frame(k)
         _, table = sim.droplets_for_exposure(k)
         born = table.birth_frame == k
+        assert np.all(table.weight == 1.0)
         for label, material in ((1, wood), (2, plastic)):
             mine = imp.material_id == label
             droplets[label] += int(np.sum(table.material_id[born] == label))
