@@ -757,9 +757,16 @@ def run_job(
             else:
                 sink.write(frame.beauty, frame.number)
             if job.aov:
-                io.write_exr_layers(
+                from .io._aov import filled_depth, write_aov_exr
+
+                write_aov_exr(
                     _frame_path(job.aov, frame.number),
-                    {"beauty": frame.beauty, "rain": frame.layers["rain"], "splash": frame.layers["splash"]},
+                    frame.beauty,
+                    frame.layers,
+                    filled_depth(scene.depth.for_index(scene.index_of(frame.number))),
+                    parts=job.aov_parts,
+                    precision=job.aov_precision,
+                    fps=scene.source.fps_fraction,
                 )
                 aov_manifest.mark_done(frame.number, settings_hash, [_frame_path(job.aov, frame.number)])
             if manifest is not None:

@@ -31,6 +31,8 @@ _NON_PIXEL_FIELDS = frozenset(
         "preview",
         "export_splashes",
         "particle_frame",
+        "aov_parts",
+        "aov_precision",
     }
 )
 
@@ -77,6 +79,10 @@ class RenderJob:
         Number of the input's first frame.
     seed : int
         Seed of every random choice; frame k is a pure function of (inputs, settings, seed, k).
+    aov_parts : {"single", "multi"}
+        The AOV EXR as one part with every layer (default) or one part per layer.
+    aov_precision : {"half", "float"}
+        Pixel type of the AOV beauty and passes (depth.Z is always float).
     splash_lod : bool
         Level of detail of the splashes (``--splash-lod on|off``); off draws (and exports)
         every splash droplet with weight 1.
@@ -96,6 +102,8 @@ class RenderJob:
     materials: str | None = None
     env: str | None = None
     aov: str | None = None
+    aov_parts: str = "single"
+    aov_precision: str = "half"
     rain: str | None = None
     rain_rate: float | None = None
     wind: Vec3 | None = None
@@ -177,6 +185,10 @@ class RenderJob:
             raise SettingsError(f"--far ({self.far}) must be larger than --near ({self.near})")
         if self.depth_kind not in ("planar", "radial"):
             raise SettingsError(f"--depth-kind must be 'planar' or 'radial', got {self.depth_kind!r}")
+        if self.aov_parts not in ("single", "multi"):
+            raise SettingsError(f"--aov-parts must be 'single' or 'multi', got {self.aov_parts!r}")
+        if self.aov_precision not in ("half", "float"):
+            raise SettingsError(f"--aov-precision must be 'half' or 'float', got {self.aov_precision!r}")
         if self.particle_frame not in ("camera", "world"):
             raise SettingsError(f"--particle-frame must be 'camera' or 'world', got {self.particle_frame!r}")
         if self.transfer not in (None, "srgb", "rec709", "linear"):

@@ -59,7 +59,25 @@ _OPTIONS = [
         dict(
             default=None,
             metavar="PATTERN",
-            help="Also write EXR passes rain.RGBA, splash.RGBA and the beauty, e.g. aov.####.exr.",
+            help="Also write EXR passes: beauty RGBA, rain.RGBA, splash.RGBA, depth.Z, e.g. aov.####.exr.",
+        ),
+    ),
+    (
+        ("--aov-parts",),
+        dict(
+            type=click.Choice(["single", "multi"]),
+            default="single",
+            show_default=True,
+            help="AOV EXR as one part with every layer, or one part per layer.",
+        ),
+    ),
+    (
+        ("--aov-precision",),
+        dict(
+            type=click.Choice(["half", "float"]),
+            default="half",
+            show_default=True,
+            help="Pixel type of the AOV passes (depth.Z is always float).",
         ),
     ),
     (

@@ -466,8 +466,10 @@ def _digits(a: np.ndarray) -> np.ndarray:
     for j in range(n_digits - 1, -1, -1):
         out[:, j] = rest % 10 + _ZERO
         rest //= 10
-    lead = np.cumprod(out[:, :-1] == _ZERO, axis=1, dtype=np.uint8).astype(bool)
-    out[:, :-1][lead] = _NUL
+    n_used = np.ones(a.shape[0], np.int64)  # digits of each number
+    for j in range(1, n_digits):
+        n_used += a >= 10**j
+    out[np.arange(n_digits)[None, :] < (n_digits - n_used)[:, None]] = _NUL
     return out
 
 
@@ -492,9 +494,12 @@ def _fixed_text(v: np.ndarray, decimals: int) -> np.ndarray:
     for j in range(decimals - 1, -1, -1):
         frac_digits[:, j] = rest % 10 + _ZERO
         rest //= 10
-    trailing = np.cumprod((frac_digits == _ZERO)[:, ::-1], axis=1, dtype=np.uint8)[:, ::-1].astype(bool)
+    n_trailing = np.zeros(v.shape[0], np.int64)  # trailing zeros of the decimals
+    for j in range(1, decimals + 1):
+        n_trailing += frac % 10**j == 0
+    trailing = np.arange(decimals)[None, :] >= (decimals - n_trailing)[:, None]
     frac_digits[trailing] = _NUL
-    dot = np.where(trailing[:, 0], _NUL, _DOT).astype(np.uint8)[:, None]
+    dot = np.where(n_trailing == decimals, _NUL, _DOT).astype(np.uint8)[:, None]
     return np.concatenate([sign, _digits(whole), dot, frac_digits], axis=1)
 
 
