@@ -168,7 +168,7 @@ class Scene:
         """Open and validate every input of ``job``; raises RainifyError with one clear line."""
         from . import io
 
-        source = io.open_source(job.input, transfer=job.transfer)
+        source = io.open_source(job.input, transfer=job.transfer, colorspace=job.colorspace)
         w, h = source.width, source.height
         if job.focal_px is not None:
             intrinsics = Intrinsics.from_focal(w, h, job.focal_px)
@@ -723,6 +723,7 @@ def run_job(
     if not todo:
         return result
     _refuse_partial_single_file_exports(job, scene, todo)
+    out_transfer, out_colorspace = _output_colour(job, scene)
     sink = io.open_sink(
         job.output,
         width=scene.source.width,
@@ -731,9 +732,13 @@ def run_job(
         codec=job.codec,
         crf=job.crf,
         audio_from=job.input if not sequence_out and scene.source.has_audio else None,
-        transfer=scene.source.transfer if scene.source.transfer != "linear" else "srgb",
+        transfer=out_transfer,
         protect=_inputs(job),
     )
+    if out_colorspace is not None:
+        from .io._colour import ColourManagedSink
+
+        sink = ColourManagedSink(sink, out_colorspace)
     for extra in (job.aov, job.export_particles, job.export_splashes):
         folder = os.path.dirname(os.path.abspath(extra)) if extra else None
         if folder and not os.path.isdir(folder):
@@ -831,6 +836,22 @@ def _job_frames(scene: Scene, numbers: list[int], job: RenderJob, sink) -> Itera
         return _JobFrame(number, f.beauty, f.layers, f.particles, splash_events=f.splash_events)
 
     yield from _stream(scene, numbers, scene.source.iter_frames, draw_linear)
+
+
+def _output_colour(job: RenderJob, scene: Scene) -> tuple[str, str | None]:
+    """(transfer of the sink, OCIO colour space to convert to first or None) of the output.
+
+    The output's colour space is ``--output-colorspace``, else the plate's ``--colorspace``;
+    without either, the plate's transfer (sRGB for a linear plate going to integer codes).
+    """
+    out = job.output_colorspace or job.colorspace
+    if out is None:
+        return (scene.source.transfer if scene.source.transfer != "linear" else "srgb"), None
+    from .io._colour import fast_transfer
+
+    flag = "--output-colorspace" if job.output_colorspace else "--colorspace"
+    fast = fast_transfer(out, flag)
+    return (fast, None) if fast is not None else ("linear", out)
 
 
 def _export_paths(job: RenderJob) -> list[str]:

@@ -79,6 +79,11 @@ class RenderJob:
         Number of the input's first frame.
     seed : int
         Seed of every random choice; frame k is a pure function of (inputs, settings, seed, k).
+    colorspace : str or None
+        The plate's colour space in the active OpenColorIO config (``$OCIO``, else the built-in
+        ACES studio config); srgb / rec709 / linear are aliases. Instead of ``transfer``.
+    output_colorspace : str or None
+        The output's colour space (default: the plate's, so untouched pixels round-trip).
     aov_parts : {"single", "multi"}
         The AOV EXR as one part with every layer (default) or one part per layer.
     aov_precision : {"half", "float"}
@@ -133,6 +138,8 @@ class RenderJob:
     codec: str = "libx264"
     crf: int = 18
     transfer: str | None = None
+    colorspace: str | None = None
+    output_colorspace: str | None = None
     drips: str | None = None
     surface_velocity: Vec3 | None = None
     export_particles: str | None = None
@@ -191,6 +198,12 @@ class RenderJob:
             raise SettingsError(f"--aov-precision must be 'half' or 'float', got {self.aov_precision!r}")
         if self.particle_frame not in ("camera", "world"):
             raise SettingsError(f"--particle-frame must be 'camera' or 'world', got {self.particle_frame!r}")
+        if self.transfer is not None and self.colorspace is not None:
+            raise SettingsError("give either --transfer or --colorspace, not both")
+        for name in ("colorspace", "output_colorspace"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, str) or not value.strip()):
+                raise SettingsError(f"{_flag(name)} must be a colour space name, got {value!r}")
         if self.transfer not in (None, "srgb", "rec709", "linear"):
             raise SettingsError(f"--transfer must be srgb, rec709 or linear, got {self.transfer!r}")
         for name in ("wind", "up", "surface_velocity"):

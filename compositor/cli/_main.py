@@ -214,6 +214,19 @@ _OPTIONS = [
         ),
     ),
     (
+        ("--colorspace",),
+        dict(
+            default=None,
+            metavar="NAME",
+            help="Colour space of the input in the OCIO config ($OCIO, else the built-in ACES studio "
+            "config), e.g. ACEScg, 'ARRI LogC4', 'S-Log3 S-Gamut3'; srgb, rec709, linear are aliases.",
+        ),
+    ),
+    (
+        ("--output-colorspace",),
+        dict(default=None, metavar="NAME", help="Colour space of the output (default: the input's)."),
+    ),
+    (
         ("--drips",),
         dict(
             default=None,

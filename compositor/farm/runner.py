@@ -27,7 +27,7 @@ def input_frame_numbers(job: RenderJob) -> list[int]:
     """
     from .. import io
 
-    source = io.open_source(job.input, transfer=job.transfer)
+    source = io.open_source(job.input, transfer=job.transfer, colorspace=job.colorspace)
     try:
         numbers = getattr(source, "frame_numbers", None)
         if numbers:

@@ -244,6 +244,7 @@ def open_source(
     *,
     transfer: str | None = None,
     fps: float | Fraction | None = None,
+    colorspace: str | None = None,
 ) -> FrameSource:
     """Open a video, an image sequence or a single image as a :class:`FrameSource`.
 
@@ -258,6 +259,10 @@ def open_source(
     fps : float or Fraction, optional
         Frame rate of an image sequence (default: EXR ``FramesPerSecond`` or 24).
         Ignored for videos, which carry their own.
+    colorspace : str, optional
+        The plate's colour space in the active OpenColorIO config (``--colorspace``,
+        :mod:`compositor.io._colour`); frames are converted to the working space. Instead of
+        ``transfer``; srgb / rec709 / linear and the config's same spaces use ``transfer``.
 
     Returns
     -------
@@ -275,6 +280,15 @@ def open_source(
 
     if transfer is not None:
         check_transfer(transfer)
+    if colorspace is not None:
+        from ._colour import ColourManagedSource, fast_transfer
+
+        if transfer is not None:
+            raise SettingsError("give either --transfer or --colorspace, not both")
+        transfer = fast_transfer(colorspace, "--colorspace")
+        if transfer is None:  # an OCIO processor decodes the plate
+            source = open_source(path_or_pattern, transfer="linear", fps=fps)
+            return ColourManagedSource(source, colorspace)
     fps_exact = fps_fraction(fps) if fps is not None else None
     path = os.fspath(path_or_pattern)
     from ._patterns import is_pattern
