@@ -72,8 +72,32 @@ def read_envmap(path: str | os.PathLike, up_cam) -> EnvironmentMap:
     bad = ~np.isfinite(rgb)
     if bad.any():
         raise InputError(path, f"has {int(bad.any(axis=2).sum())} NaN/inf pixels; fix or clamp them")
+    rgb = _to_working_space(path, rgb)
     np.maximum(rgb, 0.0, out=rgb)
     return EnvironmentMap(np.ascontiguousarray(rgb), up)
+
+
+def _to_working_space(path: str, rgb: np.ndarray) -> np.ndarray:
+    """Convert a map tagged with another colour space (``oiio:ColorSpace``, e.g. ACEScg) of the
+    active OCIO config to the working space (issue 18). Assumption: an untagged map, or one
+    tagged with a name the config does not know, is already in the working space."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        return rgb
+    try:
+        tag = inp.spec().get_string_attribute("oiio:ColorSpace")
+    finally:
+        inp.close()
+    if not tag:
+        return rgb
+    from ._colour import ColourProcessor, active_config, working_space
+
+    cs = active_config().getColorSpace(tag)
+    if cs is None or cs.getName() == working_space():
+        return rgb
+    return ColourProcessor(cs.getName(), working_space())(rgb)
 
 
 def _smoothstep(edge0: float, edge1: float, x: np.ndarray) -> np.ndarray:

@@ -188,3 +188,22 @@ def test_a_bad_ocio_config_is_an_input_error(monkeypatch, tmp_path):
     monkeypatch.setenv("OCIO", str(tmp_path / "missing.ocio"))
     with pytest.raises(InputError, match=r"\$OCIO"):
         _colour.active_config()
+
+
+def test_an_envmap_tagged_acescg_is_converted_to_the_working_space(tmp_path):
+    from compositor.io import read_envmap
+
+    colour = np.array([0.5, 0.4, 0.3], np.float32)  # positive in both spaces (maps clip < 0)
+    for tag in ("ACEScg", None):
+        a = np.broadcast_to(colour, (8, 16, 3))
+        spec = oiio.ImageSpec(16, 8, 3, oiio.FLOAT)
+        if tag:
+            spec.attribute("oiio:ColorSpace", tag)
+        path = str(tmp_path / f"env_{tag}.exr")
+        out = oiio.ImageOutput.create(path)
+        out.open(path, spec)
+        out.write_image(np.ascontiguousarray(a))
+        out.close()
+        env = read_envmap(path, (0.0, -1.0, 0.0))
+        want = colour @ AP1_TO_REC709.T if tag else colour
+        np.testing.assert_allclose(env.latlong[3, 5], want, atol=1e-3)  # 5-decimal matrix
