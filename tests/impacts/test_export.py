@@ -282,3 +282,44 @@ def test_id_period_covers_a_droplet_lifetime(scene):
     period = id_period_frames(sim)
     assert period & (period - 1) == 0
     assert period > sim.settings.max_droplet_age_s * FPS + 2
+
+
+def test_exporting_a_1080p_frame_costs_less_than_simulating_it(tmp_path):
+    """Issue 18: one 1080p frame at 25 mm/h exports in less time and memory than the render.
+
+    Held against the splash simulation alone (the render's CPU half; the GL half comes on top),
+    on the second frame of a render (the first one also simulates a droplet lifetime of birth
+    frames), with the pipeline's level-of-detail settings. Measured on the development machine:
+    the street at 1080p, ~190k rows, table + PLY ~0.3 s against ~0.9 s of simulation and streaks.
+    """
+    import time
+    import tracemalloc
+
+    from impacts_helpers import plane_geometry
+
+    from compositor.impacts import SplashSettings
+    from compositor.pipeline import SPLASH_LOD_MIN_RADIUS_PX, splash_budget
+
+    wood = load_material("wood")
+    geometry, _ = plane_geometry(width=1920, height=1080, pitch_deg=20.0, far_m=40.0, materials={0: wood})
+    settings = SplashSettings(
+        lod_min_radius_px=SPLASH_LOD_MIN_RADIUS_PX, max_splashes_per_frame=splash_budget(geometry.intrinsics)
+    )
+    sim = SplashSimulator(geometry, 25.0, 25.0, 0.5 / 25.0, seed=1, settings=settings, export_particles=False)
+    sim.droplets_for_exposure(10)
+    sink = ExportSink(str(tmp_path / "p.####.ply"), "particles")  # opened once per job
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    sim.droplets_for_exposure(11)
+    t_sim = time.perf_counter() - t0
+    peak_sim = tracemalloc.get_traced_memory()[1]
+    tracemalloc.reset_peak()
+    t0 = time.perf_counter()
+    table = sim.particle_table(11)
+    sink.write(table)
+    t_export = time.perf_counter() - t0
+    peak_export = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert len(table) > 50_000
+    assert t_export < t_sim, (t_export, t_sim)
+    assert peak_export < peak_sim, (peak_export, peak_sim)
