@@ -246,3 +246,28 @@ def test_bad_particle_frame_and_splash_lod(split_ground, tmp_path):
     proc = rainify(*_args(split_ground, tmp_path / "o.####.png", "--splash-lod", "maybe"), check=False)
     assert proc.returncode == 2 and "--splash-lod" in proc.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_a_resumed_job_exports_every_frame_of_a_pattern(split_ground, tmp_path):
+    out = tmp_path / "rain.####.png"
+    rainify(*_args(split_ground, out, "--frames", "1-2"))  # frames 1-2 rendered, no export
+    rainify(*_args(split_ground, out, "--export-splashes", tmp_path / "s.####.csv"))
+    # the frames done without the export are rendered again for it; none is missing
+    assert sorted(p.name for p in tmp_path.glob("s.*.csv")) == [
+        f"s.{k:04d}.csv" for k in range(1, N_FRAMES + 1)
+    ]
+    before = {p.name: p.read_bytes() for p in tmp_path.glob("s.*.csv")}
+    proc = rainify(*_args(split_ground, out, "--export-splashes", tmp_path / "s.####.csv"))
+    assert "already done" in proc.stderr  # a finished job skips every frame ...
+    assert {p.name: p.read_bytes() for p in tmp_path.glob("s.*.csv")} == before  # ... and its exports
+
+
+def test_splash_lod_off_exports_every_splash_with_weight_one_through_the_cli(split_ground, tmp_path):
+    # every splash of a 4 m high view of 40 m of ground is millions of droplets: a drizzle
+    rainify(
+        *_args(split_ground, tmp_path / "o.####.png", "--frames", "1", "--splash-lod", "off",
+               "--export-splashes", tmp_path / "s.####.csv", rate="0.3")
+    )  # fmt: skip
+    with open(tmp_path / "s.0001.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) > 100 and {r["weight"] for r in rows} == {"1"}, len(rows)
