@@ -323,3 +323,21 @@ def test_exporting_a_1080p_frame_costs_less_than_simulating_it(tmp_path):
     assert len(table) > 50_000
     assert t_export < t_sim, (t_export, t_sim)
     assert peak_export < peak_sim, (peak_export, peak_sim)
+
+
+def test_world_velocities_of_a_droplet_over_two_frames_show_gravity_along_minus_y(scene, tables):
+    """Physical invariant: without drag a droplet's velocity changes by (0, -g dt, 0) in the
+    up-aligned world frame between its states in two frames (the same id)."""
+    from compositor.impacts._export import particle_columns
+
+    r = world_rotation(scene.up_cam)
+    a, b = (particle_columns(t, "world", r) for t in tables)
+    index_a = {i: n for n, i in enumerate(a["id"].tolist())}
+    pairs = [(index_a[i], n) for n, i in enumerate(b["id"].tolist()) if i in index_a]
+    ia, ib = np.array(pairs).T
+    dt = b["time_s"][ib] - a["time_s"][ia]
+    assert ia.size > 100 and np.all(dt > 0)
+    dv = np.stack([b[c][ib] - a[c][ia] for c in ("vx", "vy", "vz")], axis=1)
+    # g = 9.81 m/s^2 (DESIGN §3). 1e-6 m/s: float64 states through a 3x3 rotation; a g off by
+    # 1 % would be ~4e-3 m/s over one 1/24 s frame
+    np.testing.assert_allclose(dv, np.stack([0 * dt, -9.81 * dt, 0 * dt], axis=1), atol=1e-6)
