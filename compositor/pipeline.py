@@ -949,6 +949,19 @@ def render_preview(job: RenderJob, frame_number: int, output: str) -> None:
     _refuse_overwriting_inputs(job)
     scene = Scene.load(job)
     frame = next(render(scene, [frame_number]))
+    out_colorspace = job.output_colorspace or job.colorspace
+    if out_colorspace is not None:  # the still in the output's (or the plate's) colour space
+        from .io._colour import ColourProcessor, fast_transfer, resolve_colorspace, working_space
+        from .io._transfer import encode
+
+        flag = "--output-colorspace" if job.output_colorspace else "--colorspace"
+        fast = fast_transfer(out_colorspace, flag)
+        if fast is not None:
+            io.write_image(output, encode(frame.beauty, fast))
+        else:
+            processor = ColourProcessor(working_space(), resolve_colorspace(out_colorspace, flag))
+            io.write_image(output, processor(frame.beauty))
+        return
     transfer = "linear" if output.lower().endswith((".exr", ".hdr")) else "srgb"
     io.write_image(output, frame.beauty if transfer == "linear" else io.linear_to_srgb(frame.beauty))
 

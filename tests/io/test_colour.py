@@ -207,3 +207,13 @@ def test_an_envmap_tagged_acescg_is_converted_to_the_working_space(tmp_path):
         env = read_envmap(path, (0.0, -1.0, 0.0))
         want = colour @ AP1_TO_REC709.T if tag else colour
         np.testing.assert_allclose(env.latlong[3, 5], want, atol=1e-3)  # 5-decimal matrix
+
+
+def test_a_preview_still_is_written_in_the_output_colour_space(acescg_plate, tmp_path):
+    d, plate = acescg_plate
+    proc = _run(d / "plate.####.exr", "--depth", d / "depth.exr", "--rain-rate", "0", "--no-progress",
+                "--colorspace", "ACEScg", "--output-colorspace", "lin_rec709", "--preview", "1",
+                "-o", tmp_path / "still.exr")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    out = oiio.ImageBuf(str(tmp_path / "still.exr")).get_pixels(oiio.FLOAT)[..., :3]
+    np.testing.assert_allclose(out, plate @ AP1_TO_REC709.T, rtol=2.0**-10, atol=1e-3)  # 5-decimal matrix
