@@ -22,7 +22,20 @@ Vec3 = tuple[float, float, float]
 Pair = tuple[float, float]
 
 #: Which settings change pixels; the rest (output paths, progress) do not enter the hash.
-_NON_PIXEL_FIELDS = frozenset({"output", "aov", "export_particles", "progress", "frames", "preview"})
+_NON_PIXEL_FIELDS = frozenset(
+    {
+        "output",
+        "aov",
+        "export_particles",
+        "progress",
+        "frames",
+        "preview",
+        "export_splashes",
+        "particle_frame",
+        "aov_parts",
+        "aov_precision",
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -73,6 +86,25 @@ class RenderJob:
         a moving one makes the rain world-locked (then ``wind`` is in the track's world frame).
     units_per_metre : float
         Scene units per metre of the camera track's translations.
+    colorspace : str or None
+        The plate's colour space in the active OpenColorIO config (``$OCIO``, else the built-in
+        ACES studio config); srgb / rec709 / linear are aliases. Instead of ``transfer``.
+    output_colorspace : str or None
+        The output's colour space (default: the plate's, so untouched pixels round-trip).
+    aov_parts : {"single", "multi"}
+        The AOV EXR as one part with every layer (default) or one part per layer.
+    aov_precision : {"half", "float"}
+        Pixel type of the AOV beauty and passes (depth.Z is always float).
+    splash_lod : bool
+        Level of detail of the splashes (``--splash-lod on|off``); off draws (and exports)
+        every splash droplet with weight 1.
+    export_particles : str or None
+        The drawn splash droplets: a per-frame ``.ply``/``.csv`` pattern, or one ``.csv`` /
+        ``.usd``/``.usdc``/``.usda`` file for the shot (``compositor.impacts._export``).
+    export_splashes : str or None
+        One row per splash event at its impact: a ``.csv`` file or per-frame pattern.
+    particle_frame : {"camera", "world"}
+        Axes of the exported positions, velocities and normals.
     """
 
     input: str
@@ -82,6 +114,8 @@ class RenderJob:
     materials: str | None = None
     env: str | None = None
     aov: str | None = None
+    aov_parts: str = "single"
+    aov_precision: str = "half"
     rain: str | None = None
     rain_rate: float | None = None
     wind: Vec3 | None = None
@@ -99,6 +133,7 @@ class RenderJob:
     streaks: bool = True
     splashes: bool = True
     splash_density: float = 1.0
+    splash_lod: bool = True
     depth_channel: str | None = None
     depth_scale: float | None = None
     depth_kind: str = "planar"
@@ -116,9 +151,13 @@ class RenderJob:
     codec: str = "libx264"
     crf: int = 18
     transfer: str | None = None
+    colorspace: str | None = None
+    output_colorspace: str | None = None
     drips: str | None = None
     surface_velocity: Vec3 | None = None
     export_particles: str | None = None
+    export_splashes: str | None = None
+    particle_frame: str = "camera"
     preview: int | None = None
     progress: bool = True
 
@@ -190,6 +229,18 @@ class RenderJob:
             self.focal_px,
             need_focal=True,
         )
+        if self.aov_parts not in ("single", "multi"):
+            raise SettingsError(f"--aov-parts must be 'single' or 'multi', got {self.aov_parts!r}")
+        if self.aov_precision not in ("half", "float"):
+            raise SettingsError(f"--aov-precision must be 'half' or 'float', got {self.aov_precision!r}")
+        if self.particle_frame not in ("camera", "world"):
+            raise SettingsError(f"--particle-frame must be 'camera' or 'world', got {self.particle_frame!r}")
+        if self.transfer is not None and self.colorspace is not None:
+            raise SettingsError("give either --transfer or --colorspace, not both")
+        for name in ("colorspace", "output_colorspace"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, str) or not value.strip()):
+                raise SettingsError(f"{_flag(name)} must be a colour space name, got {value!r}")
         if self.transfer not in (None, "srgb", "rec709", "linear"):
             raise SettingsError(f"--transfer must be srgb, rec709 or linear, got {self.transfer!r}")
         for name in ("wind", "up", "surface_velocity"):

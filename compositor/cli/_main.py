@@ -71,7 +71,25 @@ _OPTIONS = [
         dict(
             default=None,
             metavar="PATTERN",
-            help="Also write EXR passes rain.RGBA, splash.RGBA and the beauty, e.g. aov.####.exr.",
+            help="Also write EXR passes: beauty RGBA, rain.RGBA, splash.RGBA, depth.Z, e.g. aov.####.exr.",
+        ),
+    ),
+    (
+        ("--aov-parts",),
+        dict(
+            type=click.Choice(["single", "multi"]),
+            default="single",
+            show_default=True,
+            help="AOV EXR as one part with every layer, or one part per layer.",
+        ),
+    ),
+    (
+        ("--aov-precision",),
+        dict(
+            type=click.Choice(["half", "float"]),
+            default="half",
+            show_default=True,
+            help="Pixel type of the AOV passes (depth.Z is always float).",
         ),
     ),
     (
@@ -155,6 +173,16 @@ _OPTIONS = [
     (
         ("--splash-density",),
         dict(type=float, default=1.0, show_default=True, help="Scale the number of splashes."),
+    ),
+    (
+        ("--splash-lod",),
+        dict(
+            type=click.Choice(["on", "off"]),
+            default="on",
+            show_default=True,
+            callback=lambda ctx, param, value: value == "on",
+            help="Level of detail of far splashes (thinned, weighted); off draws every droplet.",
+        ),
     ),
     (("--depth-channel",), dict(default=None, help="EXR channel holding depth.")),
     (
@@ -256,6 +284,19 @@ _OPTIONS = [
         ),
     ),
     (
+        ("--colorspace",),
+        dict(
+            default=None,
+            metavar="NAME",
+            help="Colour space of the input in the OCIO config ($OCIO, else the built-in ACES studio "
+            "config), e.g. ACEScg, 'ARRI LogC4', 'S-Log3 S-Gamut3'; srgb, rec709, linear are aliases.",
+        ),
+    ),
+    (
+        ("--output-colorspace",),
+        dict(default=None, metavar="NAME", help="Colour space of the output (default: the input's)."),
+    ),
+    (
         ("--drips",),
         dict(
             default=None,
@@ -274,7 +315,24 @@ _OPTIONS = [
     ),
     (
         ("--export-particles",),
-        dict(default=None, metavar="FILE", help="Write splash droplets per frame (.csv, or .ply pattern)."),
+        dict(
+            default=None,
+            metavar="FILE",
+            help="Write the drawn splash droplets: p.####.ply / p.####.csv per frame, or p.csv / p.usd.",
+        ),
+    ),
+    (
+        ("--export-splashes",),
+        dict(default=None, metavar="FILE", help="Write one row per splash event: s.csv or s.####.csv."),
+    ),
+    (
+        ("--particle-frame",),
+        dict(
+            type=click.Choice(["camera", "world"]),
+            default="camera",
+            show_default=True,
+            help="Axes of the exports: camera (x right, y down, z forward) or world (y up).",
+        ),
     ),
     (("--progress/--no-progress",), dict(default=True, help="Progress bar on stderr.")),
 ]
