@@ -59,7 +59,9 @@ def test_layout_is_what_nuke_reads(passes):
 
 def test_depth_z_is_the_filled_depth_the_render_used(passes):
     ch = read_aov_exr(passes["dir"] / "aov.0002.exr")
-    depth = read_depth(str(passes["scene"]["depth"])).for_index(0)
+    # the street's only holes are its sky (+inf, the map's 'sky' label), which the render keeps
+    # as no surface; read with --holes sky, the depth has them as NaN
+    depth = read_depth(str(passes["scene"]["depth"]), holes="sky").for_index(0)
     hole = ~(np.isfinite(depth) & (depth > 0))
     assert hole.any() and not hole.all()
     np.testing.assert_array_equal(ch["depth.Z"][~hole], depth[~hole])  # float32 stored as float32
