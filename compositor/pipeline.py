@@ -1061,10 +1061,6 @@ def _write_exports(exports: list, frame, scene: Scene, settings_hash: str) -> No
             FrameManifest(export.path).mark_done(frame.number, settings_hash, [path])
 
 
-def _raise_keyboard_interrupt(signum, frame):  # noqa: ARG001 - signal handler signature
-    raise KeyboardInterrupt
-
-
 def _inputs(job: RenderJob) -> list[str]:
     return [p for p in (job.input, job.depth, job.mask, job.materials, job.env, job.drips) if p]
 
