@@ -8,7 +8,11 @@ It prints, as a table and optionally as JSON:
   rendered at that size: frames/s and the ratio to the floor;
 * scaling with rain rate (1, 10, 25, 100 mm/h) and resolution (720p, 1080p, 2160p);
 * peak memory (RSS) of whole runs of 48 and 480 frames, each in its own process;
-* splash-sampler throughput, streak-appearance build time, first-frame latency;
+* splash-sampler throughput (the compiled kernels, the numpy reference and the floor of
+  drawing 4 uniform numbers per droplet), streak-appearance build time;
+* first-frame latency in a fresh process, cold (numba compiles the kernels into an empty
+  cache) and warm (compiled kernels read from the cache), and the splash simulation of one
+  1080p frame at 25 mm/h on its own;
 * farm scaling: frames/s with 1 and 2 spawned worker processes, and the speed-up.
 
 Scenes are generated into a temporary folder with ``samples/street/make_sample.py`` logic.
@@ -130,7 +134,7 @@ def run_benchmark(
 ) -> dict:
     """Run every measurement and return them as a dict (see module docstring)."""
     from .gl.context import gl_renderer_name
-    from .splash.sampler import benchmark_sampler
+    from .splash.sampler import benchmark_sampler, benchmark_uniforms
 
     results: dict = {
         "machine": {
@@ -159,6 +163,12 @@ def run_benchmark(
     # first-frame latency: a whole job of one frame (scene load, appearance, GL setup, one frame)
     t1, _ = _run_job_timed(scene, str(base / "one.mp4"), rain_rate=25.0, frames="1")
     results["first_frame_latency_s"] = t1
+    numba_cache = base / "numba-cache"  # empty: the first process compiles, the second reads it
+    results["first_frame_latency_fresh_process_s"] = {
+        "cold": _first_frame_in_fresh_process(scene, str(base / "cold.mp4"), numba_cache),
+        "warm": _first_frame_in_fresh_process(scene, str(base / "warm.mp4"), numba_cache),
+    }
+    results["splash_simulation_1080p_25mm_s"] = splash_simulation_seconds(scene, frames=4 if quick else 8)
     rates = {}
     m = 4 if quick else 12
     for rate in (1.0, 10.0, 25.0, 100.0):
@@ -188,13 +198,76 @@ def run_benchmark(
         for r in scaling["runs"]
     }
     results["splash_sampler_impacts_per_s"] = benchmark_sampler()
+    results["splash_sampler_impacts_per_s_numpy"] = benchmark_sampler(backend="numpy")
     results["splash_sampler_impacts_per_s_plastic"] = benchmark_sampler("plastic")
     results["splash_sampler_droplets_per_impact"] = {m: _droplets_per_impact(m) for m in ("wood", "plastic")}
+    results["four_uniforms_per_droplet_wood_100k_s"] = benchmark_uniforms(
+        int(round(1e5 * results["splash_sampler_droplets_per_impact"]["wood"]))
+    )
     results["splash_sampler_by_preset"] = sampler_by_preset(n_events=10_000 if quick else 100_000)
     results["streak_appearance_build_s"] = _appearance_build_seconds(scene)
     results["self_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     tmp.cleanup()
     return results
+
+
+def _first_frame_in_fresh_process(paths: dict, output: str, numba_cache_dir: Path) -> float:
+    """Wall time [s] of a one-frame job in a new Python process, from its start (imports,
+    kernel compilation or cache reads, scene, streak database, GL, one frame) to its exit,
+    with numba's cache in ``numba_cache_dir``."""
+    code = (
+        "import sys, json\n"
+        "from compositor.pipeline import run_job\n"
+        "from compositor.settings import RenderJob\n"
+        "run_job(RenderJob(**json.loads(sys.argv[1])))\n"
+    )
+    job = dict(paths, output=output, progress=False, rain_rate=25.0, frames="1")
+    package_parent = str(Path(__file__).resolve().parent.parent)
+    env = dict(
+        os.environ,
+        NUMBA_CACHE_DIR=str(numba_cache_dir),
+        PYTHONPATH=os.pathsep.join(filter(None, [package_parent, os.environ.get("PYTHONPATH")])),
+    )
+    t0 = time.perf_counter()
+    out = subprocess.run(
+        [sys.executable, "-c", code, json.dumps(job)], capture_output=True, text=True, env=env
+    )
+    seconds = time.perf_counter() - t0
+    if out.returncode != 0:
+        raise RuntimeError(f"the first-frame run failed:\n{out.stderr[-2000:]}")
+    return seconds
+
+
+def splash_simulation_seconds(
+    paths: dict, *, frames: int = 8, warmup: int = 4, rain_rate: float = 25.0
+) -> float:
+    """Mean seconds of the splash simulation of one frame (``FrameRenderer.prepare``'s
+    splash part: the frame's new impacts, their landing search and sampler, the positions of
+    every flying droplet at the sub-frame times with their view and surface tests, crowns).
+
+    Frames 1..``warmup`` are simulated first (the first frame also regenerates the ~15
+    earlier frames whose droplets still fly, and compiles or loads the kernels); the next
+    ``frames`` are timed one after another, as a render runs them.
+    """
+    from .pipeline import FrameRenderer, Scene
+    from .settings import RenderJob
+
+    job = RenderJob(output="unused.mp4", progress=False, streaks=False, rain_rate=rain_rate, **paths)
+    scene = Scene.load(job)
+    renderer = FrameRenderer(scene)
+    try:
+        sim = renderer._splash_simulator(scene.index_of(scene.frame_numbers[0]))
+        numbers = scene.frame_numbers[: warmup + frames]
+        for k in numbers[:warmup]:
+            sim.droplets_for_exposure(k)
+            sim.crowns_for_exposure(k)
+        t0 = time.perf_counter()
+        for k in numbers[warmup:]:
+            sim.droplets_for_exposure(k)
+            sim.crowns_for_exposure(k)
+        return (time.perf_counter() - t0) / max(1, len(numbers) - warmup)
+    finally:
+        renderer.release()
 
 
 def _droplets_per_impact(material: str, alpha_deg: float = 30.0) -> float:
@@ -265,7 +338,7 @@ def _sampler_detail(r: dict) -> list[str]:
     if not per:
         return []
     rates = {"wood": r["splash_sampler_impacts_per_s"], "plastic": r["splash_sampler_impacts_per_s_plastic"]}
-    return [
+    lines = [
         "  "
         + ", ".join(
             f"{m}: {n:.0f} droplets per impact, 100,000 impacts in {1e5 / rates[m]:.2f} s, "
@@ -273,6 +346,30 @@ def _sampler_detail(r: dict) -> list[str]:
             for m, n in per.items()
         )
     ]
+    if "four_uniforms_per_droplet_wood_100k_s" in r:
+        wood_s = 1e5 / rates["wood"]
+        base = r["four_uniforms_per_droplet_wood_100k_s"]
+        ref = r.get("splash_sampler_impacts_per_s_numpy")
+        lines.append(
+            f"  wood, 100,000 impacts: kernels {wood_s:.2f} s = {wood_s / base:.1f}x drawing 4 uniforms per "
+            f"droplet ({base:.2f} s)" + (f"; numpy reference {1e5 / ref:.2f} s" if ref else "")
+        )
+    return lines
+
+
+def _fresh_latency_lines(r: dict) -> list[str]:
+    lines = []
+    fresh = r.get("first_frame_latency_fresh_process_s")
+    if fresh:
+        lines.append(
+            f"first-frame latency, fresh process: cold {fresh['cold']:.2f} s (compiling the kernels), "
+            f"warm {fresh['warm']:.2f} s (kernels from the cache)"
+        )
+    if "splash_simulation_1080p_25mm_s" in r:
+        lines.append(
+            f"splash simulation, one 1080p frame, 25 mm/h: {r['splash_simulation_1080p_25mm_s']:8.3f} s"
+        )
+    return lines
 
 
 def format_results(r: dict) -> str:
@@ -284,6 +381,7 @@ def format_results(r: dict) -> str:
         f"rainify end to end, 1080p, 25 mm/h:           {e['fps']:8.2f} frames/s  "
         f"({e['ratio_to_floor']:.2f}x the floor's time, {e['frames']} frames)",
         f"first-frame latency:                          {r['first_frame_latency_s']:8.2f} s",
+        *_fresh_latency_lines(r),
         "fps by rain rate (1080p):  "
         + ", ".join(f"{k} mm/h {v:.2f}" for k, v in r["fps_by_rain_rate_1080p"].items()),
         f"100 mm/h costs {r['cost_100_over_10']:.2f}x what 10 mm/h costs",

@@ -20,12 +20,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._constants import SPLASH_DROPLET_LOG_SIGMA, SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
+from .._constants import GRAVITY_M_S2, SPLASH_DROPLET_LOG_SIGMA, SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
 from ..errors import SettingsError
 from ..gl.batches import DropletBatch
 from ._ballistics import (
+    _GRAZING_COS,
     LANDING_COARSE_STEPS,
     LANDING_STEP_S,
+    _surface_table,
     ballistic_state,
     drag_constant_per_m,
     landing_age_s,
@@ -158,6 +160,11 @@ _BIRTH_THREADS = 2
 #: Ages before a droplet's landing age in which its sub-frame positions are tested against
 #: the surface (:meth:`SplashSimulator.droplets_for_exposure`): one coarse landing step.
 _LANDING_WINDOW_S = LANDING_COARSE_STEPS * LANDING_STEP_S
+
+#: Drag-free droplets' exposure positions through the compiled kernel
+#: (:func:`._kernels.exposure_positions`); False takes the numpy reference (the tests compare
+#: the two).
+_EXPOSURE_KERNEL = True
 
 
 class SplashSimulator:
@@ -454,6 +461,56 @@ class SplashSimulator:
             with_velocity=with_velocity,
         )
 
+    def _exposure_positions_numpy(self, born: _Born, weight: np.ndarray, times: np.ndarray):
+        """The drawn droplets of one birth frame (alive at some sub-frame time, kept by the
+        level of detail) and their (S, K, 3) float32 positions, NaN where they do not exist:
+        the numpy reference of :func:`._kernels.exposure_positions` (and the drag path)."""
+        ages = times[:, None] - born.birth_s[None, :]
+        alive = (ages >= 0) & (ages < born.landing_age_s[None, :])
+        sel = np.flatnonzero(alive.any(axis=0) & (weight > 0))
+        if not sel.size:
+            return sel, np.zeros((times.size, 0, 3), np.float32)
+        age_sel = ages[:, sel]
+        pos, _ = self._state(born, sel, age_sel, with_velocity=False)
+        exist = alive[:, sel] & ~outside_view(pos, self.geometry)
+        # The landing search verified every coarse-step age before the coarse step it
+        # stopped in, so only the sub-frames of that last step can be behind the
+        # surface; elsewhere the renderer's depth test hides the rare droplet that dips
+        # behind a thin occluder between two checked ages.
+        last_step = exist & (age_sel >= born.landing_age_s[sel] - _LANDING_WINDOW_S)
+        sub, drop = np.nonzero(last_step)
+        if sub.size:
+            behind, _ = surface_relation(pos[sub, drop], self.geometry)  # all in view
+            exist[sub[behind], drop[behind]] = False
+        pos[~exist] = np.nan
+        return sel, pos.astype(np.float32)
+
+    def _exposure_positions_kernel(self, born: _Born, weight: np.ndarray, times: np.ndarray):
+        """:meth:`_exposure_positions_numpy` for drag-free droplets, one compiled pass."""
+        from . import _kernels
+
+        g = self.geometry
+        intr = g.intrinsics
+        h, w = g.depth_m.shape
+        return _kernels.exposure_positions(
+            np.ascontiguousarray(times, np.float64),
+            born.birth_s,
+            born.landing_age_s,
+            np.ascontiguousarray(weight, np.float64),
+            np.ascontiguousarray(born.origin_cam_m, np.float64),
+            np.ascontiguousarray(born.velocity_m_s, np.float64),
+            -GRAVITY_M_S2 * np.asarray(g.up_cam, np.float64),
+            float(_LANDING_WINDOW_S),
+            float(intr.fx),
+            float(intr.fy),
+            float(intr.cx),
+            float(intr.cy),
+            int(w),
+            int(h),
+            _surface_table(g),
+            float(_GRAZING_COS),
+        )
+
     def droplets_for_exposure(self, frame_number: int) -> tuple[DropletBatch, ParticleTable]:
         """Droplets to draw in frame ``frame_number`` and the frame's particle table.
 
@@ -479,24 +536,12 @@ class SplashSimulator:
                 continue
             # drawn droplets: alive at some sub-frame time, kept by the level of detail
             weight = born.event_weight[born.event_index]
-            ages = times[:, None] - born.birth_s[None, :]
-            alive = (ages >= 0) & (ages < born.landing_age_s[None, :])
-            sel = np.flatnonzero(alive.any(axis=0) & (weight > 0))
+            if born.drag_per_m is None and _EXPOSURE_KERNEL:
+                sel, pos = self._exposure_positions_kernel(born, weight, times)
+            else:
+                sel, pos = self._exposure_positions_numpy(born, weight, times)
             if sel.size:
-                age_sel = ages[:, sel]
-                pos, _ = self._state(born, sel, age_sel, with_velocity=False)
-                exist = alive[:, sel] & ~outside_view(pos, self.geometry)
-                # The landing search verified every coarse-step age before the coarse step it
-                # stopped in, so only the sub-frames of that last step can be behind the
-                # surface; elsewhere the renderer's depth test hides the rare droplet that dips
-                # behind a thin occluder between two checked ages.
-                last_step = exist & (age_sel >= born.landing_age_s[sel] - _LANDING_WINDOW_S)
-                sub, drop = np.nonzero(last_step)
-                if sub.size:
-                    behind, _ = surface_relation(pos[sub, drop], self.geometry)  # all in view
-                    exist[sub[behind], drop[behind]] = False
-                pos[~exist] = np.nan
-                pos_parts.append(pos.astype(np.float32))
+                pos_parts.append(pos)
                 rad_parts.append(born.radius_m[sel].astype(np.float32))
                 w_parts.append(weight[sel].astype(np.float32))
         s = times.size

@@ -422,6 +422,7 @@ def sample_splashes(
     subbin_deg: float = SPLASH_SUBBIN_DEG,
     density_scale: float = 1.0,
     max_resample: int = 4,
+    backend: str = "kernel",
 ) -> SplashSample:
     """Sample the droplets of E splashes at once (EGSR07 §6.1, DESIGN §5).
 
@@ -450,6 +451,11 @@ def sample_splashes(
         Extra factor on the counts' mean and spread (a render-budget control; 1 = physical).
     max_resample : int
         How often a direction into the surface is redrawn before it is dropped.
+    backend : {"kernel", "numpy"}
+        ``"kernel"``: the compiled per-droplet passes (:mod:`._sampler_kernels`, numba);
+        ``"numpy"``: the vectorised numpy reference. Both take the same uniforms in the same
+        order and redraw with the same numpy code, so they draw from the same laws with the
+        same random stream; they differ in rounding (~1e-6 relative in speed and elevation).
 
     Returns
     -------
@@ -501,6 +507,8 @@ def sample_splashes(
         raise SettingsError(f"density_scale must be >= 0, got {density_scale}")
     if int(max_resample) < 0:
         raise SettingsError("max_resample must be >= 0")
+    if backend not in SAMPLER_BACKENDS:
+        raise SettingsError(f"backend must be one of {', '.join(SAMPLER_BACKENDS)}, got {backend!r}")
     k_sub = _subbins_per_sector(subbin_deg)
 
     # Per-event count scale: impact speed (SS77), user density, fade above 50 deg.
@@ -536,10 +544,15 @@ def sample_splashes(
     # Blocks write their kept droplets back to back (a block never writes past its own
     # start), so droplets dropped into the surface cost no copy of the outputs.
     n_kept, resample, dropped = 0, int(max_resample), []
-    work = _Scratch(min(m, _BLOCK_DROPLETS))
+    if backend == "kernel":
+        work = _KernelScratch(min(m, _BLOCK_DROPLETS), tables, geometry, frame, n_ev)
+        draw = _draw_block_kernel
+    else:
+        work = _Scratch(min(m, _BLOCK_DROPLETS))
+        draw = _draw_block
     for start in range(0, m, _BLOCK_DROPLETS):
         stop = min(m, start + _BLOCK_DROPLETS)
-        kept, dropped_events = _draw_block(
+        kept, dropped_events = draw(
             tables, geometry, event, sector[start:stop], start, stop, rng, out, n_kept, resample, work
         )
         n_kept += kept
@@ -823,7 +836,20 @@ def _draw_block(tables, geometry, event, sec, start, stop, rng, out, write_at, m
     bad = np.flatnonzero(np.less_equal(test, 0.0, out=mask))
     if bad.size and max_resample:
         bad = _redraw_into_surface(
-            bad, t, b, g, sin_a, cos_a, rng, max_resample, phi_r, theta, sin_p, cos_p, sin_t, cos_t
+            bad,
+            t,
+            b[bad],
+            g[bad],
+            sin_a if np.ndim(sin_a) == 0 else sin_a[bad],
+            cos_a if np.ndim(cos_a) == 0 else cos_a[bad],
+            rng,
+            max_resample,
+            phi_r,
+            theta,
+            sin_p,
+            cos_p,
+            sin_t,
+            cos_t,
         )
 
     dropped_events = ev[bad] if bad.size else None
@@ -860,27 +886,24 @@ def _draw_block(tables, geometry, event, sec, start, stop, rng, out, write_at, m
     return n, dropped_events
 
 
-def _redraw_into_surface(
-    bad, t, b, g, sin_a, cos_a, rng, max_resample, phi_r, theta, sin_p, cos_p, sin_t, cos_t
-):
+def _redraw_into_surface(bad, t, bb, gb, sa, ca, rng, max_resample, phi_r, theta, sin_p, cos_p, sin_t, cos_t):
     """Redraw the azimuth (inside its sub-bin) and elevation of the droplets ``bad`` of a
     block, whose direction points into the surface, up to ``max_resample`` times; write the
     first draw that leaves the surface into ``phi_r, theta`` and their sines and cosines.
+    ``bb, gb`` are their sub-bins and table rows, ``sa, ca`` the sine and cosine of their
+    inclination (arrays over ``bad``, or scalars when shared).
     Returns the indices still pointing into the surface (to be dropped).
 
     All ``max_resample`` candidates of a droplet are drawn at once and the first one that
     leaves the surface is kept: the same law as redrawing one at a time until success.
     """
     k, r = bad.size, int(max_resample)
-    bb, gb = b[bad], g[bad]
     p_new = t.centre_rad[bb] + t.subbin_rad * (rng.random((r, k)) - 0.5)
     t_new = _gev_from_uniform(
         rng.random((r, k)), t.mu_theta[gb], t.sigma_theta[gb], t.shape_theta[gb], t.gumbel
     )
     sp, cp = (x.reshape(r, k) for x in _sincos(p_new.reshape(-1)))
     st, ct = (x.reshape(r, k) for x in _sincos(np.radians(t_new).reshape(-1)))
-    sa = sin_a if np.ndim(sin_a) == 0 else sin_a[bad]
-    ca = cos_a if np.ndim(cos_a) == 0 else cos_a[bad]
     ok = sa * ct * cp + ca * st > 0
     first = ok.argmax(axis=0)
     col = np.arange(k)
@@ -896,6 +919,127 @@ def _redraw_into_surface(
     return bad[~found]
 
 
+#: The sampler's implementations: the compiled kernels and the numpy reference.
+SAMPLER_BACKENDS = ("kernel", "numpy")
+
+
+class _KernelScratch:
+    """Per-call arguments and scratch rows of :func:`_draw_block_kernel` (capacity droplets)."""
+
+    def __init__(self, capacity: int, tables, geometry, frame, n_events: int):
+        from . import _sampler_kernels  # numba: loaded (and compiled or read from cache) on first use
+
+        self.kernels = _sampler_kernels
+        cap = max(1, int(capacity))
+        self.uniforms = np.empty(4 * cap)
+        self.g = np.empty(cap, np.int64)
+        self.b = np.empty(cap, np.int64)
+        self.into = np.empty(cap, bool)
+        self.rows = {
+            k: np.empty(cap)
+            for k in ("phi", "sin_p", "cos_p", "speed", "z_radius", "theta", "sin_t", "cos_t")
+        }
+        t = tables
+        self.inv = np.empty(0, np.int64) if t.inv is None else np.ascontiguousarray(t.inv, np.int64)
+        n_q = t.cdf_lo.size // t.k_sub
+        self.inner_edges = np.stack(t.inner_edges) if t.inner_edges else np.empty((0, n_q))
+        self.frame = (
+            np.empty((0, 0, 0))
+            if frame is None
+            else np.ascontiguousarray(np.stack([np.stack(axes) for axes in geometry.frame_columns]))
+        )
+        self.sin_a = np.ascontiguousarray(geometry.sin_a, float)
+        self.cos_a = np.ascontiguousarray(geometry.cos_a, float)
+        self.drop_radius_m = np.ascontiguousarray(geometry.drop_radius_m, float)
+
+
+def _draw_block_kernel(tables, geometry, event, sec, start, stop, rng, out, write_at, max_resample, work):
+    """:func:`_draw_block` through the compiled kernels (same arguments, same result laws,
+    same uniforms: the block's ``4 n`` uniforms first, then the reference's redraws)."""
+    t, w, k = tables, work, work.kernels
+    ev = event[start:stop]
+    n = ev.size
+    u = rng.random(out=w.uniforms[: 4 * n]).reshape(4, n)
+    rows = {name: v[:n] for name, v in w.rows.items()}
+    g, b, into = w.g[:n], w.b[:n], w.into[:n]
+    phi, sin_p, cos_p, theta, sin_t, cos_t = (
+        rows[x] for x in ("phi", "sin_p", "cos_p", "theta", "sin_t", "cos_t")
+    )
+    speed = rows["speed"]
+    n_nonpositive, n_into = k.draw_droplets(
+        u,
+        ev,
+        sec,
+        w.inv,
+        w.inner_edges,
+        t.cdf_lo,
+        t.inv_weight,
+        t.centre_rad,
+        t.mu_v,
+        t.sigma_v,
+        t.mu_theta,
+        t.sigma_theta,
+        t.shape_theta,
+        t.k_sub,
+        t.n_bins,
+        N_SECTORS,
+        t.subbin_rad,
+        w.sin_a,
+        w.cos_a,
+        _SINCOS_TABLE[0],
+        _SINCOS_TABLE[1],
+        g,
+        b,
+        phi,
+        sin_p,
+        cos_p,
+        speed,
+        rows["z_radius"],
+        theta,
+        sin_t,
+        cos_t,
+        into,
+    )
+    if n_nonpositive:
+        _redraw_nonpositive(speed, lambda i: (t.mu_v[g[i]], t.sigma_v[g[i]]), rng)
+    dropped_events = None
+    if n_into:
+        bad = np.flatnonzero(into)
+        if max_resample:
+            ea = 0 if w.sin_a.size == 1 else ev[bad]
+            sa, ca = (x[0] if x.size == 1 else x[ea] for x in (w.sin_a, w.cos_a))
+            bad = _redraw_into_surface(
+                bad, t, b[bad], g[bad], sa, ca, rng, max_resample, phi, theta, sin_p, cos_p, sin_t, cos_t
+            )
+            into[:] = False
+            into[bad] = True
+        if bad.size:
+            dropped_events = ev[bad].copy()  # before write_droplets compacts event in place
+    kept = k.write_droplets(
+        ev,
+        into,
+        phi,
+        theta,
+        speed,
+        rows["z_radius"],
+        sin_p,
+        cos_p,
+        sin_t,
+        cos_t,
+        w.frame,
+        w.drop_radius_m,
+        write_at,
+        event,
+        out.phi_deg,
+        out.theta_deg,
+        out.speed_m_s,
+        out.velocity_local_m_s,
+        out.velocity_local_m_s if out.velocity_m_s is None else out.velocity_m_s,
+        out.radius_m,
+    )
+    return int(kept), dropped_events
+
+
 def benchmark_sampler(
     material: SplashMaterial | str = "wood",
     alpha_deg: float = 30.0,
@@ -903,6 +1047,7 @@ def benchmark_sampler(
     seed: int = 0,
     chunk_events: int | None = 10_000,
     repeats: int = 1,
+    backend: str = "kernel",
 ) -> float:
     """Throughput of :func:`sample_splashes` in impacts per second (one process, one core).
 
@@ -925,6 +1070,9 @@ def benchmark_sampler(
         None samples all at once.
     repeats : int
         Run this many times and report the fastest (less sensitive to a busy machine).
+    backend : {"kernel", "numpy"}
+        See :func:`sample_splashes`. The kernels are compiled (or read from the cache) by a
+        one-impact call before the clock starts: compile time is the first-frame latency's.
 
     Returns
     -------
@@ -935,6 +1083,7 @@ def benchmark_sampler(
 
     mat = load_material(material) if isinstance(material, str) else material
     chunk = int(chunk_events or n_events)
+    sample_splashes(mat, alpha_deg, np.random.default_rng(seed), n_events=1, backend=backend)
     best = np.inf
     for r in range(max(1, int(repeats))):
         rng = np.random.default_rng(seed + r)
@@ -942,10 +1091,23 @@ def benchmark_sampler(
         done = 0
         while done < n_events:
             n = min(chunk, n_events - done)
-            sample_splashes(mat, alpha_deg, rng, n_events=n)
+            sample_splashes(mat, alpha_deg, rng, n_events=n, backend=backend)
             done += n
         best = min(best, time.perf_counter() - t0)
     return n_events / best
+
+
+def benchmark_uniforms(n_droplets: int, seed: int = 0) -> float:
+    """Seconds to draw 4 uniforms per droplet for ``n_droplets`` droplets, in the sampler's
+    blocks (:data:`_BLOCK_DROPLETS`) into one reused buffer: the floor under any sampler that
+    takes its randomness from a numpy Generator, the baseline of the benchmark's sampler line."""
+    rng = np.random.default_rng(seed)
+    buf = np.empty(4 * _BLOCK_DROPLETS)
+    t0 = time.perf_counter()
+    for start in range(0, int(n_droplets), _BLOCK_DROPLETS):
+        n = min(_BLOCK_DROPLETS, int(n_droplets) - start)
+        rng.random(out=buf[: 4 * n])
+    return time.perf_counter() - t0
 
 
 # ---------------------------------------------------------------------- analytic laws

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import sys
 from pathlib import Path
 
@@ -13,7 +14,14 @@ _REPO = Path(__file__).resolve().parents[2]
 if str(_REPO) not in sys.path:
     sys.path.insert(0, str(_REPO))
 
-from compositor.splash import SURFACE_KEYS, SURFACE_ORDERS, SplashMaterial, load_material  # noqa: E402
+from compositor.splash import (  # noqa: E402
+    SURFACE_KEYS,
+    SURFACE_ORDERS,
+    SplashMaterial,
+    load_material,
+    sample_splashes,
+)
+from compositor.splash.sampler import SAMPLER_BACKENDS  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -58,3 +66,10 @@ def dense_material() -> SplashMaterial:
     m = SplashMaterial("dense", "misc", coeffs, 2.0, 3.0, True, "test fixture: random terms")
     m.validate()
     return m
+
+
+@pytest.fixture(params=SAMPLER_BACKENDS)
+def sampler(request):
+    """``sample_splashes`` with one backend: every sampler test runs on the compiled kernels
+    and on the numpy reference."""
+    return functools.partial(sample_splashes, backend=request.param)

@@ -10,7 +10,7 @@ from scipy import stats
 
 from compositor._constants import REFERENCE_IMPACT_SPEED_M_S
 from compositor.errors import SettingsError
-from compositor.splash import load_material, local_frame, sample_splashes
+from compositor.splash import load_material, local_frame
 from compositor.splash.sampler import (
     _sector_mixture,
     inclination_fade,
@@ -80,12 +80,12 @@ COUNT_CASES = [("wood", 0.0, 80.0), ("plastic", 30.0, 0.0), ("paper", 45.0, 120.
 
 
 @pytest.mark.parametrize(("name", "alpha", "lo"), COUNT_CASES)
-def test_counts_per_sector_follow_the_rounded_gaussian(name, alpha, lo):
+def test_counts_per_sector_follow_the_rounded_gaussian(sampler, name, alpha, lo):
     m = load_material(name)
     mix = _sector_mixture(m, alpha, lo, 5.0, 4, 16)
     assert mix["p_keep"].min() > 0.9999
     n_events = 6000 if name != "plastic" else 20000
-    s = sample_splashes(m, alpha, np.random.default_rng(11), n_events=n_events)
+    s = sampler(m, alpha, np.random.default_rng(11), n_events=n_events)
     counts = sector_counts(s, lo)
     assert count_chi2_pvalue(counts, m, alpha, lo + 10.0) > P_PASS
     # Companion: the same check with mu_N 5 % off fails.
@@ -103,10 +103,10 @@ SPEED_THETA_CASES = [
 
 
 @pytest.mark.parametrize(("name", "alpha", "lo"), SPEED_THETA_CASES)
-def test_speed_and_elevation_follow_their_laws(name, alpha, lo):
+def test_speed_and_elevation_follow_their_laws(sampler, name, alpha, lo):
     m = load_material(name)
     rng = np.random.default_rng(5)
-    s = sample_splashes(m, alpha, rng, n_events=800)
+    s = sampler(m, alpha, rng, n_events=800)
     sel = in_sector(s, lo)
     v = subsample(s.speed_m_s[sel], rng)
     th = subsample(s.theta_deg[sel], rng)
@@ -126,9 +126,9 @@ def test_speed_and_elevation_follow_their_laws(name, alpha, lo):
     assert th_p(scaled(m, "sigma_theta", 1.05)) < 0.05
 
 
-def test_elevation_law_includes_the_into_surface_truncation(wood):
+def test_elevation_law_includes_the_into_surface_truncation(sampler, wood):
     # Up-slope at 30 deg a droplet must rise above ~30 deg; the sample has no lower ones.
-    s = sample_splashes(wood, 30.0, np.random.default_rng(3), n_events=300)
+    s = sampler(wood, 30.0, np.random.default_rng(3), n_events=300)
     up = np.abs(s.phi_deg) > 175
     assert s.theta_deg[up].min() > 29.0
     assert np.all(
@@ -137,17 +137,17 @@ def test_elevation_law_includes_the_into_surface_truncation(wood):
     )
 
 
-def test_azimuth_uniform_inside_sub_bins(wood):
+def test_azimuth_uniform_inside_sub_bins(sampler, wood):
     rng = np.random.default_rng(8)
-    s = sample_splashes(wood, 0.0, rng, n_events=300)
+    s = sampler(wood, 0.0, rng, n_events=300)
     frac = subsample(np.mod(s.phi_deg, 5.0), rng)
     assert stats.kstest(frac, stats.uniform(0, 5.0).cdf).pvalue > P_PASS
     assert stats.kstest(frac, stats.uniform(0, 5.25).cdf).pvalue < P_PASS  # 5 % off
 
 
-def test_head_on_isotropy(wood):
+def test_head_on_isotropy(sampler, wood):
     rng = np.random.default_rng(9)
-    s = sample_splashes(wood, 0.0, rng, n_events=300)
+    s = sampler(wood, 0.0, rng, n_events=300)
     phi = subsample(s.phi_deg, rng)
     assert stats.kstest(phi, stats.uniform(-180, 360).cdf).pvalue > P_PASS
     assert stats.kstest(phi, stats.uniform(-180, 378).cdf).pvalue < P_PASS  # 5 % off
@@ -157,9 +157,9 @@ def test_head_on_isotropy(wood):
         assert stats.ks_2samp(a, b).pvalue > P_PASS
 
 
-def test_mirror_symmetry_of_samples(wood):
+def test_mirror_symmetry_of_samples(sampler, wood):
     rng = np.random.default_rng(10)
-    s = sample_splashes(wood, 30.0, rng, n_events=600)
+    s = sampler(wood, 30.0, rng, n_events=600)
     pos = s.phi_deg > 0
     assert stats.ks_2samp(subsample(s.phi_deg[pos], rng), subsample(-s.phi_deg[~pos], rng)).pvalue > P_PASS
     for q in (s.speed_m_s, s.theta_deg):
@@ -169,45 +169,45 @@ def test_mirror_symmetry_of_samples(wood):
 
 
 @pytest.mark.parametrize("name", ["wood", "paper", "plastic", "mud", "metal"])
-def test_inclination_at_30_more_faster_flatter_down_slope(name):
+def test_inclination_at_30_more_faster_flatter_down_slope(sampler, name):
     m = load_material(name)
-    s = sample_splashes(m, 30.0, np.random.default_rng(12), n_events=800)
+    s = sampler(m, 30.0, np.random.default_rng(12), n_events=800)
     down, up = in_sector(s, 0.0), in_sector(s, 160.0)
     assert down.sum() > 1.2 * up.sum()
     assert s.speed_m_s[down].mean() > 1.1 * s.speed_m_s[up].mean()
     assert s.theta_deg[down].mean() < s.theta_deg[up].mean() - 5.0
 
 
-def test_reference_wood_head_on_numbers(wood):
-    s = sample_splashes(wood, 0.0, np.random.default_rng(0), n_events=2000)
+def test_reference_wood_head_on_numbers(sampler, wood):
+    s = sampler(wood, 0.0, np.random.default_rng(0), n_events=2000)
     assert s.n_droplets / 2000 == pytest.approx(17.02 * 18, rel=0.02)
     assert s.speed_m_s.mean() == pytest.approx(1.7157, rel=0.005)
 
 
-def test_count_scales_with_impact_speed_squared(wood):
+def test_count_scales_with_impact_speed_squared(sampler, wood):
     rng = np.random.default_rng(13)
-    base = sample_splashes(wood, 0.0, rng, n_events=1500).n_droplets
-    fast = sample_splashes(
+    base = sampler(wood, 0.0, rng, n_events=1500).n_droplets
+    fast = sampler(
         wood, 0.0, rng, n_events=1500, impact_speed_m_s=np.sqrt(2) * REFERENCE_IMPACT_SPEED_M_S
     ).n_droplets
     assert fast / base == pytest.approx(2.0, rel=0.02)
 
 
-def test_fade_above_50_degrees(wood):
+def test_fade_above_50_degrees(sampler, wood):
     assert inclination_fade(50.0) == 1.0 and inclination_fade(90.0) == 0.0
     assert inclination_fade(70.0) == pytest.approx(0.5)
     rng = np.random.default_rng(14)
-    at50 = sample_splashes(wood, 50.0, rng, n_events=1500)
-    at70 = sample_splashes(wood, 70.0, rng, n_events=1500)
+    at50 = sampler(wood, 50.0, rng, n_events=1500)
+    at70 = sampler(wood, 70.0, rng, n_events=1500)
     drawn50 = at50.n_droplets + at50.n_dropped
     drawn70 = at70.n_droplets + at70.n_dropped
     assert drawn70 / drawn50 == pytest.approx(0.5, rel=0.03)
-    assert sample_splashes(wood, 90.0, rng, n_events=50).n_droplets == 0
+    assert sampler(wood, 90.0, rng, n_events=50).n_droplets == 0
 
 
-def test_sample_structure_and_determinism(wood):
-    a = sample_splashes(wood, 20.0, np.random.default_rng(1), n_events=50)
-    b = sample_splashes(wood, 20.0, np.random.default_rng(1), n_events=50)
+def test_sample_structure_and_determinism(sampler, wood):
+    a = sampler(wood, 20.0, np.random.default_rng(1), n_events=50)
+    b = sampler(wood, 20.0, np.random.default_rng(1), n_events=50)
     for f in ("event", "droplet", "phi_deg", "theta_deg", "speed_m_s", "radius_m"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
     assert np.all(np.diff(a.event) >= 0)
@@ -237,13 +237,13 @@ def test_local_frame_is_orthonormal_and_gives_alpha():
     assert a0[0] == 0 and abs(x0[0] @ md0[0]) < 1e-12
 
 
-def test_camera_frame_velocities_leave_the_surface(wood):
+def test_camera_frame_velocities_leave_the_surface(sampler, wood):
     # Wind: drops fall obliquely on level ground (camera frame, up = -y).
     rng = np.random.default_rng(4)
     e = 40
     normal = np.tile([0.0, -1.0, 0.0], (e, 1))
     fall = np.tile([np.sin(np.radians(30)), np.cos(np.radians(30)), 0.0], (e, 1))
-    s = sample_splashes(wood, None, rng, normal=normal, fall_direction=fall)
+    s = sampler(wood, None, rng, normal=normal, fall_direction=fall)
     assert np.all(np.einsum("ij,j->i", s.velocity_m_s, normal[0]) > 0)
     x, y, md, alpha = local_frame(normal, fall)
     np.testing.assert_allclose(alpha, 30.0)
@@ -257,7 +257,7 @@ def test_camera_frame_velocities_leave_the_surface(wood):
     # inclination from the frame is 30° only to within 1e-14, and every drawn quantity (the
     # azimuth too: it shares its uniform with the sub-bin, whose weights depend on alpha)
     # moves by that much; the droplet counts and events are identical.
-    t = sample_splashes(wood, 30.0, np.random.default_rng(4), n_events=e)
+    t = sampler(wood, 30.0, np.random.default_rng(4), n_events=e)
     np.testing.assert_array_equal(s.event, t.event)
     for key in ("phi_deg", "theta_deg", "speed_m_s", "radius_m"):
         np.testing.assert_allclose(getattr(s, key), getattr(t, key), rtol=1e-12, atol=1e-12, err_msg=key)
@@ -305,37 +305,37 @@ def test_truncated_normal_sampler():
         dict(alpha_deg=-1.0, n_events=5),
         dict(alpha_deg=None, normal=[[0, 0, 1]]),
         dict(alpha_deg=10.0, n_events=5, impact_speed_m_s=[1.0, 2.0]),
+        dict(alpha_deg=10.0, n_events=5, backend="gpu"),
     ],
 )
-def test_bad_arguments_raise_settings_error(wood, kwargs):
+def test_bad_arguments_raise_settings_error(sampler, wood, kwargs):
+    kwargs = dict(kwargs)  # the parametrised dict is shared by both backends' runs
     alpha = kwargs.pop("alpha_deg")
     with pytest.raises(SettingsError):
-        sample_splashes(wood, alpha, np.random.default_rng(0), **kwargs)
+        sampler(wood, alpha, np.random.default_rng(0), **kwargs)
 
 
-def test_mixed_inclinations_in_one_call_match_separate_calls(wood):
+def test_mixed_inclinations_in_one_call_match_separate_calls(sampler, wood):
     rng = np.random.default_rng(16)
     alpha = np.tile([0.0, 30.0, 70.0], 600)
-    s = sample_splashes(wood, alpha, rng)
+    s = sampler(wood, alpha, rng)
     c = s.counts_per_event()
     for a in (0.0, 30.0, 70.0):
-        alone = sample_splashes(wood, a, rng, n_events=600).counts_per_event()
+        alone = sampler(wood, a, rng, n_events=600).counts_per_event()
         assert c[alpha == a].mean() == pytest.approx(alone.mean(), rel=0.03)
-        ks = stats.ks_2samp(
-            s.theta_deg[alpha[s.event] == a], sample_splashes(wood, a, rng, n_events=200).theta_deg
-        )
+        ks = stats.ks_2samp(s.theta_deg[alpha[s.event] == a], sampler(wood, a, rng, n_events=200).theta_deg)
         assert ks.pvalue > P_PASS
-    empty = sample_splashes(wood, 10.0, rng, n_events=0)
+    empty = sampler(wood, 10.0, rng, n_events=0)
     assert empty.n_droplets == 0 and empty.velocity_local_m_s.shape == (0, 3)
 
 
 @pytest.mark.parametrize(
     ("name", "alpha", "lo"), [("wood", 30.0, 0.0), ("paper", 45.0, 120.0), ("metal", 20.0, 80.0)]
 )
-def test_azimuth_inside_a_sector_follows_its_law(name, alpha, lo):
+def test_azimuth_inside_a_sector_follows_its_law(sampler, name, alpha, lo):
     m = load_material(name)
     rng = np.random.default_rng(17)
-    s = sample_splashes(m, alpha, rng, n_events=800)
+    s = sampler(m, alpha, rng, n_events=800)
     phi = subsample(np.abs(s.phi_deg[in_sector(s, lo)]), rng)
     assert phi.size >= 5000
     assert stats.kstest(phi, lambda x: sector_phi_cdf(m, alpha, lo, x)).pvalue > P_PASS
