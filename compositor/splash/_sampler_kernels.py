@@ -6,8 +6,9 @@ sub-bin and azimuth, a Box-Muller pair for speed and log-radius, the GEV elevati
 ``sampler._draw_block``) and the redraws of non-positive speeds and of directions into the
 surface are made by the reference's own numpy functions on the few droplets that need them,
 so both backends draw from the same laws with the same random stream. What differs is
-rounding: the kernels compute the Box-Muller sines and cosines in float64 (the reference:
-float32), so speeds and elevations agree to ~1e-6 relative, not bit for bit.
+rounding: the kernels compute the Box-Muller pair and the GEV transform in float64 (with the
+inline log and exp of :mod:`compositor._numba`; the reference: float32 where it only shapes a
+variate's law), so speeds and elevations agree to ~1e-6 relative, not bit for bit.
 
 Two passes per block of droplets, each one fused loop with no per-droplet temporaries:
 
@@ -29,9 +30,8 @@ import math
 import numpy as np
 
 from .._constants import SPLASH_DROPLET_LOG_SIGMA, SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
-from .._numba import njit
+from .._numba import _INV_LN2, _LN2_HI, _LN2_LO, _bits_f64, fast_exp, fast_log, njit
 
-_F32_MINUS_TWO = np.float32(-2.0)
 _TWO_PI = 2.0 * math.pi
 _DEG = math.pi / 180.0
 _RAD_TO_DEG = 180.0 / math.pi
@@ -67,18 +67,39 @@ def _sincos(x, inv_step, step, mask, sin_tab, cos_tab):
     return s0 * q + c0 * p, c0 * q - s0 * p
 
 
-#: Below this |t|, :func:`_expm1` sums its Taylor series (the first omitted term, t^7 / 7!,
+#: Below this |t|, :func:`_expm1_vec` sums its Taylor series (the first omitted term, t^7 / 7!,
 #: is < 2e-13 of t there); above it exp(t) - 1 has lost at most 3 bits.
 _EXPM1_SERIES_LIMIT = 0.125
 
+#: :func:`_expm1_vec` clamps its argument here, inside the range of the inline exp. Only a GEV
+#: shape far outside any fitted range (|shape log y| > 700) reaches it; its elevation is then
+#: ~1e304 deg instead of inf, which the into-surface test and the output treat alike.
+_EXPM1_CLAMP = 699.0
+
 
 @njit
-def _expm1(t):
-    """``exp(t) - 1`` to ~1e-15 relative (libm's expm1 costs 4x exp through numba here)."""
-    if abs(t) < _EXPM1_SERIES_LIMIT:
-        p = 1.0 / 120.0 + t * (1.0 / 720.0)
-        return t * (1.0 + t * (0.5 + t * (1.0 / 6.0 + t * (1.0 / 24.0 + t * p))))
-    return math.exp(t) - 1.0
+def _expm1_vec(t):
+    """``exp(t) - 1`` to ~1e-14 relative, without branches (both forms computed, one kept),
+    so a loop of it vectorises; libm's expm1 costs 4x exp through numba here."""
+    tc = min(max(t, -_EXPM1_CLAMP), _EXPM1_CLAMP)
+    p = 1.0 / 120.0 + tc * (1.0 / 720.0)
+    series = tc * (1.0 + tc * (0.5 + tc * (1.0 / 6.0 + tc * (1.0 / 24.0 + tc * p))))
+    k = np.rint(tc * _INV_LN2)
+    r = tc - k * _LN2_HI - k * _LN2_LO
+    q = 1.0 / 39916800.0
+    q = q * r + 1.0 / 3628800.0
+    q = q * r + 1.0 / 362880.0
+    q = q * r + 1.0 / 40320.0
+    q = q * r + 1.0 / 5040.0
+    q = q * r + 1.0 / 720.0
+    q = q * r + 1.0 / 120.0
+    q = q * r + 1.0 / 24.0
+    q = q * r + 1.0 / 6.0
+    q = q * r + 0.5
+    q = q * r + 1.0
+    q = q * r + 1.0
+    ex = q * _bits_f64((np.int64(k) + 1023) << 52) - 1.0
+    return series if abs(tc) < _EXPM1_SERIES_LIMIT else ex
 
 
 @njit
@@ -154,9 +175,16 @@ def draw_droplets(
     one_alpha = sin_a.size == 1
     n_nonpositive = 0
     n_into = 0
+    # The logarithms first, in a loop of their own that LLVM vectorises (no gathers, no
+    # calls): inside the per-droplet loop below their long dependency chains made it
+    # latency-bound (3x slower). z_radius_out holds the Box-Muller radius and theta_out
+    # log(-log u3) until the main loop overwrites them.
+    for i in range(n):
+        z_radius_out[i] = math.sqrt(-2.0 * fast_log(1.0 - u[1, i]))  # 1 - u1 is in (0, 1]
+        theta_out[i] = fast_log(-fast_log(max(u[3, i], _TINY)))
     for i in range(n):
         e = ev[i]
-        s = sec[i]
+        s = np.int64(sec[i])
         q = s if inv.size == 0 else inv[e] * n_sectors + s
         u0 = u[0, i]
         j = 0
@@ -178,9 +206,8 @@ def draw_droplets(
         sin_p_out[i] = sp
         cos_p_out[i] = cp
 
-        # Speed and log-radius: one Box-Muller pair (1 - u1 is in (0, 1]); its radial part in
-        # float32 as the reference (logf is 2x faster than log here).
-        radial = math.sqrt(_F32_MINUS_TWO * math.log(np.float32(1.0 - u[1, i])))
+        # Speed and log-radius: one Box-Muller pair.
+        radial = z_radius_out[i]
         zs, zc = _sincos(u[2, i] * _TWO_PI, inv_step, step, tab_mask, sin_tab, cos_tab)
         speed = mu_v[g] + sigma_v[g] * (zc * radial)
         speed_out[i] = speed
@@ -188,23 +215,32 @@ def draw_droplets(
             n_nonpositive += 1
         z_radius_out[i] = zs * radial
 
-        # Elevation: GEV by inversion, z = expm1(-shape log y) / shape, y = -log u3 ~ Exp(1)
-        # (float64: its upper tail needs the bits), log y in float32 as the reference.
-        y = -math.log(max(u[3, i], _TINY))
+        # Elevation: GEV by inversion, z = expm1(-shape log y) / shape, y = -log u3 ~ Exp(1);
+        # its exponent t here (z = t in the Gumbel limit), the rest in the loops below.
+        log_y = theta_out[i]
         shape = shape_theta[g]
-        if abs(shape) < _GUMBEL_EPS:
-            z = -math.log(y)
-        else:
-            z = _expm1(-shape * math.log(np.float32(y))) / shape
-        theta = mu_theta[g] + sigma_theta[g] * z
+        theta_out[i] = -log_y if abs(shape) < _GUMBEL_EPS else -shape * log_y
+        sin_t_out[i] = shape
+
+    # expm1 and the division, branch-free so that LLVM vectorises them (as the logarithms).
+    for i in range(n):
+        t = theta_out[i]
+        shape = sin_t_out[i]
+        gumbel = abs(shape) < _GUMBEL_EPS
+        ex = _expm1_vec(t)
+        theta_out[i] = t if gumbel else ex / (1.0 if gumbel else shape)
+
+    for i in range(n):
+        g = g_out[i]
+        theta = mu_theta[g] + sigma_theta[g] * theta_out[i]
         st, ct = _sincos(theta * _DEG, inv_step, step, tab_mask, sin_tab, cos_tab)
         theta_out[i] = theta
         sin_t_out[i] = st
         cos_t_out[i] = ct
 
         # dir . n = sin(a) cos(th) cos(ph) + cos(a) sin(th) (n in the local frame).
-        ea = 0 if one_alpha else e
-        into = ct * cp * sin_a[ea] + st * cos_a[ea] <= 0.0
+        ea = 0 if one_alpha else ev[i]
+        into = ct * cos_p_out[i] * sin_a[ea] + st * cos_a[ea] <= 0.0
         into_out[i] = into
         if into:
             n_into += 1
@@ -226,7 +262,9 @@ def write_droplets(
     frame,
     drop_radius_m,
     write_at,
+    droplet_state,
     event_out,
+    droplet_out,
     phi_deg_out,
     theta_out,
     speed_out,
@@ -250,7 +288,9 @@ def write_droplets(
         output in the local frame only.
     drop_radius_m : (E,) or (1,) float64
         Radius of the impacting drop.
-    event_out, phi_deg_out, theta_out, speed_out, radius_out : (M,)
+    droplet_state : (2,) int64
+        (event of the last droplet written, its index + 1), carried from block to block.
+    event_out, droplet_out, phi_deg_out, theta_out, speed_out, radius_out : (M,)
     vl_out, vw_out : (M, 3) float64
         Outputs (``vw_out`` unused when ``frame`` is empty).
     """
@@ -258,11 +298,18 @@ def write_droplets(
     one_a0 = drop_radius_m.size == 1
     rotate = frame.shape[2] > 0
     k = write_at
+    last_event = droplet_state[0]
+    index = droplet_state[1]
     for i in range(n):
         if dropped[i]:
             continue
         e = ev[i]
         event_out[k] = e
+        if e != last_event:  # events are non-decreasing
+            last_event = e
+            index = 0
+        droplet_out[k] = index
+        index += 1
         pd = phi[i] * _RAD_TO_DEG
         if pd <= -180.0:
             pd += 360.0  # (-180, 180]
@@ -284,6 +331,38 @@ def write_droplets(
                 acc += v2 * frame[c, 2, e]
                 vw_out[k, c] = acc
         a0 = drop_radius_m[0] if one_a0 else drop_radius_m[e]
-        radius_out[k] = math.exp(z_radius[i] * _LOG_SIGMA) * a0 * _MEDIAN_RATIO
+        radius_out[k] = fast_exp(z_radius[i] * _LOG_SIGMA) * a0 * _MEDIAN_RATIO
         k += 1
+    droplet_state[0] = last_event
+    droplet_state[1] = index
     return k - write_at
+
+
+@njit
+def expand_counts(counts):
+    """Event and sector of every droplet from the per-sector counts, in order.
+
+    Parameters
+    ----------
+    counts : (E, 18) int64
+        Droplets drawn in each sector of each impact (>= 0).
+
+    Returns
+    -------
+    event : (M,) int64
+    sector : (M,) uint8
+    """
+    total = 0
+    for e in range(counts.shape[0]):
+        for s in range(counts.shape[1]):
+            total += counts[e, s]
+    event = np.empty(total, np.int64)
+    sector = np.empty(total, np.uint8)
+    k = 0
+    for e in range(counts.shape[0]):
+        for s in range(counts.shape[1]):
+            for _ in range(counts[e, s]):
+                event[k] = e
+                sector[k] = s
+                k += 1
+    return event, sector

@@ -527,8 +527,13 @@ def sample_splashes(
 
     # 2.-4. Per droplet, in cache-sized blocks written into the output arrays.
     tables = _BinTables.build(material, unique_alpha, inv, subbin_deg, k_sub)
-    event = np.repeat(np.arange(n_ev, dtype=np.int64), counts.sum(axis=1))
-    sector = np.repeat(np.tile(np.arange(N_SECTORS, dtype=np.intp), n_ev), counts.reshape(-1))
+    if backend == "kernel":
+        from . import _sampler_kernels  # numba: loaded (compiled or read from its cache) on first use
+
+        event, sector = _sampler_kernels.expand_counts(counts)
+    else:
+        event = np.repeat(np.arange(n_ev, dtype=np.int64), counts.sum(axis=1))
+        sector = np.repeat(np.tile(np.arange(N_SECTORS, dtype=np.intp), n_ev), counts.reshape(-1))
     m = event.size
     one_alpha = unique_alpha.size == 1 and bool(np.all(alpha == alpha[0]))
     a_rad = np.radians(alpha[:1] if one_alpha else alpha)
@@ -545,7 +550,7 @@ def sample_splashes(
     # start), so droplets dropped into the surface cost no copy of the outputs.
     n_kept, resample, dropped = 0, int(max_resample), []
     if backend == "kernel":
-        work = _KernelScratch(min(m, _BLOCK_DROPLETS), tables, geometry, frame, n_ev)
+        work = _KernelScratch(min(m, _BLOCK_DROPLETS), tables, geometry, frame, m)
         draw = _draw_block_kernel
     else:
         work = _Scratch(min(m, _BLOCK_DROPLETS))
@@ -563,13 +568,16 @@ def sample_splashes(
     event = event[:n_kept]
     out = out.head(n_kept)
 
-    # Droplet index within its event (event is non-decreasing by construction).
-    per_event = counts.sum(axis=1)
-    if dropped:
-        per_event -= np.bincount(np.concatenate(dropped), minlength=n_ev)
-    starts = np.cumsum(per_event) - per_event
-    droplet = np.arange(n_kept, dtype=np.int64)
-    droplet -= np.repeat(starts, per_event)
+    if backend == "kernel":
+        droplet = work.droplet[:n_kept]  # written by the kernel's output pass
+    else:
+        # Droplet index within its event (event is non-decreasing by construction).
+        per_event = counts.sum(axis=1)
+        if dropped:
+            per_event -= np.bincount(np.concatenate(dropped), minlength=n_ev)
+        starts = np.cumsum(per_event) - per_event
+        droplet = np.arange(n_kept, dtype=np.int64)
+        droplet -= np.repeat(starts, per_event)
     return SplashSample(
         event=event,
         droplet=droplet,
@@ -926,10 +934,14 @@ SAMPLER_BACKENDS = ("kernel", "numpy")
 class _KernelScratch:
     """Per-call arguments and scratch rows of :func:`_draw_block_kernel` (capacity droplets)."""
 
-    def __init__(self, capacity: int, tables, geometry, frame, n_events: int):
-        from . import _sampler_kernels  # numba: loaded (and compiled or read from cache) on first use
+    def __init__(self, capacity: int, tables, geometry, frame, n_droplets: int):
+        from . import _sampler_kernels
 
         self.kernels = _sampler_kernels
+        #: The output ``droplet`` (index within its event) and the output pass's running
+        #: (event, next index) across blocks.
+        self.droplet = np.empty(n_droplets, np.int64)
+        self.droplet_state = np.array([-1, 0], np.int64)
         cap = max(1, int(capacity))
         self.uniforms = np.empty(4 * cap)
         self.g = np.empty(cap, np.int64)
@@ -1029,7 +1041,9 @@ def _draw_block_kernel(tables, geometry, event, sec, start, stop, rng, out, writ
         w.frame,
         w.drop_radius_m,
         write_at,
+        w.droplet_state,
         event,
+        w.droplet,
         out.phi_deg,
         out.theta_deg,
         out.speed_m_s,
