@@ -248,6 +248,87 @@ def draw_droplets(
 
 
 @njit
+def _gev_quantile(u, loc, scale, shape):
+    """GEV(loc, scale, shape) at the uniform ``u`` (``sampler._gev_from_uniform``, float64)."""
+    log_y = fast_log(-fast_log(max(u, _TINY)))
+    if abs(shape) < _GUMBEL_EPS:
+        return loc - scale * log_y
+    return loc + scale * (_expm1_vec(-shape * log_y) / shape)
+
+
+@njit
+def redraw_into_surface(
+    bad,
+    phi_u,
+    theta_u,
+    ev,
+    b,
+    g,
+    centre_rad,
+    subbin_rad,
+    mu_theta,
+    sigma_theta,
+    shape_theta,
+    sin_a,
+    cos_a,
+    sin_tab,
+    cos_tab,
+    phi,
+    theta,
+    sin_p,
+    cos_p,
+    sin_t,
+    cos_t,
+    into,
+):
+    """``sampler._redraw_into_surface`` in one loop: droplet ``bad[c]`` tries the candidates
+    ``phi_u[:, c]`` (azimuth in its sub-bin) and ``theta_u[:, c]`` (GEV elevation) in order and
+    keeps the first that leaves the surface; ``into`` is cleared for those that found one.
+
+    Parameters
+    ----------
+    bad : (k,) int64
+        Droplets of the block whose direction points into the surface.
+    phi_u, theta_u : (r, k) float64
+        The reference's uniforms, drawn in its order (all of ``phi_u``, then ``theta_u``).
+
+    Returns
+    -------
+    int
+        Droplets still pointing into the surface (to be dropped).
+    """
+    n_tab = sin_tab.size
+    step = _TWO_PI / n_tab
+    inv_step = 1.0 / step
+    tab_mask = n_tab - 1
+    one_alpha = sin_a.size == 1
+    left = 0
+    for c in range(bad.size):
+        i = bad[c]
+        gi = g[i]
+        ea = 0 if one_alpha else ev[i]
+        found = False
+        for j in range(phi_u.shape[0]):
+            ph = centre_rad[b[i]] + subbin_rad * (phi_u[j, c] - 0.5)
+            th = _gev_quantile(theta_u[j, c], mu_theta[gi], sigma_theta[gi], shape_theta[gi])
+            sp, cp = _sincos(ph, inv_step, step, tab_mask, sin_tab, cos_tab)
+            st, ct = _sincos(th * _DEG, inv_step, step, tab_mask, sin_tab, cos_tab)
+            if sin_a[ea] * ct * cp + cos_a[ea] * st > 0:
+                phi[i] = ph
+                theta[i] = th
+                sin_p[i] = sp
+                cos_p[i] = cp
+                sin_t[i] = st
+                cos_t[i] = ct
+                into[i] = False
+                found = True
+                break
+        if not found:
+            left += 1
+    return left
+
+
+@njit
 def write_droplets(
     ev,
     dropped,

@@ -1018,13 +1018,34 @@ def _draw_block_kernel(tables, geometry, event, sec, start, stop, rng, out, writ
     if n_into:
         bad = np.flatnonzero(into)
         if max_resample:
-            ea = 0 if w.sin_a.size == 1 else ev[bad]
-            sa, ca = (x[0] if x.size == 1 else x[ea] for x in (w.sin_a, w.cos_a))
-            bad = _redraw_into_surface(
-                bad, t, b[bad], g[bad], sa, ca, rng, max_resample, phi, theta, sin_p, cos_p, sin_t, cos_t
+            # The reference's uniforms in its order (_redraw_into_surface), one compiled loop.
+            shape = (int(max_resample), bad.size)
+            phi_u, theta_u = rng.random(shape), rng.random(shape)
+            left = k.redraw_into_surface(
+                bad,
+                phi_u,
+                theta_u,
+                ev,
+                b,
+                g,
+                t.centre_rad,
+                t.subbin_rad,
+                t.mu_theta,
+                t.sigma_theta,
+                t.shape_theta,
+                w.sin_a,
+                w.cos_a,
+                _SINCOS_TABLE[0],
+                _SINCOS_TABLE[1],
+                phi,
+                theta,
+                sin_p,
+                cos_p,
+                sin_t,
+                cos_t,
+                into,
             )
-            into[:] = False
-            into[bad] = True
+            bad = bad[into[bad]] if left else bad[:0]
         if bad.size:
             dropped_events = ev[bad].copy()  # before write_droplets compacts event in place
     kept = k.write_droplets(
