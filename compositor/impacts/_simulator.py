@@ -644,9 +644,11 @@ class SplashSimulator:
                 imp = born.impacts
                 if not len(imp):
                     continue
-                corona = np.array(
-                    [bool(getattr(self.materials[int(m)], "forms_corona", False)) for m in imp.material_id]
-                )
+                # one lookup per material, not per impact (a Python loop over ~15k impacts of
+                # each of the ~4 birth frames cost 0.2 s of a 1080p frame)
+                ids, where = np.unique(imp.material_id, return_inverse=True)
+                forms = [bool(getattr(self.materials[int(m)], "forms_corona", False)) for m in ids]
+                corona = np.array(forms, bool)[where.reshape(-1)]
                 sel = np.flatnonzero(corona & (imp.alpha_deg < self.settings.crown_max_inclination_deg))
                 if sel.size == 0:
                     continue
