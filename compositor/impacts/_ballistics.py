@@ -35,6 +35,11 @@ LANDING_COARSE_STEPS: int = 8
 #: (grazing surface) and the pixel's own depth is used instead.
 _GRAZING_COS: float = 0.05
 
+#: The drag-free landing search through the compiled kernel (:func:`._kernels.landing_ages`,
+#: the same search droplet by droplet); False takes the numpy search below (the tests compare
+#: the two).
+LANDING_KERNEL: bool = True
+
 
 def drag_constant_per_m(radius_m: np.ndarray) -> np.ndarray:
     """k in dv/dt = -k |v_rel| v_rel for a water sphere in air [1/m].
@@ -279,6 +284,28 @@ def landing_age_s(
     n_grid = int(math.ceil(max_age_s / LANDING_STEP_S))
     if drag_per_m is not None:
         return _landing_age_drag(p0, v0, geometry, max_age_s, n_grid, drag_per_m, wind_m_s)
+    if LANDING_KERNEL and n:
+        from . import _kernels
+
+        intr = geometry.intrinsics
+        h, w = geometry.depth_m.shape
+        return _kernels.landing_ages(
+            np.ascontiguousarray(p0),
+            np.ascontiguousarray(v0),
+            -GRAVITY_M_S2 * np.asarray(geometry.up_cam, np.float64),
+            float(max_age_s),
+            n_grid,
+            float(LANDING_STEP_S),
+            int(LANDING_COARSE_STEPS),
+            float(intr.fx),
+            float(intr.fy),
+            float(intr.cx),
+            float(intr.cy),
+            int(w),
+            int(h),
+            _surface_table(geometry),
+            float(_GRAZING_COS),
+        )
     # Coarse search on multiples of LANDING_COARSE_STEPS fine steps, then bisection down to
     # one fine step inside the coarse step where the droplet first stops.
     coarse = LANDING_COARSE_STEPS

@@ -1,4 +1,5 @@
-"""The compiled exposure pass (compositor.impacts._kernels) against the numpy reference.
+"""The compiled landing search and exposure pass (compositor.impacts._kernels) against the
+numpy reference.
 
 Same arithmetic in the same order, so the drawn droplets' float32 positions and every NaN
 (unborn, landed, out of view, behind the surface in the last coarse step) are identical.
@@ -9,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from impacts_helpers import patch_geometry
 
-from compositor.impacts import SplashSettings, SplashSimulator, _simulator
+from compositor.impacts import SplashSettings, SplashSimulator, _ballistics, _simulator
 from compositor.scene.geometry import build_scene_geometry
 from compositor.splash import load_material
 
@@ -30,6 +31,7 @@ def _pole_scene():
 
 def _batches(monkeypatch, kernel: bool, frames):
     monkeypatch.setattr(_simulator, "_EXPOSURE_KERNEL", kernel)
+    monkeypatch.setattr(_ballistics, "LANDING_KERNEL", kernel)
     sim = SplashSimulator(_pole_scene(), 50.0, FPS, 0.5 / FPS, seed=3, settings=SplashSettings())
     return [sim.droplets_for_exposure(k)[0] for k in frames]
 
@@ -54,3 +56,23 @@ def test_exposure_comparison_sees_a_changed_surface_test(monkeypatch):
     monkeypatch.setattr(_simulator, "surface_relation", lambda p, g: (np.zeros(p.shape[:-1], bool), None))
     reference = _batches(monkeypatch, False, (6,))[0]
     assert not np.array_equal(kernel.positions_cam_m, reference.positions_cam_m, equal_nan=True)
+
+
+def test_landing_kernel_gives_the_reference_landing_ages(monkeypatch):
+    # Droplets leaving random surface points (and a few from behind the pole's edge) with
+    # random velocities: landings on the ground, behind the pole, out of view, and at max age.
+    geometry = _pole_scene()
+    rng = np.random.default_rng(4)
+    h, w = geometry.depth_m.shape
+    rows, cols = rng.integers(0, h, 4000), rng.integers(0, w, 4000)
+    pts = geometry.points_cam_m[rows, cols].astype(np.float64)
+    nrm = geometry.normals_cam[rows, cols].astype(np.float64)
+    ok = np.all(np.isfinite(pts), axis=1) & np.all(np.isfinite(nrm), axis=1)
+    origin = pts[ok] + 1e-3 * nrm[ok]
+    velocity = rng.normal(0.0, 1.5, origin.shape) + 1.5 * nrm[ok]
+    ages = {}
+    for kernel in (True, False):
+        monkeypatch.setattr(_ballistics, "LANDING_KERNEL", kernel)
+        ages[kernel] = _ballistics.landing_age_s(origin, velocity, geometry, 0.2)
+    np.testing.assert_array_equal(ages[True], ages[False])
+    assert 0.05 < np.mean(ages[False] < 0.2) < 0.999  # both landed and still-flying droplets
