@@ -1107,7 +1107,7 @@ def benchmark_sampler(
         Run this many times and report the fastest (less sensitive to a busy machine).
     backend : {"kernel", "numpy"}
         See :func:`sample_splashes`. The kernels are compiled (or read from the cache) by a
-        one-impact call before the clock starts: compile time is the first-frame latency's.
+        warm-up call (up to 1,000 impacts) before the clock starts: compile time is the first-frame latency's.
 
     Returns
     -------
@@ -1118,7 +1118,12 @@ def benchmark_sampler(
 
     mat = load_material(material) if isinstance(material, str) else material
     chunk = int(chunk_events or n_events)
-    sample_splashes(mat, alpha_deg, np.random.default_rng(seed), n_events=1, backend=backend)
+    # Warm-up: the kernels compile lazily, the into-surface redraw only when a droplet needs
+    # one, which one impact may not have: up to 1,000 impacts (tens of thousands of droplets)
+    # compile every path.
+    sample_splashes(
+        mat, alpha_deg, np.random.default_rng(seed), n_events=min(int(n_events), 1000), backend=backend
+    )
     best = np.inf
     for r in range(max(1, int(repeats))):
         rng = np.random.default_rng(seed + r)
