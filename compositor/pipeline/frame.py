@@ -1,0 +1,364 @@
+"""One frame: ``FrameRenderer`` turns a frame number and its plate into the composite and its passes.
+
+It owns the per-process state (one GL context, the drop field, the streak appearance, the
+splash simulator); frame k is a pure function of (inputs, settings, seed, k)
+(docs/design.md §8, §9).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .rain_settings import (
+    SPLASH_LOD_MIN_RADIUS_PX,
+    exposure_seconds,
+    rain_parameters,
+    splash_budget,
+    streak_budget,
+)
+from .scene import Scene
+
+
+@dataclass
+class RenderedFrame:
+    """One rendered frame.
+
+    Attributes
+    ----------
+    number : int
+        Output frame number.
+    beauty : (H, W, 3) float32
+        Scene-linear composite.
+    layers : dict[str, (H, W, 4) float32]
+        Premultiplied passes: ``"rain"`` (streaks and the rain fog) and ``"splash"``
+        (droplets and crowns); empty when rendered with ``layers=False``.
+    particles : object or None
+        The splash stage's particle table for this frame (for --export-particles).
+    splash_events : object or None
+        The frame's splash events (``SplashEventTable``, for --export-splashes).
+    """
+
+    number: int
+    beauty: np.ndarray
+    layers: dict[str, np.ndarray]
+    particles: object = None
+    splash_events: object = None
+
+
+@dataclass
+class FrameInputs:
+    """What :meth:`FrameRenderer.prepare` computes for one frame, before any GL.
+
+    Attributes
+    ----------
+    frame_number : int
+    streaks : StreakBatch or None
+        The drops of the exposure (None without streaks).
+    droplets : DropletBatch or None
+        Splash droplets at the sub-frame times (None without splashes).
+    crowns : CrownBatch or None
+        The crown sheets of the exposure (None without splashes).
+    particles : object or None
+        The frame's particle table (for --export-particles).
+    splash_events : object or None
+        The frame's splash events (for --export-splashes).
+    """
+
+    frame_number: int
+    streaks: object
+    droplets: object
+    crowns: object
+    particles: object = None
+    splash_events: object = None
+
+
+class FrameRenderer:
+    """Per-process rendering state for one scene; ``render(k)`` renders frame number k alone."""
+
+    def __init__(self, scene: Scene):
+        from ..gl import Renderer
+
+        self.scene = scene
+        job = scene.job
+        self.rain_rate_mm_h, self.wind_m_s = rain_parameters(job)
+        self.exposure_s = exposure_seconds(job, scene.fps)
+        if scene.camera_track is not None:  # --wind is in the track's world frame
+            world_from_shot = scene.camera_track.pose(float(scene.camera_track.frames[0]))
+            self.wind_m_s = world_from_shot[:3, :3].T @ self.wind_m_s
+        self.renderer = Renderer(scene.intrinsics)
+        self.fall_dir_cam = self._fall_direction()
+        self._field = None
+        self._appearance = None
+        self._fog_radiance = None
+        # (depth map, its fog): the map itself is held, so the key cannot be a reused id
+        self._fog_cache: tuple[np.ndarray, np.ndarray] | None = None
+        self._fog_gpu: tuple[np.ndarray, object] | None = None
+        self._depth_uploaded: np.ndarray | None = None
+        self._splash = None
+        self._splash_geometry = None
+        if job.streaks and self.rain_rate_mm_h > 0:
+            from ..rain.appearance import build_streak_appearance
+            from ..rain.field import DropField
+
+            self._field = DropField(
+                scene.intrinsics,
+                scene.up_cam,
+                self.rain_rate_mm_h,
+                seed=job.seed,
+                wind_m_s=tuple(self.wind_m_s),
+                near_m=job.near,
+                far_m=job.far,
+                max_drops=job.max_drops or streak_budget(scene.intrinsics),
+                shot_from_camera_m=self._shutter_poses() if scene.camera_moves else None,
+            )
+            self._appearance = build_streak_appearance(
+                scene.envmap, self.fall_dir_cam, self.exposure_s, cache_dir=_cache_dir()
+            )
+            self.renderer.set_streak_textures(self._appearance.textures)
+            if job.fog:
+                from ..rain.fog import fog_radiance
+
+                self._fog_radiance = fog_radiance(self._appearance).astype(np.float32)
+        if job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
+            from ..optics import sphere_sprite
+
+            self.renderer.set_droplet_sprite(sphere_sprite(scene.envmap))
+
+    def _shutter_span_frames(self) -> float:
+        return self.exposure_s * self.scene.fps
+
+    def _shutter_poses(self) -> np.ndarray:
+        """(2 F, 4, 4): the camera at shutter open and close of every input frame, in the shot frame.
+
+        Every frame of the input, not only those rendered, so that the drop field (its slabs
+        and boxes) is the same in every farm chunk.
+        """
+        span = self._shutter_span_frames()
+        return np.stack(
+            [self.scene.shot_from_camera(n + dt) for n in self.scene.frame_numbers for dt in (0.0, span)]
+        )
+
+    def _fall_direction(self) -> np.ndarray:
+        from ..rain.drops import terminal_speed_m_s
+
+        # the typical drop (2 mm) sets the mean fall direction used to orient the streak database
+        v = -self.scene.up_cam * float(terminal_speed_m_s(2.0)) + self.wind_m_s
+        return v / np.linalg.norm(v)
+
+    def _splash_simulator(self, index: int):
+        from ..impacts import SplashSettings, SplashSimulator, load_drips
+
+        geometry = self.scene.geometry(index)
+        if self._splash is None or self._splash_geometry is not geometry:
+            job = self.scene.job
+            drips = load_drips(job.drips) if job.drips else ()
+            self._splash = SplashSimulator(
+                geometry,
+                self.rain_rate_mm_h,
+                self.scene.fps,
+                self.exposure_s,
+                seed=job.seed,
+                wind_m_s=self.wind_m_s,
+                settings=SplashSettings(
+                    density_scale=job.splash_density,
+                    lod_min_radius_px=SPLASH_LOD_MIN_RADIUS_PX,
+                    max_splashes_per_frame=job.max_splashes or splash_budget(self.scene.intrinsics),
+                    lod=job.splash_lod,
+                ),
+                drips=drips,
+                export_particles=bool(job.export_particles),
+            )
+            self._splash_geometry = geometry
+        return self._splash
+
+    def prepare(self, frame_number: int) -> FrameInputs:
+        """The CPU work of frame ``frame_number``: streak geometry, splash droplets and crowns.
+
+        No GL and no state the GL side uses, so :func:`render` runs it for the next frame on a
+        worker thread while this one is drawn, composited and encoded (numpy releases the GIL
+        in its array loops). Deterministic: the same frame gives the same inputs in any order.
+        """
+        scene = self.scene
+        streaks = None
+        if self._field is not None:
+            moving = {}
+            if scene.camera_moves:
+                moving = dict(
+                    camera_from_shot_open_m=np.linalg.inv(scene.shot_from_camera(frame_number)),
+                    camera_from_shot_close_m=np.linalg.inv(
+                        scene.shot_from_camera(frame_number + self._shutter_span_frames())
+                    ),
+                )
+            streaks = self._field.batch(frame_number / scene.fps, self.exposure_s, self._appearance, **moving)
+        droplets = crowns = particles = splash_events = None
+        if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
+            sim = self._splash_simulator(scene.index_of(frame_number))
+            droplets, particles = sim.droplets_for_exposure(frame_number)
+            crowns = sim.crowns_for_exposure(frame_number)
+            if scene.job.export_splashes:
+                from ..impacts import splash_event_table
+
+                splash_events = splash_event_table(sim, frame_number)
+        return FrameInputs(frame_number, streaks, droplets, crowns, particles, splash_events)
+
+    def render(
+        self,
+        frame_number: int,
+        background_linear: np.ndarray,
+        inputs: FrameInputs | None = None,
+        *,
+        layers: bool = True,
+    ) -> RenderedFrame:
+        """Render frame ``frame_number`` over ``background_linear`` (H, W, 3) scene-linear.
+
+        ``inputs`` is :meth:`prepare`'s result for this frame (computed here when None).
+        With ``layers=False`` the rain and splash passes stay on the GL side and only the
+        beauty is read back (``RenderedFrame.layers`` is empty): the same beauty, to float32
+        rounding, for less memory and time.
+        """
+        inputs, depth = self._begin(frame_number, inputs)
+        if not layers:
+            beauty = self.renderer.composite(background_linear, self._gpu_passes(inputs, depth))
+            return RenderedFrame(frame_number, beauty, {}, inputs.particles, inputs.splash_events)
+        h, w = depth.shape
+        passes: dict[str, np.ndarray] = {}
+        if inputs.streaks is not None:
+            passes["rain"] = self.renderer.render_streaks(inputs.streaks)
+            if self._fog_radiance is not None:
+                passes["rain"] = self._with_fog(passes["rain"], depth)
+        else:
+            passes["rain"] = np.zeros((h, w, 4), np.float32)
+        if inputs.droplets is not None:
+            # sub-pixel droplets (nearly all of a street's) are merged into point energies;
+            # crowns are drawn into the same layer
+            passes["splash"] = self.renderer.render_droplets(
+                inputs.droplets,
+                mode="subframes",
+                merge_subpixel=True,
+                sheets=self._crown_sheets(inputs),
+            )
+        else:
+            passes["splash"] = np.zeros((h, w, 4), np.float32)
+        beauty = self.renderer.composite(background_linear, [passes["rain"], passes["splash"]])
+        return RenderedFrame(frame_number, beauty, passes, inputs.particles, inputs.splash_events)
+
+    @staticmethod
+    def _crown_sheets(inputs: FrameInputs):
+        crowns = inputs.crowns
+        return crowns.sheets() if crowns.n_triangles else None
+
+    def render_codes(
+        self,
+        frame_number: int,
+        background_codes: np.ndarray,
+        inputs: FrameInputs | None = None,
+        *,
+        transfer: str,
+        dtype=np.uint8,
+    ) -> np.ndarray:
+        """Frame ``frame_number`` over a plate given as its integer code values, as codes.
+
+        The passes stay on the GL side and one shader pass decodes the plate, composites in
+        linear light and encodes (``Renderer.composite_encoded``): the beauty of
+        :meth:`render`, encoded, to a code value at rounding boundaries. A plate of another
+        bit depth than ``dtype`` goes through :meth:`render` and ``encode_integers``.
+
+        Parameters
+        ----------
+        frame_number : int
+        background_codes : (H, W, 3) uint8 or uint16 ndarray
+            The plate's ``transfer``-encoded RGB codes.
+        inputs : FrameInputs, optional
+        transfer : {"srgb", "rec709", "linear"}
+        dtype : uint8 or uint16
+            Code values of the result.
+
+        Returns
+        -------
+        (H, W, 3) ndarray of ``dtype``
+        """
+        from ..io._transfer import decode_integers, encode_integers
+
+        if np.asarray(background_codes).dtype != np.dtype(dtype):
+            linear = decode_integers(background_codes, transfer)
+            beauty = self.render(frame_number, linear, inputs, layers=False).beauty
+            return encode_integers(beauty, transfer, dtype)
+        inputs, depth = self._begin(frame_number, inputs)
+        return self.renderer.composite_encoded(background_codes, self._gpu_passes(inputs, depth), transfer)
+
+    def _begin(self, frame_number: int, inputs: FrameInputs | None):
+        """This frame's inputs (prepared here when None) and depth map, uploaded if new."""
+        if inputs is None:
+            inputs = self.prepare(frame_number)
+        if inputs.frame_number != frame_number:
+            raise ValueError(f"inputs of frame {inputs.frame_number} given for frame {frame_number}")
+        depth = self.scene.depth.for_index(self.scene.index_of(frame_number))
+        if depth is not self._depth_uploaded:  # a static camera's one depth map: uploaded once
+            self.renderer.set_scene_depth(depth)
+            self._depth_uploaded = depth
+        return inputs, depth
+
+    def _gpu_passes(self, inputs: FrameInputs, depth) -> list:
+        """The passes of :meth:`render` left on the GL side, front first: [rain, fog, splash]
+        over the background equals [rain over fog, splash] ("over" is associative)."""
+        parts = []
+        if inputs.streaks is not None:
+            parts.append(self.renderer.render_streaks(inputs.streaks, keep_on_gpu=True))
+            if self._fog_radiance is not None:
+                parts.append(self._fog_on_gpu(depth))
+        if inputs.droplets is not None:
+            parts.append(
+                self.renderer.render_droplets(
+                    inputs.droplets,
+                    mode="subframes",
+                    merge_subpixel=True,
+                    sheets=self._crown_sheets(inputs),
+                    keep_on_gpu=True,
+                )
+            )
+        return parts
+
+    def _fog_on_gpu(self, depth: np.ndarray):
+        """The rain-fog layer of ``depth`` as a GpuLayer, uploaded once per depth map."""
+        if self._fog_gpu is None or self._fog_gpu[0] is not depth:
+            self._fog_gpu = (depth, self.renderer.upload_layer("fog", self._fog_layer(depth)))
+        return self._fog_gpu[1]
+
+    def _fog_layer(self, depth: np.ndarray) -> np.ndarray:
+        """(H, W, 4) premultiplied fog of the drops beyond --far (docs/design.md §7)."""
+        from ..rain.fog import rain_fog_transmittance
+
+        t = rain_fog_transmittance(depth, self.rain_rate_mm_h, self.scene.job.far).astype(np.float32)
+        fog = np.empty(depth.shape + (4,), np.float32)
+        fog[..., :3] = self._fog_radiance * (1.0 - t)[..., None]
+        fog[..., 3] = 1.0 - t
+        return fog
+
+    def _with_fog(self, streaks: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Streaks over the rain fog of the drops beyond --far (premultiplied, docs/design.md §7)."""
+        if self._fog_cache is None or self._fog_cache[0] is not depth:
+            self._fog_cache = (depth, self._fog_layer(depth))
+        fog = self._fog_cache[1]
+        # in place, a channel at a time: no full-frame RGBA temporaries
+        behind = 1.0 - np.clip(streaks[..., 3], 0.0, 1.0)
+        for c in range(4):
+            streaks[..., c] += behind * fog[..., c]
+        return streaks
+
+    def release(self) -> None:
+        self.renderer.release()
+
+
+def _mean_radiance(envmap) -> np.ndarray:
+    """Solid-angle-weighted mean radiance (3,) of an environment map."""
+    w = envmap.solid_angle_weights()
+    return (np.einsum("hw,hwc->c", w, envmap.latlong.astype(np.float64)) / w.sum()).astype(np.float32)
+
+
+def _cache_dir() -> Path:
+    from .._resources import user_cache_dir
+
+    return user_cache_dir()
