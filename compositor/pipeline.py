@@ -444,11 +444,12 @@ class FrameRenderer:
         else:
             passes["rain"] = np.zeros((h, w, 4), np.float32)
         if inputs.droplets is not None:
-            # sub-pixel droplets (nearly all of a street's) are merged into point energies;
-            # crowns are drawn into the same layer
+            # each droplet's exposure is a continuous path: capsules, and the sub-pixel ones
+            # (nearly all of a street's) deposited along their path as point energies; crowns
+            # are drawn into the same layer
             passes["splash"] = self.renderer.render_droplets(
                 inputs.droplets,
-                mode="subframes",
+                mode="analytic",
                 merge_subpixel=True,
                 sheets=self._crown_sheets(inputs),
             )
@@ -525,7 +526,7 @@ class FrameRenderer:
             parts.append(
                 self.renderer.render_droplets(
                     inputs.droplets,
-                    mode="subframes",
+                    mode="analytic",  # continuous motion blur (issue 15): capsules, paths
                     merge_subpixel=True,
                     sheets=self._crown_sheets(inputs),
                     keep_on_gpu=True,

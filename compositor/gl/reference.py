@@ -193,6 +193,29 @@ def streaks_numpy(
     return clamp_alpha_numpy(acc)
 
 
+def segments_numpy(
+    start_cam_m: np.ndarray,
+    end_cam_m: np.ndarray,
+    radius_m: np.ndarray,
+    weight: np.ndarray,
+    intrinsics: Intrinsics,
+    depth_m: np.ndarray | None,
+    radiance_rgb: np.ndarray,
+    near_m: float = NEAR_PLANE_M,
+) -> np.ndarray:
+    """Unclamped coverage of weighted segments of one constant radiance (the capsules of the
+    analytic droplet mode), (H, W, 4) float64, premultiplied."""
+    scene_z = scene_depth_or_inf(depth_m, intrinsics)
+    acc = np.zeros((intrinsics.height, intrinsics.width, 4))
+    tex = np.asarray(radiance_rgb, np.float64).reshape(1, 1, 3)
+    for i in range(np.shape(radius_m)[0]):
+        r, w = float(radius_m[i]), float(weight[i])
+        if r > 0 and w > 0:
+            p0, p1 = np.asarray(start_cam_m[i], np.float64), np.asarray(end_cam_m[i], np.float64)
+            _segment_coverage(acc, p0, p1, r, w, tex, intrinsics, scene_z, near_m)
+    return acc
+
+
 def droplets_numpy(
     batch: DropletBatch,
     intrinsics: Intrinsics,

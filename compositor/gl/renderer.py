@@ -62,7 +62,10 @@ droplet's depth is behind the scene. NaN positions are skipped.
 "analytic" draws the droplet's path through its samples as segments with the coverage
 above (see :func:`compositor.gl._prep.droplet_segments` for how the S time slots map to
 segments) and the sprite's coverage-weighted mean radiance ``sum(A RGB) / sum(A)``. The two
-agree when the sprite's A is the disc's coverage (mean A = pi/4).
+agree when the sprite's A is the disc's coverage (mean A = pi/4). With ``merge_subpixel`` the
+segments drawn below ``MIN_SPLAT_RADIUS_PX`` are deposited along their projected path into
+the point-energy map instead (:mod:`compositor.gl._paths`): every droplet's exposure is a
+continuous path, whatever its size (the pipeline's mode; "subframes" draws S dots).
 
 Alpha clamp
 -----------
@@ -108,6 +111,7 @@ import numpy as np
 
 from ..errors import SettingsError
 from ..scene.camera import Intrinsics
+from ._paths import deposit_paths
 from ._prep import (
     MIN_SPLAT_RADIUS_PX,
     NEAR_PLANE_M,
@@ -386,13 +390,17 @@ class Renderer:
         ----------
         batch : DropletBatch
         mode : {"subframes", "analytic"}
-            Average of S sprite splats (EGSR07 §6.2) or analytic capsules through them.
+            Average of S sprite splats (EGSR07 §6.2) or analytic capsules through them (the
+            path's exposure is continuous).
         out : (H, W, 4) float32 ndarray, optional
         merge_subpixel : bool
-            ("subframes" only) Splats smaller than ``MIN_SPLAT_RADIUS_PX`` are added as point
-            energies to the pixel holding their centre (``_prep.split_splats``: the same
-            energy, no disc shape) instead of as enlarged sprites; far cheaper on software GL,
-            where most splash droplets of a street scene are such splats.
+            Droplets drawn smaller than ``MIN_SPLAT_RADIUS_PX`` go into a point-energy map
+            instead of being drawn as enlarged sprites or capsules (far cheaper on software GL,
+            where most splash droplets of a street scene are that small). "subframes": each
+            splat's energy at the pixel holding its centre (``_prep.split_splats``: dotted
+            trails, S points per droplet); "analytic": each path segment's energy deposited
+            continuously along its projected path (``_paths.deposit_paths``), the other
+            segments drawn as capsules: continuous motion blur, what the pipeline draws.
         sheets : (vertices, radiance, alpha), optional
             Thin sheets (crowns) drawn into the same layer, as :meth:`render_triangles` draws
             them, before the alpha clamp: one read-back for the whole splash layer.
@@ -434,6 +442,14 @@ class Renderer:
                     self._depth_tex.use(0)
                     self._sprite_tex.use(1)
                     self._splat_vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=int(data.shape[0]))
+            elif merge_subpixel:
+                k = self.intrinsics
+                (start, end, radius, weight), energy = deposit_paths(
+                    batch.positions_cam_m, batch.radius_m, batch.weight, k.fx, k.fy, k.cx, k.cy, self._scene_z
+                )
+                if not energy.any():
+                    energy = None
+                self._draw_segments(pack_segments(start, end, radius, weight, 0), self._mean_tex)
             else:
                 start, end, radius, weight = droplet_segments(
                     batch.positions_cam_m, batch.radius_m, batch.weight

@@ -1,0 +1,170 @@
+"""Continuous motion blur of droplets (issue 15 §5): capsules and sub-pixel energy along the path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from render_helpers import assert_pass_close, ballistic_droplets, disc_sprite
+
+from compositor.gl import DropletBatch
+from compositor.gl._paths import deposit_paths, deposit_paths_numpy
+from compositor.gl._prep import split_splats
+from compositor.gl.reference import segments_numpy
+from compositor.gl.renderer import sprite_mean_radiance
+
+
+def _moving_subpixel(camera, x0_px, x1_px, y0_px, y1_px, z_m=4.0, radius_m=0.003, n_sub=8):
+    """One sub-pixel droplet moving at constant depth from (x0, y0) to (x1, y1) [px] over the
+    exposure, sampled at the S slot centres (as the simulator samples it)."""
+    t = (np.arange(n_sub) + 0.5) / n_sub
+    x = x0_px + t * (x1_px - x0_px)
+    y = y0_px + t * (y1_px - y0_px)
+    pos = np.stack(
+        [(x - camera.cx) * z_m / camera.fx, (y - camera.cy) * z_m / camera.fy, np.full(n_sub, z_m)], 1
+    )
+    return DropletBatch(
+        pos[:, None, :].astype(np.float32), np.array([radius_m], np.float32), np.ones(1, np.float32)
+    )
+
+
+def _profile_along(energy, x0, x1, y0, y1, margin_px=2.0, bin_px=2.0, half_width_px=2.5):
+    """The trail's intensity profile: the energy of the pixels whose centres lie within
+    ``half_width_px`` of the path, summed in bins of ``bin_px`` along it (its linear density,
+    independent of where the path crosses the pixel grid), over the path's interior
+    (``margin_px`` from each end, where it fades in and out)."""
+    length = np.hypot(x1 - x0, y1 - y0)
+    d = np.array([x1 - x0, y1 - y0]) / length
+    rows, cols = np.mgrid[0 : energy.shape[0], 0 : energy.shape[1]]
+    qx, qy = cols + 0.5 - x0, rows + 0.5 - y0
+    along = qx * d[0] + qy * d[1]
+    across = np.abs(-qx * d[1] + qy * d[0])
+    edges = np.arange(margin_px, length - margin_px - bin_px + 1e-9, bin_px)
+    near = across <= half_width_px
+    return np.array([energy[near & (along >= e) & (along < e + bin_px)].sum() for e in edges])
+
+
+def _scene_z(camera, value=np.inf):
+    return np.full((camera.height, camera.width), value)
+
+
+@pytest.mark.parametrize("slope", [0.0, 0.37, 1.0, 2.3])
+def test_a_fast_subpixel_droplet_leaves_a_gapless_trail_with_the_samples_energy(camera, slope):
+    """>= 40 px in one exposure: the trail's interior has min/max > 0.5 (the issue's bar), and
+    its energy is that of today's 8 sub-frame samples within 2 % (equal here to float32
+    rounding: constant depth, every piece inside the image)."""
+    x0, y0 = 8.3, 6.2
+    dx = 44.0 / np.hypot(1.0, slope)
+    x1, y1 = x0 + dx, y0 + slope * dx
+    batch = _moving_subpixel(camera, x0, x1, y0, y1)
+    k = camera
+    segs, energy = deposit_paths(
+        batch.positions_cam_m, batch.radius_m, batch.weight, k.fx, k.fy, k.cx, k.cy, _scene_z(k)
+    )
+    assert segs[0].shape[0] == 0  # all sub-pixel
+    _, dots = split_splats(
+        batch.positions_cam_m, batch.radius_m, batch.weight, k.fx, k.fy, k.cx, k.cy, _scene_z(k)
+    )
+    np.testing.assert_allclose(energy.sum(dtype=np.float64), dots.sum(dtype=np.float64), rtol=0.02)
+    prof = _profile_along(energy, x0, x1, y0, y1)
+    assert prof.min() / prof.max() > 0.5
+    # the companion: today's sub-frame dots fail the same test (gaps of 44/8 = 5.5 px)
+    dotted = _profile_along(dots, x0, x1, y0, y1)
+    assert dotted.min() / dotted.max() < 0.5
+
+
+def test_the_gap_check_catches_a_trail_with_missing_pieces(camera):
+    """A path deposited with pieces 4 px apart (an 8x too coarse step) is dotted and fails."""
+    x0, y0, x1, y1 = 6.4, 20.1, 56.9, 31.7
+    batch = _moving_subpixel(camera, x0, x1, y0, y1)
+    k = camera
+    _, coarse = deposit_paths(
+        batch.positions_cam_m, batch.radius_m, batch.weight, k.fx, k.fy, k.cx, k.cy, _scene_z(k), step_px=4.0
+    )
+    assert _profile_along(coarse, x0, x1, y0, y1).min() / _profile_along(coarse, x0, x1, y0, y1).max() < 0.5
+
+
+def test_the_energy_check_catches_a_5_percent_error(camera):
+    batch = _moving_subpixel(camera, 5.0, 55.0, 10.0, 40.0)
+    k = camera
+    _, dots = split_splats(
+        batch.positions_cam_m, batch.radius_m, batch.weight, k.fx, k.fy, k.cx, k.cy, _scene_z(k)
+    )
+    heavier = DropletBatch(batch.positions_cam_m, batch.radius_m, batch.weight * 1.05)
+    _, energy = deposit_paths(
+        heavier.positions_cam_m, heavier.radius_m, heavier.weight, k.fx, k.fy, k.cx, k.cy, _scene_z(k)
+    )
+    assert abs(energy.sum(dtype=np.float64) / dots.sum(dtype=np.float64) - 1.0) > 0.02
+
+
+def test_numba_kernel_matches_the_numpy_reference(camera):
+    """Gappy, near-clipped, occluded and mixed-size droplets: the same capsules and energies
+    (float64 in both, float32 out; summation order differs: rtol 1e-5)."""
+    rng = np.random.default_rng(15)
+    batch = ballistic_droplets(rng, 300, 8, radius_m=(0.0005, 0.03), speed_m_s=4.0)
+    pos = batch.positions_cam_m.copy()
+    pos[:3, ::5] = np.nan
+    pos[5:, 1::7] = np.nan
+    pos[::2, 3::11] = np.nan
+    pos[:, 0, 2] = np.linspace(0.02, 0.2, pos.shape[0])  # crosses the near plane
+    scene_z = _scene_z(camera, 2.0)
+    scene_z[:, :20] = np.inf
+    k = camera
+    args = (pos, batch.radius_m, batch.weight, k.fx, k.fy, k.cx, k.cy, scene_z)
+    (s1, e1, r1, w1), en1 = deposit_paths(*args)
+    (s2, e2, r2, w2), en2 = deposit_paths_numpy(*args)
+    assert en2.sum() > 1.0 and s2.shape[0] > 10
+    np.testing.assert_allclose(en1, en2, rtol=1e-5, atol=1e-7)
+
+    def rows(s, e, r, w):
+        a = np.c_[s, e, r, w]
+        return a[np.lexsort(a.T[::-1])]
+
+    # the compiled kernel may fuse p - 0.5 (q - p) into one multiply-add: 1e-7 relative
+    np.testing.assert_allclose(rows(s1, e1, r1, w1), rows(s2, e2, r2, w2), rtol=1e-7, atol=1e-9)
+
+
+def test_occluded_pixels_get_no_path_energy(camera):
+    batch = _moving_subpixel(camera, 4.0, 60.0, 24.0, 24.0, z_m=4.0)
+    scene_z = _scene_z(camera)
+    scene_z[:, 30:40] = 3.0  # a pole in front of the droplet
+    k = camera
+    _, energy = deposit_paths(
+        batch.positions_cam_m, batch.radius_m, batch.weight, k.fx, k.fy, k.cx, k.cy, scene_z
+    )
+    assert energy[:, 30:40].sum() == 0.0
+    assert energy[:, 10:28].sum() > 0 and energy[:, 42:58].sum() > 0
+
+
+def test_continuous_pass_matches_capsules_plus_deposit_reference(renderer, camera):
+    """render_droplets("analytic", merge_subpixel=True) = the analytic numpy reference of the
+    capsules + the deposited energy x the sprite's mean, alpha clamped."""
+    rng = np.random.default_rng(70)
+    sprite = disc_sprite(12, [1.1, 0.8, 0.5])
+    batch = ballistic_droplets(rng, 120, 8, radius_m=(0.001, 0.03), speed_m_s=3.0)
+    depth = np.full((camera.height, camera.width), 2.5)
+    depth[:, :12] = np.inf
+    renderer.set_droplet_sprite(sprite)
+    renderer.set_scene_depth(depth)
+    gl = renderer.render_droplets(batch, "analytic", merge_subpixel=True)
+    k = camera
+    (s, e, r, w), energy = deposit_paths_numpy(
+        batch.positions_cam_m, batch.radius_m, batch.weight, k.fx, k.fy, k.cx, k.cy, depth
+    )
+    assert energy.sum() > 0.1 and s.shape[0] > 5
+    ref = segments_numpy(s, e, r, w, camera, depth, sprite_mean_radiance(sprite))
+    ref += energy[..., None] * renderer._sprite_mean_rgba[None, None, :]
+    a = ref[..., 3:4]
+    ref = np.where(a > 1, ref / np.where(a > 1, a, 1), ref)
+    assert_pass_close("droplets", gl, ref)
+
+
+def test_continuous_and_subframe_passes_carry_the_same_energy(renderer, camera):
+    """Mixed sizes, moving in depth: total premultiplied RGBA within 2 % of the sprite pass."""
+    rng = np.random.default_rng(8)
+    renderer.set_droplet_sprite(disc_sprite(16, [1.2, 0.9, 0.6]))
+    b = ballistic_droplets(rng, 200, 8, radius_m=(0.0008, 0.012), speed_m_s=2.5)
+    batch = DropletBatch(b.positions_cam_m, b.radius_m, b.weight * np.float32(0.3))
+    sub = renderer.render_droplets(batch, "subframes", merge_subpixel=True).astype(np.float64)
+    cont = renderer.render_droplets(batch, "analytic", merge_subpixel=True).astype(np.float64)
+    assert sub[..., 3].max() < 1.0  # no clamp: the sums compare energies
+    np.testing.assert_allclose(cont.sum((0, 1)), sub.sum((0, 1)), rtol=0.02)

@@ -1,0 +1,192 @@
+"""Measure what issue 15 names on the sample street: the passes' energy after the alpha clamp
+with the pipeline's default level of detail against the unthinned render of the same seed,
+the saturated pixels of each, and the single-pixel specks among the splash pass's lit blobs.
+
+Run from a source checkout::
+
+    PYTHONPATH=$PWD python tools/measure_image_correctness.py [--width 640 --height 360]
+        [--rain-rate 25] [--frames 10,11,12] [--crops /tmp/crops]
+
+The scene is made by ``samples/street/make_sample.py`` at the size asked for (the bundled one
+at 640x360). "Unthinned" is the same job with the drop field's budget above its expected
+drop count and the splash level of detail off (every splash drawn with weight 1): the
+render the thinning stands in for. The frames are rendered through ``FrameRenderer.render``
+(the layers read back after the clamp, as ``--aov`` writes them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+#: Alpha from which a pixel counts as saturated (the clamp binds at 1; float32 sums of
+#: many splats reach 1 - 1e-4 without a drop covering the pixel for the whole exposure).
+SATURATED_ALPHA = 0.999
+
+#: Alpha from which a splash pixel counts as lit for the blob statistics: 1/255, the
+#: smallest alpha that changes an 8-bit code over a bright plate.
+LIT_ALPHA = 1.0 / 255.0
+
+
+def speck_fraction(alpha: np.ndarray, lit: float = LIT_ALPHA) -> tuple[float, int]:
+    """Fraction of the 8-connected blobs of pixels with alpha > ``lit`` that are one pixel.
+
+    Parameters
+    ----------
+    alpha : (H, W) ndarray
+
+    Returns
+    -------
+    (fraction, number of blobs)
+    """
+    from scipy import ndimage
+
+    labels, n = ndimage.label(alpha > lit, structure=np.ones((3, 3)))
+    if n == 0:
+        return 0.0, 0
+    sizes = np.bincount(labels.reshape(-1))[1:]
+    return float(np.count_nonzero(sizes == 1)) / n, int(n)
+
+
+def _scene_paths(width: int, height: int, folder: Path) -> dict[str, str]:
+    if (width, height) == (640, 360):
+        base = ROOT / "samples" / "street"
+        return {k: str(base / f) for k, f in _FILES.items()}
+    from compositor.bench import _make_scene
+
+    return _make_scene(folder, width, height, 24)
+
+
+_FILES = {
+    "input": "street.mp4",
+    "depth": "depth.exr",
+    "mask": "mask.png",
+    "materials": "materials.toml",
+    "env": "env.exr",
+}
+
+
+def _renderers(paths: dict, rain_rate: float, seed: int, unthinned: bool = True):
+    """(default FrameRenderer, unthinned FrameRenderer or None) of the same job."""
+    from compositor import RenderJob
+    from compositor.impacts import SplashSettings, SplashSimulator
+    from compositor.pipeline import FrameRenderer, Scene
+    from compositor.rain.field import DropField
+
+    job = RenderJob(output="/tmp/unused.mp4", rain_rate=rain_rate, seed=seed, **paths)
+    scene = Scene.load(job)
+    default = FrameRenderer(scene)
+    if not unthinned:
+        return scene, default, None
+    full = FrameRenderer(scene)
+    f = default._field
+    expected = float(sum(s.expected_in_view for s in f._slabs)) if hasattr(f, "_slabs") else 0.0
+    full._field = DropField(
+        scene.intrinsics,
+        scene.up_cam,
+        full.rain_rate_mm_h,
+        seed=seed,
+        wind_m_s=tuple(full.wind_m_s),
+        near_m=job.near,
+        far_m=job.far,
+        max_drops=int(4 * expected) + 1_000_000,
+    )
+    geometry = scene.geometry(0)
+    base = default._splash_simulator(0)
+    full._splash = SplashSimulator(
+        geometry,
+        full.rain_rate_mm_h,
+        scene.fps,
+        full.exposure_s,
+        seed=seed,
+        wind_m_s=full.wind_m_s,
+        settings=SplashSettings(lod=False),
+        crown_radiance_rgb=base.crown_radiance_rgb,
+    )
+    full._splash_geometry = geometry
+    return scene, default, full
+
+
+def measure(
+    width: int,
+    height: int,
+    rain_rate: float,
+    frames: list[int],
+    seed: int,
+    crops: Path | None,
+    unthinned: bool = True,
+):
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = _scene_paths(width, height, Path(tmp))
+        scene, default, full = _renderers(paths, rain_rate, seed, unthinned)
+        stats = {"default": [], "unthinned": []}
+        which = (("default", default), ("unthinned", full)) if unthinned else (("default", default),)
+        for k in frames:
+            bg = scene.source.read(scene.index_of(k))
+            for name, r in which:
+                out = r.render(k, bg)
+                row = {}
+                for layer in ("rain", "splash"):
+                    a = out.layers[layer][..., 3]
+                    row[f"{layer}_alpha_mean"] = float(a.mean(dtype=np.float64))
+                    row[f"{layer}_saturated"] = float(np.mean(a >= SATURATED_ALPHA))
+                frac, n = speck_fraction(out.layers["splash"][..., 3])
+                row["splash_specks"], row["splash_blobs"] = frac, n
+                stats[name].append(row)
+                if crops is not None:
+                    _write_crops(crops, name, k, bg, out)
+        for _, r in which:
+            r.release()
+    return _summary({k: v for k, v in stats.items() if v})
+
+
+def _summary(stats: dict) -> dict:
+    out = {}
+    for name, rows in stats.items():
+        out[name] = {key: float(np.mean([r[key] for r in rows])) for key in rows[0]}
+    if "unthinned" not in out:
+        return out
+    d, u = out["default"], out["unthinned"]
+    for layer in ("rain", "splash"):
+        out[f"{layer}_alpha_ratio"] = d[f"{layer}_alpha_mean"] / max(u[f"{layer}_alpha_mean"], 1e-30)
+        out[f"{layer}_saturated_excess"] = d[f"{layer}_saturated"] - u[f"{layer}_saturated"]
+    return out
+
+
+def _write_crops(folder: Path, name: str, k: int, bg, out) -> None:
+    from compositor import io
+
+    folder.mkdir(parents=True, exist_ok=True)
+    io.write_image(str(folder / f"{name}_{k}_beauty.png"), io.linear_to_srgb(np.clip(out.beauty, 0, 1)))
+    splash = out.layers["splash"]
+    io.write_image(str(folder / f"{name}_{k}_splash.png"), io.linear_to_srgb(np.clip(splash[..., :3], 0, 1)))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=360)
+    ap.add_argument("--rain-rate", type=float, default=25.0)
+    ap.add_argument("--frames", default="10,11,12")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--crops", type=Path, default=None, help="write beauty and splash PNGs here")
+    ap.add_argument("--no-unthinned", action="store_true", help="only the default render (specks)")
+    args = ap.parse_args(argv)
+    frames = [int(x) for x in args.frames.split(",")]
+    result = measure(
+        args.width, args.height, args.rain_rate, frames, args.seed, args.crops, not args.no_unthinned
+    )
+    print(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
