@@ -362,10 +362,16 @@ class FrameRenderer:
                 from .rain.fog import fog_radiance
 
                 self._fog_radiance = fog_radiance(self._appearance).astype(np.float32)
+        self._crown_radiance_rgb = None
         if job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
+            from .gl.renderer import sprite_mean_radiance
             from .optics import sphere_sprite
 
-            self.renderer.set_droplet_sprite(sphere_sprite(scene.envmap))
+            sprite = sphere_sprite(scene.envmap)
+            self.renderer.set_droplet_sprite(sprite)
+            # a crown's water sheet transmits and reflects the environment as a droplet does:
+            # its radiance is the droplet sprite's coverage-weighted mean (issue 15 §2)
+            self._crown_radiance_rgb = sprite_mean_radiance(sprite)
 
     def _fall_direction(self) -> np.ndarray:
         from .rain.drops import terminal_speed_m_s
@@ -394,6 +400,7 @@ class FrameRenderer:
                     max_splashes_per_frame=job.max_splashes or splash_budget(self.scene.intrinsics),
                 ),
                 drips=drips,
+                crown_radiance_rgb=self._crown_radiance_rgb,
             )
             self._splash_geometry = geometry
         return self._splash
@@ -563,12 +570,6 @@ class FrameRenderer:
 
     def release(self) -> None:
         self.renderer.release()
-
-
-def _mean_radiance(envmap) -> np.ndarray:
-    """Solid-angle-weighted mean radiance (3,) of an environment map."""
-    w = envmap.solid_angle_weights()
-    return (np.einsum("hw,hwc->c", w, envmap.latlong.astype(np.float64)) / w.sum()).astype(np.float32)
 
 
 def _cache_dir() -> Path:
