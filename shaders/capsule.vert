@@ -4,6 +4,7 @@
 #include "camera.glsl"
 
 uniform float u_min_radius_px;
+uniform float u_max_spread_alpha;
 
 in vec3 in_start;
 in vec3 in_end;
@@ -30,12 +31,18 @@ void main() {
     // energy-preserving minimum size: r_eff = max(r_px, r_min), weight * (r_px / r_eff)^2
     float r_px_min = min(u_focal_px.x, u_focal_px.y) * in_radius / z_far;
     float s = max(1.0, u_min_radius_px / r_px_min);
+    vec2 d = p1 - p0;
+    float len = length(d);
+    // a weighted (thinned) segment is spread wider until its peak per-pixel alpha is at most
+    // u_max_spread_alpha or what weight 1 gives (compositor/gl/_prep.py spread_scale)
+    float streak = len > 1e-6 ? 2.0 * r_px_min / len : 3.0e38;
+    float target = max(u_max_spread_alpha, min(1.0 / (s * s), streak / s));
+    float s_spread = min(sqrt(in_weight / target), len > 1e-6 ? in_weight * streak / target : 3.0e38);
+    s = max(s, s_spread);
     float r_draw = in_radius * s;
     // pixel centres more than r from the path get no coverage; 0.05 px covers GL's vertex
     // snapping (1/256 px on llvmpipe and NVIDIA) so no covered centre falls outside
     float bound = max(u_focal_px.x, u_focal_px.y) * r_draw / z_near + 0.05;
-    vec2 d = p1 - p0;
-    float len = length(d);
     vec2 dir = len > 1e-6 ? d / len : vec2(1.0, 0.0);
     vec2 perp = vec2(-dir.y, dir.x);
     float along = (gl_VertexID & 1) == 0 ? -bound : len + bound;

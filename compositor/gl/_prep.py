@@ -20,6 +20,17 @@ NEAR_PLANE_M: float = 0.05
 #: (renderer convention, task brief E: "r_eff = max(r_px, ~0.75 px)").
 MIN_SPLAT_RADIUS_PX: float = 0.75
 
+#: Peak alpha a drawn weighted disc may add to one pixel [1] (issue 15 §1). A thinned far drop of
+#: weight w stands for w drops: drawn at its own size it would add w times a drop's coverage to
+#: its few pixels and saturate them, and the alpha clamp would lose what the weight keeps. So a
+#: weighted segment is drawn wider, radius x s, weight / s^2 (the same energy, as for
+#: MIN_SPLAT_RADIUS_PX), until its peak per-pixel alpha w / s^2 min(1, 2 s r_px / L) (L its
+#: projected length [px]) is at most this, or at most what the same drop of weight 1 gives
+#: (:func:`spread_scale`). 0.125 keeps the sum of a few overlapping spread streaks below the
+#: clamp (the thinned far rain of the sample street covers ~7 % of the frame's alpha); a drop
+#: of weight 1 is never widened.
+MAX_SPREAD_ALPHA: float = 0.125
+
 #: A segment whose motion relative to the pixel ray is below 1e-4 drop radii over the
 #: exposure is treated as static (|B|^2 < this, in units of the drawn radius squared).
 STATIC_MOTION_SQ: float = 1.0e-8
@@ -379,3 +390,37 @@ def add_point_energies(energy: np.ndarray, sprite_mean_rgba: np.ndarray, out: np
     lit = np.flatnonzero(flat)
     rgba = out.reshape(-1, 4)
     rgba[lit] += flat[lit, None] * np.asarray(sprite_mean_rgba, np.float32)
+
+
+def spread_scale(r_px_far: np.ndarray, length_px: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Factor s by which a segment's drawn radius grows (its weight shrinks by s^2).
+
+    ``s = max(s0, s_spread)``: ``s0 = max(1, MIN_SPLAT_RADIUS_PX / r_px_far)`` the minimum
+    size, and ``s_spread`` the least s with ``w f(s) <= max(MAX_SPREAD_ALPHA, f(s0))``, where
+    ``f(s) = min(1, 2 s r / L) / s^2`` is the peak tau/T of the disc drawn at s (a pixel on the
+    path is covered for 2 s r / L of the exposure, or all of it). The capsule shader computes
+    the same (``capsule.vert``).
+
+    Parameters
+    ----------
+    r_px_far : ndarray
+        Projected radius at the segment's far end [px].
+    length_px : ndarray
+        Projected length of the segment [px].
+    weight : ndarray
+        Level-of-detail weight.
+
+    Returns
+    -------
+    ndarray, float64, >= 1
+    """
+    r = np.asarray(r_px_far, np.float64)
+    length = np.asarray(length_px, np.float64)
+    w = np.asarray(weight, np.float64)
+    s0 = np.maximum(1.0, MIN_SPLAT_RADIUS_PX / r)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        streak = np.where(length > 1e-6, 2.0 * r / np.maximum(length, 1e-6), np.inf)
+        f0 = np.minimum(1.0 / s0**2, streak / s0)
+        target = np.maximum(MAX_SPREAD_ALPHA, f0)
+        s_spread = np.minimum(np.sqrt(w / target), np.where(length > 1e-6, w * streak / target, np.inf))
+    return np.maximum(s0, s_spread)

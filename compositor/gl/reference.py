@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..scene.camera import Intrinsics
-from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, STATIC_MOTION_SQ, droplet_segments
+from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, STATIC_MOTION_SQ, droplet_segments, spread_scale
 from .batches import DropletBatch, StreakBatch
 from .renderer import premultiplied_sprite, sprite_mean_radiance
 
@@ -101,7 +101,11 @@ def _segment_coverage(
     z_lo, z_hi = max(z0 + t_lo * dz, near_m), max(z0 + t_hi * dz, near_m)
     # energy-preserving minimum size over the part of the exposure that is drawn
     r_px_min = min(k.fx, k.fy) * radius_m / max(z_lo, z_hi)
-    scale = max(1.0, MIN_SPLAT_RADIUS_PX / r_px_min)
+    # and the spreading of weighted segments (issue 15 §1), on the drawn (clipped) part
+    seg_lo, seg_hi = p0 + t_lo * (p1 - p0), p0 + t_hi * (p1 - p0)
+    seg_lo[2], seg_hi[2] = z_lo, z_hi
+    length_px = float(np.hypot(*(k.project(seg_hi) - k.project(seg_lo))))
+    scale = float(spread_scale(r_px_min, length_px, weight))
     r_draw = radius_m * scale
     w_eff = weight / scale**2
 

@@ -113,6 +113,7 @@ from ..errors import SettingsError
 from ..scene.camera import Intrinsics
 from ._paths import deposit_paths
 from ._prep import (
+    MAX_SPREAD_ALPHA,
     MIN_SPLAT_RADIUS_PX,
     NEAR_PLANE_M,
     SEGMENT_ATTRIBUTES,
@@ -210,6 +211,7 @@ class Renderer:
             set_uniform(prog, "u_centre_px", (float(intrinsics.cx), float(intrinsics.cy)))
             set_uniform(prog, "u_size_px", (float(w), float(h)))
             set_uniform(prog, "u_min_radius_px", MIN_SPLAT_RADIUS_PX)
+            set_uniform(prog, "u_max_spread_alpha", MAX_SPREAD_ALPHA)
             set_uniform(prog, "u_near_m", NEAR_PLANE_M)
             set_uniform(prog, "u_depth", 0)
             set_uniform(prog, "u_texture", 1)
