@@ -330,6 +330,13 @@ class FrameRenderer:
         self.rain_rate_mm_h, self.wind_m_s = rain_parameters(job)
         self.exposure_s = exposure_seconds(job, scene.fps)
         self.renderer = Renderer(scene.intrinsics)
+        if job.defocus:
+            from .gl._lens import ThinLens
+
+            k = scene.intrinsics
+            self.renderer.set_lens(
+                ThinLens.from_camera(k.fx, k.width, job.focus_m, job.f_number, job.sensor_width_mm)
+            )
         self.fall_dir_cam = self._fall_direction()
         self._field = None
         self._appearance = None

@@ -100,6 +100,9 @@ class RenderJob:
     max_splashes: int | None = None
     fog: bool = True
     defocus: bool = False
+    focus_m: float = 10.0
+    f_number: float = 2.8
+    sensor_width_mm: float = 36.0
     codec: str = "libx264"
     crf: int = 18
     transfer: str | None = None
@@ -137,6 +140,9 @@ class RenderJob:
         finite("far", self.far, 0.1, 10_000.0)
         finite("depth_scale", self.depth_scale, 0.0, None, lo_open=True)
         finite("crf", self.crf, 0, 63)
+        finite("focus_m", self.focus_m, 0.0, 1e6, lo_open=True)
+        finite("f_number", self.f_number, 0.5, 128.0)
+        finite("sensor_width_mm", self.sensor_width_mm, 1.0, 100.0)
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise SettingsError(f"--seed must be a non-negative integer, got {self.seed!r}")
         if not isinstance(self.start_frame, int) or isinstance(self.start_frame, bool):

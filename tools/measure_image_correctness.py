@@ -74,11 +74,16 @@ _FILES = {
 }
 
 
-def _renderers(paths: dict, rain_rate: float, seed: int, unthinned: bool = True):
-    """(default FrameRenderer, unthinned FrameRenderer or None) of the same job."""
+def _renderers(paths: dict, rain_rate: float, seed: int, unthinned: bool = True, light: bool = False):
+    """(default FrameRenderer, unthinned FrameRenderer or None) of the same job.
+
+    With ``light`` the reference is lightly thinned instead (weights <= ~10: the drop field's
+    budget a tenth of its expected drops, the splash keep floor 0.1 and no splash budget), for
+    a machine where the unthinned field (21.6 M drops and 16.6 M droplets a frame on the
+    640x360 street at 25 mm/h; ~10 min of simulation per frame on 2 cores) is too slow."""
     from compositor import RenderJob
     from compositor.impacts import SplashSettings, SplashSimulator
-    from compositor.pipeline import FrameRenderer, Scene
+    from compositor.pipeline import SPLASH_LOD_MIN_RADIUS_PX, FrameRenderer, Scene
     from compositor.rain.field import DropField
 
     job = RenderJob(output="/tmp/unused.mp4", rain_rate=rain_rate, seed=seed, **paths)
@@ -97,7 +102,7 @@ def _renderers(paths: dict, rain_rate: float, seed: int, unthinned: bool = True)
         wind_m_s=tuple(full.wind_m_s),
         near_m=job.near,
         far_m=job.far,
-        max_drops=int(4 * expected) + 1_000_000,
+        max_drops=int(expected / 10) if light else int(4 * expected) + 1_000_000,
     )
     geometry = scene.geometry(0)
     base = default._splash_simulator(0)
@@ -108,7 +113,9 @@ def _renderers(paths: dict, rain_rate: float, seed: int, unthinned: bool = True)
         full.exposure_s,
         seed=seed,
         wind_m_s=full.wind_m_s,
-        settings=SplashSettings(lod=False),
+        settings=SplashSettings(
+            lod=light, lod_min_radius_px=SPLASH_LOD_MIN_RADIUS_PX, lod_min_keep_fraction=0.1
+        ),
         crown_radiance_rgb=base.crown_radiance_rgb,
     )
     full._splash_geometry = geometry
@@ -123,10 +130,11 @@ def measure(
     seed: int,
     crops: Path | None,
     unthinned: bool = True,
+    light: bool = False,
 ):
     with tempfile.TemporaryDirectory() as tmp:
         paths = _scene_paths(width, height, Path(tmp))
-        scene, default, full = _renderers(paths, rain_rate, seed, unthinned)
+        scene, default, full = _renderers(paths, rain_rate, seed, unthinned, light)
         stats = {"default": [], "unthinned": []}
         which = (("default", default), ("unthinned", full)) if unthinned else (("default", default),)
         for k in frames:
@@ -179,10 +187,18 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--crops", type=Path, default=None, help="write beauty and splash PNGs here")
     ap.add_argument("--no-unthinned", action="store_true", help="only the default render (specks)")
+    ap.add_argument("--light", action="store_true", help="a lightly thinned reference (weights <= ~10)")
     args = ap.parse_args(argv)
     frames = [int(x) for x in args.frames.split(",")]
     result = measure(
-        args.width, args.height, args.rain_rate, frames, args.seed, args.crops, not args.no_unthinned
+        args.width,
+        args.height,
+        args.rain_rate,
+        frames,
+        args.seed,
+        args.crops,
+        not args.no_unthinned,
+        args.light,
     )
     print(json.dumps(result, indent=1))
     return 0

@@ -171,7 +171,29 @@ _OPTIONS = [
         ),
     ),
     (("--fog/--no-fog",), dict(default=True, help="Rain fog for the drops beyond --far.")),
-    (("--defocus/--no-defocus",), dict(default=False, help="Defocus blur for drops near the lens.")),
+    (
+        ("--defocus/--no-defocus",),
+        dict(
+            default=False, help="Thin-lens defocus of the drops (--focus-m, --f-number, --sensor-width-mm)."
+        ),
+    ),
+    (
+        ("--focus-m",),
+        dict(
+            type=float, default=10.0, show_default=True, metavar="M", help="Focus distance for --defocus [m]."
+        ),
+    ),
+    (("--f-number",), dict(type=float, default=2.8, show_default=True, help="Aperture for --defocus.")),
+    (
+        ("--sensor-width-mm",),
+        dict(
+            type=float,
+            default=36.0,
+            show_default=True,
+            metavar="MM",
+            help="Sensor width for --defocus (with the field of view it gives the focal length).",
+        ),
+    ),
     (("--codec",), dict(default="libx264", show_default=True, help="Video codec for video outputs.")),
     (
         ("--crf",),

@@ -111,6 +111,7 @@ import numpy as np
 
 from ..errors import SettingsError
 from ..scene.camera import Intrinsics
+from ._lens import ThinLens
 from ._paths import deposit_paths
 from ._prep import (
     MAX_SPREAD_ALPHA,
@@ -239,6 +240,7 @@ class Renderer:
         self._luts: dict[tuple[str, int], moderngl.Texture] = {}
         self._tex = tex
 
+        self._lens: ThinLens | None = None
         self._streak_tex: moderngl.TextureArray | None = None
         self._streak_layers = 0
         self._sprite_tex: moderngl.Texture | None = None
@@ -340,6 +342,16 @@ class Renderer:
         self._sprite_mean_rgba = premult.astype(np.float32).mean(axis=(0, 1), dtype=np.float64)
         self._mean_tex.write(sprite_mean_radiance(s).astype(np.float32).reshape(1, 1, 1, 3))
 
+    def set_lens(self, lens: ThinLens | None) -> None:
+        """Thin-lens defocus of every drop and droplet drawn from now on (None: a pinhole).
+
+        Each drop is drawn with the radius ``r + R(z)`` and the weight ``w (r / (r + R))^2``
+        of :meth:`ThinLens.defocused` (R the circle of confusion's radius in its plane, at its
+        mid-exposure depth): the same energy, spread over the blur (``--defocus``).
+        """
+        self._check_alive()
+        self._lens = lens
+
     # ------------------------------------------------------------------ passes
 
     def render_streaks(
@@ -364,7 +376,11 @@ class Renderer:
         self._check_alive()
         if self._streak_tex is None:
             raise SettingsError("set_streak_textures() must be called before render_streaks()")
-        data = pack_segments(batch.start_cam_m, batch.end_cam_m, batch.radius_m, batch.weight, batch.layer)
+        radius, weight = batch.radius_m, batch.weight
+        if self._lens is not None and len(batch):
+            z_mid = 0.5 * (batch.start_cam_m[:, 2].astype(np.float64) + batch.end_cam_m[:, 2])
+            radius, weight = self._lens.defocused(radius, weight, z_mid)
+        data = pack_segments(batch.start_cam_m, batch.end_cam_m, radius, weight, batch.layer)
         if data.shape[0] and (data["layer"].min() < 0 or data["layer"].max() >= self._streak_layers):
             raise SettingsError(
                 f"streak layer {int(data['layer'].min())}..{int(data['layer'].max())} outside "
@@ -423,6 +439,13 @@ class Renderer:
             raise SettingsError("set_droplet_sprite() must be called before render_droplets()")
         self._begin_accumulation(self._target("splash") if keep_on_gpu else None)
         energy = None
+        if self._lens is not None and len(batch) and batch.positions_cam_m.shape[0]:
+            z = batch.positions_cam_m[..., 2].astype(np.float64)
+            n_valid = np.isfinite(z).sum(0)
+            z_mid = np.where(n_valid > 0, np.nansum(z, 0) / np.maximum(n_valid, 1), np.nan)
+            batch = DropletBatch(
+                batch.positions_cam_m, *self._lens.defocused(batch.radius_m, batch.weight, z_mid)
+            )
         if len(batch) and batch.positions_cam_m.shape[0]:
             if mode == "subframes":
                 if merge_subpixel:

@@ -143,6 +143,8 @@ def test_envmap_not_readable(scene):
         ("--wind", "900,0,0", "--wind"),
         ("--frames", "500-600", "outside"),
         ("--frames", "banana", "--frames"),
+        ("--f-number", "0", "--f-number"),
+        ("--focus-m", "-2", "--focus-m"),
     ],
 )
 def test_absurd_settings(scene, flag, value, needle):
