@@ -348,7 +348,7 @@ class FrameRenderer:
         self._splash = None
         self._splash_geometry = None
         if job.streaks and self.rain_rate_mm_h > 0:
-            from .rain.appearance import build_streak_appearance
+            from .rain.appearance import build_streak_appearance, view_azimuths_deg
             from .rain.field import DropField
 
             self._field = DropField(
@@ -361,8 +361,16 @@ class FrameRenderer:
                 far_m=job.far,
                 max_drops=job.max_drops or streak_budget(scene.intrinsics),
             )
+            # streaks lit per view direction: the database spans the azimuths of the image's rays
+            k = scene.intrinsics
+            border_px = [(x, y) for x in (0, k.width / 2, k.width) for y in (0, k.height / 2, k.height)]
+            border_rays = [((x - k.cx) / k.fx, (y - k.cy) / k.fy, 1.0) for x, y in border_px]
             self._appearance = build_streak_appearance(
-                scene.envmap, self.fall_dir_cam, self.exposure_s, cache_dir=_cache_dir()
+                scene.envmap,
+                self.fall_dir_cam,
+                self.exposure_s,
+                cache_dir=_cache_dir(),
+                azimuths_deg=view_azimuths_deg(np.array(border_rays), self.fall_dir_cam),
             )
             self.renderer.set_streak_textures(self._appearance.textures)
             if job.fog:

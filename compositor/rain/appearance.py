@@ -6,11 +6,15 @@ here per scene from the scene's environment map and cached.
 How a texture is made
 ---------------------
 For each view elevation ``e`` (angle of the camera ray to the plane perpendicular to the fall
-direction; positive = looking down the fall, at a drop below the camera) the drop is seen
-orthographically along ``v = cos e h + sin e f`` (``f`` the fall direction, ``h`` the optical
-axis made perpendicular to it), so it appears moving along ``s`` = ``f`` projected onto the
-image plane; ``c = s × v`` is the across axis (for a level camera looking ahead: streak
-down the image, +c = image right).
+direction; positive = looking down the fall, at a drop below the camera) and view azimuth ``a``
+(angle of the ray around the fall axis from ``h``, the optical axis made perpendicular to the
+fall ``f``; positive toward ``f × h``, the image's right for a level camera) the drop is seen
+orthographically along ``v = cos e (cos a h + sin a (f × h)) + sin e f``, so it appears moving
+along ``s`` = ``f`` projected perpendicular to v; ``c = s × v`` is the across axis (for a level
+camera looking ahead: streak down the image, +c = image right). A drop at the edge of a wide
+view refracts the environment rotated by its azimuth (issue 15 §3): the database holds the
+azimuths of the camera's rays (:func:`view_azimuths_deg`), and each drop takes the layer of
+its own ray's nearest (azimuth, elevation).
 
 1. The drop's shape at a time is two numbers, ``(sin ω₂t, sin ω₃t)``; the drop is ray-traced
    (:mod:`compositor.optics.dielectric`, Fresnel, refraction, internal bounces, n = 1.333) on a
@@ -41,7 +45,7 @@ import json
 import math
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -66,14 +70,14 @@ _DATABASE_VERSION = 1
 
 @dataclass(frozen=True)
 class StreakAppearance:
-    """A texture array of streaks, one layer per (view elevation, oscillation phase).
+    """A texture array of streaks, one layer per (view azimuth, view elevation, oscillation phase).
 
     Attributes
     ----------
     textures : (L, h, w, 3) float32
         Scene-linear drop radiance ``E``; axis h along the streak (shutter open -> close),
-        axis w across the drop (-r .. +r). ``L = len(elevations_deg) * n_phases``; layer
-        ``i_e * n_phases + phase``.
+        axis w across the drop (-r .. +r). ``L = len(azimuths_deg) * len(elevations_deg) *
+        n_phases``; layer ``(i_a * len(elevations_deg) + i_e) * n_phases + phase``.
     coverage : (L, h, w) float32
         Chord of the drop's silhouette at each across offset over its diameter (module doc).
     elevations_deg : (E,) float64
@@ -84,6 +88,9 @@ class StreakAppearance:
     exposure_s, diameter_mm : float
     oscillation_period_s : float
         Period of the (2, 0) mode; the field advances each drop's phase by time / period.
+    azimuths_deg : (A,) float64
+        View azimuths of the layers (module docstring); ``(0,)``: every drop as if on the
+        optical axis's vertical plane.
     """
 
     textures: np.ndarray
@@ -94,6 +101,13 @@ class StreakAppearance:
     exposure_s: float
     diameter_mm: float
     oscillation_period_s: float
+    azimuths_deg: np.ndarray = field(default_factory=lambda: np.zeros(1))
+
+    def view_azimuth_deg(self, view_dirs_cam: np.ndarray) -> np.ndarray:
+        """Azimuth [deg] (N,) of camera rays (N, 3) around the fall axis, from the optical axis."""
+        d = np.asarray(view_dirs_cam, dtype=np.float64)
+        h = _perp_unit(np.array([0.0, 0.0, 1.0]), self.fall_dir_cam, np.array([1.0, 0.0, 0.0]))
+        return np.degrees(np.arctan2(d @ np.cross(self.fall_dir_cam, h), d @ h))
 
     def view_elevation_deg(self, view_dirs_cam: np.ndarray) -> np.ndarray:
         """Elevation [deg] (N,) of camera rays (N, 3) w.r.t. the plane perpendicular to the fall."""
@@ -104,12 +118,46 @@ class StreakAppearance:
     def layer_for(self, view_dirs_cam: np.ndarray, phase: np.ndarray) -> np.ndarray:
         """Texture layer (N,) int32 for camera rays to the drops (N, 3) and phases (N,) int.
 
-        The nearest tabulated elevation; the phase is taken modulo ``n_phases``.
+        The nearest tabulated azimuth and elevation; the phase is taken modulo ``n_phases``.
         """
         el = self.view_elevation_deg(view_dirs_cam)
         i_e = np.argmin(np.abs(el[:, None] - self.elevations_deg[None, :]), axis=1)
+        i_a = 0
+        if self.azimuths_deg.size > 1:
+            az = self.view_azimuth_deg(view_dirs_cam)
+            i_a = np.argmin(np.abs(az[:, None] - self.azimuths_deg[None, :]), axis=1)
         ph = np.mod(np.asarray(phase, dtype=np.int64), self.n_phases)
-        return (i_e * self.n_phases + ph).astype(np.int32)
+        return ((i_a * self.elevations_deg.size + i_e) * self.n_phases + ph).astype(np.int32)
+
+
+#: Largest spacing of the database's view azimuths [deg] (:func:`view_azimuths_deg`): the
+#: environment a drop refracts turns with its azimuth; 15 deg is the elevation table's 20 deg
+#: spacing, a little finer, for the horizon's lights that sweep across a wide view.
+AZIMUTH_STEP_DEG: float = 15.0
+
+
+def view_azimuths_deg(
+    view_dirs_cam: np.ndarray, fall_dir_cam, step_deg: float = AZIMUTH_STEP_DEG
+) -> np.ndarray:
+    """Azimuths for the database: evenly spaced, at most ``step_deg`` apart, spanning those of
+    the given camera rays (e.g. the image's border), symmetric about 0 if the rays are.
+
+    Parameters
+    ----------
+    view_dirs_cam : (N, 3) ndarray
+    fall_dir_cam : (3,) array_like
+
+    Returns
+    -------
+    (A,) float64
+    """
+    fall = _unit(fall_dir_cam, "fall direction")
+    h = _perp_unit(np.array([0.0, 0.0, 1.0]), fall, np.array([1.0, 0.0, 0.0]))
+    d = np.asarray(view_dirs_cam, np.float64).reshape(-1, 3)
+    az = np.degrees(np.arctan2(d @ np.cross(fall, h), d @ h))
+    lo, hi = float(az.min()), float(az.max())
+    n = max(1, int(math.ceil((hi - lo) / float(step_deg) - 1e-9)) + 1)
+    return np.linspace(lo, hi, n) if n > 1 else np.array([0.5 * (lo + hi)])
 
 
 def _unit(v, what: str) -> np.ndarray:
@@ -137,6 +185,7 @@ def build_streak_appearance(
     diameter_mm: float = 1.6,
     cache_dir: Path | None = None,
     elevations_deg=(-80.0, -60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0, 80.0),
+    azimuths_deg=(0.0,),
     n_phases: int = 10,
     width: int = 16,
     length: int = 64,
@@ -163,7 +212,9 @@ def build_streak_appearance(
         Drop diameter (GN06: 1.6 mm); sets the oblateness and the oscillation frequencies.
     cache_dir : Path or None
         Where to keep ``streaks-<hash>.npz``, keyed by a hash of the envmap and every setting.
-    elevations_deg, n_phases, width, length : database layout.
+    elevations_deg, azimuths_deg, n_phases, width, length : database layout (azimuths: see
+        :func:`view_azimuths_deg`; the default ``(0,)`` traces every drop as if it were on the
+        optical axis's vertical plane).
     rays_across, rays_along : rays per texel across, rays per column along the drop.
     n_states : int
         Grid size per oscillation mode of the traced shapes (interpolated between).
@@ -184,6 +235,9 @@ def build_streak_appearance(
     elev = np.asarray(elevations_deg, dtype=np.float64).reshape(-1)
     if elev.size == 0 or np.any(np.abs(elev) >= 90.0):
         raise SettingsError(f"view elevations must lie in (-90, 90) degrees, got {elev.tolist()}")
+    azim = np.asarray(azimuths_deg, dtype=np.float64).reshape(-1)
+    if azim.size == 0 or not np.all(np.abs(azim) < 180.0):
+        raise SettingsError(f"view azimuths must lie in (-180, 180) degrees, got {azim.tolist()}")
     ints = dict(n_phases=n_phases, width=width, length=length, rays_across=rays_across,
                 rays_along=rays_along, n_states=n_states)  # fmt: skip
     for name, val in ints.items():
@@ -195,6 +249,8 @@ def build_streak_appearance(
         a31=float(a31), n=float(refractive_index), bounces=int(max_internal_bounces),
         up=np.asarray(envmap.up_cam, float).tolist(), **{k: int(v) for k, v in ints.items()},
     )  # fmt: skip
+    if azim.tolist() != [0.0]:  # the key of a one-azimuth database is what it was before
+        settings["azimuths_deg"] = azim.tolist()
     key = _cache_key(envmap, settings)
     path = None
     if cache_dir is not None:
@@ -211,12 +267,19 @@ def build_streak_appearance(
     h_axis = _perp_unit(np.array([0.0, 0.0, 1.0]), fall, np.array([1.0, 0.0, 0.0]))
 
     states = np.linspace(-1.0, 1.0, int(n_states))
-    lsum, hits = _trace_states(
-        envmap, fall, up, h_axis, elev, states, eps, float(a20), float(a31),
-        int(width), int(rays_across), int(rays_along), float(refractive_index),
-        int(max_internal_bounces),
-    )  # fmt: skip
-    # lsum: (E, S, S, w, 3) radiance summed over a column's rays; hits: (E, S, S, w)
+    # every (azimuth, elevation) view is traced; lsum: (A E, S, S, w, 3) radiance summed over
+    # a column's rays, hits: (A E, S, S, w)
+    side = np.cross(fall, h_axis)
+    parts = [
+        _trace_states(
+            envmap, fall, up, math.cos(math.radians(a)) * h_axis + math.sin(math.radians(a)) * side,
+            elev, states, eps, float(a20), float(a31), int(width), int(rays_across),
+            int(rays_along), float(refractive_index), int(max_internal_bounces),
+        )
+        for a in azim
+    ]  # fmt: skip
+    lsum = np.concatenate([p[0] for p in parts])
+    hits = np.concatenate([p[1] for p in parts])
 
     period_s = 2.0 * math.pi / w2
     n_ph, n_len = int(n_phases), int(length)
@@ -232,7 +295,7 @@ def build_streak_appearance(
         tex = np.where(n_i[..., None] > 0, l_i / n_i[..., None], 0.0)
     bound_span = 2.0 * _bound(eps, a20, a31)  # rays along span the bounding diameter
     cov = n_i * (bound_span / int(rays_along)) / int(rays_across) / 2.0
-    n_layers = elev.size * n_ph
+    n_layers = azim.size * elev.size * n_ph
     app = StreakAppearance(
         textures=tex.reshape(n_layers, n_len, int(width), 3).astype(np.float32),
         coverage=cov.reshape(n_layers, n_len, int(width)).astype(np.float32),
@@ -242,6 +305,7 @@ def build_streak_appearance(
         exposure_s=float(exposure_s),
         diameter_mm=float(diameter_mm),
         oscillation_period_s=period_s,
+        azimuths_deg=azim,
     )
     if path is not None:
         _save(path, app, settings)
@@ -326,6 +390,7 @@ def _load(path: Path, settings: dict) -> StreakAppearance | None:
                 exposure_s=float(z["exposure_s"]),
                 diameter_mm=float(z["diameter_mm"]),
                 oscillation_period_s=float(z["oscillation_period_s"]),
+                azimuths_deg=z["azimuths_deg"].astype(np.float64) if "azimuths_deg" in z else np.zeros(1),
             )
     except (OSError, ValueError, KeyError):
         return None  # a damaged cache entry is rebuilt, never trusted
@@ -351,6 +416,7 @@ def _save(path: Path, app: StreakAppearance, settings: dict) -> None:
                 exposure_s=np.array(app.exposure_s),
                 diameter_mm=np.array(app.diameter_mm),
                 oscillation_period_s=np.array(app.oscillation_period_s),
+                azimuths_deg=app.azimuths_deg,
             )
         os.replace(tmp, path)
     except BaseException:
