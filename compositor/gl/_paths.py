@@ -27,6 +27,17 @@ spaced at most half a pixel sum along the path to a constant within a few percen
 trail's intensity along it is flat. A static sub-pixel droplet shares its energy between the
 up to four pixels around it (by its sub-pixel position) instead of one.
 
+Thinned splashes (issue 15 §1). A splash the level of detail keeps with weight w stands for
+w splashes. Drawn in one place, its droplets (all from one impact point) put w times one
+splash's energy on a few pixels, which saturate, and the alpha clamp loses what the weight
+keeps. Its sub-pixel droplets are therefore drawn as ``m = ceil(w / SPLASH_COPY_WEIGHT)``
+copies of weight w / m each; copy j of every droplet of the splash is moved by the same pixel
+offset, uniform in a disc of area ``w SPREAD_AREA_PER_WEIGHT_PX2`` around the splash (a
+deterministic hash of the splash and j, so every frame and every chunk draws it alike), where
+the scene depth says the same surface is (:data:`SPREAD_DEPTH_RATIO`). So the pass holds m
+fainter splashes where the w it stands for would be scattered: the same energy, below the
+clamp, and the same sparkle (not a smooth disc, which reads as a blob).
+
 The numba kernel :func:`deposit_paths` does both in one pass over the (S, N) positions with
 no per-segment arrays (1.4 M droplets x 8 sub-frames at 1080p); :func:`deposit_paths_numpy`
 is its reference, built from ``droplet_segments`` and vectorised numpy, for the tests.
@@ -45,67 +56,85 @@ from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, droplet_segments
 #: (see the module docstring: tents at <= 0.5 px spacing sum to a flat trail).
 PATH_STEP_PX: float = 0.5
 
-#: Image area over which a weighted (thinned) sub-pixel droplet's energy is spread, per unit of
-#: weight [px^2] (issue 15 §1). A splash kept with weight w stands for w splashes; all its
-#: droplets start at one point, so drawn at their own place its w-fold energy lands on the few
-#: pixels of one splash and saturates them, and the alpha clamp loses what the weight keeps.
-#: Spread over w x this area (a disc), it lands where the w splashes it stands for would have
-#: been, had they been about one per pixel: an assumption (on the sample street at 640x360 and
-#: 25 mm/h, ~55k splashes are alive over ~100k pixels of ground, ~0.5 per pixel), which sets
-#: only how smooth the far splash haze is, never its energy. A droplet whose disc would be
-#: at most a pixel in radius (w <= pi / this) is not spread.
+#: Largest weight a drawn copy of a thinned splash carries (issue 15 §1, module docstring).
+#: A splash kept with weight w stands for w splashes; all its droplets start at one point, so
+#: drawn in one place its w-fold energy lands on the few pixels of one splash, saturates them,
+#: and the alpha clamp loses what the weight keeps (on the 640x360 street at 25 mm/h the
+#: splash budget's weights reach 310). Drawn as ceil(w / this) copies, each a splash's
+#: energy x at most this, a copy stays below the clamp where the unthinned splashes do.
+SPLASH_COPY_WEIGHT: float = 8.0
+
+#: Most copies of one thinned splash (bounds the cost; beyond it the copies carry more).
+MAX_SPLASH_COPIES: int = 64
+
+#: Image area per unit of weight over which the copies of a thinned splash are scattered
+#: [px^2]: the w splashes it stands for would have been spread about one per pixel. An
+#: assumption (on the sample street at 640x360 and 25 mm/h ~55k splashes are alive over ~100k
+#: pixels of ground, ~0.5 per pixel), which sets only where the copies fall, never the energy.
 SPREAD_AREA_PER_WEIGHT_PX2: float = 1.0
 
-#: A spread droplet's energy goes only to pixels whose scene depth z_s satisfies
-#: z <= z_s <= this x z (z the droplet's depth): not in front of it (the depth test) and on the
-#: surface it flies over, not the far background or the sky beyond a depth edge (no halo).
-#: Splash droplets fly within centimetres of their surface; seen at a grazing 0.075 rad (20 m
-#: from a camera 1.5 m above a road) a droplet 10 cm up has the road 7 % behind it.
+#: A copy lands only where the scene depth z_s satisfies z <= z_s <= this x z (z the
+#: droplet's depth at its first sample): on the surface its splash is on, not in front of a
+#: nearer one, the far background or the sky beyond a depth edge (no halo). Splash droplets
+#: fly within centimetres of their surface; seen at a grazing 0.075 rad (20 m from a camera
+#: 1.5 m above a road) a droplet 10 cm up has the road 7 % behind it. Up to
+#: :data:`_COPY_TRIES` offsets are tried, then the copy stays at the splash.
 SPREAD_DEPTH_RATIO: float = 1.5
+_COPY_TRIES = 4
+
+_GOLDEN = 0x9E3779B97F4A7C15
+_MIX1 = 0xBF58476D1CE4E5B9
+_MIX2 = 0x94D049BB133111EB
+_U64 = (1 << 64) - 1
+
+
+def splitmix64(x: np.ndarray) -> np.ndarray:
+    """The splitmix64 finaliser of uint64 keys (numpy, wrapping arithmetic)."""
+    with np.errstate(over="ignore"):
+        z = np.asarray(x, np.uint64) + np.uint64(_GOLDEN)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(_MIX1)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(_MIX2)
+        return z ^ (z >> np.uint64(31))
 
 
 @njit(cache=True, nogil=True)
-def _seg_is_small(za, zb, radius, f_min, r_min):
-    return f_min * radius / max(za, zb) < r_min
+def _mix(x):
+    z = x + np.uint64(_GOLDEN)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(_MIX1)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(_MIX2)
+    return z ^ (z >> np.uint64(31))
 
 
 @njit(cache=True, nogil=True)
-def _deposit_spread(energy, scene_z, x, y, z, e, rho, depth_ratio):
-    """Spread e uniformly over the eligible pixels whose centres lie within rho of the point
-    (x, y) (pixel coordinates - 0.5, so pixel centres are integers). Returns True when done
-    (also when the pixel holding the point is occluded: the energy is hidden), False when no
-    other pixel is eligible (the caller deposits it with the tent)."""
-    h, wd = energy.shape
-    col0 = int(math.floor(x + 0.5))
-    row0 = int(math.floor(y + 0.5))
-    if col0 < 0 or col0 >= wd or row0 < 0 or row0 >= h:
-        return False
-    if z > scene_z[row0, col0]:
-        return True
-    reach = int(math.ceil(rho))
-    rho2 = rho * rho
-    z_hi = z * depth_ratio
-    count = 0
-    for row in range(max(0, row0 - reach), min(h, row0 + reach + 1)):
-        for col in range(max(0, col0 - reach), min(wd, col0 + reach + 1)):
-            if (col - x) * (col - x) + (row - y) * (row - y) <= rho2:
-                zs = scene_z[row, col]
-                if zs >= z and zs <= z_hi:
-                    count += 1
-    if count <= 1:
-        return False
-    share = e / count
-    for row in range(max(0, row0 - reach), min(h, row0 + reach + 1)):
-        for col in range(max(0, col0 - reach), min(wd, col0 + reach + 1)):
-            if (col - x) * (col - x) + (row - y) * (row - y) <= rho2:
-                zs = scene_z[row, col]
-                if zs >= z and zs <= z_hi:
-                    energy[row, col] += share
-    return True
+def _copy_offset(splash, copy, attempt, radius_px):
+    """Offset [px] of copy ``copy`` (try ``attempt``) of a splash: uniform in the disc."""
+    key = np.uint64(splash) * np.uint64(1_000_003) + np.uint64(copy * 8 + attempt)
+    u1 = float(_mix(key) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    u2 = float(_mix(key ^ np.uint64(_MIX2)) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    rho = radius_px * math.sqrt(u1)
+    return rho * math.cos(2.0 * math.pi * u2), rho * math.sin(2.0 * math.pi * u2)
+
+
+def copy_offsets_numpy(splash: int, copies: int, radius_px: float) -> np.ndarray:
+    """(copies, _COPY_TRIES, 2) candidate offsets [px] of a thinned splash's copies (numpy)."""
+    j, t = np.meshgrid(np.arange(copies), np.arange(_COPY_TRIES), indexing="ij")
+    with np.errstate(over="ignore"):
+        key = np.uint64(splash) * np.uint64(1_000_003) + (j * 8 + t).astype(np.uint64)
+    u1 = (splitmix64(key) >> np.uint64(11)).astype(np.float64) / 9007199254740992.0
+    u2 = (splitmix64(key ^ np.uint64(_MIX2)) >> np.uint64(11)).astype(np.float64) / 9007199254740992.0
+    rho = radius_px * np.sqrt(u1)
+    return np.stack([rho * np.cos(2 * np.pi * u2), rho * np.sin(2 * np.pi * u2)], -1)
+
+
+def copies_of(weight: float) -> int:
+    """How many copies a splash of this weight is drawn as."""
+    return (
+        1 if weight <= SPLASH_COPY_WEIGHT else min(MAX_SPLASH_COPIES, math.ceil(weight / SPLASH_COPY_WEIGHT))
+    )
 
 
 @njit(cache=True, nogil=True)
-def _deposit_segment(energy, scene_z, a, b, radius, w_seg, rho, fx, fy, cx, cy, near, step, depth_ratio):
+def _deposit_segment(energy, scene_z, a, b, radius, w_seg, ox, oy, fx, fy, cx, cy, near, step):
     h, wd = energy.shape
     za, zb = a[2], b[2]
     if max(za, zb) < near:
@@ -114,8 +143,6 @@ def _deposit_segment(energy, scene_z, a, b, radius, w_seg, rho, fx, fy, cx, cy, 
     zpa, zpb = max(za, near), max(zb, near)
     dx = fx * b[0] / zpb - fx * a[0] / zpa
     dy = fy * b[1] / zpb - fy * a[1] / zpa
-    if rho > 1.0:
-        step = max(step, 0.5 * rho)  # a wide disc needs no finer pieces
     n = max(1, int(math.ceil(math.sqrt(dx * dx + dy * dy) / step)))
     e0 = 4.0 * w_seg * fx * fy * radius * radius / n
     for j in range(n):
@@ -123,13 +150,11 @@ def _deposit_segment(energy, scene_z, a, b, radius, w_seg, rho, fx, fy, cx, cy, 
         z = za + t * (zb - za)
         if z < near:
             continue
-        x = fx * (a[0] + t * (b[0] - a[0])) / z + cx - 0.5
-        y = fy * (a[1] + t * (b[1] - a[1])) / z + cy - 0.5
+        x = fx * (a[0] + t * (b[0] - a[0])) / z + cx - 0.5 + ox
+        y = fy * (a[1] + t * (b[1] - a[1])) / z + cy - 0.5 + oy
         if not (x > -1.0 and x < wd and y > -1.0 and y < h):
             continue
         e = e0 / (z * z)
-        if rho > 1.0 and _deposit_spread(energy, scene_z, x, y, z, e, rho, depth_ratio):
-            continue
         i0 = int(math.floor(x))
         j0 = int(math.floor(y))
         tx = x - i0
@@ -150,23 +175,66 @@ def _deposit_segment(energy, scene_z, a, b, radius, w_seg, rho, fx, fy, cx, cy, 
 
 
 @njit(cache=True, nogil=True)
-def _walk(
-    pos, radius, weight, fx, fy, cx, cy, scene_z, near, r_min, step, area, depth_ratio, energy, out, fill
+def _offsets(
+    pos, i, splash, w, fx, fy, cx, cy, scene_z, near, area, depth_ratio, copy_weight, max_copies, out
 ):
-    """One pass over (S, N, 3) positions: deposit the small segments, count (fill=False) or
-    write (fill=True) the large ones into out (M, 8): start xyz, end xyz, radius, weight."""
+    """Fill out[:m] with the copies' offsets [px] of droplet i of splash ``splash``; returns m."""
+    if w <= copy_weight:
+        out[0, 0] = 0.0
+        out[0, 1] = 0.0
+        return 1
+    m = min(max_copies, int(math.ceil(w / copy_weight)))
+    radius_px = math.sqrt(w * area / math.pi)
+    # the droplet's first sample in front of the near plane: where the eligibility is tested
+    k0 = -1
+    for k in range(pos.shape[0]):
+        if np.isfinite(pos[k, i, 0]) and np.isfinite(pos[k, i, 1]) and pos[k, i, 2] >= near:
+            k0 = k
+            break
+    h, wd = scene_z.shape
+    for j in range(m):
+        out[j, 0] = 0.0
+        out[j, 1] = 0.0
+        if k0 < 0:
+            continue
+        z = float(pos[k0, i, 2])
+        x = fx * pos[k0, i, 0] / z + cx
+        y = fy * pos[k0, i, 1] / z + cy
+        for attempt in range(_COPY_TRIES):
+            ox, oy = _copy_offset(splash, j, attempt, radius_px)
+            col = int(math.floor(x + ox))
+            row = int(math.floor(y + oy))
+            if 0 <= col < wd and 0 <= row < h:
+                zs = scene_z[row, col]
+                if zs >= z and zs <= z * depth_ratio:
+                    out[j, 0] = ox
+                    out[j, 1] = oy
+                    break
+    return m
+
+
+@njit(cache=True, nogil=True)
+def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, step, area, depth_ratio,
+          copy_weight, max_copies, energy, out, fill):  # fmt: skip
+    """One pass over (S, N, 3) positions: deposit the small segments (each droplet's copies),
+    count (fill=False) or write (fill=True) the large ones into out (M, 8): start xyz, end
+    xyz, radius, weight."""
     n_sub, n = pos.shape[0], pos.shape[1]
     f_min = min(fx, fy)
     inv_s = 1.0 / n_sub
     a = np.empty(3)
     b = np.empty(3)
+    offs = np.zeros((max_copies, 2))
     m = 0
     for i in range(n):
         r = float(radius[i])
         w = float(weight[i])
         if not (r > 0.0 and r < np.inf and w > 0.0 and w < np.inf):
             continue
-        rho = math.sqrt(w * area / math.pi)
+        n_copies = 1
+        if fill:
+            n_copies = _offsets(pos, i, splash_id[i], w, fx, fy, cx, cy, scene_z, near, area, depth_ratio,
+                                copy_weight, max_copies, offs)  # fmt: skip
         for k in range(n_sub):
             ok = True
             for c in range(3):
@@ -184,8 +252,8 @@ def _walk(
                 for c in range(3):
                     if not np.isfinite(pos[k + 1, i, c]):
                         next_ok = False
-            # the segments this sample starts (droplet_segments' four cases, same order of
-            # shares: interior, head extension, tail extension, isolated)
+            # the segments this sample starts (droplet_segments' four cases, same shares:
+            # interior, head extension, tail extension, isolated)
             for case in range(4):
                 if case == 0:
                     if not next_ok:
@@ -219,11 +287,12 @@ def _walk(
                     share = inv_s
                 if max(a[2], b[2]) < near:
                     continue
-                if _seg_is_small(a[2], b[2], r, f_min, r_min):
+                if f_min * r / max(a[2], b[2]) < r_min:
                     if fill:
-                        _deposit_segment(
-                            energy, scene_z, a, b, r, w * share, rho, fx, fy, cx, cy, near, step, depth_ratio
-                        )
+                        w_copy = w * share / n_copies
+                        for j in range(n_copies):
+                            _deposit_segment(energy, scene_z, a, b, r, w_copy, offs[j, 0], offs[j, 1],
+                                             fx, fy, cx, cy, near, step)  # fmt: skip
                 else:
                     if fill:
                         for c in range(3):
@@ -246,7 +315,8 @@ def deposit_paths(
     scene_z: np.ndarray,
     near_m: float = NEAR_PLANE_M,
     step_px: float = PATH_STEP_PX,
-    spread_area_px2: float = SPREAD_AREA_PER_WEIGHT_PX2,
+    splash_id: np.ndarray | None = None,
+    copy_weight: float = SPLASH_COPY_WEIGHT,
 ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """Split a droplet exposure into capsules and the point energies of sub-pixel paths (numba).
 
@@ -263,8 +333,11 @@ def deposit_paths(
     near_m : float
     step_px : float
         Largest spacing of the energy pieces along a path [px].
-    spread_area_px2 : float
-        :data:`SPREAD_AREA_PER_WEIGHT_PX2` (0: weighted droplets are not spread).
+    splash_id : (N,) int ndarray, optional
+        The splash each droplet belongs to (its copies move together); default: each droplet
+        its own.
+    copy_weight : float
+        :data:`SPLASH_COPY_WEIGHT` (``inf``: thinned splashes are drawn in one place).
 
     Returns
     -------
@@ -280,25 +353,16 @@ def deposit_paths(
     n = pos.shape[1]
     radius = np.ascontiguousarray(np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,)))
     w = np.ascontiguousarray(np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,)))
+    ids = np.arange(n, dtype=np.int64) if splash_id is None else np.asarray(splash_id, np.int64).reshape(n)
     sz = np.ascontiguousarray(scene_z, np.float64)
     energy = np.zeros(sz.shape, np.float64)
-    args = (
-        float(fx),
-        float(fy),
-        float(cx),
-        float(cy),
-        sz,
-        float(near_m),
-        MIN_SPLAT_RADIUS_PX,
-        float(step_px),
-        float(spread_area_px2),
-        SPREAD_DEPTH_RATIO,
-    )
+    args = (float(fx), float(fy), float(cx), float(cy), sz, float(near_m), MIN_SPLAT_RADIUS_PX,
+            float(step_px), SPREAD_AREA_PER_WEIGHT_PX2, SPREAD_DEPTH_RATIO,
+            float(min(copy_weight, 1e300)), MAX_SPLASH_COPIES)  # fmt: skip
     pos = np.ascontiguousarray(pos)
-    empty = np.zeros((0, 8))
-    m = _walk(pos, radius, w, *args, energy, empty, False)
+    m = _walk(pos, radius, w, ids, *args, energy, np.zeros((0, 8)), False)
     out = np.empty((m, 8))
-    _walk(pos, radius, w, *args, energy, out, True)
+    _walk(pos, radius, w, ids, *args, energy, out, True)
     return (out[:, 0:3], out[:, 3:6], out[:, 6], out[:, 7]), energy.astype(np.float32)
 
 
@@ -313,55 +377,80 @@ def deposit_paths_numpy(
     scene_z: np.ndarray,
     near_m: float = NEAR_PLANE_M,
     step_px: float = PATH_STEP_PX,
-    spread_area_px2: float = SPREAD_AREA_PER_WEIGHT_PX2,
+    splash_id: np.ndarray | None = None,
+    copy_weight: float = SPLASH_COPY_WEIGHT,
 ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """Reference of :func:`deposit_paths` (same arguments and results; segments in
-    :func:`droplet_segments` order), written from the module docstring in numpy (the spread
-    pieces one at a time: for small test scenes)."""
-    pos = np.asarray(positions_cam_m, np.float64)
-    n_drop = pos.shape[1]
-    start, end, radius, w = droplet_segments(pos, radius_m, weight)
-    share = droplet_segments(pos, radius_m, np.ones(n_drop))[3]
-    w_droplet = np.where(share > 0, w / np.where(share > 0, share, 1.0), 0.0)
+    :func:`droplet_segments` order), written from the module docstring in numpy: a thinned
+    splash's droplets are first replaced by their copies, each moved in its own z-plane by
+    its offset (the same pixel offset at every depth) and weighted w / m; then every segment
+    of :func:`droplet_segments` is deposited with the tent."""
+    pos = np.array(positions_cam_m, np.float64)
+    n = pos.shape[1]
+    rad = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
+    w_in = np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,))
+    ids = np.arange(n) if splash_id is None else np.asarray(splash_id, np.int64).reshape(n)
+    # capsules: the droplets as given (their segments are never copied)
+    start, end, radius, w = droplet_segments(pos, rad, w_in)
     ok = (radius > 0) & np.isfinite(radius) & (w > 0) & np.isfinite(w)
     ok &= np.maximum(start[:, 2], end[:, 2]) >= near_m
-    start, end, radius, w, w_droplet = start[ok], end[ok], radius[ok], w[ok], w_droplet[ok]
-    z_far = np.maximum(start[:, 2], end[:, 2])
-    small = min(fx, fy) * radius / z_far < MIN_SPLAT_RADIUS_PX
+    big = ok & (min(fx, fy) * radius / np.maximum(start[:, 2], end[:, 2]) >= MIN_SPLAT_RADIUS_PX)
+    # the copies, for the sub-pixel segments
     h, wd = scene_z.shape
+    copies_pos, copies_r, copies_w = [], [], []
+    for i in range(n):
+        if not (rad[i] > 0 and np.isfinite(rad[i]) and w_in[i] > 0 and np.isfinite(w_in[i])):
+            continue
+        m = 1 if w_in[i] <= copy_weight else min(MAX_SPLASH_COPIES, math.ceil(w_in[i] / copy_weight))
+        offsets = np.zeros((m, 2))
+        first = np.flatnonzero(np.isfinite(pos[:, i]).all(1) & (pos[:, i, 2] >= near_m))
+        if m > 1 and first.size:
+            p = pos[first[0], i]
+            x, y = fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy
+            cand = copy_offsets_numpy(
+                int(ids[i]), m, math.sqrt(w_in[i] * SPREAD_AREA_PER_WEIGHT_PX2 / math.pi)
+            )
+            for j in range(m):
+                for ox, oy in cand[j]:
+                    col, row = math.floor(x + ox), math.floor(y + oy)
+                    if (
+                        0 <= col < wd
+                        and 0 <= row < h
+                        and p[2] <= scene_z[row, col] <= p[2] * SPREAD_DEPTH_RATIO
+                    ):
+                        offsets[j] = ox, oy
+                        break
+        for ox, oy in offsets:
+            q = pos[:, i].copy()
+            q[:, 0] += ox * q[:, 2] / fx
+            q[:, 1] += oy * q[:, 2] / fy
+            copies_pos.append(q)
+            copies_r.append(rad[i])
+            copies_w.append(w_in[i] / m)
     energy = np.zeros((h, wd))
-    a, b, r, ws = start[small], end[small], radius[small], w[small]
-    rho = np.sqrt(w_droplet[small] * spread_area_px2 / np.pi)
+    if copies_pos:
+        a, b, r, ws = droplet_segments(np.stack(copies_pos, 1), np.array(copies_r), np.array(copies_w))
+        keep = np.maximum(a[:, 2], b[:, 2]) >= near_m
+        keep &= min(fx, fy) * r / np.maximum(a[:, 2], b[:, 2]) < MIN_SPLAT_RADIUS_PX
+        _tent_deposit(energy, scene_z, a[keep], b[keep], r[keep], ws[keep], fx, fy, cx, cy, near_m, step_px)
+    return (start[big], end[big], radius[big], w[big]), energy.astype(np.float32)
+
+
+def _tent_deposit(energy, scene_z, a, b, r, ws, fx, fy, cx, cy, near_m, step_px) -> None:
+    h, wd = scene_z.shape
     za, zb = np.maximum(a[:, 2], near_m), np.maximum(b[:, 2], near_m)
     length = np.hypot(fx * (b[:, 0] / zb - a[:, 0] / za), fy * (b[:, 1] / zb - a[:, 1] / za))
-    step = np.where(rho > 1.0, np.maximum(step_px, 0.5 * rho), step_px)
-    n = np.maximum(1, np.ceil(length / step)).astype(np.int64)
+    n = np.maximum(1, np.ceil(length / step_px)).astype(np.int64)
     seg = np.repeat(np.arange(n.size), n)
     j = np.arange(seg.size) - np.repeat(np.cumsum(n) - n, n)
     t = (j + 0.5) / n[seg]
     p = a[seg] + t[:, None] * (b[seg] - a[seg])
     z = p[:, 2]
-    x = fx * p[:, 0] / np.where(z > 0, z, 1.0) + cx - 0.5
-    y = fy * p[:, 1] / np.where(z > 0, z, 1.0) + cy - 0.5
-    keep = (z >= near_m) & (x > -1.0) & (x < wd) & (y > -1.0) & (y < h)
-    p, z, seg, x, y = p[keep], z[keep], seg[keep], x[keep], y[keep]
+    keep = z >= near_m
+    p, z, seg = p[keep], z[keep], seg[keep]
     e = 4.0 * ws[seg] * (fx * r[seg] / z) * (fy * r[seg] / z) / n[seg]
-    tent = np.ones(seg.size, bool)
-    rows, cols = np.mgrid[0:h, 0:wd]
-    for q in np.flatnonzero(rho[seg] > 1.0):
-        col0, row0 = int(np.floor(x[q] + 0.5)), int(np.floor(y[q] + 0.5))
-        if not (0 <= col0 < wd and 0 <= row0 < h):
-            continue
-        if z[q] > scene_z[row0, col0]:
-            tent[q] = False  # hidden
-            continue
-        disc = (cols - x[q]) ** 2 + (rows - y[q]) ** 2 <= rho[seg[q]] ** 2
-        eligible = disc & (scene_z >= z[q]) & (scene_z <= z[q] * SPREAD_DEPTH_RATIO)
-        count = int(eligible.sum())
-        if count > 1:
-            energy[eligible] += e[q] / count
-            tent[q] = False
-    x, y, z, e = x[tent], y[tent], z[tent], e[tent]
+    x = fx * p[:, 0] / z + cx - 0.5
+    y = fy * p[:, 1] / z + cy - 0.5
     i0, j0 = np.floor(x), np.floor(y)
     tx, ty = x - i0, y - j0
     for dj in (0, 1):
@@ -372,5 +461,3 @@ def deposit_paths_numpy(
             c, rr = col[inside], row[inside]
             vis = z[inside] <= scene_z[rr, c]
             np.add.at(energy, (rr[vis], c[vis]), (e * wgt)[inside][vis])
-    big = ~small
-    return (start[big], end[big], radius[big], w[big]), energy.astype(np.float32)

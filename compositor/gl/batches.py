@@ -65,11 +65,15 @@ class DropletBatch:
         Droplet radius.
     weight : (N,) float32
         Level-of-detail weight (1 = one physical droplet).
+    splash_id : (N,) int64 or None
+        The splash each droplet belongs to: the renderer draws a thinned splash as several
+        copies that move together (:mod:`compositor.gl._paths`). None: each droplet its own.
     """
 
     positions_cam_m: np.ndarray
     radius_m: np.ndarray
     weight: np.ndarray
+    splash_id: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.radius_m.shape[0])

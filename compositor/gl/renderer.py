@@ -443,9 +443,8 @@ class Renderer:
             z = batch.positions_cam_m[..., 2].astype(np.float64)
             n_valid = np.isfinite(z).sum(0)
             z_mid = np.where(n_valid > 0, np.nansum(z, 0) / np.maximum(n_valid, 1), np.nan)
-            batch = DropletBatch(
-                batch.positions_cam_m, *self._lens.defocused(batch.radius_m, batch.weight, z_mid)
-            )
+            radius, weight = self._lens.defocused(batch.radius_m, batch.weight, z_mid)
+            batch = DropletBatch(batch.positions_cam_m, radius, weight, batch.splash_id)
         if len(batch) and batch.positions_cam_m.shape[0]:
             if mode == "subframes":
                 if merge_subpixel:
@@ -470,7 +469,15 @@ class Renderer:
             elif merge_subpixel:
                 k = self.intrinsics
                 (start, end, radius, weight), energy = deposit_paths(
-                    batch.positions_cam_m, batch.radius_m, batch.weight, k.fx, k.fy, k.cx, k.cy, self._scene_z
+                    batch.positions_cam_m,
+                    batch.radius_m,
+                    batch.weight,
+                    k.fx,
+                    k.fy,
+                    k.cx,
+                    k.cy,
+                    self._scene_z,
+                    splash_id=batch.splash_id,
                 )
                 if not energy.any():
                     energy = None

@@ -470,7 +470,7 @@ class SplashSimulator:
         """
         k = int(frame_number)
         times = self.subframe_times_s(k)
-        pos_parts, rad_parts, w_parts = [], [], []
+        pos_parts, rad_parts, w_parts, id_parts = [], [], [], []
         birth_frames = self._birth_frames(k, self.settings.max_droplet_age_s)
         self._prefetch_births(birth_frames)
         for f in birth_frames:
@@ -499,10 +499,14 @@ class SplashSimulator:
                 pos_parts.append(pos.astype(np.float32))
                 rad_parts.append(born.radius_m[sel].astype(np.float32))
                 w_parts.append(weight[sel].astype(np.float32))
+                id_parts.append(f * (1 << 32) + born.event_index[sel].astype(np.int64))  # (frame, event)
         s = times.size
         if pos_parts:
             batch = DropletBatch(
-                np.concatenate(pos_parts, axis=1), np.concatenate(rad_parts), np.concatenate(w_parts)
+                np.concatenate(pos_parts, axis=1),
+                np.concatenate(rad_parts),
+                np.concatenate(w_parts),
+                np.concatenate(id_parts),
             )
         else:
             batch = DropletBatch(

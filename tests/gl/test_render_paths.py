@@ -170,24 +170,24 @@ def test_continuous_and_subframe_passes_carry_the_same_energy(renderer, camera):
     np.testing.assert_allclose(cont.sum((0, 1)), sub.sum((0, 1)), rtol=0.02)
 
 
-def test_numba_kernel_matches_the_numpy_reference_for_spread_droplets(camera):
-    """Weighted droplets (w 20..300: discs of 2.5..10 px) over a surface with sky above and a
-    pole in front: the spread energies agree (rtol 1e-5, as above), and no energy bleeds."""
+def test_numba_kernel_matches_the_numpy_reference_for_thinned_splashes(camera):
+    """Splashes of weight 20..300 (3..38 copies scattered over discs of 2.5..10 px) on a
+    surface with sky above and a pole in front: the energies agree (rtol 1e-5, as above); the
+    copies add nothing to the sky or the pole that the splashes drawn in place do not."""
     rng = np.random.default_rng(151)
     b = ballistic_droplets(rng, 60, 8, radius_m=(0.0005, 0.002), speed_m_s=2.0)
-    weight = rng.uniform(20.0, 300.0, 60).astype(np.float32)
+    splash = np.repeat(np.arange(12), 5)  # 12 splashes of 5 droplets
+    weight = rng.uniform(20.0, 300.0, 12)[splash].astype(np.float32)
     scene_z = np.full((camera.height, camera.width), 3.0)
     scene_z[:, 40:] = 0.5  # a pole in front of every droplet
     scene_z[:8] = np.inf  # sky
     k = camera
     args = (b.positions_cam_m, b.radius_m, weight, k.fx, k.fy, k.cx, k.cy, scene_z)
-    _, en1 = deposit_paths(*args)
-    _, en2 = deposit_paths_numpy(*args)
-    _, tent = deposit_paths(*args, spread_area_px2=0.0)
+    _, en1 = deposit_paths(*args, splash_id=splash)
+    _, en2 = deposit_paths_numpy(*args, splash_id=splash)
+    _, in_place = deposit_paths(*args, splash_id=splash, copy_weight=np.inf)
     assert en2.sum() > 0.5
-    assert np.count_nonzero(en2) > 2 * np.count_nonzero(tent)  # it did spread
+    assert np.count_nonzero(en2) > 2 * np.count_nonzero(in_place)  # the copies are scattered
     np.testing.assert_allclose(en1, en2, rtol=1e-5, atol=1e-7)
-    # no halo: spreading puts nothing on the sky that the droplets in front of it do not
-    # (the tent's share), and nothing on the pole in front of them all
-    assert en1[:8].sum() <= tent[:8].sum() * (1 + 1e-5)
+    assert en1[:8].sum() <= in_place[:8].sum() * (1 + 1e-5) + 1e-7
     assert en1[8:, 40:].sum() == 0.0

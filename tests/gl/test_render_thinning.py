@@ -109,8 +109,11 @@ def _splash_pair(renderer, weight_error=1.0, spread=True):
     renderer.set_scene_depth(np.full((k.height, k.width), z_m + 0.05))
     radius = np.full(pos.shape[1], 0.002, np.float32)
 
+    splash = np.repeat(np.arange(n), n_droplet)
+
     def render(p, w):
-        batch = DropletBatch(p, radius[: p.shape[1]], np.full(p.shape[1], w, np.float32))
+        m_drop = p.shape[1]
+        batch = DropletBatch(p, radius[:m_drop], np.full(m_drop, w, np.float32), splash[:m_drop])
         if spread:
             return renderer.render_droplets(batch, "analytic", merge_subpixel=True).copy()
         from unittest import mock
@@ -120,7 +123,7 @@ def _splash_pair(renderer, weight_error=1.0, spread=True):
         original = _paths.deposit_paths
 
         def unspread(*args, **kwargs):
-            return original(*args, **kwargs, spread_area_px2=0.0)
+            return original(*args, **{**kwargs, "copy_weight": np.inf})
 
         with mock.patch("compositor.gl.renderer.deposit_paths", unspread):
             return renderer.render_droplets(batch, "analytic", merge_subpixel=True).copy()
