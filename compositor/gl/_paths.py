@@ -31,12 +31,15 @@ Thinned splashes (issue 15 §1). A splash the level of detail keeps with weight 
 w splashes. Drawn in one place, its droplets (all from one impact point) put w times one
 splash's energy on a few pixels, which saturate, and the alpha clamp loses what the weight
 keeps. Its sub-pixel droplets are therefore drawn as ``m = ceil(w / SPLASH_COPY_WEIGHT)``
-copies of weight w / m each; copy j of every droplet of the splash is moved by the same pixel
-offset, uniform in a disc of area ``w SPREAD_AREA_PER_WEIGHT_PX2`` around the splash (a
-deterministic hash of the splash and j, so every frame and every chunk draws it alike), where
-the scene depth says the same surface is (:data:`SPREAD_DEPTH_RATIO`). So the pass holds m
-fainter splashes where the w it stands for would be scattered: the same energy, below the
-clamp, and the same sparkle (not a smooth disc, which reads as a blob).
+copies: copy j of every droplet of the splash is moved by the same pixel offset, uniform in a
+disc of area ``w SPREAD_AREA_PER_WEIGHT_PX2`` around the splash (a deterministic hash of the
+splash and j, so every frame and every chunk draws it alike), where the scene depth says the
+same surface is (:data:`SPREAD_DEPTH_RATIO`), and each energy piece of a droplet's path goes,
+whole, to one copy (piece q of droplet i to copy (q + i) mod m: the cost of drawing it once).
+So the pass holds m splashes, each 1/m of the kept one, where the w it stands for would be
+scattered: the same energy, m times less piled up, and sparkle rather than a smooth disc
+(which reads as a blob). On the 640x360 street at 25 mm/h the clamp then takes 1.1 % of
+the point energy instead of 6.3 % (in place).
 
 The numba kernel :func:`deposit_paths` does both in one pass over the (S, N) positions with
 no per-segment arrays (1.4 M droplets x 8 sub-frames at 1080p); :func:`deposit_paths_numpy`
@@ -56,12 +59,11 @@ from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, droplet_segments
 #: (see the module docstring: tents at <= 0.5 px spacing sum to a flat trail).
 PATH_STEP_PX: float = 0.5
 
-#: Largest weight a drawn copy of a thinned splash carries (issue 15 §1, module docstring).
-#: A splash kept with weight w stands for w splashes; all its droplets start at one point, so
-#: drawn in one place its w-fold energy lands on the few pixels of one splash, saturates them,
-#: and the alpha clamp loses what the weight keeps (on the 640x360 street at 25 mm/h the
-#: splash budget's weights reach 310). Drawn as ceil(w / this) copies, each a splash's
-#: energy x at most this, a copy stays below the clamp where the unthinned splashes do.
+#: Weight per copy of a thinned splash (issue 15 §1, module docstring): a splash of weight w
+#: is drawn as ceil(w / this) copies. The splash budget's weights reach 310 on the 640x360
+#: street at 25 mm/h; measured there (frame 11), the clamp takes 6.3 % of the point energy in
+#: place, 1.1 % with 8 (0.26 s for the frame's 56k droplets against 0.18 s), 0.8 % with 4
+#: (0.39 s), 0.7 % with 2 (0.71 s): 8 is where more copies stop paying.
 SPLASH_COPY_WEIGHT: float = 8.0
 
 #: Most copies of one thinned splash (bounds the cost; beyond it the copies carry more).
@@ -134,11 +136,12 @@ def copies_of(weight: float) -> int:
 
 
 @njit(cache=True, nogil=True)
-def _deposit_segment(energy, scene_z, a, b, radius, w_seg, ox, oy, fx, fy, cx, cy, near, step):
-    h, wd = energy.shape
+def _segment_pieces(a, b, radius, w_seg, fx, fy, cx, cy, near, step, buf, count):
+    """Append the segment's energy pieces (x, y [px, pixel centres at integers], z, e) to buf
+    (grown when full); returns (buf, count)."""
     za, zb = a[2], b[2]
     if max(za, zb) < near:
-        return
+        return buf, count
     # projected length (at the clipped ends' depths, for the piece count only)
     zpa, zpb = max(za, near), max(zb, near)
     dx = fx * b[0] / zpb - fx * a[0] / zpa
@@ -150,28 +153,41 @@ def _deposit_segment(energy, scene_z, a, b, radius, w_seg, ox, oy, fx, fy, cx, c
         z = za + t * (zb - za)
         if z < near:
             continue
-        x = fx * (a[0] + t * (b[0] - a[0])) / z + cx - 0.5 + ox
-        y = fy * (a[1] + t * (b[1] - a[1])) / z + cy - 0.5 + oy
-        if not (x > -1.0 and x < wd and y > -1.0 and y < h):
+        if count == buf.shape[0]:
+            grown = np.empty((2 * buf.shape[0], 4))
+            grown[:count] = buf[:count]
+            buf = grown
+        buf[count, 0] = fx * (a[0] + t * (b[0] - a[0])) / z + cx - 0.5
+        buf[count, 1] = fy * (a[1] + t * (b[1] - a[1])) / z + cy - 0.5
+        buf[count, 2] = z
+        buf[count, 3] = e0 / (z * z)
+        count += 1
+    return buf, count
+
+
+@njit(cache=True, nogil=True)
+def _tent(energy, scene_z, x, y, z, e):
+    """e shared among the four pixels around (x, y) by bilinear weights, depth-tested."""
+    h, wd = energy.shape
+    if not (x > -1.0 and x < wd and y > -1.0 and y < h):
+        return
+    i0 = int(math.floor(x))
+    j0 = int(math.floor(y))
+    tx = x - i0
+    ty = y - j0
+    for dj in range(2):
+        row = j0 + dj
+        if row < 0 or row >= h:
             continue
-        e = e0 / (z * z)
-        i0 = int(math.floor(x))
-        j0 = int(math.floor(y))
-        tx = x - i0
-        ty = y - j0
-        for dj in range(2):
-            row = j0 + dj
-            if row < 0 or row >= h:
+        wy = ty if dj else 1.0 - ty
+        for di in range(2):
+            col = i0 + di
+            if col < 0 or col >= wd:
                 continue
-            wy = ty if dj else 1.0 - ty
-            for di in range(2):
-                col = i0 + di
-                if col < 0 or col >= wd:
-                    continue
-                if z > scene_z[row, col]:
-                    continue
-                wx = tx if di else 1.0 - tx
-                energy[row, col] += e * wx * wy
+            if z > scene_z[row, col]:
+                continue
+            wx = tx if di else 1.0 - tx
+            energy[row, col] += e * wx * wy
 
 
 @njit(cache=True, nogil=True)
@@ -225,6 +241,7 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
     a = np.empty(3)
     b = np.empty(3)
     offs = np.zeros((max_copies, 2))
+    pieces = np.empty((256, 4))
     m = 0
     for i in range(n):
         r = float(radius[i])
@@ -232,6 +249,7 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
         if not (r > 0.0 and r < np.inf and w > 0.0 and w < np.inf):
             continue
         n_copies = 1
+        n_pieces = 0
         if fill:
             n_copies = _offsets(pos, i, splash_id[i], w, fx, fy, cx, cy, scene_z, near, area, depth_ratio,
                                 copy_weight, max_copies, offs)  # fmt: skip
@@ -289,10 +307,8 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
                     continue
                 if f_min * r / max(a[2], b[2]) < r_min:
                     if fill:
-                        w_copy = w * share / n_copies
-                        for j in range(n_copies):
-                            _deposit_segment(energy, scene_z, a, b, r, w_copy, offs[j, 0], offs[j, 1],
-                                             fx, fy, cx, cy, near, step)  # fmt: skip
+                        pieces, n_pieces = _segment_pieces(a, b, r, w * share, fx, fy, cx, cy, near, step,
+                                                           pieces, n_pieces)  # fmt: skip
                 else:
                     if fill:
                         for c in range(3):
@@ -301,6 +317,11 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
                         out[m, 6] = r
                         out[m, 7] = w * share
                     m += 1
+        # each piece goes, whole, to one copy: piece q of droplet i to copy (q + i) mod m
+        for q in range(n_pieces):
+            j = (q + i) % n_copies
+            _tent(energy, scene_z, pieces[q, 0] + offs[j, 0], pieces[q, 1] + offs[j, 1], pieces[q, 2],
+                  pieces[q, 3])  # fmt: skip
     return m
 
 
@@ -380,39 +401,37 @@ def deposit_paths_numpy(
     splash_id: np.ndarray | None = None,
     copy_weight: float = SPLASH_COPY_WEIGHT,
 ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-    """Reference of :func:`deposit_paths` (same arguments and results; segments in
-    :func:`droplet_segments` order), written from the module docstring in numpy: a thinned
-    splash's droplets are first replaced by their copies, each moved in its own z-plane by
-    its offset (the same pixel offset at every depth) and weighted w / m; then every segment
-    of :func:`droplet_segments` is deposited with the tent."""
+    """Reference of :func:`deposit_paths` (same arguments and results; capsules in
+    :func:`droplet_segments` order), written from the module docstring in plain numpy: the
+    capsules from ``droplet_segments``; each droplet's sub-pixel path, one droplet at a time,
+    as its pieces in time order (sample by sample: the segment to the next sample, the head
+    half slot, the tail half slot, the isolated slot), piece q to copy (q + i) mod m."""
     pos = np.array(positions_cam_m, np.float64)
-    n = pos.shape[1]
+    n_sub, n = pos.shape[:2]
     rad = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
     w_in = np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,))
     ids = np.arange(n) if splash_id is None else np.asarray(splash_id, np.int64).reshape(n)
-    # capsules: the droplets as given (their segments are never copied)
     start, end, radius, w = droplet_segments(pos, rad, w_in)
     ok = (radius > 0) & np.isfinite(radius) & (w > 0) & np.isfinite(w)
     ok &= np.maximum(start[:, 2], end[:, 2]) >= near_m
     big = ok & (min(fx, fy) * radius / np.maximum(start[:, 2], end[:, 2]) >= MIN_SPLAT_RADIUS_PX)
-    # the copies, for the sub-pixel segments
     h, wd = scene_z.shape
-    copies_pos, copies_r, copies_w = [], [], []
+    xs, ys, zs, es = [], [], [], []
+    valid = np.isfinite(pos).all(2)
     for i in range(n):
-        if not (rad[i] > 0 and np.isfinite(rad[i]) and w_in[i] > 0 and np.isfinite(w_in[i])):
+        r, wi = rad[i], w_in[i]
+        if not (r > 0 and np.isfinite(r) and wi > 0 and np.isfinite(wi)):
             continue
-        m = 1 if w_in[i] <= copy_weight else min(MAX_SPLASH_COPIES, math.ceil(w_in[i] / copy_weight))
+        m = 1 if wi <= copy_weight else min(MAX_SPLASH_COPIES, math.ceil(wi / copy_weight))
         offsets = np.zeros((m, 2))
-        first = np.flatnonzero(np.isfinite(pos[:, i]).all(1) & (pos[:, i, 2] >= near_m))
+        first = np.flatnonzero(valid[:, i] & (pos[:, i, 2] >= near_m))
         if m > 1 and first.size:
             p = pos[first[0], i]
-            x, y = fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy
-            cand = copy_offsets_numpy(
-                int(ids[i]), m, math.sqrt(w_in[i] * SPREAD_AREA_PER_WEIGHT_PX2 / math.pi)
-            )
+            x0, y0 = fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy
+            cand = copy_offsets_numpy(int(ids[i]), m, math.sqrt(wi * SPREAD_AREA_PER_WEIGHT_PX2 / math.pi))
             for j in range(m):
                 for ox, oy in cand[j]:
-                    col, row = math.floor(x + ox), math.floor(y + oy)
+                    col, row = math.floor(x0 + ox), math.floor(y0 + oy)
                     if (
                         0 <= col < wd
                         and 0 <= row < h
@@ -420,44 +439,55 @@ def deposit_paths_numpy(
                     ):
                         offsets[j] = ox, oy
                         break
-        for ox, oy in offsets:
-            q = pos[:, i].copy()
-            q[:, 0] += ox * q[:, 2] / fx
-            q[:, 1] += oy * q[:, 2] / fy
-            copies_pos.append(q)
-            copies_r.append(rad[i])
-            copies_w.append(w_in[i] / m)
+        segments = []
+        for k in range(n_sub):
+            if not valid[k, i]:
+                continue
+            prev_ok = k > 0 and valid[k - 1, i]
+            next_ok = k + 1 < n_sub and valid[k + 1, i]
+            p = pos[k, i]
+            if next_ok:
+                segments.append((p, pos[k + 1, i], 1.0 / n_sub))
+            if next_ok and not prev_ok:
+                segments.append((p - 0.5 * (pos[k + 1, i] - p), p, 0.5 / n_sub))
+            if prev_ok and not next_ok:
+                segments.append((p, p + 0.5 * (p - pos[k - 1, i]), 0.5 / n_sub))
+            if not prev_ok and not next_ok:
+                segments.append((p, p, 1.0 / n_sub))
+        q = 0
+        for a, b, share in segments:
+            if max(a[2], b[2]) < near_m or min(fx, fy) * r / max(a[2], b[2]) >= MIN_SPLAT_RADIUS_PX:
+                continue
+            za, zb = max(a[2], near_m), max(b[2], near_m)
+            length = math.hypot(fx * (b[0] / zb - a[0] / za), fy * (b[1] / zb - a[1] / za))
+            n_pieces = max(1, math.ceil(length / step_px))
+            t = (np.arange(n_pieces) + 0.5) / n_pieces
+            pts = a[None] + t[:, None] * (b - a)[None]
+            pts = pts[pts[:, 2] >= near_m]
+            copy = (q + i + np.arange(pts.shape[0])) % m
+            q += pts.shape[0]
+            z = pts[:, 2]
+            xs.append(fx * pts[:, 0] / z + cx - 0.5 + offsets[copy, 0])
+            ys.append(fy * pts[:, 1] / z + cy - 0.5 + offsets[copy, 1])
+            zs.append(z)
+            es.append(4.0 * wi * share * fx * fy * r * r / n_pieces / z**2)
     energy = np.zeros((h, wd))
-    if copies_pos:
-        a, b, r, ws = droplet_segments(np.stack(copies_pos, 1), np.array(copies_r), np.array(copies_w))
-        keep = np.maximum(a[:, 2], b[:, 2]) >= near_m
-        keep &= min(fx, fy) * r / np.maximum(a[:, 2], b[:, 2]) < MIN_SPLAT_RADIUS_PX
-        _tent_deposit(energy, scene_z, a[keep], b[keep], r[keep], ws[keep], fx, fy, cx, cy, near_m, step_px)
+    if xs:
+        _tent_numpy(energy, scene_z, *(np.concatenate(v) for v in (xs, ys, zs, es)))
     return (start[big], end[big], radius[big], w[big]), energy.astype(np.float32)
 
 
-def _tent_deposit(energy, scene_z, a, b, r, ws, fx, fy, cx, cy, near_m, step_px) -> None:
+def _tent_numpy(energy, scene_z, x, y, z, e) -> None:
     h, wd = scene_z.shape
-    za, zb = np.maximum(a[:, 2], near_m), np.maximum(b[:, 2], near_m)
-    length = np.hypot(fx * (b[:, 0] / zb - a[:, 0] / za), fy * (b[:, 1] / zb - a[:, 1] / za))
-    n = np.maximum(1, np.ceil(length / step_px)).astype(np.int64)
-    seg = np.repeat(np.arange(n.size), n)
-    j = np.arange(seg.size) - np.repeat(np.cumsum(n) - n, n)
-    t = (j + 0.5) / n[seg]
-    p = a[seg] + t[:, None] * (b[seg] - a[seg])
-    z = p[:, 2]
-    keep = z >= near_m
-    p, z, seg = p[keep], z[keep], seg[keep]
-    e = 4.0 * ws[seg] * (fx * r[seg] / z) * (fy * r[seg] / z) / n[seg]
-    x = fx * p[:, 0] / z + cx - 0.5
-    y = fy * p[:, 1] / z + cy - 0.5
+    inside = (x > -1.0) & (x < wd) & (y > -1.0) & (y < h)
+    x, y, z, e = x[inside], y[inside], z[inside], e[inside]
     i0, j0 = np.floor(x), np.floor(y)
     tx, ty = x - i0, y - j0
     for dj in (0, 1):
         for di in (0, 1):
             col, row = (i0 + di).astype(np.int64), (j0 + dj).astype(np.int64)
-            inside = (col >= 0) & (col < wd) & (row >= 0) & (row < h)
+            ok = (col >= 0) & (col < wd) & (row >= 0) & (row < h)
             wgt = (tx if di else 1 - tx) * (ty if dj else 1 - ty)
-            c, rr = col[inside], row[inside]
-            vis = z[inside] <= scene_z[rr, c]
-            np.add.at(energy, (rr[vis], c[vis]), (e * wgt)[inside][vis])
+            c, rr = col[ok], row[ok]
+            vis = z[ok] <= scene_z[rr, c]
+            np.add.at(energy, (rr[vis], c[vis]), (e * wgt)[ok][vis])

@@ -171,7 +171,7 @@ def test_continuous_and_subframe_passes_carry_the_same_energy(renderer, camera):
 
 
 def test_numba_kernel_matches_the_numpy_reference_for_thinned_splashes(camera):
-    """Splashes of weight 20..300 (3..38 copies scattered over discs of 2.5..10 px) on a
+    """Splashes of weight 20..300 (3..38 copies over discs of 2.5..10 px radius) on a
     surface with sky above and a pole in front: the energies agree (rtol 1e-5, as above); the
     copies add nothing to the sky or the pole that the splashes drawn in place do not."""
     rng = np.random.default_rng(151)
@@ -187,7 +187,7 @@ def test_numba_kernel_matches_the_numpy_reference_for_thinned_splashes(camera):
     _, en2 = deposit_paths_numpy(*args, splash_id=splash)
     _, in_place = deposit_paths(*args, splash_id=splash, copy_weight=np.inf)
     assert en2.sum() > 0.5
-    assert np.count_nonzero(en2) > 2 * np.count_nonzero(in_place)  # the copies are scattered
+    assert np.count_nonzero(en2) > 1.5 * np.count_nonzero(in_place)  # the copies are scattered
     np.testing.assert_allclose(en1, en2, rtol=1e-5, atol=1e-7)
     assert en1[:8].sum() <= in_place[:8].sum() * (1 + 1e-5) + 1e-7
     assert en1[8:, 40:].sum() == 0.0
