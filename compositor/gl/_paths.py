@@ -34,12 +34,12 @@ keeps. Its sub-pixel droplets are therefore drawn as ``m = ceil(w / SPLASH_COPY_
 copies: copy j of every droplet of the splash is moved by the same pixel offset, uniform in a
 disc of area ``w SPREAD_AREA_PER_WEIGHT_PX2`` around the splash (a deterministic hash of the
 splash and j, so every frame and every chunk draws it alike), where the scene depth says the
-same surface is (:data:`SPREAD_DEPTH_RATIO`), and each energy piece of a droplet's path goes,
-whole, to one copy (piece q of droplet i to copy (q + i) mod m: the cost of drawing it once).
-So the pass holds m splashes, each 1/m of the kept one, where the w it stands for would be
-scattered: the same energy, m times less piled up, and sparkle rather than a smooth disc
-(which reads as a blob). On the 640x360 street at 25 mm/h the clamp then takes 1.1 % of
-the point energy instead of 6.3 % (in place).
+same surface is (:data:`SPREAD_DEPTH_RATIO`), and each droplet goes, whole, with its
+continuous path and weight, to one copy (droplet i to copy i mod m: the cost of drawing it
+once). So the pass holds m splashes, each 1/m of the kept one's droplets, where the w it
+stands for would be scattered: the same energy, m times less piled up, and sparkle rather
+than a smooth disc (which reads as a blob). On the 640x360 street at 25 mm/h the clamp then
+takes 1.5 % of the point energy instead of 6.3 % (in place).
 
 The numba kernel :func:`deposit_paths` does both in one pass over the (S, N) positions with
 no per-segment arrays (1.4 M droplets x 8 sub-frames at 1080p); :func:`deposit_paths_numpy`
@@ -61,9 +61,9 @@ PATH_STEP_PX: float = 0.5
 
 #: Weight per copy of a thinned splash (issue 15 §1, module docstring): a splash of weight w
 #: is drawn as ceil(w / this) copies. The splash budget's weights reach 310 on the 640x360
-#: street at 25 mm/h; measured there (frame 11), the clamp takes 6.3 % of the point energy in
-#: place, 1.1 % with 8 (0.26 s for the frame's 56k droplets against 0.18 s), 0.8 % with 4
-#: (0.39 s), 0.7 % with 2 (0.71 s): 8 is where more copies stop paying.
+#: street at 25 mm/h; measured there (frame 11, 56k droplets), the clamp takes 6.3 % of the
+#: point energy in place, 1.5 % with 8, 1.2 % with 4, 1.0 % with 2 (the deposit: 0.17, 0.26,
+#: 0.40 s, against 0.18 s in place; the copies' offsets cost): 8 is where more stop paying.
 SPLASH_COPY_WEIGHT: float = 8.0
 
 #: Most copies of one thinned splash (bounds the cost; beyond it the copies carry more).
@@ -317,9 +317,9 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
                         out[m, 6] = r
                         out[m, 7] = w * share
                     m += 1
-        # each piece goes, whole, to one copy: piece q of droplet i to copy (q + i) mod m
+        # each droplet goes, whole, to one copy: droplet i to copy i mod m
         for q in range(n_pieces):
-            j = (q + i) % n_copies
+            j = i % n_copies
             _tent(energy, scene_z, pieces[q, 0] + offs[j, 0], pieces[q, 1] + offs[j, 1], pieces[q, 2],
                   pieces[q, 3])  # fmt: skip
     return m
@@ -405,7 +405,7 @@ def deposit_paths_numpy(
     :func:`droplet_segments` order), written from the module docstring in plain numpy: the
     capsules from ``droplet_segments``; each droplet's sub-pixel path, one droplet at a time,
     as its pieces in time order (sample by sample: the segment to the next sample, the head
-    half slot, the tail half slot, the isolated slot), piece q to copy (q + i) mod m."""
+    half slot, the tail half slot, the isolated slot), droplet i to copy i mod m."""
     pos = np.array(positions_cam_m, np.float64)
     n_sub, n = pos.shape[:2]
     rad = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
@@ -464,7 +464,7 @@ def deposit_paths_numpy(
             t = (np.arange(n_pieces) + 0.5) / n_pieces
             pts = a[None] + t[:, None] * (b - a)[None]
             pts = pts[pts[:, 2] >= near_m]
-            copy = (q + i + np.arange(pts.shape[0])) % m
+            copy = np.full(pts.shape[0], i % m)
             q += pts.shape[0]
             z = pts[:, 2]
             xs.append(fx * pts[:, 0] / z + cx - 0.5 + offsets[copy, 0])

@@ -187,7 +187,9 @@ def test_numba_kernel_matches_the_numpy_reference_for_thinned_splashes(camera):
     _, en2 = deposit_paths_numpy(*args, splash_id=splash)
     _, in_place = deposit_paths(*args, splash_id=splash, copy_weight=np.inf)
     assert en2.sum() > 0.5
-    assert np.count_nonzero(en2) > 1.5 * np.count_nonzero(in_place)  # the copies are scattered
+    # the copies moved the energy of the droplets 2-2.5 m away (the 3 m surface is within
+    # SPREAD_DEPTH_RATIO of them only), the nearer ones stay in place
+    assert np.abs(en2 - in_place).sum() > 0.2 * in_place.sum()
     np.testing.assert_allclose(en1, en2, rtol=1e-5, atol=1e-7)
     assert en1[:8].sum() <= in_place[:8].sum() * (1 + 1e-5) + 1e-7
     assert en1[8:, 40:].sum() == 0.0
