@@ -194,10 +194,11 @@ def _tent(energy, scene_z, x, y, z, e):
 def _offsets(
     pos, i, splash, w, fx, fy, cx, cy, scene_z, near, area, depth_ratio, copy_weight, max_copies, out
 ):
-    """Fill out[:m] with the copies' offsets [px] of droplet i of splash ``splash``; returns m."""
+    """out[0] = the offset [px] of droplet i's copy (i mod m) of splash ``splash`` (only that
+    copy is needed: the droplet goes to it whole); returns m."""
+    out[0, 0] = 0.0
+    out[0, 1] = 0.0
     if w <= copy_weight:
-        out[0, 0] = 0.0
-        out[0, 1] = 0.0
         return 1
     m = min(max_copies, int(math.ceil(w / copy_weight)))
     radius_px = math.sqrt(w * area / math.pi)
@@ -207,25 +208,22 @@ def _offsets(
         if np.isfinite(pos[k, i, 0]) and np.isfinite(pos[k, i, 1]) and pos[k, i, 2] >= near:
             k0 = k
             break
+    if k0 < 0:
+        return m
     h, wd = scene_z.shape
-    for j in range(m):
-        out[j, 0] = 0.0
-        out[j, 1] = 0.0
-        if k0 < 0:
-            continue
-        z = float(pos[k0, i, 2])
-        x = fx * pos[k0, i, 0] / z + cx
-        y = fy * pos[k0, i, 1] / z + cy
-        for attempt in range(_COPY_TRIES):
-            ox, oy = _copy_offset(splash, j, attempt, radius_px)
-            col = int(math.floor(x + ox))
-            row = int(math.floor(y + oy))
-            if 0 <= col < wd and 0 <= row < h:
-                zs = scene_z[row, col]
-                if zs >= z and zs <= z * depth_ratio:
-                    out[j, 0] = ox
-                    out[j, 1] = oy
-                    break
+    z = float(pos[k0, i, 2])
+    x = fx * pos[k0, i, 0] / z + cx
+    y = fy * pos[k0, i, 1] / z + cy
+    for attempt in range(_COPY_TRIES):
+        ox, oy = _copy_offset(splash, i % m, attempt, radius_px)
+        col = int(math.floor(x + ox))
+        row = int(math.floor(y + oy))
+        if 0 <= col < wd and 0 <= row < h:
+            zs = scene_z[row, col]
+            if zs >= z and zs <= z * depth_ratio:
+                out[0, 0] = ox
+                out[0, 1] = oy
+                break
     return m
 
 
@@ -240,7 +238,7 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
     inv_s = 1.0 / n_sub
     a = np.empty(3)
     b = np.empty(3)
-    offs = np.zeros((max_copies, 2))
+    offs = np.zeros((1, 2))
     pieces = np.empty((256, 4))
     m = 0
     for i in range(n):
@@ -248,10 +246,9 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
         w = float(weight[i])
         if not (r > 0.0 and r < np.inf and w > 0.0 and w < np.inf):
             continue
-        n_copies = 1
         n_pieces = 0
         if fill:
-            n_copies = _offsets(pos, i, splash_id[i], w, fx, fy, cx, cy, scene_z, near, area, depth_ratio,
+            _offsets(pos, i, splash_id[i], w, fx, fy, cx, cy, scene_z, near, area, depth_ratio,
                                 copy_weight, max_copies, offs)  # fmt: skip
         for k in range(n_sub):
             ok = True
@@ -319,8 +316,7 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
                     m += 1
         # each droplet goes, whole, to one copy: droplet i to copy i mod m
         for q in range(n_pieces):
-            j = i % n_copies
-            _tent(energy, scene_z, pieces[q, 0] + offs[j, 0], pieces[q, 1] + offs[j, 1], pieces[q, 2],
+            _tent(energy, scene_z, pieces[q, 0] + offs[0, 0], pieces[q, 1] + offs[0, 1], pieces[q, 2],
                   pieces[q, 3])  # fmt: skip
     return m
 
