@@ -140,8 +140,12 @@ def measure(
         for k in frames:
             bg = scene.source.read(scene.index_of(k))
             for name, r in which:
-                out = r.render(k, bg)
+                with _clamp_spy() as sums:
+                    out = r.render(k, bg)
                 row = {}
+                # the passes' alpha sums before and after the clamp (rain, then splash)
+                for layer, (before, after) in zip(("rain", "splash"), sums, strict=False):
+                    row[f"{layer}_clamp_loss"] = 1.0 - after / before if before > 0 else 0.0
                 for layer in ("rain", "splash"):
                     a = out.layers[layer][..., 3]
                     row[f"{layer}_alpha_mean"] = float(a.mean(dtype=np.float64))
@@ -154,6 +158,26 @@ def measure(
         for _, r in which:
             r.release()
     return _summary({k: v for k, v in stats.items() if v})
+
+
+class _clamp_spy:
+    """Record (alpha sum before, after) of every clamp_alpha_inplace call of the renderer."""
+
+    def __enter__(self):
+        import compositor.gl.renderer as renderer
+
+        self._module, self._orig, self.sums = renderer, renderer.clamp_alpha_inplace, []
+
+        def spy(layer):
+            before = float(layer[..., 3].sum(dtype=np.float64))
+            self._orig(layer)
+            self.sums.append((before, float(layer[..., 3].sum(dtype=np.float64))))
+
+        renderer.clamp_alpha_inplace = spy
+        return self.sums
+
+    def __exit__(self, *exc):
+        self._module.clamp_alpha_inplace = self._orig
 
 
 def _summary(stats: dict) -> dict:
