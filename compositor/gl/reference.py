@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..scene.camera import Intrinsics
-from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, STATIC_MOTION_SQ, droplet_segments
+from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, STATIC_MOTION_SQ, droplet_segments, spread_scale
 from .batches import DropletBatch, StreakBatch
 from .renderer import premultiplied_sprite, sprite_mean_radiance
 
@@ -101,7 +101,11 @@ def _segment_coverage(
     z_lo, z_hi = max(z0 + t_lo * dz, near_m), max(z0 + t_hi * dz, near_m)
     # energy-preserving minimum size over the part of the exposure that is drawn
     r_px_min = min(k.fx, k.fy) * radius_m / max(z_lo, z_hi)
-    scale = max(1.0, MIN_SPLAT_RADIUS_PX / r_px_min)
+    # and the spreading of weighted segments (issue 15 §1), on the drawn (clipped) part
+    seg_lo, seg_hi = p0 + t_lo * (p1 - p0), p0 + t_hi * (p1 - p0)
+    seg_lo[2], seg_hi[2] = z_lo, z_hi
+    length_px = float(np.hypot(*(k.project(seg_hi) - k.project(seg_lo))))
+    scale = float(spread_scale(r_px_min, length_px, weight))
     r_draw = radius_m * scale
     w_eff = weight / scale**2
 
@@ -191,6 +195,29 @@ def streaks_numpy(
             continue
         _segment_coverage(acc, p0, p1, r, w, tex[int(batch.layer[i])], intrinsics, scene_z, near_m)
     return clamp_alpha_numpy(acc)
+
+
+def segments_numpy(
+    start_cam_m: np.ndarray,
+    end_cam_m: np.ndarray,
+    radius_m: np.ndarray,
+    weight: np.ndarray,
+    intrinsics: Intrinsics,
+    depth_m: np.ndarray | None,
+    radiance_rgb: np.ndarray,
+    near_m: float = NEAR_PLANE_M,
+) -> np.ndarray:
+    """Unclamped coverage of weighted segments of one constant radiance (the capsules of the
+    analytic droplet mode), (H, W, 4) float64, premultiplied."""
+    scene_z = scene_depth_or_inf(depth_m, intrinsics)
+    acc = np.zeros((intrinsics.height, intrinsics.width, 4))
+    tex = np.asarray(radiance_rgb, np.float64).reshape(1, 1, 3)
+    for i in range(np.shape(radius_m)[0]):
+        r, w = float(radius_m[i]), float(weight[i])
+        if r > 0 and w > 0:
+            p0, p1 = np.asarray(start_cam_m[i], np.float64), np.asarray(end_cam_m[i], np.float64)
+            _segment_coverage(acc, p0, p1, r, w, tex, intrinsics, scene_z, near_m)
+    return acc
 
 
 def droplets_numpy(

@@ -62,7 +62,10 @@ droplet's depth is behind the scene. NaN positions are skipped.
 "analytic" draws the droplet's path through its samples as segments with the coverage
 above (see :func:`compositor.gl._prep.droplet_segments` for how the S time slots map to
 segments) and the sprite's coverage-weighted mean radiance ``sum(A RGB) / sum(A)``. The two
-agree when the sprite's A is the disc's coverage (mean A = pi/4).
+agree when the sprite's A is the disc's coverage (mean A = pi/4). With ``merge_subpixel`` the
+segments drawn below ``MIN_SPLAT_RADIUS_PX`` are deposited along their projected path into
+the point-energy map instead (:mod:`compositor.gl._paths`): every droplet's exposure is a
+continuous path, whatever its size (the pipeline's mode; "subframes" draws S dots).
 
 Alpha clamp
 -----------
@@ -108,7 +111,10 @@ import numpy as np
 
 from ..errors import SettingsError
 from ..scene.camera import Intrinsics
+from ._lens import ThinLens
+from ._paths import deposit_paths
 from ._prep import (
+    MAX_SPREAD_ALPHA,
     MIN_SPLAT_RADIUS_PX,
     NEAR_PLANE_M,
     SEGMENT_ATTRIBUTES,
@@ -206,6 +212,7 @@ class Renderer:
             set_uniform(prog, "u_centre_px", (float(intrinsics.cx), float(intrinsics.cy)))
             set_uniform(prog, "u_size_px", (float(w), float(h)))
             set_uniform(prog, "u_min_radius_px", MIN_SPLAT_RADIUS_PX)
+            set_uniform(prog, "u_max_spread_alpha", MAX_SPREAD_ALPHA)
             set_uniform(prog, "u_near_m", NEAR_PLANE_M)
             set_uniform(prog, "u_depth", 0)
             set_uniform(prog, "u_texture", 1)
@@ -233,6 +240,7 @@ class Renderer:
         self._luts: dict[tuple[str, int], moderngl.Texture] = {}
         self._tex = tex
 
+        self._lens: ThinLens | None = None
         self._streak_tex: moderngl.TextureArray | None = None
         self._streak_layers = 0
         self._sprite_tex: moderngl.Texture | None = None
@@ -334,6 +342,16 @@ class Renderer:
         self._sprite_mean_rgba = premult.astype(np.float32).mean(axis=(0, 1), dtype=np.float64)
         self._mean_tex.write(sprite_mean_radiance(s).astype(np.float32).reshape(1, 1, 1, 3))
 
+    def set_lens(self, lens: ThinLens | None) -> None:
+        """Thin-lens defocus of every drop and droplet drawn from now on (None: a pinhole).
+
+        Each drop is drawn with the radius ``r + R(z)`` and the weight ``w (r / (r + R))^2``
+        of :meth:`ThinLens.defocused` (R the circle of confusion's radius in its plane, at its
+        mid-exposure depth): the same energy, spread over the blur (``--defocus``).
+        """
+        self._check_alive()
+        self._lens = lens
+
     # ------------------------------------------------------------------ passes
 
     def render_streaks(
@@ -358,7 +376,11 @@ class Renderer:
         self._check_alive()
         if self._streak_tex is None:
             raise SettingsError("set_streak_textures() must be called before render_streaks()")
-        data = pack_segments(batch.start_cam_m, batch.end_cam_m, batch.radius_m, batch.weight, batch.layer)
+        radius, weight = batch.radius_m, batch.weight
+        if self._lens is not None and len(batch):
+            z_mid = 0.5 * (batch.start_cam_m[:, 2].astype(np.float64) + batch.end_cam_m[:, 2])
+            radius, weight = self._lens.defocused(radius, weight, z_mid)
+        data = pack_segments(batch.start_cam_m, batch.end_cam_m, radius, weight, batch.layer)
         if data.shape[0] and (data["layer"].min() < 0 or data["layer"].max() >= self._streak_layers):
             raise SettingsError(
                 f"streak layer {int(data['layer'].min())}..{int(data['layer'].max())} outside "
@@ -386,13 +408,17 @@ class Renderer:
         ----------
         batch : DropletBatch
         mode : {"subframes", "analytic"}
-            Average of S sprite splats (EGSR07 §6.2) or analytic capsules through them.
+            Average of S sprite splats (EGSR07 §6.2) or analytic capsules through them (the
+            path's exposure is continuous).
         out : (H, W, 4) float32 ndarray, optional
         merge_subpixel : bool
-            ("subframes" only) Splats smaller than ``MIN_SPLAT_RADIUS_PX`` are added as point
-            energies to the pixel holding their centre (``_prep.split_splats``: the same
-            energy, no disc shape) instead of as enlarged sprites; far cheaper on software GL,
-            where most splash droplets of a street scene are such splats.
+            Droplets drawn smaller than ``MIN_SPLAT_RADIUS_PX`` go into a point-energy map
+            instead of being drawn as enlarged sprites or capsules (far cheaper on software GL,
+            where most splash droplets of a street scene are that small). "subframes": each
+            splat's energy at the pixel holding its centre (``_prep.split_splats``: dotted
+            trails, S points per droplet); "analytic": each path segment's energy deposited
+            continuously along its projected path (``_paths.deposit_paths``), the other
+            segments drawn as capsules: continuous motion blur, what the pipeline draws.
         sheets : (vertices, radiance, alpha), optional
             Thin sheets (crowns) drawn into the same layer, as :meth:`render_triangles` draws
             them, before the alpha clamp: one read-back for the whole splash layer.
@@ -413,6 +439,12 @@ class Renderer:
             raise SettingsError("set_droplet_sprite() must be called before render_droplets()")
         self._begin_accumulation(self._target("splash") if keep_on_gpu else None)
         energy = None
+        if self._lens is not None and len(batch) and batch.positions_cam_m.shape[0]:
+            z = batch.positions_cam_m[..., 2].astype(np.float64)
+            n_valid = np.isfinite(z).sum(0)
+            z_mid = np.where(n_valid > 0, np.nansum(z, 0) / np.maximum(n_valid, 1), np.nan)
+            radius, weight = self._lens.defocused(batch.radius_m, batch.weight, z_mid)
+            batch = DropletBatch(batch.positions_cam_m, radius, weight, batch.splash_id)
         if len(batch) and batch.positions_cam_m.shape[0]:
             if mode == "subframes":
                 if merge_subpixel:
@@ -434,6 +466,22 @@ class Renderer:
                     self._depth_tex.use(0)
                     self._sprite_tex.use(1)
                     self._splat_vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=int(data.shape[0]))
+            elif merge_subpixel:
+                k = self.intrinsics
+                (start, end, radius, weight), energy = deposit_paths(
+                    batch.positions_cam_m,
+                    batch.radius_m,
+                    batch.weight,
+                    k.fx,
+                    k.fy,
+                    k.cx,
+                    k.cy,
+                    self._scene_z,
+                    splash_id=batch.splash_id,
+                )
+                if not energy.any():
+                    energy = None
+                self._draw_segments(pack_segments(start, end, radius, weight, 0), self._mean_tex)
             else:
                 start, end, radius, weight = droplet_segments(
                     batch.positions_cam_m, batch.radius_m, batch.weight

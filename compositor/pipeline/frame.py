@@ -89,6 +89,13 @@ class FrameRenderer:
             world_from_shot = scene.camera_track.pose(float(scene.camera_track.frames[0]))
             self.wind_m_s = world_from_shot[:3, :3].T @ self.wind_m_s
         self.renderer = Renderer(scene.intrinsics)
+        if job.defocus:
+            from ..gl._lens import ThinLens
+
+            k = scene.intrinsics
+            self.renderer.set_lens(
+                ThinLens.from_camera(k.fx, k.width, job.focus_m, job.f_number, job.sensor_width_mm)
+            )
         self.fall_dir_cam = self._fall_direction()
         self._field = None
         self._appearance = None
@@ -100,7 +107,7 @@ class FrameRenderer:
         self._splash = None
         self._splash_geometry = None
         if job.streaks and self.rain_rate_mm_h > 0:
-            from ..rain.appearance import build_streak_appearance
+            from ..rain.appearance import build_streak_appearance, view_azimuths_deg
             from ..rain.field import DropField
 
             self._field = DropField(
@@ -114,18 +121,36 @@ class FrameRenderer:
                 max_drops=job.max_drops or streak_budget(scene.intrinsics),
                 shot_from_camera_m=self._shutter_poses() if scene.camera_moves else None,
             )
+            # streaks lit per view direction: the database spans the azimuths of the image's rays
+            # (for a moving camera, of every frame's rays, in the shot frame the field lives in)
+            k = scene.intrinsics
+            border_px = [(x, y) for x in (0, k.width / 2, k.width) for y in (0, k.height / 2, k.height)]
+            border_rays = np.array([((x - k.cx) / k.fx, (y - k.cy) / k.fy, 1.0) for x, y in border_px])
+            if scene.camera_moves:
+                rotations = [scene.shot_from_camera(n)[:3, :3] for n in scene.frame_numbers]
+                border_rays = np.concatenate([border_rays @ r.T for r in rotations])
             self._appearance = build_streak_appearance(
-                scene.envmap, self.fall_dir_cam, self.exposure_s, cache_dir=_cache_dir()
+                scene.envmap,
+                self.fall_dir_cam,
+                self.exposure_s,
+                cache_dir=_cache_dir(),
+                azimuths_deg=view_azimuths_deg(border_rays, self.fall_dir_cam),
             )
             self.renderer.set_streak_textures(self._appearance.textures)
             if job.fog:
                 from ..rain.fog import fog_radiance
 
                 self._fog_radiance = fog_radiance(self._appearance).astype(np.float32)
+        self._crown_radiance_rgb = None
         if job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
+            from ..gl.renderer import sprite_mean_radiance
             from ..optics import sphere_sprite
 
-            self.renderer.set_droplet_sprite(sphere_sprite(scene.envmap))
+            sprite = sphere_sprite(scene.envmap)
+            self.renderer.set_droplet_sprite(sprite)
+            # a crown's water sheet transmits and reflects the environment as a droplet does:
+            # its radiance is the droplet sprite's coverage-weighted mean (issue 15 §2)
+            self._crown_radiance_rgb = sprite_mean_radiance(sprite)
 
     def _shutter_span_frames(self) -> float:
         return self.exposure_s * self.scene.fps
@@ -170,6 +195,7 @@ class FrameRenderer:
                 ),
                 drips=drips,
                 export_particles=bool(job.export_particles),
+                crown_radiance_rgb=self._crown_radiance_rgb,
             )
             self._splash_geometry = geometry
         return self._splash
@@ -232,11 +258,12 @@ class FrameRenderer:
         else:
             passes["rain"] = np.zeros((h, w, 4), np.float32)
         if inputs.droplets is not None:
-            # sub-pixel droplets (nearly all of a street's) are merged into point energies;
-            # crowns are drawn into the same layer
+            # each droplet's exposure is a continuous path: capsules, and the sub-pixel ones
+            # (nearly all of a street's) deposited along their path as point energies; crowns
+            # are drawn into the same layer
             passes["splash"] = self.renderer.render_droplets(
                 inputs.droplets,
-                mode="subframes",
+                mode="analytic",
                 merge_subpixel=True,
                 sheets=self._crown_sheets(inputs),
             )
@@ -313,7 +340,7 @@ class FrameRenderer:
             parts.append(
                 self.renderer.render_droplets(
                     inputs.droplets,
-                    mode="subframes",
+                    mode="analytic",  # continuous motion blur (issue 15): capsules, paths
                     merge_subpixel=True,
                     sheets=self._crown_sheets(inputs),
                     keep_on_gpu=True,
@@ -350,12 +377,6 @@ class FrameRenderer:
 
     def release(self) -> None:
         self.renderer.release()
-
-
-def _mean_radiance(envmap) -> np.ndarray:
-    """Solid-angle-weighted mean radiance (3,) of an environment map."""
-    w = envmap.solid_angle_weights()
-    return (np.einsum("hw,hwc->c", w, envmap.latlong.astype(np.float64)) / w.sum()).astype(np.float32)
 
 
 def _cache_dir() -> Path:

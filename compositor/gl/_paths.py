@@ -1,0 +1,489 @@
+"""Continuous motion blur of sub-sampled droplets: capsules, and sub-pixel energy along the path.
+
+A droplet's exposure is the polyline through its S sub-frame positions
+(:func:`compositor.gl._prep.droplet_segments`: sample k stands for the k-th of S equal time
+slots; between two valid samples the droplet spends 1/S of the exposure, the half slots at
+the ends of a run extend it linearly, an isolated sample is a static disc for its slot). Each
+such segment is drawn one of two ways:
+
+* a segment whose disc is drawn at least :data:`MIN_SPLAT_RADIUS_PX` wide at its far end
+  (``min(fx, fy) r / max(z0, z1)``, the capsule shader's test) is a capsule: the exact
+  tau/T coverage of the moving disc (``Renderer._draw_segments``);
+* a smaller one is **deposited along its projected path** into the one-channel point-energy
+  map: the segment is cut into ``n = max(1, ceil(L / PATH_STEP_PX))`` equal pieces in time
+  (L its projected length [px]); piece j carries ``e_j = 4 w_seg r_x r_y / n`` with
+  ``r_x = fx r / z_j``, ``r_y = fy r / z_j`` at its mid-time depth z_j (the energy the sprite
+  pass gives a sub-pixel splat, see :func:`compositor.gl._prep.split_splats`, so the total is
+  today's samples' to the depth change along the segment), and that energy is shared among the
+  four pixels around the piece's projected mid point with bilinear (tent) weights; a pixel
+  whose scene depth is in front of the piece gets nothing (the fragment test, per pixel, so
+  no energy bleeds onto a nearer surface). Pieces in front of the near plane are dropped.
+
+Why a tent and 0.5 px: a point moving across pixels deposited with the box filter (all its
+energy in the pixel that holds it) gives a trail whose pixels get the path's length inside
+them, from 0 (a corner clipped) to sqrt(2): a speckled line for any slope but 0 and 45 deg.
+The tent of width one pixel is the sensor's reconstruction filter of the point, and tents
+spaced at most half a pixel sum along the path to a constant within a few percent, so a
+trail's intensity along it is flat. A static sub-pixel droplet shares its energy between the
+up to four pixels around it (by its sub-pixel position) instead of one.
+
+Thinned splashes (issue 15 §1). A splash the level of detail keeps with weight w stands for
+w splashes. Drawn in one place, its droplets (all from one impact point) put w times one
+splash's energy on a few pixels, which saturate, and the alpha clamp loses what the weight
+keeps. Its sub-pixel droplets are therefore drawn as ``m = ceil(w / SPLASH_COPY_WEIGHT)``
+copies: copy j of every droplet of the splash is moved by the same pixel offset, uniform in a
+disc of area ``w SPREAD_AREA_PER_WEIGHT_PX2`` around the splash (a deterministic hash of the
+splash and j, so every frame and every chunk draws it alike), where the scene depth says the
+same surface is (:data:`SPREAD_DEPTH_RATIO`), and each droplet goes, whole, with its
+continuous path and weight, to one copy (droplet i to copy i mod m: the cost of drawing it
+once). So the pass holds m splashes, each 1/m of the kept one's droplets, where the w it
+stands for would be scattered: the same energy, m times less piled up, and sparkle rather
+than a smooth disc (which reads as a blob). On the 640x360 street at 25 mm/h the clamp then
+takes 1.5 % of the point energy instead of 6.3 % (in place).
+
+The numba kernel :func:`deposit_paths` does both in one pass over the (S, N) positions with
+no per-segment arrays (1.4 M droplets x 8 sub-frames at 1080p); :func:`deposit_paths_numpy`
+is its reference, built from ``droplet_segments`` and vectorised numpy, for the tests.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, droplet_segments
+
+#: Largest spacing of the energy pieces along a sub-pixel droplet's projected path [px]
+#: (see the module docstring: tents at <= 0.5 px spacing sum to a flat trail).
+PATH_STEP_PX: float = 0.5
+
+#: Weight per copy of a thinned splash (issue 15 §1, module docstring): a splash of weight w
+#: is drawn as ceil(w / this) copies. The splash budget's weights reach 310 on the 640x360
+#: street at 25 mm/h; measured there (frame 11, 56k droplets), the clamp takes 6.3 % of the
+#: point energy in place, 1.5 % with 8, 1.2 % with 4, 1.0 % with 2 (the deposit: 0.17, 0.26,
+#: 0.40 s, against 0.18 s in place; the copies' offsets cost): 8 is where more stop paying.
+SPLASH_COPY_WEIGHT: float = 8.0
+
+#: Most copies of one thinned splash (bounds the cost; beyond it the copies carry more).
+MAX_SPLASH_COPIES: int = 64
+
+#: Image area per unit of weight over which the copies of a thinned splash are scattered
+#: [px^2]: the w splashes it stands for would have been spread about one per pixel. An
+#: assumption (on the sample street at 640x360 and 25 mm/h ~55k splashes are alive over ~100k
+#: pixels of ground, ~0.5 per pixel), which sets only where the copies fall, never the energy.
+SPREAD_AREA_PER_WEIGHT_PX2: float = 1.0
+
+#: A copy lands only where the scene depth z_s satisfies z <= z_s <= this x z (z the
+#: droplet's depth at its first sample): on the surface its splash is on, not in front of a
+#: nearer one, the far background or the sky beyond a depth edge (no halo). Splash droplets
+#: fly within centimetres of their surface; seen at a grazing 0.075 rad (20 m from a camera
+#: 1.5 m above a road) a droplet 10 cm up has the road 7 % behind it. Up to
+#: :data:`_COPY_TRIES` offsets are tried, then the copy stays at the splash.
+SPREAD_DEPTH_RATIO: float = 1.5
+_COPY_TRIES = 4
+
+_GOLDEN = 0x9E3779B97F4A7C15
+_MIX1 = 0xBF58476D1CE4E5B9
+_MIX2 = 0x94D049BB133111EB
+_U64 = (1 << 64) - 1
+
+
+def splitmix64(x: np.ndarray) -> np.ndarray:
+    """The splitmix64 finaliser of uint64 keys (numpy, wrapping arithmetic)."""
+    with np.errstate(over="ignore"):
+        z = np.asarray(x, np.uint64) + np.uint64(_GOLDEN)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(_MIX1)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(_MIX2)
+        return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, nogil=True)
+def _mix(x):
+    z = x + np.uint64(_GOLDEN)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(_MIX1)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(_MIX2)
+    return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, nogil=True)
+def _copy_offset(splash, copy, attempt, radius_px):
+    """Offset [px] of copy ``copy`` (try ``attempt``) of a splash: uniform in the disc."""
+    key = np.uint64(splash) * np.uint64(1_000_003) + np.uint64(copy * 8 + attempt)
+    u1 = float(_mix(key) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    u2 = float(_mix(key ^ np.uint64(_MIX2)) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    rho = radius_px * math.sqrt(u1)
+    return rho * math.cos(2.0 * math.pi * u2), rho * math.sin(2.0 * math.pi * u2)
+
+
+def copy_offsets_numpy(splash: int, copies: int, radius_px: float) -> np.ndarray:
+    """(copies, _COPY_TRIES, 2) candidate offsets [px] of a thinned splash's copies (numpy)."""
+    j, t = np.meshgrid(np.arange(copies), np.arange(_COPY_TRIES), indexing="ij")
+    with np.errstate(over="ignore"):
+        key = np.uint64(splash) * np.uint64(1_000_003) + (j * 8 + t).astype(np.uint64)
+    u1 = (splitmix64(key) >> np.uint64(11)).astype(np.float64) / 9007199254740992.0
+    u2 = (splitmix64(key ^ np.uint64(_MIX2)) >> np.uint64(11)).astype(np.float64) / 9007199254740992.0
+    rho = radius_px * np.sqrt(u1)
+    return np.stack([rho * np.cos(2 * np.pi * u2), rho * np.sin(2 * np.pi * u2)], -1)
+
+
+def copies_of(weight: float) -> int:
+    """How many copies a splash of this weight is drawn as."""
+    return (
+        1 if weight <= SPLASH_COPY_WEIGHT else min(MAX_SPLASH_COPIES, math.ceil(weight / SPLASH_COPY_WEIGHT))
+    )
+
+
+@njit(cache=True, nogil=True)
+def _segment_pieces(a, b, radius, w_seg, fx, fy, cx, cy, near, step, buf, count):
+    """Append the segment's energy pieces (x, y [px, pixel centres at integers], z, e) to buf
+    (grown when full); returns (buf, count)."""
+    za, zb = a[2], b[2]
+    if max(za, zb) < near:
+        return buf, count
+    # projected length (at the clipped ends' depths, for the piece count only)
+    zpa, zpb = max(za, near), max(zb, near)
+    dx = fx * b[0] / zpb - fx * a[0] / zpa
+    dy = fy * b[1] / zpb - fy * a[1] / zpa
+    n = max(1, int(math.ceil(math.sqrt(dx * dx + dy * dy) / step)))
+    e0 = 4.0 * w_seg * fx * fy * radius * radius / n
+    for j in range(n):
+        t = (j + 0.5) / n
+        z = za + t * (zb - za)
+        if z < near:
+            continue
+        if count == buf.shape[0]:
+            grown = np.empty((2 * buf.shape[0], 4))
+            grown[:count] = buf[:count]
+            buf = grown
+        buf[count, 0] = fx * (a[0] + t * (b[0] - a[0])) / z + cx - 0.5
+        buf[count, 1] = fy * (a[1] + t * (b[1] - a[1])) / z + cy - 0.5
+        buf[count, 2] = z
+        buf[count, 3] = e0 / (z * z)
+        count += 1
+    return buf, count
+
+
+@njit(cache=True, nogil=True)
+def _tent(energy, scene_z, x, y, z, e):
+    """e shared among the four pixels around (x, y) by bilinear weights, depth-tested."""
+    h, wd = energy.shape
+    if not (x > -1.0 and x < wd and y > -1.0 and y < h):
+        return
+    i0 = int(math.floor(x))
+    j0 = int(math.floor(y))
+    tx = x - i0
+    ty = y - j0
+    for dj in range(2):
+        row = j0 + dj
+        if row < 0 or row >= h:
+            continue
+        wy = ty if dj else 1.0 - ty
+        for di in range(2):
+            col = i0 + di
+            if col < 0 or col >= wd:
+                continue
+            if z > scene_z[row, col]:
+                continue
+            wx = tx if di else 1.0 - tx
+            energy[row, col] += e * wx * wy
+
+
+@njit(cache=True, nogil=True)
+def _offsets(
+    pos, i, splash, w, fx, fy, cx, cy, scene_z, near, area, depth_ratio, copy_weight, max_copies, out
+):
+    """out[0] = the offset [px] of droplet i's copy (i mod m) of splash ``splash`` (only that
+    copy is needed: the droplet goes to it whole); returns m."""
+    out[0, 0] = 0.0
+    out[0, 1] = 0.0
+    if w <= copy_weight:
+        return 1
+    m = min(max_copies, int(math.ceil(w / copy_weight)))
+    radius_px = math.sqrt(w * area / math.pi)
+    # the droplet's first sample in front of the near plane: where the eligibility is tested
+    k0 = -1
+    for k in range(pos.shape[0]):
+        if np.isfinite(pos[k, i, 0]) and np.isfinite(pos[k, i, 1]) and pos[k, i, 2] >= near:
+            k0 = k
+            break
+    if k0 < 0:
+        return m
+    h, wd = scene_z.shape
+    z = float(pos[k0, i, 2])
+    x = fx * pos[k0, i, 0] / z + cx
+    y = fy * pos[k0, i, 1] / z + cy
+    for attempt in range(_COPY_TRIES):
+        ox, oy = _copy_offset(splash, i % m, attempt, radius_px)
+        col = int(math.floor(x + ox))
+        row = int(math.floor(y + oy))
+        if 0 <= col < wd and 0 <= row < h:
+            zs = scene_z[row, col]
+            if zs >= z and zs <= z * depth_ratio:
+                out[0, 0] = ox
+                out[0, 1] = oy
+                break
+    return m
+
+
+@njit(cache=True, nogil=True)
+def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, step, area, depth_ratio,
+          copy_weight, max_copies, energy, out, fill):  # fmt: skip
+    """One pass over (S, N, 3) positions: deposit the small segments (each droplet's copies),
+    count (fill=False) or write (fill=True) the large ones into out (M, 8): start xyz, end
+    xyz, radius, weight."""
+    n_sub, n = pos.shape[0], pos.shape[1]
+    f_min = min(fx, fy)
+    inv_s = 1.0 / n_sub
+    a = np.empty(3)
+    b = np.empty(3)
+    offs = np.zeros((1, 2))
+    pieces = np.empty((256, 4))
+    m = 0
+    for i in range(n):
+        r = float(radius[i])
+        w = float(weight[i])
+        if not (r > 0.0 and r < np.inf and w > 0.0 and w < np.inf):
+            continue
+        n_pieces = 0
+        if fill:
+            _offsets(pos, i, splash_id[i], w, fx, fy, cx, cy, scene_z, near, area, depth_ratio,
+                                copy_weight, max_copies, offs)  # fmt: skip
+        for k in range(n_sub):
+            ok = True
+            for c in range(3):
+                if not np.isfinite(pos[k, i, c]):
+                    ok = False
+            if not ok:
+                continue
+            prev_ok = k > 0
+            if prev_ok:
+                for c in range(3):
+                    if not np.isfinite(pos[k - 1, i, c]):
+                        prev_ok = False
+            next_ok = k + 1 < n_sub
+            if next_ok:
+                for c in range(3):
+                    if not np.isfinite(pos[k + 1, i, c]):
+                        next_ok = False
+            # the segments this sample starts (droplet_segments' four cases, same shares:
+            # interior, head extension, tail extension, isolated)
+            for case in range(4):
+                if case == 0:
+                    if not next_ok:
+                        continue
+                    for c in range(3):
+                        a[c] = pos[k, i, c]
+                        b[c] = pos[k + 1, i, c]
+                    share = inv_s
+                elif case == 1:
+                    if prev_ok or not next_ok:
+                        continue
+                    for c in range(3):
+                        p = float(pos[k, i, c])
+                        a[c] = p - 0.5 * (float(pos[k + 1, i, c]) - p)
+                        b[c] = p
+                    share = 0.5 * inv_s
+                elif case == 2:
+                    if not prev_ok or next_ok:
+                        continue
+                    for c in range(3):
+                        p = float(pos[k, i, c])
+                        a[c] = p
+                        b[c] = p + 0.5 * (p - float(pos[k - 1, i, c]))
+                    share = 0.5 * inv_s
+                else:
+                    if prev_ok or next_ok:
+                        continue
+                    for c in range(3):
+                        a[c] = pos[k, i, c]
+                        b[c] = pos[k, i, c]
+                    share = inv_s
+                if max(a[2], b[2]) < near:
+                    continue
+                if f_min * r / max(a[2], b[2]) < r_min:
+                    if fill:
+                        pieces, n_pieces = _segment_pieces(a, b, r, w * share, fx, fy, cx, cy, near, step,
+                                                           pieces, n_pieces)  # fmt: skip
+                else:
+                    if fill:
+                        for c in range(3):
+                            out[m, c] = a[c]
+                            out[m, 3 + c] = b[c]
+                        out[m, 6] = r
+                        out[m, 7] = w * share
+                    m += 1
+        # each droplet goes, whole, to one copy: droplet i to copy i mod m
+        for q in range(n_pieces):
+            _tent(energy, scene_z, pieces[q, 0] + offs[0, 0], pieces[q, 1] + offs[0, 1], pieces[q, 2],
+                  pieces[q, 3])  # fmt: skip
+    return m
+
+
+def deposit_paths(
+    positions_cam_m: np.ndarray,
+    radius_m: np.ndarray,
+    weight: np.ndarray,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    scene_z: np.ndarray,
+    near_m: float = NEAR_PLANE_M,
+    step_px: float = PATH_STEP_PX,
+    splash_id: np.ndarray | None = None,
+    copy_weight: float = SPLASH_COPY_WEIGHT,
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+    """Split a droplet exposure into capsules and the point energies of sub-pixel paths (numba).
+
+    Parameters
+    ----------
+    positions_cam_m : (S, N, 3) ndarray
+        Droplet centres at the sub-frame times [m]; NaN where absent.
+    radius_m, weight : (N,) ndarray
+        Droplet radius [m] and level-of-detail weight.
+    fx, fy, cx, cy : float
+        Intrinsics [px].
+    scene_z : (H, W) ndarray
+        Scene planar depth, "no surface" as a huge value [m].
+    near_m : float
+    step_px : float
+        Largest spacing of the energy pieces along a path [px].
+    splash_id : (N,) int ndarray, optional
+        The splash each droplet belongs to (its copies move together); default: each droplet
+        its own.
+    copy_weight : float
+        :data:`SPLASH_COPY_WEIGHT` (``inf``: thinned splashes are drawn in one place).
+
+    Returns
+    -------
+    (start, end, radius, weight) : (M, 3), (M, 3), (M,), (M,) float64
+        The segments drawn as capsules (weights include their share of the exposure), in
+        droplet-major order.
+    energy : (H, W) float32
+        Point energy of each pixel (a layer gets ``energy * sprite_mean_rgba``).
+    """
+    pos = np.asarray(positions_cam_m)
+    if pos.ndim != 3 or pos.shape[2] != 3:
+        raise ValueError(f"positions_cam_m must be (S, N, 3), got {pos.shape}")
+    n = pos.shape[1]
+    radius = np.ascontiguousarray(np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,)))
+    w = np.ascontiguousarray(np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,)))
+    ids = np.arange(n, dtype=np.int64) if splash_id is None else np.asarray(splash_id, np.int64).reshape(n)
+    sz = np.ascontiguousarray(scene_z, np.float64)
+    energy = np.zeros(sz.shape, np.float64)
+    args = (float(fx), float(fy), float(cx), float(cy), sz, float(near_m), MIN_SPLAT_RADIUS_PX,
+            float(step_px), SPREAD_AREA_PER_WEIGHT_PX2, SPREAD_DEPTH_RATIO,
+            float(min(copy_weight, 1e300)), MAX_SPLASH_COPIES)  # fmt: skip
+    pos = np.ascontiguousarray(pos)
+    m = _walk(pos, radius, w, ids, *args, energy, np.zeros((0, 8)), False)
+    out = np.empty((m, 8))
+    _walk(pos, radius, w, ids, *args, energy, out, True)
+    return (out[:, 0:3], out[:, 3:6], out[:, 6], out[:, 7]), energy.astype(np.float32)
+
+
+def deposit_paths_numpy(
+    positions_cam_m: np.ndarray,
+    radius_m: np.ndarray,
+    weight: np.ndarray,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    scene_z: np.ndarray,
+    near_m: float = NEAR_PLANE_M,
+    step_px: float = PATH_STEP_PX,
+    splash_id: np.ndarray | None = None,
+    copy_weight: float = SPLASH_COPY_WEIGHT,
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+    """Reference of :func:`deposit_paths` (same arguments and results; capsules in
+    :func:`droplet_segments` order), written from the module docstring in plain numpy: the
+    capsules from ``droplet_segments``; each droplet's sub-pixel path, one droplet at a time,
+    as its pieces in time order (sample by sample: the segment to the next sample, the head
+    half slot, the tail half slot, the isolated slot), droplet i to copy i mod m."""
+    pos = np.array(positions_cam_m, np.float64)
+    n_sub, n = pos.shape[:2]
+    rad = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
+    w_in = np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,))
+    ids = np.arange(n) if splash_id is None else np.asarray(splash_id, np.int64).reshape(n)
+    start, end, radius, w = droplet_segments(pos, rad, w_in)
+    ok = (radius > 0) & np.isfinite(radius) & (w > 0) & np.isfinite(w)
+    ok &= np.maximum(start[:, 2], end[:, 2]) >= near_m
+    big = ok & (min(fx, fy) * radius / np.maximum(start[:, 2], end[:, 2]) >= MIN_SPLAT_RADIUS_PX)
+    h, wd = scene_z.shape
+    xs, ys, zs, es = [], [], [], []
+    valid = np.isfinite(pos).all(2)
+    for i in range(n):
+        r, wi = rad[i], w_in[i]
+        if not (r > 0 and np.isfinite(r) and wi > 0 and np.isfinite(wi)):
+            continue
+        m = 1 if wi <= copy_weight else min(MAX_SPLASH_COPIES, math.ceil(wi / copy_weight))
+        offsets = np.zeros((m, 2))
+        first = np.flatnonzero(valid[:, i] & (pos[:, i, 2] >= near_m))
+        if m > 1 and first.size:
+            p = pos[first[0], i]
+            x0, y0 = fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy
+            cand = copy_offsets_numpy(int(ids[i]), m, math.sqrt(wi * SPREAD_AREA_PER_WEIGHT_PX2 / math.pi))
+            for j in range(m):
+                for ox, oy in cand[j]:
+                    col, row = math.floor(x0 + ox), math.floor(y0 + oy)
+                    if (
+                        0 <= col < wd
+                        and 0 <= row < h
+                        and p[2] <= scene_z[row, col] <= p[2] * SPREAD_DEPTH_RATIO
+                    ):
+                        offsets[j] = ox, oy
+                        break
+        segments = []
+        for k in range(n_sub):
+            if not valid[k, i]:
+                continue
+            prev_ok = k > 0 and valid[k - 1, i]
+            next_ok = k + 1 < n_sub and valid[k + 1, i]
+            p = pos[k, i]
+            if next_ok:
+                segments.append((p, pos[k + 1, i], 1.0 / n_sub))
+            if next_ok and not prev_ok:
+                segments.append((p - 0.5 * (pos[k + 1, i] - p), p, 0.5 / n_sub))
+            if prev_ok and not next_ok:
+                segments.append((p, p + 0.5 * (p - pos[k - 1, i]), 0.5 / n_sub))
+            if not prev_ok and not next_ok:
+                segments.append((p, p, 1.0 / n_sub))
+        q = 0
+        for a, b, share in segments:
+            if max(a[2], b[2]) < near_m or min(fx, fy) * r / max(a[2], b[2]) >= MIN_SPLAT_RADIUS_PX:
+                continue
+            za, zb = max(a[2], near_m), max(b[2], near_m)
+            length = math.hypot(fx * (b[0] / zb - a[0] / za), fy * (b[1] / zb - a[1] / za))
+            n_pieces = max(1, math.ceil(length / step_px))
+            t = (np.arange(n_pieces) + 0.5) / n_pieces
+            pts = a[None] + t[:, None] * (b - a)[None]
+            pts = pts[pts[:, 2] >= near_m]
+            copy = np.full(pts.shape[0], i % m)
+            q += pts.shape[0]
+            z = pts[:, 2]
+            xs.append(fx * pts[:, 0] / z + cx - 0.5 + offsets[copy, 0])
+            ys.append(fy * pts[:, 1] / z + cy - 0.5 + offsets[copy, 1])
+            zs.append(z)
+            es.append(4.0 * wi * share * fx * fy * r * r / n_pieces / z**2)
+    energy = np.zeros((h, wd))
+    if xs:
+        _tent_numpy(energy, scene_z, *(np.concatenate(v) for v in (xs, ys, zs, es)))
+    return (start[big], end[big], radius[big], w[big]), energy.astype(np.float32)
+
+
+def _tent_numpy(energy, scene_z, x, y, z, e) -> None:
+    h, wd = scene_z.shape
+    inside = (x > -1.0) & (x < wd) & (y > -1.0) & (y < h)
+    x, y, z, e = x[inside], y[inside], z[inside], e[inside]
+    i0, j0 = np.floor(x), np.floor(y)
+    tx, ty = x - i0, y - j0
+    for dj in (0, 1):
+        for di in (0, 1):
+            col, row = (i0 + di).astype(np.int64), (j0 + dj).astype(np.int64)
+            ok = (col >= 0) & (col < wd) & (row >= 0) & (row < h)
+            wgt = (tx if di else 1 - tx) * (ty if dj else 1 - ty)
+            c, rr = col[ok], row[ok]
+            vis = z[ok] <= scene_z[rr, c]
+            np.add.at(energy, (rr[vis], c[vis]), (e * wgt)[ok][vis])
