@@ -30,7 +30,7 @@ def _crowns(tmp_path, env_scale: float, frame: int = 3):
     scene = dict(SAMPLE, env=path)
     r = FrameRenderer(Scene.load(street_job(scene, tmp_path / "o.mp4", rain_rate=100.0, streaks=False)))
     try:
-        vertices, radiance, alpha = r.prepare(frame).crowns
+        vertices, radiance, alpha = r.prepare(frame).crowns.sheets()
         layer = r.renderer.render_triangles(vertices, radiance, alpha)
     finally:
         r.release()
