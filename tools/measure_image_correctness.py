@@ -164,20 +164,23 @@ class _clamp_spy:
     """Record (alpha sum before, after) of every clamp_alpha_inplace call of the renderer."""
 
     def __enter__(self):
-        import compositor.gl.renderer as renderer
+        from compositor.gl import composite, droplets, targets
 
-        self._module, self._orig, self.sums = renderer, renderer.clamp_alpha_inplace, []
+        self._modules = (targets, droplets, composite)  # the renderer's modules that clamp
+        self._orig, self.sums = targets.clamp_alpha_inplace, []
 
         def spy(layer):
             before = float(layer[..., 3].sum(dtype=np.float64))
             self._orig(layer)
             self.sums.append((before, float(layer[..., 3].sum(dtype=np.float64))))
 
-        renderer.clamp_alpha_inplace = spy
+        for module in self._modules:
+            module.clamp_alpha_inplace = spy
         return self.sums
 
     def __exit__(self, *exc):
-        self._module.clamp_alpha_inplace = self._orig
+        for module in self._modules:
+            module.clamp_alpha_inplace = self._orig
 
 
 def _summary(stats: dict) -> dict:

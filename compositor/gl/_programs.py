@@ -1,4 +1,9 @@
-"""Loading the GLSL programs: ``#include "file.glsl"`` lines are replaced by that file."""
+"""Loading the GLSL programs: ``#include "file.glsl"`` lines are replaced by that file.
+
+Each pass builds its own programs next to its code (:mod:`compositor.gl.streaks`,
+:mod:`~compositor.gl.droplets`, :mod:`~compositor.gl.sheets`, :mod:`~compositor.gl.composite`);
+:func:`camera_program` gives the three instanced passes the camera uniforms they share.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,8 @@ import re
 import moderngl
 
 from .._resources import read_shader
+from ..scene.camera import Intrinsics
+from ._prep import MAX_SPREAD_ALPHA, MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M
 
 _INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$', re.MULTILINE)
 
@@ -39,3 +46,27 @@ def set_uniform(program: moderngl.Program, name: str, value) -> None:
     """Set a uniform if the linker kept it (unused uniforms are optimised away)."""
     if name in program:
         program[name].value = value
+
+
+def camera_program(
+    ctx: moderngl.Context, vertex: str, fragment: str, intrinsics: Intrinsics
+) -> moderngl.Program:
+    """:func:`build_program` with the uniforms every instanced pass shares set once.
+
+    The camera (focal lengths, their inverses, principal point, image size), the minimum
+    splat radius, the spreading limit and the near plane of :mod:`compositor.gl._prep`, and
+    the texture units: the scene depth on unit 0, the pass's texture or sprite on unit 1.
+    """
+    prog = build_program(ctx, vertex, fragment)
+    w, h = int(intrinsics.width), int(intrinsics.height)
+    set_uniform(prog, "u_focal_px", (float(intrinsics.fx), float(intrinsics.fy)))
+    set_uniform(prog, "u_inv_focal_px", (1.0 / intrinsics.fx, 1.0 / intrinsics.fy))
+    set_uniform(prog, "u_centre_px", (float(intrinsics.cx), float(intrinsics.cy)))
+    set_uniform(prog, "u_size_px", (float(w), float(h)))
+    set_uniform(prog, "u_min_radius_px", MIN_SPLAT_RADIUS_PX)
+    set_uniform(prog, "u_max_spread_alpha", MAX_SPREAD_ALPHA)
+    set_uniform(prog, "u_near_m", NEAR_PLANE_M)
+    set_uniform(prog, "u_depth", 0)
+    set_uniform(prog, "u_texture", 1)
+    set_uniform(prog, "u_sprite", 1)
+    return prog

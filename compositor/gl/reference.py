@@ -1,7 +1,8 @@
 """Numpy references of every render pass, pixel by pixel, in float64 (for tiny test scenes).
 
-These follow the definitions in the docstring of :mod:`compositor.gl.renderer` directly
-rather than the shaders' arithmetic: the coverage interval is solved on the unclipped
+These follow the definitions in the docstrings of the passes (:mod:`compositor.gl.streaks`,
+:mod:`~compositor.gl.droplets`, :mod:`~compositor.gl.sheets`, :mod:`~compositor.gl.composite`)
+directly rather than the shaders' arithmetic: the coverage interval is solved on the unclipped
 segment with the near plane as a constraint on t, the pixel ray is formed explicitly, and
 the water-sheet pass intersects each pixel's ray with each triangle in 3D (instead of
 rasterising projected, clipped triangles). They loop over instances and vectorise over
@@ -21,7 +22,7 @@ import numpy as np
 from ..scene.camera import Intrinsics
 from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, STATIC_MOTION_SQ, droplet_segments, spread_scale
 from .batches import DropletBatch, StreakBatch
-from .renderer import premultiplied_sprite, sprite_mean_radiance
+from .droplets import premultiplied_sprite, sprite_mean_radiance
 
 
 def pixel_centres(intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
