@@ -3,6 +3,7 @@ in ballistic flight, crowns, level of detail and the particle / splash-event exp
 docs/design.md §4, §5, §9).
 """
 
+from ._crowns import CrownBatch
 from ._export import (
     ExportSink,
     ParticleTable,
@@ -15,7 +16,7 @@ from ._export import (
 from ._impacts import EVENT_STRIDE, Impacts
 from ._lod import lod_keep_probability, lod_weights
 from ._settings import Drip, SplashSettings, load_drips
-from ._simulator import CrownBatch, SplashSimulator
+from ._simulator import SplashSimulator
 
 __all__ = [
     "EVENT_STRIDE",

@@ -5,11 +5,24 @@ radius are the material's fully-formed crown scaled to the impacting drop (``cro
 docs/design.md §5) and grow linearly with time over the crown's life of 10-20 ms (EGSR07 §6.2: "we scale
 its height and radius linearly with time"); after its life it is gone (it has broken into the
 droplets the splash model emits). Pure numpy: the mesh is triangles in the camera frame.
+
+The crowns of one exposure (:class:`CrownBatch`, :func:`crowns_for_exposure`): which impacts
+draw a crown (corona materials at low inclination, level of detail, :func:`crown_selection`,
+also what ``--export-splashes`` reports) and their triangles at the sub-frame times.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+from ._lod import lod_weights
+
+if TYPE_CHECKING:
+    from ._impacts import Impacts
+    from ._simulator import SplashSimulator
 
 #: Life of a crown [s]: EGSR07 §6.2 "Typically, a crown lasts for 10-20ms"; each crown draws its
 #: own life uniformly in this range.
@@ -136,3 +149,167 @@ def perpendicular_unit(normal: np.ndarray, hint: np.ndarray) -> np.ndarray:
     v = np.where(norm > 1e-3, v, alt)
     v = v - np.sum(v * n, axis=-1, keepdims=True) * n  # exactly perpendicular to the unit normal
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class CrownBatch:
+    """Crown triangles at the sub-frame times of one exposure.
+
+    The renderer draws the triangles of each sub-frame and averages the S images (EGSR07 §6.2);
+    equivalently (additive thin sheets) it draws all triangles at once with opacity
+    ``opacity x weight / n_subframes`` (:meth:`frame_opacity`); :meth:`sheets` gives what
+    ``Renderer.render_triangles`` takes for that.
+
+    Attributes
+    ----------
+    vertices_cam_m : (K, 3, 3) float32
+        Triangle vertices, camera frame [m].
+    opacity : (K,) float32
+        Opacity of the water sheet (radiance comes from the renderer's appearance).
+    weight : (K,) float32
+        Level-of-detail weight of the crown's splash.
+    subframe : (K,) int32
+        Sub-frame index of each triangle.
+    times_s : (S,) float64
+        The sub-frame times.
+    radiance_rgb : (K, 3) float32
+        Scene-linear radiance of each sheet: the simulator's ``crown_radiance_rgb`` (the caller's
+        lighting estimate, e.g. the environment's mean radiance), 1 where none was given.
+    """
+
+    vertices_cam_m: np.ndarray
+    opacity: np.ndarray
+    weight: np.ndarray
+    subframe: np.ndarray
+    times_s: np.ndarray
+    radiance_rgb: np.ndarray
+
+    @property
+    def n_subframes(self) -> int:
+        """S, the number of sub-frame times."""
+        return int(self.times_s.shape[0])
+
+    @property
+    def n_triangles(self) -> int:
+        """K, the number of triangles (0 when no crown is drawn)."""
+        return int(self.opacity.shape[0])
+
+    def frame_opacity(self) -> np.ndarray:
+        """(K,) opacity of each triangle in the time-averaged frame: opacity x weight / S."""
+        return (self.opacity * self.weight / max(self.n_subframes, 1)).astype(np.float32)
+
+    def sheets(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(vertices (K, 3, 3), radiance (K, 3), alpha (K,))`` of the time-averaged frame.
+
+        The arguments of ``Renderer.render_triangles`` (and the ``sheets`` of
+        ``Renderer.render_droplets``): the vertices, the radiance and :meth:`frame_opacity`.
+        """
+        return self.vertices_cam_m, self.radiance_rgb, self.frame_opacity()
+
+
+def crown_weights(simulator: SplashSimulator, radius_px: np.ndarray, uniform: np.ndarray) -> np.ndarray:
+    """Level-of-detail weight of crowns of fully-grown radius ``radius_px`` (0: not drawn).
+
+    The splash rule (:mod:`compositor.impacts._lod`) with threshold ``CROWN_LOD_RADIUS_PX``
+    and the impact's own uniform variate, so a crown is kept or not in every frame alike.
+    """
+    sim = simulator
+    if not sim.settings.lod:
+        return np.ones(radius_px.shape)
+    # the splash budget raises the crown threshold by the same factor as the droplets'
+    threshold = CROWN_LOD_RADIUS_PX * sim.lod_radius_px / sim.settings.lod_min_radius_px
+    return lod_weights(radius_px, uniform, threshold, sim.lod_min_keep_fraction)
+
+
+def crown_selection(simulator: SplashSimulator, imp: Impacts):
+    """The impacts of ``imp`` whose crowns are drawn: (C,) indices, height and radius [m] of
+    the fully grown crown, level-of-detail weight (> 0).
+
+    Corona materials below ``settings.crown_max_inclination_deg``; crowns below the
+    rasteriser's resolution are not drawn (``CROWN_MIN_RADIUS_PX``), small ones are thinned,
+    energy-preserving (``CROWN_LOD_RADIUS_PX``). Also what ``--export-splashes`` reports.
+    """
+    from ..splash import crown_size_m
+
+    sim = simulator
+    # one lookup per material, not per impact (a Python loop over ~15k impacts of each of
+    # the ~4 birth frames cost 0.2 s of a 1080p frame)
+    ids, where = np.unique(imp.material_id, return_inverse=True)
+    forms = [bool(getattr(sim.materials[int(m)], "forms_corona", False)) for m in ids]
+    corona = np.array(forms, bool)[where.reshape(-1)]
+    sel = np.flatnonzero(corona & (imp.alpha_deg < sim.settings.crown_max_inclination_deg))
+    height = np.empty(sel.size)
+    radius = np.empty(sel.size)
+    for mid in np.unique(imp.material_id[sel]):
+        g = imp.material_id[sel] == mid
+        h_m, r_m = crown_size_m(
+            sim.materials[int(mid)], imp.drop_radius_m[sel][g], imp.impact_speed_m_s[sel][g]
+        )
+        height[g], radius[g] = h_m, r_m
+    radius_px = sim.geometry.intrinsics.fx * radius / imp.position_cam_m[sel, 2]
+    crown_weight = crown_weights(sim, radius_px, imp.lod_uniform[sel])
+    big = (radius_px >= CROWN_MIN_RADIUS_PX) & (crown_weight > 0)
+    return sel[big], height[big], radius[big], crown_weight[big]
+
+
+def crowns_for_exposure(simulator: SplashSimulator, frame_number: int) -> CrownBatch:
+    """Crowns of corona splashes at the sub-frame times of frame ``frame_number``'s exposure.
+
+    Only materials that form a corona, at inclinations below
+    ``settings.crown_max_inclination_deg``, with ``settings.crowns``; each crown stands on its
+    impact point along the normal, scaled by ``crown_size_m`` to its drop, and grows linearly
+    over its 10-20 ms life (EGSR07 §6.2). A crown smaller than ``CROWN_MIN_RADIUS_PX`` on
+    screen is not drawn; with ``settings.lod`` one below ``CROWN_LOD_RADIUS_PX`` is thinned
+    (kept with probability (R / CROWN_LOD_RADIUS_PX)^2, weight 1/p: energy-preserving), a
+    larger one is always drawn with weight 1.
+    """
+    sim = simulator
+    k = int(frame_number)
+    times = sim.subframe_times_s(k)
+    verts, opac, wts, subs = [], [], [], []
+    if sim.settings.crowns:
+        for f in sim._birth_frames(k, CROWN_LIFE_RANGE_S[1]):
+            born = sim._born(f)
+            imp = born.impacts
+            if not len(imp):
+                continue
+            sel, height, radius, crown_weight = crown_selection(sim, imp)
+            if sel.size == 0:
+                continue
+            ages = times[:, None] - imp.time_s[None, sel]
+            scale = crown_scale(ages, imp.crown_life_s[None, sel])
+            live = np.isfinite(scale)
+            if not live.any():
+                continue
+            si, ci = np.nonzero(live)
+            e = sel[ci]
+            axis_x = perpendicular_unit(imp.normal_cam[e], imp.fall_direction_cam[e])
+            tris = crown_triangles(
+                imp.position_cam_m[e],
+                imp.normal_cam[e],
+                axis_x,
+                height[ci] * scale[si, ci],
+                radius[ci] * scale[si, ci],
+            )
+            verts.append(tris.reshape(-1, 3, 3))
+            opac.append(np.full(tris.shape[0] * TRIANGLES_PER_CROWN, CROWN_SHEET_OPACITY))
+            wts.append(np.repeat(crown_weight[ci], TRIANGLES_PER_CROWN))
+            subs.append(np.repeat(si, TRIANGLES_PER_CROWN))
+    if verts:
+        vertices = np.concatenate(verts).astype(np.float32)
+        return CrownBatch(
+            vertices,
+            np.concatenate(opac).astype(np.float32),
+            np.concatenate(wts).astype(np.float32),
+            np.concatenate(subs).astype(np.int32),
+            times,
+            np.broadcast_to(sim.crown_radiance_rgb, (vertices.shape[0], 3)).copy(),
+        )
+    return CrownBatch(
+        np.zeros((0, 3, 3), np.float32),
+        np.zeros(0, np.float32),
+        np.zeros(0, np.float32),
+        np.zeros(0, np.int32),
+        times,
+        np.zeros((0, 3), np.float32),
+    )

@@ -9,7 +9,7 @@ reference's chunked (steps, droplets) arrays.
 that can still be flying, its position at the ``S`` sub-frame times, whether it exists there
 (born, not landed, in view, not behind the surface in the coarse landing step it lands in)
 and, for the droplets that exist at some time, float32 positions with NaN where they do not.
-The numpy reference (``_simulator._exposure_positions_numpy``) builds that from (S, N)
+The numpy reference (``_exposure.exposure_positions_numpy``) builds that from (S, N)
 arrays: ages, alive masks, ``ballistic_state``, ``outside_view``, ``surface_relation`` on the
 last coarse step. :func:`exposure_positions` does the same per droplet in one fused loop with
 no (S, N) temporaries, for drag-free droplets (exact parabolas; the drag integration stays on

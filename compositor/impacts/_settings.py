@@ -49,7 +49,7 @@ class SplashSettings:
         Budget of drawn splashes per frame (``--max-splashes``): when the level of detail at
         ``lod_min_radius_px`` would keep more splashes than this on average, the scene's
         threshold is raised (and, if needed, ``lod_min_keep_fraction`` lowered) until it keeps
-        this many (``SplashSimulator._budgeted_lod``).
+        this many (``compositor.impacts._births.budgeted_lod``).
         The rule stays energy-preserving; heavier rain then costs about what the budget costs,
         and its far splashes are sparser and brighter. None: no budget.
     lod_min_keep_fraction : float

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from impacts_helpers import patch_geometry
 
-from compositor.impacts import SplashSettings, SplashSimulator, _ballistics, _simulator
+from compositor.impacts import SplashSettings, SplashSimulator, _ballistics, _exposure
 from compositor.scene.geometry import build_scene_geometry
 from compositor.splash import load_material
 
@@ -30,7 +30,7 @@ def _pole_scene():
 
 
 def _batches(monkeypatch, kernel: bool, frames):
-    monkeypatch.setattr(_simulator, "_EXPOSURE_KERNEL", kernel)
+    monkeypatch.setattr(_exposure, "_EXPOSURE_KERNEL", kernel)
     monkeypatch.setattr(_ballistics, "LANDING_KERNEL", kernel)
     sim = SplashSimulator(_pole_scene(), 50.0, FPS, 0.5 / FPS, seed=3, settings=SplashSettings())
     return [sim.droplets_for_exposure(k)[0] for k in frames]
@@ -53,7 +53,7 @@ def test_exposure_comparison_sees_a_changed_surface_test(monkeypatch):
     # Companion: without the last-step surface test the reference draws droplets behind the
     # ground that the kernel hides, so the comparison above would fail.
     kernel = _batches(monkeypatch, True, (6,))[0]
-    monkeypatch.setattr(_simulator, "surface_relation", lambda p, g: (np.zeros(p.shape[:-1], bool), None))
+    monkeypatch.setattr(_exposure, "surface_relation", lambda p, g: (np.zeros(p.shape[:-1], bool), None))
     reference = _batches(monkeypatch, False, (6,))[0]
     assert not np.array_equal(kernel.positions_cam_m, reference.positions_cam_m, equal_nan=True)
 
