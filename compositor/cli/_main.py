@@ -108,7 +108,8 @@ _OPTIONS = [
             default=None,
             callback=_vec3,
             metavar="X,Y,Z",
-            help="Wind velocity in m/s, camera frame (x right, y down, z forward).",
+            help="Wind velocity in m/s, camera frame (x right, y down, z forward); "
+            "with --camera, the track's world frame.",
         ),
     ),
     (
