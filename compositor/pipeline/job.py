@@ -296,7 +296,7 @@ def _job_frames(scene: Scene, numbers: list[int], job: RenderJob, sink) -> Itera
 
 
 def _inputs(job: RenderJob) -> list[str]:
-    return [p for p in (job.input, job.depth, job.mask, job.materials, job.env, job.drips) if p]
+    return [p for p in (job.input, job.depth, job.mask, job.materials, job.env, job.drips, job.camera) if p]
 
 
 def _refuse_overwriting_inputs(job: RenderJob) -> None:
