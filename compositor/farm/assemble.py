@@ -2,9 +2,10 @@
 
 Farms write frames; a video is made once every chunk is done. The frame rate is taken,
 in this order, from ``--fps``, from the ``--audio`` video (the original plate, whose sound
-is muxed in) or from the sequence reader's default; the transfer function of the frames is
-kept (an sRGB PNG sequence is re-encoded as sRGB, a scene-linear EXR sequence is encoded
-as sRGB, as the main command does for linear inputs).
+is muxed in) or from the sequence reader's default (with ``--audio``, a ``--fps`` other than
+the plate's rate is refused: the sound is muxed unresampled and would drift); the transfer
+function of the frames is kept (an sRGB PNG sequence is re-encoded as sRGB, a scene-linear
+EXR sequence is encoded as sRGB, as the main command does for linear inputs).
 """
 
 from __future__ import annotations
@@ -102,8 +103,9 @@ def assemble_sequence(
             plate = io.open_source(audio_from)
             try:
                 has_audio = bool(plate.has_audio)
+                plate_rate = plate.fps_fraction
                 if fps is None:
-                    rate = plate.fps_fraction
+                    rate = plate_rate
                 plate_indices = [k - start_frame for k in wanted]
                 n_plate = plate.n_frames
                 beyond = [k for k, i in zip(wanted, plate_indices, strict=True) if not 0 <= i < n_plate]
@@ -129,6 +131,14 @@ def assemble_sequence(
                 has_audio, span = False, None
         if fps is not None:
             rate = _fps_fraction(fps)
+            if has_audio and rate != plate_rate:
+                # the sound is muxed as it is (no resampling of the audio): a different video
+                # rate would put frame k's sound at another frame, drifting over the clip
+                raise SettingsError(
+                    f"--fps {fps:g} differs from the frame rate of --audio {audio_from} "
+                    f"({float(plate_rate):.6g} fps): its sound would drift from the frames; "
+                    "leave out --fps (the plate's rate is used) or --audio"
+                )
         if rate is None:
             rate = source.fps_fraction
         transfer = source.transfer if source.transfer != "linear" else "srgb"

@@ -99,3 +99,20 @@ def test_bad_assemble_requests_are_one_line_errors(tiny_scene, capsys, args, fra
     assert code == 2, err
     assert fragment in err and err.count("\n") == 1 and "Traceback" not in err
     assert sorted(os.listdir(folder)) == before  # no output, inputs untouched
+
+
+def test_fps_other_than_the_audio_plate_rate_is_refused(tiny_scene, tmp_path, capsys):
+    """The sound is muxed as it is: at another video rate frame k's sound would play at
+    another frame (at 30 fps over a 25 fps plate, 0.2 s late per second). The plate's own rate
+    given as --fps is fine."""
+    plate = _plate_with_audio(tmp_path / "plate.mp4", fps=25)
+    before = sorted(os.listdir(tmp_path))
+    args = ["assemble", str(tiny_scene["input"]), "-o", str(tmp_path / "o.mp4"), "--audio", str(plate)]
+    code = main([*args, "--fps", "30", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "--fps 30" in err and "plate.mp4" in err and err.count("\n") == 1 and "Traceback" not in err
+    assert sorted(os.listdir(tmp_path)) == before
+    assert main([*args, "--fps", "25", "--no-progress"]) == 0, capsys.readouterr().err
+    fps, n, n_audio, _ = _probe(tmp_path / "o.mp4")
+    assert fps == 25 and n == N_FRAMES and n_audio == 1
