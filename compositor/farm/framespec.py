@@ -200,8 +200,10 @@ def check_frames_in_range(frames: Iterable[int], available: Iterable[int], *, so
     raise SettingsError(f"{source}: frames {format_frame_spec(missing)} requested, outside {exists}")
 
 
-def check_depth_covers(frames: Iterable[int], available: list[int], n_depth: int, depth: str) -> None:
-    """Refuse output frames that a depth sequence of ``n_depth`` files has no frame for.
+def check_depth_covers(
+    frames: Iterable[int], available: list[int], n_depth: int, depth: str, *, what: str = "depth"
+) -> None:
+    """Refuse output frames that a depth (or mask) sequence of ``n_depth`` files has no frame for.
 
     Depth file i goes with the input's frame index i (``compositor.io.DepthSource``), i.e.
     with output frame ``available[i]``; the message counts in those output frame numbers.
@@ -216,6 +218,8 @@ def check_depth_covers(frames: Iterable[int], available: list[int], n_depth: int
         Files in the depth sequence.
     depth : str
         The depth pattern, named in the message.
+    what : str
+        What the sequence holds, for the message (``"depth"``, ``"mask"``).
 
     Raises
     ------
@@ -229,7 +233,7 @@ def check_depth_covers(frames: Iterable[int], available: list[int], n_depth: int
     if missing:
         raise InputError(
             depth,
-            f"has {n_depth} depth frames, for the input's frames {format_frame_spec(available[:n_depth])}; "
-            f"frames {format_frame_spec(missing)} have no depth (the input has {len(available)} frames, "
+            f"has {n_depth} {what} frames, for the input's frames {format_frame_spec(available[:n_depth])}; "
+            f"frames {format_frame_spec(missing)} have no {what} (the input has {len(available)} frames, "
             f"{format_frame_spec(available)})",
         )

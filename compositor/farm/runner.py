@@ -40,16 +40,17 @@ def input_frame_numbers(job: RenderJob) -> list[int]:
 
 
 def _check_depth_length(job: RenderJob, frames: list[int], available: list[int]) -> None:
-    """A depth sequence too short for ``frames``, found before any worker starts (the workers
+    """A depth or mask sequence too short for ``frames``, found before any worker starts (the workers
     would each find it only for their own chunks, after others had rendered)."""
     import os
 
     from .. import io
 
-    if not job.depth or os.path.isfile(job.depth) or not io.is_pattern(job.depth):
-        return
-    depth_numbers, _files = io.find_sequence(job.depth, "depth")
-    check_depth_covers(frames, available, len(depth_numbers), job.depth)
+    for path, what in ((job.depth, "depth"), (job.mask, "mask")):  # the mask: a per-frame sequence too
+        if not path or os.path.isfile(path) or not io.is_pattern(path):
+            continue
+        numbers, _files = io.find_sequence(path, what)
+        check_depth_covers(frames, available, len(numbers), path, what=what)
 
 
 def default_chunk_size(n_frames: int, workers: int) -> int:

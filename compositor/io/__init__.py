@@ -6,7 +6,8 @@
 * Stills: :func:`read_image`, :func:`read_image_raw`, :func:`write_image`,
   :func:`write_exr_layers` (Nuke layer names), all writes atomic.
 * Scene inputs: :func:`read_depth` -> :class:`DepthSource`, :func:`read_mask_labels`,
-  :func:`read_mask_rgb`, :func:`read_envmap`, :func:`estimate_envmap`.
+  :func:`read_mask_rgb`, :func:`open_mask` -> :class:`MaskSource` (one mask or one per frame),
+  :func:`read_envmap`, :func:`estimate_envmap`.
 * Transfer functions: :func:`srgb_to_linear`, :func:`linear_to_srgb`,
   :func:`rec709_to_linear`, :func:`linear_to_rec709`.
 
@@ -39,7 +40,7 @@ from ._images import (
     write_exr_layers,
     write_image,
 )
-from ._masks import read_mask_labels, read_mask_rgb
+from ._masks import MaskSource, open_mask, read_mask_labels, read_mask_rgb
 from ._patterns import SequencePattern, is_pattern, parse_pattern
 from ._sequence import ImageSequenceSink, ImageSequenceSource, find_sequence
 from ._transfer import (
@@ -61,6 +62,7 @@ __all__ = [
     "ImageInfo",
     "ImageSequenceSink",
     "ImageSequenceSource",
+    "MaskSource",
     "SequencePattern",
     "VideoSink",
     "VideoSource",
@@ -81,6 +83,7 @@ __all__ = [
     "linear_to_srgb",
     "load_depth_values",
     "mark_holes",
+    "open_mask",
     "open_sink",
     "open_source",
     "parse_pattern",

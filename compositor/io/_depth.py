@@ -368,7 +368,8 @@ class DepthSource:
     far_m : float
     holes : {"fill", "sky", "error"}
     sky : (H, W) bool ndarray or None
-        Pixels with no surface whatever the depth says (:meth:`set_sky`).
+        Pixels with no surface whatever the depth says (:meth:`set_sky`); None also where
+        the sky is per frame (a mask sequence): :meth:`sky_for` gives each frame's.
 
     Notes
     -----
@@ -404,6 +405,7 @@ class DepthSource:
         self.far_m = far_m
         self.holes = holes
         self.sky: np.ndarray | None = None
+        self._sky_for = None
         self._sky_source = ""
         self._channel = channel
         self._scale = scale
@@ -414,31 +416,52 @@ class DepthSource:
         # the last two frames: the renderer's thread and the one preparing the next frame ask
         # for neighbouring frames (compositor.pipeline.render)
         self._raw_cache: dict[int, np.ndarray] = {}
-        self._cache: dict[int, tuple[np.ndarray, HoleCounts]] = {}
+        # (file index, id of its sky) -> (sky, z, counts); the sky is kept so that its id stays its own
+        self._cache: dict[tuple[int, int], tuple[np.ndarray | None, np.ndarray, HoleCounts]] = {}
         self._native_size: tuple[int, int] | None = None
         first = self._raw(0)
         self.height, self.width = first.shape
 
-    def set_sky(self, sky: np.ndarray | None, source: str = "the material map") -> None:
+    def set_sky(self, sky, source: str = "the material map") -> None:
         """Mark the pixels that are sky (no surface), e.g. the labels of material ``"sky"``.
 
         Parameters
         ----------
-        sky : (height, width) bool ndarray or None
+        sky : (height, width) bool ndarray, callable or None
+            The sky of every frame; or ``sky(index)`` -> (height, width) bool ndarray or
+            None, the sky of video frame index ``index`` (a per-frame mask sequence, whose
+            sky moves with the camera). A callable should return the same array object for
+            the same sky: the filled depth is cached by (depth file, sky object).
         source : str
             Where the sky comes from, for the messages.
         """
-        if sky is not None:
-            sky = np.asarray(sky, bool)
-            if sky.shape != (self.height, self.width):
-                raise SettingsError(
-                    f"the sky mask is {sky.shape[1]}x{sky.shape[0]}, the depth {self.width}x{self.height}"
-                )
-            sky = sky.copy()
-            sky.setflags(write=False)
-        self.sky = sky
+        if callable(sky):
+            self.sky = None
+            self._sky_for = sky
+        else:
+            self.sky = self._checked_sky(sky)
+            self._sky_for = None
         self._sky_source = source
         self._cache = {}
+
+    def _checked_sky(self, sky) -> np.ndarray | None:
+        if sky is None:
+            return None
+        sky = np.asarray(sky, bool)
+        if sky.shape != (self.height, self.width):
+            raise SettingsError(
+                f"the sky mask is {sky.shape[1]}x{sky.shape[0]}, the depth {self.width}x{self.height}"
+            )
+        if sky.flags.writeable:
+            sky = sky.copy()
+            sky.setflags(write=False)
+        return sky
+
+    def sky_for(self, index: int) -> np.ndarray | None:
+        """(height, width) bool sky of video frame index ``index`` (None: no pixel is sky)."""
+        if self._sky_for is None:
+            return self.sky
+        return self._checked_sky(self._sky_for(int(index)))
 
     def _values_to_z(self, path: str, values: np.ndarray) -> np.ndarray:
         """The file's values as planar z [m] (holes NaN), at the file's resolution."""
@@ -492,14 +515,17 @@ class DepthSource:
         self._raw_cache = {i: v for i, v in self._raw_cache.items() if i == file_index - 1} | {file_index: z}
         return z
 
-    def _load(self, file_index: int) -> tuple[np.ndarray, HoleCounts]:
-        cached = self._cache.get(file_index)
+    def _load(self, index: int) -> tuple[np.ndarray, HoleCounts]:
+        file_index = self._file_index(index)
+        sky_given = self.sky_for(index)
+        key = (file_index, id(sky_given))
+        cached = self._cache.get(key)
         if cached is not None:
-            return cached
+            return cached[1], cached[2]
         path = self._files[file_index]
         raw = self._raw(file_index)
         holes = np.isnan(raw)
-        sky = np.zeros(raw.shape, bool) if self.sky is None else self.sky
+        sky = np.zeros(raw.shape, bool) if sky_given is None else sky_given
         holes &= ~sky
         n_holes = int(holes.sum())
         if self.holes == "sky" or n_holes == 0:
@@ -523,9 +549,8 @@ class DepthSource:
             z[sky] = np.nan
             counts = HoleCounts(n_holes, int(sky.sum()), 0, raw.size)
         z.setflags(write=False)
-        self._cache = {i: v for i, v in self._cache.items() if i == file_index - 1} | {
-            file_index: (z, counts)
-        }
+        # the last two (file, sky) pairs: neighbouring frames, as the raw cache
+        self._cache = dict(list(self._cache.items())[-1:]) | {key: (sky_given, z, counts)}
         return z, counts
 
     def _file_index(self, index: int) -> int:
@@ -542,11 +567,11 @@ class DepthSource:
     def for_index(self, index: int) -> np.ndarray:
         """Planar depth z [m] for video frame index ``index``: (H, W) float32, holes filled
         (``holes="fill"``), NaN = no surface (sky)."""
-        return self._load(self._file_index(index))[0]
+        return self._load(index)[0]
 
     def hole_counts(self, index: int) -> HoleCounts:
         """How many pixels of frame ``index`` were filled, are sky, or stay holes."""
-        return self._load(self._file_index(index))[1]
+        return self._load(index)[1]
 
     def hole_fraction(self, index: int) -> float:
         """Fraction of pixels without depth (NaN: sky and unfilled holes) in frame ``index``, in [0, 1)."""

@@ -106,3 +106,130 @@ def read_mask_rgb(path: str | os.PathLike) -> np.ndarray:
     if rgb.dtype == np.uint16:
         rgb = np.round(rgb.astype(np.float64) / 257.0)
     return np.ascontiguousarray(rgb, dtype=np.uint8)
+
+
+class MaskSource:
+    """Per-frame material labels: one mask image, or one per frame (a sequence); use :func:`open_mask`.
+
+    Attributes
+    ----------
+    path : str
+        The file or the pattern, as given.
+    width, height : int
+        Size of the first mask frame.
+    n_frames : int
+        1 for one image, else the length of the sequence.
+    frame_numbers : list of int or None
+        Numbers of a sequence's files; None for one image.
+    is_static : bool
+        One mask for every frame.
+
+    Notes
+    -----
+    Frame index ``i`` of the video uses the ``i``-th file of a mask sequence, as a depth
+    sequence does (:class:`compositor.io.DepthSource`), so the numbering of the sequences
+    may differ. Labels are returned read-only; a sequence keeps its last two frames, and a
+    frame whose labels equal the previous file's returns that file's array (the same
+    object), so that the scene geometry built from it is reused, as for a static mask.
+    """
+
+    def __init__(self, path: str, files: list[str], frame_numbers: list[int] | None, *, decode, size=None):
+        self.path = path
+        self._files = files
+        self.frame_numbers = frame_numbers
+        self.n_frames = len(files)
+        self.is_static = frame_numbers is None
+        self._decode = decode
+        self._size = size
+        self._cache: dict[int, np.ndarray] = {}
+        self._first_size: tuple[int, int] | None = None
+        first = self.for_index(0)
+        self.height, self.width = first.shape
+
+    def file_of(self, index: int) -> str:
+        """The mask file of video frame index ``index``."""
+        return self._files[self._file_index(index)]
+
+    def _file_index(self, index: int) -> int:
+        if self.is_static:
+            return 0
+        i = int(index)
+        if not 0 <= i < self.n_frames:
+            raise InputError(
+                self.path, f"the mask sequence has {self.n_frames} frames; frame index {index} is needed"
+            )
+        return i
+
+    def for_index(self, index: int) -> np.ndarray:
+        """Labels of video frame index ``index``: (height, width) int32, read-only.
+
+        Raises
+        ------
+        InputError
+            Naming the frame's file: unreadable, lossy, labels the decoder refuses, or a
+            size other than the first frame's (or the ``size`` given to :func:`open_mask`).
+        """
+        i = self._file_index(index)
+        cached = self._cache.get(i)
+        if cached is not None:
+            return cached
+        path = self._files[i]
+        labels = np.asarray(self._decode(path), np.int32)
+        want = self._size if self._size is not None else self._first_size
+        if want is not None and (labels.shape[1], labels.shape[0]) != tuple(want):
+            what = "the video" if self._size is not None else "the first mask frame"
+            got = f"{labels.shape[1]}x{labels.shape[0]}"
+            raise InputError(path, f"is {got} but {what} is {want[0]}x{want[1]}")
+        self._first_size = self._first_size or (labels.shape[1], labels.shape[0])
+        previous = self._cache.get(i - 1)
+        if previous is not None and np.array_equal(previous, labels):
+            labels = previous
+        else:
+            labels.setflags(write=False)
+        self._cache = {k: v for k, v in self._cache.items() if k == i - 1} | {i: labels}
+        return labels
+
+    def __repr__(self) -> str:
+        what = "static" if self.is_static else f"{self.n_frames} frames"
+        return f"MaskSource({self.path!r}, {self.width}x{self.height}, {what})"
+
+
+def open_mask(
+    path_or_pattern: str | os.PathLike, *, decode=None, size: tuple[int, int] | None = None
+) -> MaskSource:
+    """Open a material mask: one image (the same labels for every frame) or a per-frame sequence.
+
+    Parameters
+    ----------
+    path_or_pattern : str or PathLike
+        ``mask.png``, or a pattern ``mask.####.png`` / ``mask.%04d.png`` / ``mask.@.png``
+        (:func:`compositor.io._patterns.parse_pattern`; contiguous frames, as every input
+        sequence). An existing file whose name looks like a pattern is one image.
+    decode : callable, optional
+        ``decode(path) -> (H, W) int`` labels of one file, raising InputError naming it
+        (e.g. a colour-palette mask through the material map, and its label check);
+        default :func:`read_mask_labels`.
+    size : (int, int), optional
+        ``(width, height)`` every frame must have (the video's).
+
+    Returns
+    -------
+    MaskSource
+        With the first frame read and checked.
+
+    Raises
+    ------
+    InputError
+        A missing file, a sequence that matches nothing or has gaps, or a bad first frame.
+    """
+    from ._paths import check_input_file
+    from ._patterns import is_pattern
+    from ._sequence import find_sequence
+
+    path = os.fspath(path_or_pattern)
+    if is_pattern(path) and not os.path.isfile(path):
+        frames, files = find_sequence(path, what="mask")
+    else:
+        check_input_file(path, "mask")
+        frames, files = None, [path]
+    return MaskSource(path, files, frames, decode=decode or read_mask_labels, size=size)

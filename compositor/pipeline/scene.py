@@ -25,6 +25,8 @@ class Scene:
     source : compositor.io.FrameSource
     depth : compositor.io.DepthSource
     labels : (H, W) int32 ndarray or None
+        The labels of the first frame (of every frame for one mask image); None without a
+        mask. :meth:`labels_for` gives frame index i's.
     material_map : MaterialMap
     intrinsics : Intrinsics
     up_cam : (3,) ndarray
@@ -47,6 +49,7 @@ class Scene:
     frame_numbers: list[int]
     notices: list[str] = field(default_factory=list)
     camera_track: object = None
+    mask: object = None  # compositor.io.MaskSource, or None without --mask
     _geometry_cache: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -115,21 +118,26 @@ class Scene:
                     "(pass --resize-depth to resample it)",
                 )
         labels = None
+        mask = None
         material_map: MaterialMap
         if job.mask is not None:
             if job.materials is not None:
                 material_map = load_material_map(job.materials)
-            labels = _read_labels(job.mask, job.materials and material_map)
-            if labels.shape != (h, w):
-                raise InputError(job.mask, f"is {labels.shape[1]}x{labels.shape[0]} but the video is {w}x{h}")
+            given = material_map if job.materials is not None else None
+            mask = io.open_mask(job.mask, decode=lambda path: _read_labels(path, given), size=(w, h))
+            labels = mask.for_index(0)
             if job.materials is None:
                 material_map = default_material_map(labels)
-            material_map.check_labels(labels, job.mask)
+            _check_mask_moves(job, track, mask)
         else:
             material_map = MaterialMap({}, source="<no mask>")
         # the sky is where the material map says so; every other hole is filled (issue 16)
         if labels is not None and material_map.sky_labels:
-            depth.set_sky(material_map.sky_mask(labels), f"labels of material 'sky' in {job.materials}")
+            sky_source = f"labels of material 'sky' in {job.materials}"
+            if mask.is_static:
+                depth.set_sky(material_map.sky_mask(labels), sky_source)
+            else:  # the sky of each mask frame
+                depth.set_sky(_FrameSky(mask, material_map), sky_source)
         notice = depth.notice(0)
         if notice:
             notices.append(notice)
@@ -148,7 +156,7 @@ class Scene:
             _check_track(job, track, depth, numbers, labels)
         return cls(
             job, source, depth, labels, material_map, intrinsics, up, envmap, numbers, notices,
-            camera_track=track,
+            camera_track=track, mask=mask,
         )  # fmt: skip
 
     @property
@@ -164,14 +172,19 @@ class Scene:
                 f"{self.frame_numbers[0]}-{self.frame_numbers[-1]}"
             ) from None
 
+    def labels_for(self, index: int) -> np.ndarray | None:
+        """(H, W) int32 labels of input frame ``index`` (None without a mask)."""
+        return None if self.mask is None else self.mask.for_index(index)
+
     def geometry(self, index: int) -> SceneGeometry:
-        """Scene geometry for input frame ``index`` (cached; a static depth is built once)."""
+        """Scene geometry for input frame ``index`` with its depth and its labels (cached; a
+        static depth with one mask image is built once)."""
         depth = self.depth.for_index(index)
-        key = id(depth)
+        labels = self.labels_for(index)
+        key = (id(depth), id(labels))
         if key not in self._geometry_cache:
             self._geometry_cache.clear()
-            materials = self.material_map.materials
-            labels = self.labels
+            materials = self._materials_for(labels)
             if labels is None:
                 labels = np.full(depth.shape, -1, np.int32)
             geometry = build_scene_geometry(
@@ -180,26 +193,35 @@ class Scene:
                 self.up_cam,
                 labels=labels,
                 materials=materials,
-                surface_velocity_m_s=self._velocities(),
+                surface_velocity_m_s=self._velocities(materials),
             )
-            self._geometry_cache[key] = (depth, geometry)
-        return self._geometry_cache[key][1]
+            self._geometry_cache[key] = (depth, labels, geometry)
+        return self._geometry_cache[key][2]
 
-    def _velocities(self) -> dict[int, np.ndarray]:
+    def _materials_for(self, labels: np.ndarray | None) -> dict:
+        """Label -> material for one frame's labels: the material map's; without ``--materials``
+        a mask sequence gets the default rule (every non-zero label concrete, 0 none) for the
+        labels of each frame, as one mask image gets it for its own."""
+        if labels is None or self.job.materials is not None or self.mask.is_static:
+            return self.material_map.materials
+        return default_material_map(labels).materials
+
+    def _velocities(self, materials) -> dict[int, np.ndarray]:
         vel = dict(self.material_map.velocities_m_s)
         if self.job.surface_velocity is not None:
-            for label in self.material_map.materials:
+            for label in materials:
                 vel.setdefault(label, np.asarray(self.job.surface_velocity, np.float64))
         return vel
 
     def check_depth_covers(self, numbers: Sequence[int]) -> None:
-        """Refuse, before the first frame, output frames that a depth sequence has no frame for
-        (``compositor.farm.framespec.check_depth_covers``: in the user's frame numbers)."""
-        if getattr(self.depth, "is_static", True):
-            return
+        """Refuse, before the first frame, output frames that a depth or mask sequence has no
+        frame for (``compositor.farm.framespec.check_depth_covers``: in the user's frame numbers)."""
         from ..farm.framespec import check_depth_covers
 
-        check_depth_covers(numbers, self.frame_numbers, int(self.depth.n_frames), self.job.depth)
+        if not getattr(self.depth, "is_static", True):
+            check_depth_covers(numbers, self.frame_numbers, int(self.depth.n_frames), self.job.depth)
+        if self.mask is not None and not self.mask.is_static:
+            check_depth_covers(numbers, self.frame_numbers, self.mask.n_frames, self.job.mask, what="mask")
 
 
 #: Relative slack on "exposure <= frame interval": --exposure 0.0416667 at 24 fps is 1/24 s as typed.
@@ -244,8 +266,49 @@ def _check_track(job: RenderJob, track, depth, numbers: list[int], labels) -> No
 
 
 def _read_labels(mask_path: str, material_map: MaterialMap | None) -> np.ndarray:
+    """Labels of one mask file, through the material map's palette where it has one, and
+    checked against the map (every label in it; the error names the file)."""
     from .. import io
 
     if material_map is not None and material_map.colors:
-        return material_map.labels_from_rgb(io.read_mask_rgb(mask_path), mask_path)
-    return io.read_mask_labels(mask_path)
+        labels = material_map.labels_from_rgb(io.read_mask_rgb(mask_path), mask_path)
+    else:
+        labels = io.read_mask_labels(mask_path)
+    if material_map is not None:
+        material_map.check_labels(labels, mask_path)
+    return labels
+
+
+def _check_mask_moves(job: RenderJob, track, mask) -> None:
+    """One mask image with a moving camera is refused: the labels would stay on the screen while
+    the scene moves under them. A mask of one label everywhere is the exception: it is the
+    same for every frame, whatever the camera does."""
+    if track is None or track.is_static or not mask.is_static:
+        return
+    labels = mask.for_index(0)
+    if (labels != labels.flat[0]).any():
+        raise InputError(
+            job.mask, "is one mask image but the camera moves (--camera): give a per-frame mask sequence"
+        )
+
+
+class _FrameSky:
+    """The sky of each frame of a mask sequence (``DepthSource.set_sky``): the pixels whose label
+    is of material 'sky'. The same labels object (``MaskSource`` shares equal neighbouring
+    frames) gives the same sky object, by which the depth caches its filled frames."""
+
+    def __init__(self, mask, material_map: MaterialMap):
+        self._mask = mask
+        self._map = material_map
+        self._last: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def __call__(self, index: int) -> np.ndarray:
+        labels = self._mask.for_index(index)
+        hit = self._last.get(id(labels))
+        if hit is not None and hit[0] is labels:
+            return hit[1]
+        sky = self._map.sky_mask(labels)
+        sky.setflags(write=False)
+        # the last two frames, as the mask and the depth keep
+        self._last = dict(list(self._last.items())[-1:]) | {id(labels): (labels, sky)}
+        return sky
