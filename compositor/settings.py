@@ -49,7 +49,8 @@ class RenderJob:
     depth : str
         Depth map (one EXR/PNG/.npy for a static camera, or a per-frame pattern).
     mask : str or None
-        Material label mask (PNG); None = no splashes anywhere.
+        Material label mask (PNG; one image, or a per-frame pattern, which a moving camera
+        needs); None = no splashes anywhere.
     output : str
         Video file or image-sequence pattern; the kind follows the path.
     materials : str or None

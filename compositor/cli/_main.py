@@ -47,7 +47,12 @@ _OPTIONS = [
     ),
     (
         ("--mask", "-m"),
-        dict(default=None, metavar="M", help="Material label mask PNG (integer labels or a colour palette)."),
+        dict(
+            default=None,
+            metavar="M",
+            help="Material label mask PNG (integer labels or a colour palette); one image or a per-frame "
+            "pattern (mask.####.png), which a moving --camera needs.",
+        ),
     ),
     (
         ("--output", "-o"),

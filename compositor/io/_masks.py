@@ -145,6 +145,16 @@ class MaskSource:
         self._first_size: tuple[int, int] | None = None
         first = self.for_index(0)
         self.height, self.width = first.shape
+        # every frame's size from its header (cheap), so that a wrong one is refused before
+        # the first frame renders; the labels themselves are read when their frame is
+        for path in files[1:]:
+            info = image_info(path, what="mask")
+            _check_lossless(info, "mask")
+            if (info.width, info.height) != (self.width, self.height):
+                what = "the video" if size is not None else "the first mask frame"
+                raise InputError(
+                    path, f"is {info.width}x{info.height} but {what} is {self.width}x{self.height}"
+                )
 
     def file_of(self, index: int) -> str:
         """The mask file of video frame index ``index``."""
