@@ -5,8 +5,11 @@ It writes, beside this script:
 
 * ``dolly.mp4``        - the plate: the street of ``samples/street`` seen from a camera that
   dollies forward at ``DOLLY_SPEED_M_S`` (H.264, 24 fps),
-* ``depth.####.exr``   - planar z-depth of every frame (channel Z; +inf in the sky, so render
-  with ``--holes sky``: there is no mask to name the sky),
+* ``depth.####.exr``   - planar z-depth of every frame (channel Z; +inf in the sky),
+* ``mask.####.png``    - 8-bit material labels of every frame (the street's labels, which move
+  with the camera; label 0 is the sky, so no ``--holes sky`` is needed),
+* ``materials.toml``   - label -> material, the street's map (road asphalt, pavement concrete,
+  walls brick, the sky ``"sky"``),
 * ``dolly.chan``       - the camera track as Nuke exports it (``frame tx ty tz rx ry rz vfov``),
 * ``env.exr``          - the street's environment map.
 
@@ -55,6 +58,16 @@ def write_chan(path: Path, n_frames: int, width: int, height: int, street) -> No
     path.write_text("\n".join(rows) + "\n", encoding="utf-8")
 
 
+def write_mask(path: Path, labels: np.ndarray) -> None:
+    """One frame's labels (H, W) uint8 as an 8-bit single-channel PNG (what --mask reads)."""
+    import OpenImageIO as oiio
+
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(labels.shape[1], labels.shape[0], 1, oiio.UINT8))
+    out.write_image(np.ascontiguousarray(labels, np.uint8)[..., None])
+    out.close()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--width", type=int, default=640)
@@ -70,8 +83,9 @@ def main(argv=None):
     stream.options = {"crf": "16"}
     for k in range(1, args.frames + 1):
         origin = np.array([0.0, street.CAMERA_HEIGHT_M, camera_z_m(k)])
-        img, depth, _ = street.render_passes(args.width, args.height, origin_m=origin)
+        img, depth, labels = street.render_passes(args.width, args.height, origin_m=origin)
         street.write_exr(args.out / f"depth.{k:04d}.exr", depth[..., None], ["Z"])
+        write_mask(args.out / f"mask.{k:04d}.png", labels)
         frame = (street.linear_to_srgb(img) * 255 + 0.5).astype(np.uint8)
         for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
             container.mux(packet)
@@ -80,6 +94,7 @@ def main(argv=None):
     container.close()
     street.write_exr(args.out / "env.exr", street.make_envmap(), ["R", "G", "B"])
     write_chan(args.out / "dolly.chan", args.frames, args.width, args.height, street)
+    street.write_material_map(args.out / "materials.toml")
     print(f"wrote the dolly sample to {args.out}")
 
 

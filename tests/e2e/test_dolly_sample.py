@@ -25,7 +25,11 @@ def test_the_dolly_sample_renders_with_its_track(tmp_path):
         "--depth", tmp_path / "depth.####.exr",
         "--camera", tmp_path / "dolly.chan",
         "--env", tmp_path / "env.exr",
-        "--holes", "sky",  # a CG depth: +inf is the sky (no mask names it)
+        "--mask", tmp_path / "mask.####.png",  # per frame: label 0 is the sky (the depth's +inf)
+        "--materials", tmp_path / "materials.toml",
+        # until the splashes are world-locked for a moving camera (issue 19, wt19's branch);
+        # the README's command has no --no-splashes
+        "--no-splashes",
         "--rain", "heavy",
         "-o", out,
         "--no-progress",
@@ -40,3 +44,15 @@ def test_the_dolly_sample_renders_with_its_track(tmp_path):
         assert np.median(np.abs(diff)) < 4
     # the camera moves: the plates differ from frame to frame by more than the rain does
     assert np.abs(plate[3] - plate[0]).mean() > 2.0
+    # the mask sequence follows the camera: each frame's sky label is exactly where that
+    # frame's depth has no surface, and the labels move from frame to frame as the plate does
+    import OpenImageIO as oiio
+
+    def pixels(name, fmt):
+        return oiio.ImageBuf(str(tmp_path / name)).get_pixels(fmt)[..., 0]
+
+    masks = [pixels(f"mask.{k:04d}.png", oiio.UINT8) for k in range(1, 5)]
+    for k, labels in enumerate(masks, start=1):
+        np.testing.assert_array_equal(labels == 0, ~np.isfinite(pixels(f"depth.{k:04d}.exr", oiio.FLOAT)))
+        assert {1, 2, 3} <= set(np.unique(labels).tolist())  # asphalt road, concrete pavement, brick walls
+    assert np.mean(masks[3] != masks[0]) > 0.01
