@@ -5,7 +5,9 @@ and that includes what is *in* the input files, not only their names: the plate,
 depth, the mask, the environment map, the drips, the material map, every material file
 and material preset the map names, and the rain preset (issue 13). Files are identified
 by their contents (SHA-256), not by their path, so a shot folder that is moved keeps its
-manifest, as the manifest's own records do.
+manifest, as the manifest's own records do. An input given as a sequence pattern (a plate,
+depth or mask sequence: ``mask.####.png``, ``mask.%04d.png``) is hashed over every file the
+pattern matches, in frame order, so a change to any frame a job reads changes the key.
 
 Hashing a plate of a thousand EXR frames takes a while, so a file's digest is cached by
 (path, size, modification time in ns): in the process (a farm worker rendering several
