@@ -128,7 +128,6 @@ class Scene:
             labels = mask.for_index(0)
             if job.materials is None:
                 material_map = default_material_map(labels)
-            _check_mask_moves(job, track, mask)
         else:
             material_map = MaterialMap({}, source="<no mask>")
         # the sky is where the material map says so; every other hole is filled (issue 16)
@@ -154,6 +153,8 @@ class Scene:
         _check_exposure(job, float(source.fps))
         if track is not None:
             _check_track(job, track, depth, numbers, labels)
+        if mask is not None:  # after the track's checks: a static depth is named first
+            _check_mask_moves(job, track, mask)
         return cls(
             job, source, depth, labels, material_map, intrinsics, up, envmap, numbers, notices,
             camera_track=track, mask=mask,

@@ -59,12 +59,19 @@ def _gradient_ratio(alpha):
     return gx / gy
 
 
+def _mask_sequence(scene, folder):
+    for n in FRAMES:
+        shutil.copy(scene["mask"], folder / f"mask.{n:04d}.png")
+    return str(folder / "mask.####.png")
+
+
 def test_a_fast_pan_smears_the_streaks_sideways(small_street, tmp_path):
     depth = _depth_sequence(small_street, tmp_path)
+    mask = _mask_sequence(small_street, tmp_path)  # a moving camera needs a mask per frame
     still = _chan(tmp_path / "still.chan", [(n, 0, 0, 0, 0, 0, 0) for n in FRAMES])
     # 15 degrees per frame at 24 fps (360 deg/s): 7.5 degrees, ~20 px at 160 px, per exposure
     pan = _chan(tmp_path / "pan.chan", [(n, 0, 0, 0, 0, -15.0 * (n - 1), 0) for n in FRAMES])
-    scene = {**small_street, "depth": depth}
+    scene = {**small_street, "depth": depth, "mask": mask}
     kw = dict(frames="2", rain_rate=50.0, splashes=False, fog=False)  # the streaks alone
     a = _render(street_job(scene, tmp_path / "a.mp4", camera=str(still), **kw))[2]
     b = _render(street_job(scene, tmp_path / "b.mp4", camera=str(pan), **kw))[2]
