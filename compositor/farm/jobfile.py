@@ -32,6 +32,7 @@ PATH_FIELDS = (
     "mask",
     "materials",
     "env",
+    "camera",
     "aov",
     "drips",
     "export_particles",

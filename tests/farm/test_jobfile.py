@@ -97,9 +97,10 @@ def test_bad_frame_spec_on_the_command_line(tmp_path, capsys):
 def test_relative_paths_are_relative_to_the_job_file(tmp_path):
     shot = tmp_path / "shot"
     shot.mkdir()
-    (shot / "job.toml").write_text(_job_text(env='"/abs/env.exr"'))
+    (shot / "job.toml").write_text(_job_text(env='"/abs/env.exr"', camera='"track/shot.chan"'))
     job = load_job_file(shot / "job.toml")
     assert job.input == str(shot / "plate.####.png")
+    assert job.camera == str(shot / "track" / "shot.chan")
     assert job.output == str(shot / "out" / "rain.####.png")
     assert job.env == "/abs/env.exr"
 
