@@ -103,8 +103,9 @@ class RenderJob:
         ``.usd``/``.usdc``/``.usda`` file for the shot (``compositor.impacts._export``).
     export_splashes : str or None
         One row per splash event at its impact: a ``.csv`` file or per-frame pattern.
-    particle_frame : {"camera", "world"}
-        Axes of the exported positions, velocities and normals.
+    particle_frame : {"camera", "world"} or None
+        Axes of the exported positions, velocities and normals; None: camera for a static
+        camera, world (the track's world frame) for a moving one.
     """
 
     input: str
@@ -160,7 +161,7 @@ class RenderJob:
     surface_velocity: Vec3 | None = None
     export_particles: str | None = None
     export_splashes: str | None = None
-    particle_frame: str = "camera"
+    particle_frame: str | None = None
     preview: int | None = None
     progress: bool = True
 
@@ -239,7 +240,7 @@ class RenderJob:
             raise SettingsError(f"--aov-parts must be 'single' or 'multi', got {self.aov_parts!r}")
         if self.aov_precision not in ("half", "float"):
             raise SettingsError(f"--aov-precision must be 'half' or 'float', got {self.aov_precision!r}")
-        if self.particle_frame not in ("camera", "world"):
+        if self.particle_frame not in (None, "camera", "world"):
             raise SettingsError(f"--particle-frame must be 'camera' or 'world', got {self.particle_frame!r}")
         if self.transfer is not None and self.colorspace is not None:
             raise SettingsError("give either --transfer or --colorspace, not both")

@@ -352,9 +352,9 @@ _OPTIONS = [
         ("--particle-frame",),
         dict(
             type=click.Choice(["camera", "world"]),
-            default="camera",
-            show_default=True,
-            help="Axes of the exports: camera (x right, y down, z forward) or world (y up).",
+            default=None,
+            help="Axes of the exports: camera (x right, y down, z forward) or world (y up; with a moving "
+            "--camera, the track's world frame). Default: camera, or world for a moving camera.",
         ),
     ),
     (("--progress/--no-progress",), dict(default=True, help="Progress bar on stderr.")),

@@ -16,10 +16,11 @@ from ._export import (
 from ._impacts import EVENT_STRIDE, Impacts
 from ._lod import lod_keep_probability, lod_weights
 from ._settings import Drip, SplashSettings, load_drips
-from ._simulator import SplashSimulator
+from ._simulator import CameraMotion, SplashSimulator
 
 __all__ = [
     "EVENT_STRIDE",
+    "CameraMotion",
     "CrownBatch",
     "Drip",
     "ExportSink",

@@ -6,6 +6,11 @@ material, 0)``), and each droplet's flight: it leaves with the sampler's velocit
 the surface plus the surface's own velocity, from one droplet radius above the impact point
 along the normal, until the landing search finds where it lands. The functions take the
 :class:`SplashSimulator` that owns the scene, settings, materials and caches.
+
+A moving camera: all of this is done in the camera frame of the birth frame's view, on its own
+geometry (the landing search against the surface as that frame sees it), with gravity along that
+frame's up and the wind in its axes; the record is then moved rigidly into the shot frame
+(:func:`simulate_births`).
 """
 
 from __future__ import annotations
@@ -32,7 +37,13 @@ LOD_BUDGET_FRAMES: tuple[int, ...] = (0, 1, 2, 3)
 
 @dataclass(frozen=True)
 class _Born:
-    """The splashes of the impacts of one frame, with their flights."""
+    """The splashes of the impacts of one frame, with their flights.
+
+    Points and vectors (``impacts``' too) are in the simulation frame: the camera frame, or the
+    shot frame of a moving camera. ``impact_depth_m`` is each impact's depth in the camera it
+    was sampled in (the level of detail of its crown), ``camera_from_sim_m`` that camera's
+    transform from the simulation frame (None: the identity, a static camera).
+    """
 
     impacts: Impacts
     event_index: np.ndarray  # (M,) index into impacts
@@ -45,6 +56,8 @@ class _Born:
     drag_per_m: np.ndarray | None  # (M,)
     event_weight: np.ndarray  # (E,)
     n_dropped: int
+    impact_depth_m: np.ndarray | None = None  # (E,)
+    camera_from_sim_m: np.ndarray | None = None  # (4, 4)
 
 
 def mean_droplet_radius_px(geometry, imp: Impacts) -> np.ndarray:
@@ -148,8 +161,16 @@ def sample_droplets(simulator: SplashSimulator, imp: Impacts, frame: int, events
 
 
 def simulate_births(simulator: SplashSimulator, frame: int) -> _Born:
-    """The splashes born in ``frame`` that the level of detail keeps, with their flights."""
+    """The splashes born in ``frame`` that the level of detail keeps, with their flights.
+
+    A moving camera: sampled, weighted and landed in the camera frame of the frame's birth view
+    (``SplashSimulator.birth_view``: its geometry, up vector and wind), then moved into the
+    shot frame with that frame's pose (a rigid motion of the initial states, of gravity and of
+    the wind moves the flights with them, so the landing ages hold in the shot frame).
+    """
     sim = simulator
+    view = sim.birth_view(frame)
+    geometry = sim.geometry if view is None else view.geometry
     imp = sim.impacts_for_frame(frame)
     weight = event_weights(sim, imp)
     # only the splashes the level of detail keeps are sampled (random stream 0)
@@ -168,15 +189,27 @@ def simulate_births(simulator: SplashSimulator, frame: int) -> _Born:
         vel = np.zeros((0, 3))
         radius = np.zeros(0)
     v_surf = np.zeros((len(imp), 3))
-    for label, v in sim.geometry.surface_velocity_m_s.items():
+    for label, v in geometry.surface_velocity_m_s.items():
         v_surf[imp.label == label] = np.asarray(v, np.float64).reshape(3)
     vel = vel + v_surf[ev]
     origin = imp.position_cam_m[ev] + imp.normal_cam[ev] * radius[:, None]
     drag = drag_constant_per_m(radius) if sim.settings.drag else None
     wind = drift_wind_m_s(sim)
+    if view is not None and wind is not None:
+        wind = view.wind_m_s
     landing = landing_age_s(
-        origin, vel, sim.geometry, sim.settings.max_droplet_age_s, drag_per_m=drag, wind_m_s=wind
+        origin, vel, geometry, sim.settings.max_droplet_age_s, drag_per_m=drag, wind_m_s=wind
     )
+    depth = imp.position_cam_m[:, 2].copy()
+    camera_from_sim = None
+    if view is not None:
+        from ._simulator import _rigid_inverse, moved_impacts
+
+        m = view.shot_from_camera_m
+        imp = moved_impacts(imp, m)
+        origin = origin @ m[:3, :3].T + m[:3, 3]
+        vel = vel @ m[:3, :3].T
+        camera_from_sim = _rigid_inverse(m)
     return _Born(
         impacts=imp,
         event_index=ev,
@@ -189,6 +222,8 @@ def simulate_births(simulator: SplashSimulator, frame: int) -> _Born:
         drag_per_m=drag,
         event_weight=weight,
         n_dropped=n_dropped,
+        impact_depth_m=depth,
+        camera_from_sim_m=camera_from_sim,
     )
 
 
@@ -202,7 +237,7 @@ def flight_state(
         born.origin_cam_m[sel],
         born.velocity_m_s[sel],
         ages,
-        simulator.geometry.up_cam,
+        simulator.up_m,
         drag_per_m=None if born.drag_per_m is None else born.drag_per_m[sel],
         wind_m_s=wind,
         with_velocity=with_velocity,

@@ -221,9 +221,14 @@ def crown_weights(simulator: SplashSimulator, radius_px: np.ndarray, uniform: np
     return lod_weights(radius_px, uniform, threshold, sim.lod_min_keep_fraction)
 
 
-def crown_selection(simulator: SplashSimulator, imp: Impacts):
+def crown_selection(simulator: SplashSimulator, imp: Impacts, depth_m: np.ndarray | None = None):
     """The impacts of ``imp`` whose crowns are drawn: (C,) indices, height and radius [m] of
     the fully grown crown, level-of-detail weight (> 0).
+
+    ``depth_m`` (E,) is each impact's depth in the camera it was sampled in (``_Born.impact_depth_m``;
+    default the z of ``imp``'s points, which are then in that camera's frame): a moving camera's
+    impacts are in the shot frame, and the crown's level of detail is decided once, at its birth
+    frame's distance (a crown lives 10-20 ms, the camera barely moves meanwhile).
 
     Corona materials below ``settings.crown_max_inclination_deg``; crowns below the
     rasteriser's resolution are not drawn (``CROWN_MIN_RADIUS_PX``), small ones are thinned,
@@ -246,7 +251,8 @@ def crown_selection(simulator: SplashSimulator, imp: Impacts):
             sim.materials[int(mid)], imp.drop_radius_m[sel][g], imp.impact_speed_m_s[sel][g]
         )
         height[g], radius[g] = h_m, r_m
-    radius_px = sim.geometry.intrinsics.fx * radius / imp.position_cam_m[sel, 2]
+    z = imp.position_cam_m[sel, 2] if depth_m is None else np.asarray(depth_m)[sel]
+    radius_px = sim.geometry.intrinsics.fx * radius / z
     crown_weight = crown_weights(sim, radius_px, imp.lod_uniform[sel])
     big = (radius_px >= CROWN_MIN_RADIUS_PX) & (crown_weight > 0)
     return sel[big], height[big], radius[big], crown_weight[big]
@@ -262,18 +268,24 @@ def crowns_for_exposure(simulator: SplashSimulator, frame_number: int) -> CrownB
     screen is not drawn; with ``settings.lod`` one below ``CROWN_LOD_RADIUS_PX`` is thinned
     (kept with probability (R / CROWN_LOD_RADIUS_PX)^2, weight 1/p: energy-preserving), a
     larger one is always drawn with weight 1.
+
+    A moving camera: the crowns stand on their impact points in the shot frame, and each
+    sub-frame's triangles go through the camera at that sub-frame time.
     """
     sim = simulator
     k = int(frame_number)
     times = sim.subframe_times_s(k)
     verts, opac, wts, subs = [], [], [], []
+    camera_from_sim = None
+    if sim.settings.crowns and sim.camera is not None:
+        camera_from_sim = np.stack([sim.camera_from_sim(t * sim.fps) for t in times])
     if sim.settings.crowns:
         for f in sim._birth_frames(k, CROWN_LIFE_RANGE_S[1]):
             born = sim._born(f)
             imp = born.impacts
             if not len(imp):
                 continue
-            sel, height, radius, crown_weight = crown_selection(sim, imp)
+            sel, height, radius, crown_weight = crown_selection(sim, imp, born.impact_depth_m)
             if sel.size == 0:
                 continue
             ages = times[:, None] - imp.time_s[None, sel]
@@ -291,6 +303,9 @@ def crowns_for_exposure(simulator: SplashSimulator, frame_number: int) -> CrownB
                 height[ci] * scale[si, ci],
                 radius[ci] * scale[si, ci],
             )
+            if camera_from_sim is not None:
+                r, t = camera_from_sim[si, :3, :3], camera_from_sim[si, :3, 3]  # (C, 3, 3), (C, 3)
+                tris = np.einsum("cij,ctvj->ctvi", r, tris) + t[:, None, None, :]
             verts.append(tris.reshape(-1, 3, 3))
             opac.append(np.full(tris.shape[0] * TRIANGLES_PER_CROWN, CROWN_SHEET_OPACITY))
             wts.append(np.repeat(crown_weight[ci], TRIANGLES_PER_CROWN))

@@ -25,11 +25,17 @@ its droplet died. The globally unique key is (``event``, ``droplet``).
 
 Frames
 ------
-``camera``: OpenCV camera frame (x right, y down, z forward; docs/design.md §3), metres.
-``world``: up-aligned, right-handed, origin at the camera centre: y = world up, x = the
-camera's right made horizontal, z = x x y (points back toward the viewer, so a level camera
-looks down -z: the Houdini / USD / OpenGL convention). Blender is Z-up: import with
-Forward -Z, Up Y (the default of its importers for Y-up files).
+``camera``: OpenCV camera frame (x right, y down, z forward; docs/design.md §3), metres; with a
+moving camera, the camera of the frame the row belongs to (a particle row: the camera at the
+frame's start, ``frame / fps``; a splash event: its birth frame's camera).
+``world``: a static camera (no track or a static one): up-aligned, right-handed, origin at the
+camera centre: y = world up, x = the camera's right made horizontal, z = x x y (points back
+toward the viewer, so a level camera looks down -z: the Houdini / USD / OpenGL convention).
+Blender is Z-up: import with Forward -Z, Up Y (the default of its importers for Y-up files).
+A moving camera (``--camera`` with a track that moves): the track's own world frame, the frame
+its poses are given in (its axes, metres after ``--units-per-metre``), so the particles line up
+with the matchmoved camera in the DCC; this is the default frame for a moving camera. Each
+comment / prim documentation line says which frame the file is in.
 
 Formats
 -------
@@ -62,7 +68,7 @@ import contextlib
 import math
 import os
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -188,6 +194,9 @@ class ParticleTable:
         weight (1/p), and the time of the state [s].
     material_names : dict[int, str]
         Material id -> name.
+    world_from_camera_m : (4, 4) float64 or None
+        A moving camera: this frame's camera (the one ``position_cam_m`` is in) in the track's
+        world frame [m]; None for a static camera.
     """
 
     frame: int
@@ -204,6 +213,7 @@ class ParticleTable:
     weight: np.ndarray
     time_s: np.ndarray
     material_names: dict = field(default_factory=dict)
+    world_from_camera_m: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.event.shape[0])
@@ -240,6 +250,9 @@ class SplashEventTable:
     weight : (E,) float64
         Level-of-detail weight 1/p.
     material_names : dict[int, str]
+    world_from_camera_m : (4, 4) float64 or None
+        A moving camera: the birth frame's camera (the one the points are in) in the track's
+        world frame [m]; None for a static camera.
     """
 
     frame: int
@@ -254,6 +267,7 @@ class SplashEventTable:
     crown: np.ndarray
     weight: np.ndarray
     material_names: dict = field(default_factory=dict)
+    world_from_camera_m: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.event.shape[0])
@@ -288,6 +302,8 @@ def particle_table(simulator, frame_number: int) -> ParticleTable:
     period = id_period_frames(sim)
     per_frame = (1 << _ID_BITS) // period
     rows = []
+    # a moving camera: the droplets fly in the shot frame; rows are in the camera at the frame's start
+    cam = sim.camera_from_sim(k) if sim.camera is not None else None
     for f in sim._birth_frames(k, sim.settings.max_droplet_age_s):
         born = sim._born(f)
         end = born.birth_s + born.landing_age_s
@@ -302,6 +318,9 @@ def particle_table(simulator, frame_number: int) -> ParticleTable:
         t_row = np.maximum(t0, born.birth_s[sel])
         age = t_row - born.birth_s[sel]
         p, v = sim._state(born, sel, age[None, :])
+        if cam is not None:
+            p = p @ cam[:3, :3].T + cam[:3, 3]
+            v = v @ cam[:3, :3].T
         ev = born.event_index[sel]
         rows.append(
             (
@@ -320,7 +339,8 @@ def particle_table(simulator, frame_number: int) -> ParticleTable:
             )
         )
     if not rows:
-        return ParticleTable.empty(k, sim.material_names)
+        empty = ParticleTable.empty(k, sim.material_names)
+        return replace(empty, world_from_camera_m=sim.world_from_camera(k))
     c = [np.concatenate([r[i] for r in rows]) for i in range(len(rows[0]))]
     return ParticleTable(
         frame=k,
@@ -337,6 +357,7 @@ def particle_table(simulator, frame_number: int) -> ParticleTable:
         weight=c[10].astype(np.float64),
         time_s=c[11],
         material_names=dict(sim.material_names),
+        world_from_camera_m=sim.world_from_camera(k),
     )
 
 
@@ -353,18 +374,26 @@ def splash_event_table(simulator, frame_number: int) -> SplashEventTable:
     born = sim._born(k)
     imp = born.impacts
     kept = np.flatnonzero(born.event_weight > 0)
+    # a moving camera: the impacts are in the shot frame; rows are in their birth frame's camera
+    world_from_camera = None
+    position, normal = imp.position_cam_m, imp.normal_cam
+    if born.camera_from_sim_m is not None:
+        m = born.camera_from_sim_m
+        position = position @ m[:3, :3].T + m[:3, 3]
+        normal = normal @ m[:3, :3].T
+        world_from_camera = np.asarray(sim.camera.world_from_shot, np.float64) @ np.linalg.inv(m)
     if kept.size == 0:
-        return SplashEventTable.empty(k, sim.material_names)
+        return replace(SplashEventTable.empty(k, sim.material_names), world_from_camera_m=world_from_camera)
     droplets = np.bincount(born.event_index, minlength=len(imp)).astype(np.int64)
     crown = np.zeros(len(imp), bool)
     if sim.settings.crowns:
-        crown[sim._crown_selection(imp)[0]] = True
+        crown[sim._crown_selection(imp, born.impact_depth_m)[0]] = True
     return SplashEventTable(
         frame=k,
         event=imp.event[kept].astype(np.int64),
         material_id=imp.material_id[kept].astype(np.int32),
-        position_cam_m=imp.position_cam_m[kept],
-        normal_cam=imp.normal_cam[kept],
+        position_cam_m=position[kept],
+        normal_cam=normal[kept],
         alpha_deg=imp.alpha_deg[kept],
         drop_radius_m=imp.drop_radius_m[kept],
         impact_speed_m_s=imp.impact_speed_m_s[kept],
@@ -372,6 +401,7 @@ def splash_event_table(simulator, frame_number: int) -> SplashEventTable:
         crown=crown[kept],
         weight=born.event_weight[kept].astype(np.float64),
         material_names=dict(sim.material_names),
+        world_from_camera_m=world_from_camera,
     )
 
 
@@ -397,7 +427,11 @@ def _vectors(table, frame_space: str, rotation: np.ndarray | None):
     names = ("position_cam_m", "velocity_m_s") if isinstance(table, ParticleTable) else (
         "position_cam_m", "normal_cam")  # fmt: skip
     out = [getattr(table, n) for n in names]
-    if frame_space == "world":
+    m = getattr(table, "world_from_camera_m", None)
+    if frame_space == "world" and m is not None:  # a moving camera: the track's world frame
+        r, t = np.asarray(m, np.float64)[:3, :3], np.asarray(m, np.float64)[:3, 3]
+        out = [out[0] @ r.T + t, out[1] @ r.T]
+    elif frame_space == "world":
         out = [v @ rotation.T for v in out]
     return out
 
@@ -557,7 +591,7 @@ def _write_csv_rows(fh, columns: dict[str, np.ndarray], order: tuple[str, ...], 
 
 
 # ----------------------------------------------------------------------------------- PLY writer
-def ply_bytes(table: ParticleTable, frame_space: str = "camera", rotation=None) -> bytes:
+def ply_bytes(table: ParticleTable, frame_space: str = "camera", rotation=None, track_world_up=None) -> bytes:
     """One frame's droplets as a binary little-endian PLY point cloud (module docstring)."""
     cols = particle_columns(table, frame_space, rotation)
     dtype = np.dtype([(name, np_type) for name, _, np_type in _PLY_PROPERTIES])
@@ -568,7 +602,7 @@ def ply_bytes(table: ParticleTable, frame_space: str = "camera", rotation=None) 
         "ply",
         "format binary_little_endian 1.0",
         "comment rainify splash droplets (issue 18): positions [m], velocities [m/s], pscale = radius [m]",
-        "comment " + _FRAME_COMMENT[frame_space],
+        "comment " + frame_comment(frame_space, track_world_up),
     ]
     for mid, name in sorted(table.material_names.items()):
         header.append(f"comment material {int(mid)} {name}")
@@ -581,7 +615,20 @@ def ply_bytes(table: ParticleTable, frame_space: str = "camera", rotation=None) 
 _FRAME_COMMENT = {
     "camera": "frame camera: OpenCV camera frame, x right, y down, z forward",
     "world": "frame world: y up, x camera right made horizontal, z = x cross y (toward the viewer)",
+    "camera-moving": "frame camera: OpenCV camera frame of each row's frame, x right, y down, z forward",
+    "world-track": "frame world: the camera track's world frame (its axes, metres), world up {up}",
 }
+
+
+def frame_comment(frame_space: str, track_world_up=None) -> str:
+    """The line that says which frame an export's coordinates are in (``track_world_up``: a
+    moving camera's world up in its track's world frame; None for a static camera)."""
+    if track_world_up is None:
+        return _FRAME_COMMENT[frame_space]
+    if frame_space == "camera":
+        return _FRAME_COMMENT["camera-moving"]
+    up = ",".join(f"{float(c):g}" for c in np.asarray(track_world_up, np.float64).reshape(3))
+    return _FRAME_COMMENT["world-track"].format(up=up)
 
 
 def read_ply(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], list[str]]:
@@ -674,10 +721,21 @@ class ExportSink:
         World up in camera coordinates (for ``frame_space="world"``).
     fps : float
         Frame rate (USD time codes per second).
+    track_world_up : (3,) array_like, optional
+        A moving camera: the world up of its track's world frame, in that frame. Its tables carry
+        their camera's pose (``world_from_camera_m``), "world" is then the track's world frame,
+        and the files say so.
     """
 
     def __init__(
-        self, path: str, kind: str, *, frame_space: str = "camera", up_cam=(0.0, -1.0, 0.0), fps=24.0
+        self,
+        path: str,
+        kind: str,
+        *,
+        frame_space: str = "camera",
+        up_cam=(0.0, -1.0, 0.0),
+        fps=24.0,
+        track_world_up=None,
     ):
         from ..io import parse_pattern
 
@@ -688,6 +746,7 @@ class ExportSink:
         self.kind = kind
         self.frame_space = frame_space
         self.rotation = world_rotation(up_cam)
+        self.track_world_up = None if track_world_up is None else np.asarray(track_world_up, np.float64)
         self.fps = float(fps)
         self.order = PARTICLE_COLUMNS if kind == "particles" else SPLASH_COLUMNS
         self.ext = os.path.splitext(path)[1].lower()
@@ -725,7 +784,7 @@ class ExportSink:
             return
         path = self.frame_path(table.frame)
         if self.ext == ".ply":
-            data = ply_bytes(table, self.frame_space, self.rotation)
+            data = ply_bytes(table, self.frame_space, self.rotation, self.track_world_up)
             _atomic_file(path, lambda fh: fh.write(data))
         else:
 
@@ -776,14 +835,17 @@ class ExportSink:
         os.remove(self._tmp)
         stage = Usd.Stage.CreateNew(self._tmp)
         UsdGeom.SetStageMetersPerUnit(stage, 1.0)
-        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+        up_axis = UsdGeom.Tokens.y
+        if self.track_world_up is not None and abs(self.track_world_up[2]) > 0.5:
+            up_axis = UsdGeom.Tokens.z  # a Z-up track (USD, matrices): its world is Z-up
+        UsdGeom.SetStageUpAxis(stage, up_axis)
         stage.SetTimeCodesPerSecond(self.fps)
         stage.SetFramesPerSecond(self.fps)
         root = UsdGeom.Xform.Define(stage, "/rainify")
         stage.SetDefaultPrim(root.GetPrim())
         points = UsdGeom.Points.Define(stage, "/rainify/splash_droplets")
         points.GetPrim().SetDocumentation(
-            "rainify splash droplets (issue 18); " + _FRAME_COMMENT[self.frame_space]
+            "rainify splash droplets (issue 18); " + frame_comment(self.frame_space, self.track_world_up)
             + ("; the camera frame is y-down, so the stage's upAxis Y applies to frame world only"
                if self.frame_space == "camera" else "")
         )  # fmt: skip

@@ -6,6 +6,12 @@ exist (unborn, landed, out of view, or behind the surface in the coarse landing 
 in): the compiled pass (:func:`._kernels.exposure_positions`) for drag-free droplets, the numpy
 reference otherwise. The functions take the :class:`SplashSimulator` that owns the scene,
 settings and the cache of born splashes (:mod:`._births`).
+
+A moving camera (:func:`exposure_positions_moving`): the droplets fly in the shot frame; their
+positions at each sub-frame time go through the camera at that time (the track's pose
+interpolated over the shutter as for the streaks, so a fast pan smears droplets as it smears
+streaks) and are tested against that camera's view; the renderer depth-tests them against the
+frame's own depth.
 """
 
 from __future__ import annotations
@@ -92,6 +98,54 @@ def exposure_positions_kernel(geometry, born: _Born, weight: np.ndarray, times: 
     )
 
 
+def exposure_positions_moving(
+    simulator: SplashSimulator,
+    born: _Born,
+    weight: np.ndarray,
+    times: np.ndarray,
+    camera_from_sim: np.ndarray,
+):
+    """:func:`exposure_positions_numpy` for a moving camera: positions in the camera of each
+    sub-frame time.
+
+    Parameters
+    ----------
+    simulator : SplashSimulator
+    born : _Born
+        In the shot frame.
+    weight : (M,) ndarray
+        Level-of-detail weight of each droplet's splash.
+    times : (S,) ndarray
+        Sub-frame times [s].
+    camera_from_sim : (S, 4, 4) ndarray
+        The camera at each sub-frame time, from the shot frame.
+
+    Returns
+    -------
+    sel : (K,) int64
+        The drawn droplets of ``born``.
+    positions : (S, K, 3) float32
+        Camera-frame positions at each sub-frame time, NaN where a droplet does not exist
+        (unborn, landed, out of that camera's view). The landing search ran on the birth
+        frame's surface, so no surface test is repeated here: the renderer's depth test against
+        this frame's depth hides a droplet behind what this camera sees (the numpy and kernel
+        paths re-test the last coarse landing step against the one geometry, which a moving
+        camera would need every birth frame's geometry in memory for).
+    """
+    ages = times[:, None] - born.birth_s[None, :]
+    alive = (ages >= 0) & (ages < born.landing_age_s[None, :])
+    sel = np.flatnonzero(alive.any(axis=0) & (weight > 0))
+    if not sel.size:
+        return sel, np.zeros((times.size, 0, 3), np.float32)
+    pos, _ = simulator._state(born, sel, ages[:, sel], with_velocity=False)
+    r = camera_from_sim[:, :3, :3]
+    t = camera_from_sim[:, :3, 3]
+    pos = np.einsum("sij,skj->ski", r, pos) + t[:, None, :]
+    exist = alive[:, sel] & ~outside_view(pos, simulator.geometry)
+    pos[~exist] = np.nan
+    return sel, pos.astype(np.float32)
+
+
 def droplets_for_exposure(
     simulator: SplashSimulator, frame_number: int
 ) -> tuple[DropletBatch, ParticleTable]:
@@ -113,13 +167,18 @@ def droplets_for_exposure(
     pos_parts, rad_parts, w_parts, id_parts = [], [], [], []
     birth_frames = sim._birth_frames(k, sim.settings.max_droplet_age_s)
     sim._prefetch_births(birth_frames)
+    moving = sim.camera is not None
+    if moving:
+        camera_from_sim = np.stack([sim.camera_from_sim(t * sim.fps) for t in times])
     for f in birth_frames:
         born = sim._born(f)
         if born.event_index.size == 0:
             continue
         # drawn droplets: alive at some sub-frame time, kept by the level of detail
         weight = born.event_weight[born.event_index]
-        if born.drag_per_m is None and _EXPOSURE_KERNEL:
+        if moving:
+            sel, pos = exposure_positions_moving(sim, born, weight, times, camera_from_sim)
+        elif born.drag_per_m is None and _EXPOSURE_KERNEL:
             sel, pos = exposure_positions_kernel(sim.geometry, born, weight, times)
         else:
             sel, pos = exposure_positions_numpy(sim, born, weight, times)

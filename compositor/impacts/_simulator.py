@@ -15,9 +15,13 @@ to :mod:`._export`.
 
 from __future__ import annotations
 
+import bisect
 import math
+import threading
 from collections import OrderedDict
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -35,6 +39,65 @@ DRIP_MATERIAL_ID_BASE: int = 1_000_000
 
 #: Threads that simulate missing birth frames at once (:meth:`SplashSimulator._prefetch_births`).
 _BIRTH_THREADS = 2
+
+#: Birth frames' views (geometry and impact field) a moving camera's simulator keeps. Each birth
+#: frame is simulated once and then held in the births cache, so a few suffice (the two prefetch
+#: threads and the frame after); a view is rebuilt identically when it was dropped.
+_VIEW_CACHE_SIZE = 4
+
+
+@dataclass(frozen=True)
+class CameraMotion:
+    """A moving camera, as the splash simulator sees it (world-locked splashes).
+
+    Parameters
+    ----------
+    geometry_of : callable
+        ``geometry_of(frame_number) -> SceneGeometry``: input frame ``frame_number``'s surfaces in
+        its own camera frame, with that frame's labels and up vector. Called with input frame
+        numbers only (see :meth:`birth_frame`), from up to two threads at once.
+    shot_from_camera : callable
+        ``shot_from_camera(frame) -> (4, 4)``: the rigid transform from the camera at a
+        (fractional) frame number to the shot frame, the track's poses interpolated as for the
+        streaks (``Scene.shot_from_camera``).
+    frame_numbers : sequence of int
+        The input's frame numbers, increasing.
+    up_shot : (3,) array_like
+        World up in the shot frame (gravity is ``-g up_shot``).
+    world_from_shot : (4, 4) array_like
+        The shot frame in the track's world frame [m] (what ``--particle-frame world`` writes).
+    """
+
+    geometry_of: Callable
+    shot_from_camera: Callable
+    frame_numbers: Sequence[int]
+    up_shot: np.ndarray
+    world_from_shot: np.ndarray
+
+    def birth_frame(self, frame: int) -> int:
+        """The input frame whose depth and pose stand for birth frame ``frame``.
+
+        Assumption (docs/design.md, assumptions): birth frames before the first input frame (the
+        warm-up of one droplet lifetime, so that frame 1 already has droplets in flight) have no
+        depth of their own; they use the first frame's depth and pose (the ground is static in
+        the world, so this only misses what the first frame does not see). Likewise the frame
+        after the last, and a frame number missing in a sequence with gaps takes the input frame
+        before it.
+        """
+        numbers = self.frame_numbers
+        i = bisect.bisect_right(numbers, int(frame)) - 1
+        return int(numbers[max(i, 0)])
+
+
+@dataclass(frozen=True)
+class _BirthView:
+    """What the births of one frame are simulated on: its geometry and impact field, in camera b."""
+
+    frame: int  # the input frame it stands for (CameraMotion.birth_frame)
+    geometry: object
+    rain: RainImpactField
+    wind_m_s: np.ndarray  # (3,) in camera b
+    shot_from_camera_m: np.ndarray  # (4, 4)
 
 
 class SplashSimulator:
@@ -63,12 +126,20 @@ class SplashSimulator:
         droplets are the same either way.
     crown_radiance_rgb : (3,) array_like, optional
         Scene-linear radiance given to crown sheets (:class:`CrownBatch`); default 1.
+    camera : CameraMotion, optional
+        A moving camera: world-locked splashes (module docstring). ``geometry`` is then the first
+        input frame's, ``wind_m_s`` is in the shot frame, drips' pixels are in the first input
+        frame's image, and the level-of-detail budget (:func:`._births.budgeted_lod`) is set on
+        the first input frame's geometry (its impacts are a fair sample of a frame's).
 
     Attributes
     ----------
     lod_radius_px, lod_min_keep_fraction : float
         The scene's level-of-detail threshold [px] and lowest keep probability: the settings'
         values, or what ``settings.max_splashes_per_frame`` makes of them (:func:`._births.budgeted_lod`).
+    up_m : (3,) ndarray
+        World up in the simulation frame: the geometry's camera frame, or the shot frame of a
+        moving camera.
     """
 
     def __init__(
@@ -84,6 +155,7 @@ class SplashSimulator:
         drips=(),
         export_particles: bool = True,
         crown_radiance_rgb=None,
+        camera: CameraMotion | None = None,
     ):
         from ..splash import load_material
 
@@ -122,19 +194,81 @@ class SplashSimulator:
             drip_ids.append(by_name[drip.material])
         self.material_names = {k: m.name for k, m in self.materials.items()}
         labels_with_material = {k for k in self.materials if k < DRIP_MATERIAL_ID_BASE}
+        self.camera = camera
+        self._labels_with_material = labels_with_material
+        wind_cam = self.wind_m_s
+        if camera is None:
+            self.up_m = np.asarray(geometry.up_cam, np.float64)
+        else:
+            self.up_m = np.asarray(camera.up_shot, np.float64).reshape(3)
+            first = camera.birth_frame(camera.frame_numbers[0])
+            self._shot_from_first = np.asarray(camera.shot_from_camera(float(first)), np.float64)
+            wind_cam = self._shot_from_first[:3, :3].T @ self.wind_m_s
         self._rain = RainImpactField(
-            geometry, self.rain_rate_mm_h, self.fps, self.wind_m_s, self.seed, labels_with_material
+            geometry, self.rain_rate_mm_h, self.fps, wind_cam, self.seed, labels_with_material
         )
         self._drips = DripSources(geometry, drips, self.fps, self.seed, drip_ids)
+        self._views: OrderedDict[int, _BirthView] = OrderedDict()
+        self._view_lock = threading.Lock()
         self.lod_radius_px, self.lod_min_keep_fraction = budgeted_lod(self)
         self._cache: OrderedDict[int, _Born] = OrderedDict()
         self._cache_size = int(math.ceil(self.settings.max_droplet_age_s * self.fps)) + 4
 
     # ------------------------------------------------------------------ impacts
+    def birth_view(self, frame_number: int) -> _BirthView | None:
+        """The geometry, impact field and pose the births of ``frame_number`` are simulated on
+        (a moving camera; None for a static one). Cached (:data:`_VIEW_CACHE_SIZE`)."""
+        cam = self.camera
+        if cam is None:
+            return None
+        b = cam.birth_frame(int(frame_number))
+        with self._view_lock:
+            if b in self._views:
+                self._views.move_to_end(b)
+                return self._views[b]
+        geometry = cam.geometry_of(b)
+        shot_from_cam = np.asarray(cam.shot_from_camera(float(b)), np.float64)
+        wind = shot_from_cam[:3, :3].T @ self.wind_m_s
+        rain = RainImpactField(
+            geometry, self.rain_rate_mm_h, self.fps, wind, self.seed, self._labels_with_material
+        )
+        view = _BirthView(b, geometry, rain, wind, shot_from_cam)
+        with self._view_lock:
+            self._views[b] = view
+            while len(self._views) > _VIEW_CACHE_SIZE:
+                self._views.popitem(last=False)
+        return view
+
+    def camera_from_sim(self, frame: float) -> np.ndarray:
+        """(4, 4) rigid transform from the simulation frame to the camera at (fractional)
+        ``frame``; the identity for a static camera."""
+        if self.camera is None:
+            return np.eye(4)
+        return _rigid_inverse(np.asarray(self.camera.shot_from_camera(float(frame)), np.float64))
+
+    def world_from_camera(self, frame: float) -> np.ndarray | None:
+        """(4, 4) the camera at ``frame`` in the track's world frame (None for a static camera)."""
+        if self.camera is None:
+            return None
+        shot_from_cam = np.asarray(self.camera.shot_from_camera(float(frame)), np.float64)
+        return np.asarray(self.camera.world_from_shot, np.float64) @ shot_from_cam
+
     def impacts_for_frame(self, frame_number: int) -> Impacts:
-        """The impacts (rain, then drips) in frame ``frame_number``'s interval, on splashing materials."""
+        """The impacts (rain, then drips) in frame ``frame_number``'s interval, on splashing materials.
+
+        In the camera frame; for a moving camera in the camera frame of the birth view
+        (:meth:`birth_view`), where they were sampled on that frame's own depth.
+        """
         f = int(frame_number)
-        impacts = Impacts.from_columns(f, [self._rain.sample(f), self._drips.sample(f)])
+        view = self.birth_view(f)
+        if view is None:
+            impacts = Impacts.from_columns(f, [self._rain.sample(f), self._drips.sample(f)])
+        else:
+            drips = self._drips.sample(f)
+            if len(drips["time_s"]):  # drips' pixels are in the first input frame's camera
+                cam_from_first = _rigid_inverse(view.shot_from_camera_m) @ self._shot_from_first
+                drips = _moved_columns(drips, cam_from_first)
+            impacts = Impacts.from_columns(f, [view.rain.sample(f), drips])
         ok = np.isin(impacts.material_id, np.fromiter(self.materials, np.int64, len(self.materials)))
         return impacts if ok.all() else impacts.subset(np.flatnonzero(ok))
 
@@ -215,9 +349,9 @@ class SplashSimulator:
         level-of-detail weights and stable ids (:func:`compositor.impacts._export.particle_table`)."""
         return particle_table(self, frame_number)
 
-    def _crown_selection(self, imp: Impacts):
+    def _crown_selection(self, imp: Impacts, depth_m=None):
         """The impacts of ``imp`` whose crowns are drawn (:func:`._crowns.crown_selection`)."""
-        return crown_selection(self, imp)
+        return crown_selection(self, imp, depth_m)
 
     def crowns_for_exposure(self, frame_number: int) -> CrownBatch:
         """Crowns of corona splashes at the sub-frame times of frame ``frame_number``'s exposure.
@@ -226,3 +360,32 @@ class SplashSimulator:
         materials); see :func:`._crowns.crowns_for_exposure`.
         """
         return crowns_for_exposure(self, frame_number)
+
+
+def _rigid_inverse(m: np.ndarray) -> np.ndarray:
+    """(4, 4) inverse of a rigid transform (rotation transposed, exact to rounding)."""
+    out = np.eye(4)
+    out[:3, :3] = m[:3, :3].T
+    out[:3, 3] = -m[:3, :3].T @ m[:3, 3]
+    return out
+
+
+def _moved_columns(cols: dict, m: np.ndarray) -> dict:
+    """Impact columns moved by the rigid transform ``m`` (points, normals, directions)."""
+    r, t = m[:3, :3], m[:3, 3]
+    out = dict(cols)
+    out["position_cam_m"] = cols["position_cam_m"] @ r.T + t
+    out["normal_cam"] = cols["normal_cam"] @ r.T
+    out["fall_direction_cam"] = cols["fall_direction_cam"] @ r.T
+    return out
+
+
+def moved_impacts(imp: Impacts, m: np.ndarray) -> Impacts:
+    """``imp`` with its points, normals and fall directions moved by the rigid transform ``m``."""
+    r, t = m[:3, :3], m[:3, 3]
+    return replace(
+        imp,
+        position_cam_m=imp.position_cam_m @ r.T + t,
+        normal_cam=imp.normal_cam @ r.T,
+        fall_direction_cam=imp.fall_direction_cam @ r.T,
+    )

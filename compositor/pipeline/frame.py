@@ -174,31 +174,63 @@ class FrameRenderer:
         return v / np.linalg.norm(v)
 
     def _splash_simulator(self, index: int):
-        from ..impacts import SplashSettings, SplashSimulator, load_drips
-
-        geometry = self.scene.geometry(index)
+        scene = self.scene
+        if scene.camera_moves:  # one world-locked simulator for the shot (docs/design.md §9)
+            if self._splash is None:
+                self._splash = self._new_splash_simulator(scene.geometry(0), camera=self._splash_camera())
+            return self._splash
+        geometry = scene.geometry(index)
         if self._splash is None or self._splash_geometry is not geometry:
-            job = self.scene.job
-            drips = load_drips(job.drips) if job.drips else ()
-            self._splash = SplashSimulator(
-                geometry,
-                self.rain_rate_mm_h,
-                self.scene.fps,
-                self.exposure_s,
-                seed=job.seed,
-                wind_m_s=self.wind_m_s,
-                settings=SplashSettings(
-                    density_scale=job.splash_density,
-                    lod_min_radius_px=SPLASH_LOD_MIN_RADIUS_PX,
-                    max_splashes_per_frame=job.max_splashes or splash_budget(self.scene.intrinsics),
-                    lod=job.splash_lod,
-                ),
-                drips=drips,
-                export_particles=bool(job.export_particles),
-                crown_radiance_rgb=self._crown_radiance_rgb,
-            )
+            self._splash = self._new_splash_simulator(geometry)
             self._splash_geometry = geometry
         return self._splash
+
+    def _new_splash_simulator(self, geometry, camera=None):
+        from ..impacts import SplashSettings, SplashSimulator, load_drips
+
+        job = self.scene.job
+        drips = load_drips(job.drips) if job.drips else ()
+        return SplashSimulator(
+            geometry,
+            self.rain_rate_mm_h,
+            self.scene.fps,
+            self.exposure_s,
+            seed=job.seed,
+            wind_m_s=self.wind_m_s,
+            settings=SplashSettings(
+                density_scale=job.splash_density,
+                lod_min_radius_px=SPLASH_LOD_MIN_RADIUS_PX,
+                max_splashes_per_frame=job.max_splashes or splash_budget(self.scene.intrinsics),
+                lod=job.splash_lod,
+            ),
+            drips=drips,
+            export_particles=bool(job.export_particles),
+            crown_radiance_rgb=self._crown_radiance_rgb,
+            camera=camera,
+        )
+
+    def _splash_camera(self):
+        """The moving camera as the splash simulator sees it: each input frame's geometry (its
+        depth, labels and up vector) and the track's poses, in the shot frame."""
+        import threading
+
+        from ..impacts import CameraMotion
+
+        scene = self.scene
+        lock = threading.Lock()  # the births of two frames are simulated on two threads
+
+        def geometry_of(frame_number: int):
+            with lock:
+                return scene.geometry(scene.index_of(frame_number))
+
+        track = scene.camera_track
+        return CameraMotion(
+            geometry_of=geometry_of,
+            shot_from_camera=scene.shot_from_camera,
+            frame_numbers=list(scene.frame_numbers),
+            up_shot=np.asarray(scene.up_cam, np.float64),
+            world_from_shot=track.pose(float(track.frames[0])),
+        )
 
     def prepare(self, frame_number: int) -> FrameInputs:
         """The CPU work of frame ``frame_number``: streak geometry, splash droplets and crowns.

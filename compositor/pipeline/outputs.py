@@ -65,9 +65,12 @@ def open_exports(job: RenderJob, scene: Scene, sink) -> list:
     try:
         for path, kind in ((job.export_particles, "particles"), (job.export_splashes, "splashes")):
             if path:
+                # --particle-frame: by default world for a moving camera (its track's world frame)
+                frame_space = job.particle_frame or ("world" if scene.camera_moves else "camera")
                 export = ExportSink(
-                    path, kind, frame_space=job.particle_frame, up_cam=scene.up_cam, fps=scene.fps
-                )
+                    path, kind, frame_space=frame_space, up_cam=scene.up_cam, fps=scene.fps,
+                    track_world_up=scene.camera_track.world_up if scene.camera_moves else None,
+                )  # fmt: skip
                 exports.append((export, kind))
     except BaseException:
         sink.abort()

@@ -165,9 +165,15 @@ class Scene:
             ) from None
 
     def geometry(self, index: int) -> SceneGeometry:
-        """Scene geometry for input frame ``index`` (cached; a static depth is built once)."""
+        """Scene geometry for input frame ``index`` (cached; a static depth is built once).
+
+        A moving camera: in that frame's camera, with that frame's up vector.
+        """
         depth = self.depth.for_index(index)
-        key = id(depth)
+        key = (id(depth), index) if self.camera_moves else id(depth)
+        up = self.up_cam
+        if self.camera_moves:
+            up = self.camera_track.up_in_camera(float(self.frame_numbers[index]))
         if key not in self._geometry_cache:
             self._geometry_cache.clear()
             materials = self.material_map.materials
@@ -177,7 +183,7 @@ class Scene:
             geometry = build_scene_geometry(
                 depth,
                 self.intrinsics,
-                self.up_cam,
+                up,
                 labels=labels,
                 materials=materials,
                 surface_velocity_m_s=self._velocities(),
@@ -235,11 +241,6 @@ def _check_track(job: RenderJob, track, depth, numbers: list[int], labels) -> No
     if depth.is_static:
         raise InputError(
             job.depth, "is one depth map but the camera moves (--camera): give a per-frame depth sequence"
-        )
-    if job.splashes and labels is not None:
-        raise SettingsError(
-            "--camera: splashes are not yet world-locked for a moving camera; "
-            "add --no-splashes (the streaks and the rain fog are world-locked)"
         )
 
 
