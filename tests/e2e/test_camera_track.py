@@ -89,10 +89,6 @@ def test_moving_camera_refusals_name_the_problem(small_street, tmp_path):
     out = tmp_path / "out.mp4"
     line = _fail([*street_args(small_street), "--camera", pan, "-o", out])
     assert "depth.exr" in line and "per-frame depth sequence" in line
-    depth = _depth_sequence(small_street, tmp_path)
-    args = [*street_args(small_street), "--camera", pan, "-o", out]
-    args[args.index("--depth") + 1] = depth
-    assert "--no-splashes" in _fail(args)
     short = _chan(tmp_path / "short.chan", [(n, 0, 0, 0, 0, 0, 0) for n in range(1, 4)])
     line = _fail([*street_args(small_street), "--camera", short, "-o", out])
     assert "short.chan" in line and "no pose for 3" in line

@@ -16,6 +16,9 @@ from e2e_helpers import write_exr, write_png
 WIDTH, HEIGHT = 160, 90
 FOCAL_PX = 140.0
 FRAMES = range(1, 9)
+#: The track has one pose past the last plate, as a matchmove of a longer take does: the last
+#: frame's shutter then moves as the others' (past its end a track holds its last pose).
+TRACK_FRAMES = range(1, 10)
 #: The motion, per frame: a crane up (the ground's camera-frame height changes, so a
 #: camera-locked splash leaves the plane), a dolly forward and a pan about the vertical.
 HEIGHT0_M = 1.6
@@ -65,7 +68,7 @@ def make_scene(out: Path, *, seed: int = 3) -> dict[str, str]:
     write_png(out / "mask.png", np.ones((HEIGHT, WIDTH), np.uint8))
     (out / "materials.toml").write_text('[labels]\n1 = "asphalt"\n')
     header = "frame," + ",".join(f"m{i}{j}" for i in range(4) for j in range(4))
-    rows = [f"{n}," + ",".join(f"{v:.17g}" for v in world_from_camera(n).reshape(-1)) for n in FRAMES]
+    rows = [f"{n}," + ",".join(f"{v:.17g}" for v in world_from_camera(n).reshape(-1)) for n in TRACK_FRAMES]
     (out / "dolly.csv").write_text("\n".join([header, *rows]) + "\n")
     return {
         "input": str(out / "plate.####.png"),
