@@ -295,7 +295,11 @@ def crowns_for_exposure(simulator: SplashSimulator, frame_number: int) -> CrownB
                 continue
             si, ci = np.nonzero(live)
             e = sel[ci]
-            axis_x = perpendicular_unit(imp.normal_cam[e], imp.fall_direction_cam[e])
+            if born.camera_from_sim_m is None:
+                axis_x = perpendicular_unit(imp.normal_cam[e], imp.fall_direction_cam[e])
+            else:  # the azimuth chosen in the birth camera, as a static camera chooses it
+                r = born.camera_from_sim_m[:3, :3]
+                axis_x = perpendicular_unit(imp.normal_cam[e] @ r.T, imp.fall_direction_cam[e] @ r.T) @ r
             tris = crown_triangles(
                 imp.position_cam_m[e],
                 imp.normal_cam[e],

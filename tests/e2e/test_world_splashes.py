@@ -50,24 +50,32 @@ def _to_world(m, p):
     return p @ m[:3, :3].T + m[:3, 3]
 
 
-@pytest.fixture(scope="module")
-def dolly(ground, tmp_path_factory):
-    """Frames 5-8 rendered in one go, and the drawn droplets of frame 8 (FrameRenderer.prepare)."""
+def _frames_and_droplets(job, numbers):
+    """``{k: RenderedFrame}`` and ``{k: FrameInputs}`` (the droplets the renderer draws) of frames
+    ``numbers``, rendered in one process over a black plate (the layers do not depend on it)."""
     from compositor.pipeline.frame import FrameRenderer
     from compositor.pipeline.scene import Scene
 
-    job = _job(ground, tmp_path_factory.mktemp("out") / "a.mp4", frames="5-8")
-    frames = _render(job)
-    renderer = FrameRenderer(Scene.load(job))
+    scene = Scene.load(job)
+    renderer = FrameRenderer(scene)
+    frames, inputs = {}, {}
     try:
-        inputs = renderer.prepare(8)
-        times = renderer._splash_simulator(0).subframe_times_s(8)
+        black = np.zeros((scene.intrinsics.height, scene.intrinsics.width, 3), np.float32)
+        for k in numbers:
+            inputs[k] = renderer.prepare(k)
+            frames[k] = renderer.render(k, black, inputs[k])
     finally:
         renderer.release()
-    return frames, inputs, times
+    return frames, inputs
 
 
-def _errors(frames, inputs, times):
+@pytest.fixture(scope="module")
+def dolly(ground, tmp_path_factory):
+    """Frames 5-8 rendered in one go, with the droplets drawn in each."""
+    return _frames_and_droplets(_job(ground, tmp_path_factory.mktemp("out") / "a.mp4"), range(5, 9))
+
+
+def _errors(frames, inputs):
     """Max errors [m] of (i) impacts off the ground, (ii) a droplet's world origin moving between
     frames, (iii) exported camera-frame particles vs the world export through the known pose,
     (iv) drawn droplets vs the world export's flights through the known sub-frame poses."""
@@ -92,27 +100,32 @@ def _errors(frames, inputs, times):
         ):
             origins.setdefault(key, []).append(o)
     spread = [np.ptp(np.array(v), axis=0).max() for v in origins.values() if len(v) > 1]
-    # (iv) every drawn droplet of frame 8 at every sub-frame time, through frame 8's known poses
-    table = frames[8].particles
-    cols = particle_columns(table, "world")
-    world = np.stack([cols["x"], cols["y"], cols["z"]], axis=1)
-    vel = np.stack([cols["vx"], cols["vy"], cols["vz"]], axis=1)
-    batch = inputs.droplets
-    event = (batch.splash_id >> 32) * EVENT_STRIDE + (batch.splash_id & 0xFFFFFFFF)
+    # (iv) every drawn droplet at every sub-frame time, through the frame's known poses, is
+    # where the world export's flight of a droplet of its own splash puts it
+    from scipy.spatial import cKDTree
+
     drawn = []
-    for s, t in enumerate(times):
-        seen = np.flatnonzero(np.isfinite(batch.positions_cam_m[s, :, 0]))
-        p_world = _to_world(world_from_camera(t * FPS), batch.positions_cam_m[s, seen].astype(np.float64))
-        dt = (t - cols["time_s"])[:, None]
-        flown = world + vel * dt + 0.5 * GRAVITY_WORLD * dt**2
-        for i, p in zip(seen, p_world, strict=True):
-            mine = np.flatnonzero(cols["event"] == event[i])
-            drawn.append(np.linalg.norm(flown[mine] - p, axis=1).min() if mine.size else np.inf)
+    for k, f in frames.items():
+        cols = particle_columns(f.particles, "world")
+        world = np.stack([cols["x"], cols["y"], cols["z"]], axis=1)
+        vel = np.stack([cols["vx"], cols["vy"], cols["vz"]], axis=1)
+        batch = inputs[k].droplets
+        event = (batch.splash_id >> 32) * EVENT_STRIDE + (batch.splash_id & 0xFFFFFFFF)
+        s_count = batch.positions_cam_m.shape[0]
+        exposure_s = 0.5 / FPS  # the default 180-degree shutter
+        for s in range(s_count):
+            t = k / FPS + (s + 0.5) / s_count * exposure_s
+            seen = np.flatnonzero(np.isfinite(batch.positions_cam_m[s, :, 0]))
+            p_world = _to_world(world_from_camera(t * FPS), batch.positions_cam_m[s, seen].astype(np.float64))
+            dt = (t - cols["time_s"])[:, None]
+            dist, nearest = cKDTree(world + vel * dt + 0.5 * GRAVITY_WORLD * dt**2).query(p_world)
+            drawn.append(np.where(cols["event"][nearest] == event[seen], dist, np.inf))
+    drawn = np.concatenate(drawn)
     return {
         "on_ground": float(np.concatenate(on_ground).max()),
         "origin_spread": float(max(spread)),
         "known_pose": float(np.concatenate(known_pose).max()),
-        "drawn": float(max(drawn)),
+        "drawn": float(drawn.max()),
         "n_events": int(sum(len(f.splash_events) for f in frames.values())),
         "n_tracked": len(spread),
         "n_drawn": len(drawn),
@@ -120,8 +133,8 @@ def _errors(frames, inputs, times):
 
 
 def test_splashes_stay_on_the_world_ground(dolly):
-    frames, inputs, times = dolly
-    e = _errors(frames, inputs, times)
+    frames, inputs = dolly
+    e = _errors(frames, inputs)
     assert e["n_events"] > 100 and e["n_tracked"] > 1000 and e["n_drawn"] > 1000, e  # heavy enough
     assert e["on_ground"] < TOL_M, e
     assert e["origin_spread"] < TOL_M, e
@@ -135,33 +148,24 @@ def test_splashes_stay_on_the_world_ground(dolly):
 
 
 def test_camera_locked_splashes_fail_the_world_checks(ground, tmp_path, monkeypatch):
-    from compositor.pipeline.frame import FrameRenderer
     from compositor.pipeline.scene import Scene
 
     # the bug this guards against: every frame given the first frame's pose, so the splashes
     # ride along with the camera
     real = Scene.shot_from_camera
     monkeypatch.setattr(Scene, "shot_from_camera", lambda self, frame: real(self, 1.0))
-    job = _job(ground, tmp_path / "b.mp4", frames="5-8")
-    frames = _render(job)
-    renderer = FrameRenderer(Scene.load(job))
-    try:
-        inputs = renderer.prepare(8)
-        times = renderer._splash_simulator(0).subframe_times_s(8)
-    finally:
-        renderer.release()
-    e = _errors(frames, inputs, times)
+    e = _errors(*_frames_and_droplets(_job(ground, tmp_path / "b.mp4"), range(7, 9)))
     assert e["on_ground"] > 10 * TOL_M, e
     assert e["known_pose"] > 10 * TOL_M, e
     assert e["drawn"] > 10 * TOL_M, e
 
 
 def test_a_chunk_renders_the_same_frames(ground, dolly, tmp_path):
-    frames, _, _ = dolly
+    frames, _ = dolly
     chunk = _render(_job(ground, tmp_path / "c.mp4", frames="7-8"))
     for n in (7, 8):
-        assert np.array_equal(chunk[n].beauty, frames[n].beauty)
-        assert np.array_equal(chunk[n].layers["splash"], frames[n].layers["splash"])
+        for layer in ("splash", "rain"):
+            assert np.array_equal(chunk[n].layers[layer], frames[n].layers[layer])
         assert np.array_equal(chunk[n].particles.position_cam_m, frames[n].particles.position_cam_m)
         assert np.array_equal(chunk[n].particles.id, frames[n].particles.id)
     assert frames[8].layers["splash"][..., 3].sum() > 1.0
