@@ -363,11 +363,10 @@ class SplashSimulator:
 
 
 def _rigid_inverse(m: np.ndarray) -> np.ndarray:
-    """(4, 4) inverse of a rigid transform (rotation transposed, exact to rounding)."""
-    out = np.eye(4)
-    out[:3, :3] = m[:3, :3].T
-    out[:3, 3] = -m[:3, :3].T @ m[:3, 3]
-    return out
+    """(4, 4) inverse of a camera pose, the full matrix inverse as the streaks take it
+    (``FrameRenderer.prepare``): a matchmove's rotations are orthonormal only to its printed
+    digits (~1e-6), and a transposed rotation would put births and exposures that far apart."""
+    return np.linalg.inv(np.asarray(m, np.float64))
 
 
 def _moved_columns(cols: dict, m: np.ndarray) -> dict:
