@@ -92,9 +92,13 @@ def _errors(frames, inputs):
         known_pose.append(
             np.linalg.norm(_to_world(world_from_camera(n), f.particles.position_cam_m) - world, axis=1)
         )
-        # p(a) = o + v0 a + g a^2 / 2 and v(a) = v0 + g a: the origin o = p - v a + g a^2 / 2
+        # p(a) = o + v0 a + g a^2 / 2 and v(a) = v0 + g a: the origin o = p - v a + g a^2 / 2,
+        # from the camera-frame rows through the known pose (independent of the world export)
+        m = world_from_camera(n)
+        p_known = _to_world(m, f.particles.position_cam_m)
+        v_known = f.particles.velocity_m_s @ m[:3, :3].T
         age = cols["age"][:, None]
-        origin = world - vel * age + 0.5 * GRAVITY_WORLD * age**2
+        origin = p_known - v_known * age + 0.5 * GRAVITY_WORLD * age**2
         for key, o in zip(
             zip(cols["event"].tolist(), cols["droplet"].tolist(), strict=True), origin, strict=True
         ):
@@ -156,6 +160,7 @@ def test_camera_locked_splashes_fail_the_world_checks(ground, tmp_path, monkeypa
     monkeypatch.setattr(Scene, "shot_from_camera", lambda self, frame: real(self, 1.0))
     e = _errors(*_frames_and_droplets(_job(ground, tmp_path / "b.mp4"), range(7, 9)))
     assert e["on_ground"] > 10 * TOL_M, e
+    assert e["origin_spread"] > 10 * TOL_M, e
     assert e["known_pose"] > 10 * TOL_M, e
     assert e["drawn"] > 10 * TOL_M, e
 
