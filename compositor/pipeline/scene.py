@@ -179,10 +179,16 @@ class Scene:
 
     def geometry(self, index: int) -> SceneGeometry:
         """Scene geometry for input frame ``index`` with its depth and its labels (cached; a
-        static depth with one mask image is built once)."""
+        static depth with one mask image is built once).
+
+        A moving camera: in that frame's camera, with that frame's up vector.
+        """
         depth = self.depth.for_index(index)
         labels = self.labels_for(index)
-        key = (id(depth), id(labels))
+        key = (id(depth), id(labels), index) if self.camera_moves else (id(depth), id(labels))
+        up = self.up_cam
+        if self.camera_moves:
+            up = self.camera_track.up_in_camera(float(self.frame_numbers[index]))
         if key not in self._geometry_cache:
             self._geometry_cache.clear()
             materials = self._materials_for(labels)
@@ -191,7 +197,7 @@ class Scene:
             geometry = build_scene_geometry(
                 depth,
                 self.intrinsics,
-                self.up_cam,
+                up,
                 labels=labels,
                 materials=materials,
                 surface_velocity_m_s=self._velocities(materials),
@@ -258,11 +264,6 @@ def _check_track(job: RenderJob, track, depth, numbers: list[int], labels) -> No
     if depth.is_static:
         raise InputError(
             job.depth, "is one depth map but the camera moves (--camera): give a per-frame depth sequence"
-        )
-    if job.splashes and labels is not None:
-        raise SettingsError(
-            "--camera: splashes are not yet world-locked for a moving camera; "
-            "add --no-splashes (the streaks and the rain fog are world-locked)"
         )
 
 

@@ -27,9 +27,6 @@ def test_the_dolly_sample_renders_with_its_track(tmp_path):
         "--env", tmp_path / "env.exr",
         "--mask", tmp_path / "mask.####.png",  # per frame: label 0 is the sky (the depth's +inf)
         "--materials", tmp_path / "materials.toml",
-        # until the splashes are world-locked for a moving camera (issue 19, wt19's branch);
-        # the README's command has no --no-splashes
-        "--no-splashes",
         "--rain", "heavy",
         "-o", out,
         "--no-progress",
