@@ -130,7 +130,8 @@ def regenerate(name: str, n_events: int = EVENTS_PER_ALPHA) -> FitResult:
         f"pipeline (compositor.splash.fit) to a synthetic measurement of that target - "
         f"{n_events} splashes per inclination at alpha = "
         f"{', '.join(f'{a:g}' for a in ALPHAS_DEG)} deg, measured half phi in [0, 180] deg, "
-        f"{rows.n_droplets} droplets, seed {seed}; {held}{point_note}pure-phi terms held at 0 (head-on "
+        f"{rows.n_droplets} droplets, seed {seed} (the sampler's counter-based random stream of "
+        f"issue 17, compositor/splash/_stream.py); {held}{point_note}pure-phi terms held at 0 (head-on "
         f"isotropy); counts corrected for the sampler's drops of directions into the surface "
         f"(max_resample {SAMPLER_MAX_RESAMPLE}). Fit RMS errors against the sector estimates: {rms}."
     )

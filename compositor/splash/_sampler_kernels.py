@@ -1,26 +1,22 @@
-"""Compiled per-droplet passes of the splash sampler (numba; issue 17).
+"""The splash sampler's per-droplet draw as one compiled pass (numba; issue 17).
 
-The numpy implementation in :mod:`compositor.splash.sampler` (``backend="numpy"``) is the
-reference. These kernels take the *same* uniforms in the same order (four per droplet:
-sub-bin and azimuth, a Box-Muller pair for speed and log-radius, the GEV elevation; see
-``sampler._draw_block``) and the redraws of non-positive speeds and of directions into the
-surface are made by the reference's own numpy functions on the few droplets that need them,
-so both backends draw from the same laws with the same random stream. What differs is
-rounding: the kernels compute the Box-Muller pair and the GEV transform in float64 (with the
-inline log and exp of :mod:`compositor._numba`; the reference: float32 where it only shapes a
-variate's law), so speeds and elevations agree to ~1e-6 relative, not bit for bit.
+:func:`sample_droplets` makes every droplet of a sampler call in one loop over impacts,
+sectors and droplets, with no per-droplet temporaries and no Python between splashes: it
+derives the droplet's four uniforms from the call's key by counter (:mod:`._stream`), picks
+its sub-bin and azimuth, draws its speed (redrawing a non-positive one from the truncated
+law), its elevation, tests the direction against the surface (redrawing it up to
+``max_resample`` times, then dropping it), and writes its outputs, rotated into the caller's
+frame, back to back. The numpy implementation in :mod:`compositor.splash.sampler`
+(``backend="numpy"``) is the reference: it derives the same uniforms from the same counters,
+so both give the same droplets from one seed, to rounding (the kernel's sines, cosines,
+logarithms and exponentials are the inline polynomials below and in :mod:`compositor._numba`,
+the reference's numpy's; both float64).
 
-Two passes per block of droplets, each one fused loop with no per-droplet temporaries:
-
-* :func:`draw_droplets` — sub-bin, azimuth, speed, elevation and their sines and cosines,
-  the into-surface test; counts what needs a redraw;
-* :func:`write_droplets` — drops what still points into the surface, writes the outputs
-  (azimuth in degrees, speed in m/s, local velocity, the rotation into the caller's frame,
-  the log-normal radius) back to back.
-
-Serial loops (no ``prange``): the sampler runs on the frame-prepare thread while the main
+Serial loop (no ``prange``): the sampler runs on the frame-prepare thread while the main
 thread draws the previous frame (``nogil``), which already keeps both cores of the target
-machine busy; the bench measures it on one core as the issue asks.
+machine busy; the bench measures it on one core, as issue 17 asks. Every droplet's
+randomness depends only on (key, droplet index), so a parallel split would not change the
+stream.
 """
 
 from __future__ import annotations
@@ -30,55 +26,92 @@ import math
 import numpy as np
 
 from .._constants import SPLASH_DROPLET_LOG_SIGMA, SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
-from .._numba import _INV_LN2, _LN2_HI, _LN2_LO, _bits_f64, fast_exp, fast_log, njit
+from .._numba import _INV_LN2, _LN2_HI, _LN2_LO, _bits_f64, fast_log, njit
+from . import _stream
 
 _TWO_PI = 2.0 * math.pi
 _DEG = math.pi / 180.0
 _RAD_TO_DEG = 180.0 / math.pi
-_TINY = float(np.finfo(float).tiny)
 _ONE_BELOW = float(np.nextafter(1.0, 0.0))
 #: |shape| below which the GEV is its Gumbel limit (as ``sampler._GUMBEL_EPS``).
 _GUMBEL_EPS = 1.0e-9
 _LOG_SIGMA = float(SPLASH_DROPLET_LOG_SIGMA)
 _MEDIAN_RATIO = float(SPLASH_DROPLET_MEDIAN_RADIUS_RATIO)
+_TINY = float(np.finfo(float).tiny)
+
+_GAMMA = np.uint64(_stream.GAMMA)
+_M1 = np.uint64(_stream.MIX_M1)
+_M2 = np.uint64(_stream.MIX_M2)
+_ONE_U64 = np.uint64(1)
+_SH30 = np.uint64(30)
+_SH27 = np.uint64(27)
+_SH31 = np.uint64(31)
+_SH32 = np.uint64(32)
+_LOW32 = np.uint64(0xFFFFFFFF)
+_UNIT = _stream.HALF_WORD_UNIT
 
 
 @njit
-def _sincos(x, inv_step, step, mask, sin_tab, cos_tab):
-    """(sin x, cos x): the table + Taylor scheme of ``sampler._sincos``, the same operations
-    in the same order (so the same float64 results)."""
-    k = np.rint(x * inv_step)
-    idx = np.int64(k) & mask
-    d = x - k * step
-    d2 = d * d
-    p = d2 * (-1.0 / 20.0)
-    p += 1.0
-    p *= d2
-    p *= -1.0 / 6.0
-    p += 1.0
-    p *= d
-    q = d2 * (-1.0 / 12.0)
-    q += 1.0
-    q *= d2
-    q *= -0.5
-    q += 1.0
-    s0 = sin_tab[idx]
-    c0 = cos_tab[idx]
-    return s0 * q + c0 * p, c0 * q - s0 * p
+def _word(key, n):
+    """Word ``n`` (uint64) of stream ``key`` (uint64): ``_stream.words``."""
+    z = (n + _ONE_U64) * _GAMMA + key
+    z = (z ^ (z >> _SH30)) * _M1
+    z = (z ^ (z >> _SH27)) * _M2
+    return z ^ (z >> _SH31)
 
 
-#: Below this |t|, :func:`_expm1_vec` sums its Taylor series (the first omitted term, t^7 / 7!,
+@njit
+def _high(w):
+    return (np.float64(w >> _SH32) + 0.5) * _UNIT
+
+
+@njit
+def _low(w):
+    return (np.float64(w & _LOW32) + 0.5) * _UNIT
+
+
+# ---------------------------------------------------------------------- sine and cosine
+# fdlibm's kernels (__kernel_sin, __kernel_cos: minimax on |r| <= pi/4, error < 1 ulp) after a
+# Cody-Waite reduction by pi/2 in two parts (pio2_1 exact in 33 bits), exact to ~1e-16 x the
+# quadrant number: the sampler's angles are below a few thousand radians. Inline and
+# branch-free (the quadrant by selects), where libm's sin and cos are calls (5x the cost).
+_PIO2_HI = 1.57079632673412561417e00
+_PIO2_LO = 6.07710050650619224932e-11
+_TWO_OVER_PI = 2.0 / math.pi
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+
+
+@njit
+def sincos(x):
+    """(sin x, cos x) of a float64 |x| < 1e6 (see above), to ~1e-16 absolute."""
+    k = np.rint(x * _TWO_OVER_PI)
+    r = x - k * _PIO2_HI - k * _PIO2_LO
+    z = r * r
+    s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    c = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    q = np.int64(k) & 3
+    sq = c if (q & 1) else s
+    cq = s if (q & 1) else c
+    sin_x = -sq if (q & 2) else sq
+    cos_x = -cq if ((q + 1) & 2) else cq
+    return sin_x, cos_x
+
+
+#: Below this |t|, :func:`_expm1` sums its Taylor series (the first omitted term, t^7 / 7!,
 #: is < 2e-13 of t there); above it exp(t) - 1 has lost at most 3 bits.
 _EXPM1_SERIES_LIMIT = 0.125
 
-#: :func:`_expm1_vec` clamps its argument here, inside the range of the inline exp. Only a GEV
+#: :func:`_expm1` clamps its argument here, inside the range of the inline exp. Only a GEV
 #: shape far outside any fitted range (|shape log y| > 700) reaches it; its elevation is then
 #: ~1e304 deg instead of inf, which the into-surface test and the output treat alike.
 _EXPM1_CLAMP = 699.0
 
 
 @njit
-def _expm1_vec(t):
+def _expm1(t):
     """``exp(t) - 1`` to ~1e-14 relative, without branches (both forms computed, one kept),
     so a loop of it vectorises; libm's expm1 costs 4x exp through numba here."""
     tc = min(max(t, -_EXPM1_CLAMP), _EXPM1_CLAMP)
@@ -102,11 +135,153 @@ def _expm1_vec(t):
     return series if abs(tc) < _EXPM1_SERIES_LIMIT else ex
 
 
+#: The log-radius normal's exponent 0.5 z is below 3.4 (|z| <= 6.8, ._stream): the inline
+#: exp needs no range check there (see :func:`_exp_small`).
+_EXP_SMALL_LIMIT = 700.0
+
+
 @njit
-def draw_droplets(
-    u,
-    ev,
-    sec,
+def _exp_small(x):
+    """exp of |x| < 700, branch-free (``compositor._numba.fast_exp`` without its libm fallback)."""
+    xc = min(max(x, -_EXP_SMALL_LIMIT), _EXP_SMALL_LIMIT)
+    k = np.rint(xc * _INV_LN2)
+    r = xc - k * _LN2_HI - k * _LN2_LO
+    p = 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    return p * _bits_f64((np.int64(k) + 1023) << 52)
+
+
+@njit
+def gev_quantile(u, loc, scale, shape):
+    """GEV(loc, scale, shape) at the uniform ``u`` in (0, 1) (``sampler._gev_from_uniform``)."""
+    log_y = fast_log(-fast_log(u))
+    if abs(shape) < _GUMBEL_EPS:
+        return loc - scale * log_y
+    return loc + scale * (_expm1(-shape * log_y) / shape)
+
+
+# ---------------------------------------------------------------------- the truncated normal
+# Acklam's rational approximation of the normal quantile (relative error < 1.2e-9), refined by
+# one Halley step on erfc, which brings it to float64 precision (Acklam 2003, "An algorithm
+# for computing the inverse normal cumulative distribution function"). Only the few
+# non-positive speeds (a fraction ~ndtr(-mu_v / sigma_v), 3e-5 for wood) take this path.
+_A = (-3.969683028665376e01, 2.209460984245205e02, -2.759285104469687e02, 1.383577518672690e02)
+_A4, _A5 = -3.066479806614716e01, 2.506628277459239e00
+_B = (-5.447609879822406e01, 1.615858368580409e02, -1.556989798598866e02, 6.680131188771972e01)
+_B4 = -1.328068155288572e01
+_C = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e00, -2.549732539343734e00)
+_C4_, _C5_ = 4.374664141464968e00, 2.938163982698783e00
+_D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00, 3.754408661907416e00)
+_P_LOW = 0.02425
+_SQRT_2PI = math.sqrt(2.0 * math.pi)
+_INV_SQRT2 = 1.0 / math.sqrt(2.0)
+
+
+@njit
+def _ndtr(x):
+    return 0.5 * math.erfc(-x * _INV_SQRT2)
+
+
+@njit
+def _ndtri(p):
+    """The standard normal quantile at p in (0, 1)."""
+    if p < _P_LOW or p > 1.0 - _P_LOW:
+        q = math.sqrt(-2.0 * math.log(p if p < _P_LOW else 1.0 - p))
+        x = (((((_C[0] * q + _C[1]) * q + _C[2]) * q + _C[3]) * q + _C4_) * q + _C5_) / (
+            (((_D[0] * q + _D[1]) * q + _D[2]) * q + _D[3]) * q + 1.0
+        )
+        if p > 1.0 - _P_LOW:
+            x = -x
+    else:
+        q = p - 0.5
+        r = q * q
+        x = (((((_A[0] * r + _A[1]) * r + _A[2]) * r + _A[3]) * r + _A4) * r + _A5) * q
+        x /= ((((_B[0] * r + _B[1]) * r + _B[2]) * r + _B[3]) * r + _B4) * r + 1.0
+    e = _ndtr(x) - p
+    u = e * _SQRT_2PI * math.exp(0.5 * x * x)
+    return x - u / (1.0 + 0.5 * x * u)
+
+
+@njit
+def positive_normal(u, mean, std):
+    """Gaussian(mean, std) truncated to > 0 at the uniform ``u`` by upper-tail inversion,
+    ``mean - std ndtri(u P(V > 0))`` (``sampler._redraw_nonpositive``), at least ``tiny``."""
+    q = max(u * _ndtr(mean / std), _TINY)
+    return max(mean - std * _ndtri(q), _TINY)
+
+
+# ---------------------------------------------------------------------- the droplets
+#: Droplets per chunk of :func:`sample_droplets`: its scratch rows (a few dozen bytes per
+#: droplet) stay in the core's L1 cache.
+CHUNK_DROPLETS = 256
+
+
+@njit
+def _transform_chunk(
+    n,
+    gumbel,
+    u1,
+    u2,
+    u3,
+    mu_v,
+    sigma_v,
+    mu_t,
+    sigma_t,
+    shape_t,
+    inv_shape_t,
+    phi,
+    speed,
+    z_radius,
+    theta,
+    sin_p,
+    cos_p,
+    sin_t,
+    cos_t,
+):
+    """The chunk's transcendental part, branch-free so that LLVM vectorises it: the
+    Box-Muller pair, the GEV quantile and the sines and cosines of both angles.
+
+    ``u1, u2, u3`` (n,): uniforms; ``mu_v ... shape_t`` (n,): the droplet's surfaces,
+    ``inv_shape_t`` 1 / shape (1 where the GEV is its Gumbel limit: a product vectorises
+    better than a division);
+    ``phi`` (n,): azimuth [rad]. Writes ``speed`` [mm/s, may be <= 0], ``z_radius`` (the
+    log-radius' standard normal), ``theta`` [deg] and the sines and cosines.
+    """
+    for j in range(n):
+        radial = math.sqrt(-2.0 * fast_log(u1[j]))
+        zs, zc = sincos(u2[j] * _TWO_PI)
+        speed[j] = mu_v[j] + sigma_v[j] * (zc * radial)
+        z_radius[j] = zs * radial
+        log_y = fast_log(-fast_log(u3[j]))
+        shape = shape_t[j]
+        small = gumbel and abs(shape) < _GUMBEL_EPS
+        z = -log_y if small else _expm1(-shape * log_y) * inv_shape_t[j]
+        th = mu_t[j] + sigma_t[j] * z
+        theta[j] = th
+        sp, cp = sincos(phi[j])
+        sin_p[j] = sp
+        cos_p[j] = cp
+        st, ct = sincos(th * _DEG)
+        sin_t[j] = st
+        cos_t[j] = ct
+
+
+@njit
+def sample_droplets(
+    counts,
+    key,
+    key_redraw,
+    key_speed,
     inv,
     inner_edges,
     cdf_lo,
@@ -117,233 +292,14 @@ def draw_droplets(
     mu_theta,
     sigma_theta,
     shape_theta,
+    inv_shape_theta,
     k_sub,
-    n_bins,
-    n_sectors,
     subbin_rad,
     sin_a,
     cos_a,
-    sin_tab,
-    cos_tab,
-    g_out,
-    b_out,
-    phi_out,
-    sin_p_out,
-    cos_p_out,
-    speed_out,
-    z_radius_out,
-    theta_out,
-    sin_t_out,
-    cos_t_out,
-    into_out,
-):
-    """Draw one block of droplets from its uniforms (fused; see the module docstring).
-
-    Parameters
-    ----------
-    u : (4, n) float64
-        The block's uniforms in [0, 1), as ``rng.random`` gives them.
-    ev, sec : (n,) int
-        Event and 20° sector of each droplet.
-    inv : (E,) int64 or (0,)
-        Unique-inclination index of each event; empty when all share one.
-    inner_edges : (k_sub - 1, U * 18) float64
-        The sector CDFs at their inner sub-bin edges.
-    cdf_lo, inv_weight, mu_v, sigma_v, mu_theta, sigma_theta, shape_theta : (U * n_bins,) float64
-        The sampler's per-(inclination, sub-bin) tables (``sampler._BinTables``).
-    centre_rad : (n_bins,) float64
-    sin_a, cos_a : (E,) or (1,) float64
-        Inclination of each event (one value when shared).
-    sin_tab, cos_tab : (1024,) float64
-        The sine table of ``sampler._sincos``.
-    g_out, b_out : (n,) int64
-    phi_out, sin_p_out, cos_p_out, speed_out, z_radius_out, theta_out, sin_t_out, cos_t_out : (n,) float64
-    into_out : (n,) bool
-        Outputs: table row, sub-bin, azimuth [rad], speed [mm/s], elevation [deg], the standard
-        normal of the log-radius, and whether the direction points into the surface.
-
-    Returns
-    -------
-    n_nonpositive, n_into : int
-        Droplets with a speed <= 0 (to be redrawn) and pointing into the surface.
-    """
-    n = ev.size
-    n_tab = sin_tab.size
-    step = _TWO_PI / n_tab
-    inv_step = 1.0 / step
-    tab_mask = n_tab - 1
-    one_alpha = sin_a.size == 1
-    n_nonpositive = 0
-    n_into = 0
-    # The logarithms first, in a loop of their own that LLVM vectorises (no gathers, no
-    # calls): inside the per-droplet loop below their long dependency chains made it
-    # latency-bound (3x slower). z_radius_out holds the Box-Muller radius and theta_out
-    # log(-log u3) until the main loop overwrites them.
-    for i in range(n):
-        z_radius_out[i] = math.sqrt(-2.0 * fast_log(1.0 - u[1, i]))  # 1 - u1 is in (0, 1]
-        theta_out[i] = fast_log(-fast_log(max(u[3, i], _TINY)))
-    for i in range(n):
-        e = ev[i]
-        s = np.int64(sec[i])
-        q = s if inv.size == 0 else inv[e] * n_sectors + s
-        u0 = u[0, i]
-        j = 0
-        for m in range(k_sub - 1):
-            if u0 >= inner_edges[m, q]:
-                j += 1
-        b = s * k_sub + j
-        g = b if inv.size == 0 else inv[e] * n_bins + b
-        g_out[i] = g
-        b_out[i] = b
-
-        # Azimuth: where u0 falls inside the sub-bin's share of the sector CDF.
-        r = (u0 - cdf_lo[g]) * inv_weight[g]
-        if r > _ONE_BELOW:
-            r = _ONE_BELOW
-        phi = centre_rad[b] + (r - 0.5) * subbin_rad
-        sp, cp = _sincos(phi, inv_step, step, tab_mask, sin_tab, cos_tab)
-        phi_out[i] = phi
-        sin_p_out[i] = sp
-        cos_p_out[i] = cp
-
-        # Speed and log-radius: one Box-Muller pair.
-        radial = z_radius_out[i]
-        zs, zc = _sincos(u[2, i] * _TWO_PI, inv_step, step, tab_mask, sin_tab, cos_tab)
-        speed = mu_v[g] + sigma_v[g] * (zc * radial)
-        speed_out[i] = speed
-        if speed <= 0.0:
-            n_nonpositive += 1
-        z_radius_out[i] = zs * radial
-
-        # Elevation: GEV by inversion, z = expm1(-shape log y) / shape, y = -log u3 ~ Exp(1);
-        # its exponent t here (z = t in the Gumbel limit), the rest in the loops below.
-        log_y = theta_out[i]
-        shape = shape_theta[g]
-        theta_out[i] = -log_y if abs(shape) < _GUMBEL_EPS else -shape * log_y
-        sin_t_out[i] = shape
-
-    # expm1 and the division, branch-free so that LLVM vectorises them (as the logarithms).
-    for i in range(n):
-        t = theta_out[i]
-        shape = sin_t_out[i]
-        gumbel = abs(shape) < _GUMBEL_EPS
-        ex = _expm1_vec(t)
-        theta_out[i] = t if gumbel else ex / (1.0 if gumbel else shape)
-
-    for i in range(n):
-        g = g_out[i]
-        theta = mu_theta[g] + sigma_theta[g] * theta_out[i]
-        st, ct = _sincos(theta * _DEG, inv_step, step, tab_mask, sin_tab, cos_tab)
-        theta_out[i] = theta
-        sin_t_out[i] = st
-        cos_t_out[i] = ct
-
-        # dir . n = sin(a) cos(th) cos(ph) + cos(a) sin(th) (n in the local frame).
-        ea = 0 if one_alpha else ev[i]
-        into = ct * cos_p_out[i] * sin_a[ea] + st * cos_a[ea] <= 0.0
-        into_out[i] = into
-        if into:
-            n_into += 1
-    return n_nonpositive, n_into
-
-
-@njit
-def _gev_quantile(u, loc, scale, shape):
-    """GEV(loc, scale, shape) at the uniform ``u`` (``sampler._gev_from_uniform``, float64)."""
-    log_y = fast_log(-fast_log(max(u, _TINY)))
-    if abs(shape) < _GUMBEL_EPS:
-        return loc - scale * log_y
-    return loc + scale * (_expm1_vec(-shape * log_y) / shape)
-
-
-@njit
-def redraw_into_surface(
-    bad,
-    phi_u,
-    theta_u,
-    ev,
-    b,
-    g,
-    centre_rad,
-    subbin_rad,
-    mu_theta,
-    sigma_theta,
-    shape_theta,
-    sin_a,
-    cos_a,
-    sin_tab,
-    cos_tab,
-    phi,
-    theta,
-    sin_p,
-    cos_p,
-    sin_t,
-    cos_t,
-    into,
-):
-    """``sampler._redraw_into_surface`` in one loop: droplet ``bad[c]`` tries the candidates
-    ``phi_u[:, c]`` (azimuth in its sub-bin) and ``theta_u[:, c]`` (GEV elevation) in order and
-    keeps the first that leaves the surface; ``into`` is cleared for those that found one.
-
-    Parameters
-    ----------
-    bad : (k,) int64
-        Droplets of the block whose direction points into the surface.
-    phi_u, theta_u : (r, k) float64
-        The reference's uniforms, drawn in its order (all of ``phi_u``, then ``theta_u``).
-
-    Returns
-    -------
-    int
-        Droplets still pointing into the surface (to be dropped).
-    """
-    n_tab = sin_tab.size
-    step = _TWO_PI / n_tab
-    inv_step = 1.0 / step
-    tab_mask = n_tab - 1
-    one_alpha = sin_a.size == 1
-    left = 0
-    for c in range(bad.size):
-        i = bad[c]
-        gi = g[i]
-        ea = 0 if one_alpha else ev[i]
-        found = False
-        for j in range(phi_u.shape[0]):
-            ph = centre_rad[b[i]] + subbin_rad * (phi_u[j, c] - 0.5)
-            th = _gev_quantile(theta_u[j, c], mu_theta[gi], sigma_theta[gi], shape_theta[gi])
-            sp, cp = _sincos(ph, inv_step, step, tab_mask, sin_tab, cos_tab)
-            st, ct = _sincos(th * _DEG, inv_step, step, tab_mask, sin_tab, cos_tab)
-            if sin_a[ea] * ct * cp + cos_a[ea] * st > 0:
-                phi[i] = ph
-                theta[i] = th
-                sin_p[i] = sp
-                cos_p[i] = cp
-                sin_t[i] = st
-                cos_t[i] = ct
-                into[i] = False
-                found = True
-                break
-        if not found:
-            left += 1
-    return left
-
-
-@njit
-def write_droplets(
-    ev,
-    dropped,
-    phi,
-    theta,
-    speed_mm_s,
-    z_radius,
-    sin_p,
-    cos_p,
-    sin_t,
-    cos_t,
     frame,
     drop_radius_m,
-    write_at,
-    droplet_state,
+    max_resample,
     event_out,
     droplet_out,
     phi_deg_out,
@@ -353,97 +309,197 @@ def write_droplets(
     vw_out,
     radius_out,
 ):
-    """Write the block's kept droplets from ``write_at`` on; returns how many.
+    """Draw and write every droplet of a sampler call; returns how many were kept.
+
+    Chunks of :data:`CHUNK_DROPLETS` droplets in three loops: the uniforms, sub-bin, azimuth
+    and table look-ups (scalar: gathers); the transforms (:func:`_transform_chunk`,
+    vectorised); the redraws, the into-surface test and the outputs (scalar: branches,
+    scattered per-event data). In one loop the transforms' long dependency chains made it
+    latency-bound (3-4x slower).
 
     Parameters
     ----------
-    ev : (n,) int64
-        Event of each droplet (may be a view of ``event_out`` at or after ``write_at``:
-        writing runs ahead of reading, never past it).
-    dropped : (n,) bool
-        Droplets still pointing into the surface after the redraws (not written).
-    phi, theta, speed_mm_s, z_radius, sin_p, cos_p, sin_t, cos_t : (n,) float64
-        From :func:`draw_droplets` after the redraws.
+    counts : (E, 18) int64
+        Droplets of each sector of each impact (>= 0).
+    key, key_redraw, key_speed : uint64
+        The call's stream keys (:mod:`._stream`).
+    inv : (E,) int64 or (0,)
+        Unique-inclination index of each event; empty when all share one.
+    inner_edges : (k_sub - 1, U * 18) float64
+        The sector CDFs at their inner sub-bin edges.
+    cdf_lo, inv_weight, mu_v, sigma_v, mu_theta, sigma_theta, shape_theta : (U * n_bins,) float64
+        The sampler's per-(inclination, sub-bin) tables (``sampler._BinTables``).
+    inv_shape_theta : (U * n_bins,) float64
+        1 / shape_theta (1 where |shape_theta| < 1e-9, the Gumbel limit).
+    centre_rad : (n_bins,) float64
+    k_sub : int
+        Sub-bins per sector.
+    subbin_rad : float
+    sin_a, cos_a : (E,) or (1,) float64
+        Inclination of each event (one value when shared).
     frame : (3, 3, E) float64 or (0, 0, 0)
         ``frame[c]`` = the c-th components of (x_hat, y_hat, -d) of each event; empty for
         output in the local frame only.
     drop_radius_m : (E,) or (1,) float64
         Radius of the impacting drop.
-    droplet_state : (2,) int64
-        (event of the last droplet written, its index + 1), carried from block to block.
+    max_resample : int
+        Redraws of a direction into the surface before the droplet is dropped.
     event_out, droplet_out, phi_deg_out, theta_out, speed_out, radius_out : (M,)
     vl_out, vw_out : (M, 3) float64
-        Outputs (``vw_out`` unused when ``frame`` is empty).
-    """
-    n = ev.size
-    one_a0 = drop_radius_m.size == 1
-    rotate = frame.shape[2] > 0
-    k = write_at
-    last_event = droplet_state[0]
-    index = droplet_state[1]
-    for i in range(n):
-        if dropped[i]:
-            continue
-        e = ev[i]
-        event_out[k] = e
-        if e != last_event:  # events are non-decreasing
-            last_event = e
-            index = 0
-        droplet_out[k] = index
-        index += 1
-        pd = phi[i] * _RAD_TO_DEG
-        if pd <= -180.0:
-            pd += 360.0  # (-180, 180]
-        phi_deg_out[k] = pd
-        theta_out[k] = theta[i]
-        s = speed_mm_s[i] * 1.0e-3
-        speed_out[k] = s
-        horiz = s * cos_t[i]
-        v0 = horiz * cos_p[i]
-        v1 = horiz * sin_p[i]
-        v2 = s * sin_t[i]
-        vl_out[k, 0] = v0
-        vl_out[k, 1] = v1
-        vl_out[k, 2] = v2
-        if rotate:
-            for c in range(3):
-                acc = v0 * frame[c, 0, e]
-                acc += v1 * frame[c, 1, e]
-                acc += v2 * frame[c, 2, e]
-                vw_out[k, c] = acc
-        a0 = drop_radius_m[0] if one_a0 else drop_radius_m[e]
-        radius_out[k] = fast_exp(z_radius[i] * _LOG_SIGMA) * a0 * _MEDIAN_RATIO
-        k += 1
-    droplet_state[0] = last_event
-    droplet_state[1] = index
-    return k - write_at
-
-
-@njit
-def expand_counts(counts):
-    """Event and sector of every droplet from the per-sector counts, in order.
-
-    Parameters
-    ----------
-    counts : (E, 18) int64
-        Droplets drawn in each sector of each impact (>= 0).
+        Outputs, M = counts.sum() (``vw_out`` unused when ``frame`` is empty); the first
+        (returned) many are written.
 
     Returns
     -------
-    event : (M,) int64
-    sector : (M,) uint8
+    int
+        Droplets kept (the others pointed into the surface after every redraw).
     """
+    n_events = counts.shape[0]
+    n_sectors = counts.shape[1]
+    n_bins = n_sectors * k_sub
+    one_alpha = sin_a.size == 1
+    one_a0 = drop_radius_m.size == 1
+    rotate = frame.shape[2] > 0
+    gumbel = False
+    for x in shape_theta:
+        gumbel = gumbel or abs(x) < _GUMBEL_EPS
+    n_resample = np.uint64(max(max_resample, 0))
+    cap = CHUNK_DROPLETS
+    ev = np.empty(cap, np.int64)
+    bb = np.empty(cap, np.int64)
+    gg = np.empty(cap, np.int64)
+    f = np.empty((13, cap))
+    u1, u2, u3, t_mu_v, t_sigma_v, t_mu_t, t_sigma_t, t_shape = f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7]
+    t_inv_shape, phi, speed, z_radius, theta = f[8], f[9], f[10], f[11], f[12]
+    sc = np.empty((4, cap))
+    sin_p, cos_p, sin_t, cos_t = sc[0], sc[1], sc[2], sc[3]
+
+    k = 0  # next output row
+    i0 = 0  # the chunk's first droplet number in the call
+    e = 0  # the walk over (event, sector, droplet)
+    s = 0
+    left = counts[0, 0] if n_events > 0 else 0
+    last_event = -1
+    index = 0
     total = 0
-    for e in range(counts.shape[0]):
-        for s in range(counts.shape[1]):
-            total += counts[e, s]
-    event = np.empty(total, np.int64)
-    sector = np.empty(total, np.uint8)
-    k = 0
-    for e in range(counts.shape[0]):
-        for s in range(counts.shape[1]):
-            for _ in range(counts[e, s]):
-                event[k] = e
-                sector[k] = s
-                k += 1
-    return event, sector
+    for x in counts.ravel():
+        total += x
+    while i0 < total:
+        n = min(cap, total - i0)
+        # 1. Uniforms, sub-bin, azimuth, table rows.
+        for j in range(n):
+            while left == 0:
+                s += 1
+                if s == n_sectors:
+                    s = 0
+                    e += 1
+                left = counts[e, s]
+            left -= 1
+            ui = 0 if inv.size == 0 else inv[e]
+            q = ui * n_sectors + s
+            c = np.uint64(i0 + j)
+            w0 = _word(key, c + c)
+            w1 = _word(key, c + c + _ONE_U64)
+            u0 = _high(w0)
+            u2[j] = _low(w0)
+            u1[j] = _high(w1)
+            u3[j] = _low(w1)
+            # Sub-bin by the inverse of the sector's sub-bin CDF; where u0 falls inside the
+            # sub-bin's share of it places the azimuth inside the sub-bin.
+            sub = 0
+            for m in range(k_sub - 1):
+                if u0 >= inner_edges[m, q]:
+                    sub += 1
+            b = s * k_sub + sub
+            g = ui * n_bins + b
+            r = (u0 - cdf_lo[g]) * inv_weight[g]
+            if r > _ONE_BELOW:
+                r = _ONE_BELOW
+            phi[j] = centre_rad[b] + (r - 0.5) * subbin_rad
+            ev[j] = e
+            bb[j] = b
+            gg[j] = g
+            t_mu_v[j] = mu_v[g]
+            t_sigma_v[j] = sigma_v[g]
+            t_mu_t[j] = mu_theta[g]
+            t_sigma_t[j] = sigma_theta[g]
+            t_shape[j] = shape_theta[g]
+            t_inv_shape[j] = inv_shape_theta[g]
+        # 2. Speed, log-radius normal, elevation, sines and cosines.
+        _transform_chunk(
+            n,
+            gumbel,
+            u1,
+            u2,
+            u3,
+            t_mu_v,
+            t_sigma_v,
+            t_mu_t,
+            t_sigma_t,
+            t_shape,
+            t_inv_shape,
+            phi,
+            speed,
+            z_radius,
+            theta,
+            sin_p,
+            cos_p,
+            sin_t,
+            cos_t,
+        )
+        # 3. Redraws and outputs.
+        for j in range(n):
+            ej = ev[j]
+            ea = 0 if one_alpha else ej
+            sa = sin_a[ea]
+            ca = cos_a[ea]
+            c = np.uint64(i0 + j)
+            v_mm_s = speed[j]
+            if v_mm_s <= 0.0:
+                v_mm_s = positive_normal(_high(_word(key_speed, c)), t_mu_v[j], t_sigma_v[j])
+            ph, th = phi[j], theta[j]
+            sp, cp, st, ct = sin_p[j], cos_p[j], sin_t[j], cos_t[j]
+            # dir . n = sin(a) cos(th) cos(ph) + cos(a) sin(th) (n in the local frame).
+            keep = sa * ct * cp + ca * st > 0.0
+            if not keep:
+                b = bb[j]
+                for rr in range(max_resample):
+                    wr = _word(key_redraw, c * n_resample + np.uint64(rr))
+                    ph2 = centre_rad[b] + subbin_rad * (_high(wr) - 0.5)
+                    th2 = gev_quantile(_low(wr), t_mu_t[j], t_sigma_t[j], t_shape[j])
+                    sp2, cp2 = sincos(ph2)
+                    st2, ct2 = sincos(th2 * _DEG)
+                    if sa * ct2 * cp2 + ca * st2 > 0.0:
+                        ph, th, sp, cp, st, ct = ph2, th2, sp2, cp2, st2, ct2
+                        keep = True
+                        break
+            if not keep:
+                continue
+            event_out[k] = ej
+            if ej != last_event:
+                last_event = ej
+                index = 0
+            droplet_out[k] = index
+            index += 1
+            pd = ph * _RAD_TO_DEG
+            if pd <= -180.0:
+                pd += 360.0  # (-180, 180]
+            phi_deg_out[k] = pd
+            theta_out[k] = th
+            v = v_mm_s * 1.0e-3
+            speed_out[k] = v
+            horiz = v * ct
+            v0 = horiz * cp
+            v1 = horiz * sp
+            v2 = v * st
+            vl_out[k, 0] = v0
+            vl_out[k, 1] = v1
+            vl_out[k, 2] = v2
+            if rotate:
+                for cc in range(3):
+                    vw_out[k, cc] = v0 * frame[cc, 0, ej] + v1 * frame[cc, 1, ej] + v2 * frame[cc, 2, ej]
+            a0 = drop_radius_m[0] if one_a0 else drop_radius_m[ej]
+            radius_out[k] = _exp_small(z_radius[j] * _LOG_SIGMA) * (a0 * _MEDIAN_RATIO)
+            k += 1
+        i0 += n
+    return k

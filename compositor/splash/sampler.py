@@ -44,6 +44,7 @@ from .._constants import (
     SPLASH_SUBBIN_DEG,
 )
 from ..errors import SettingsError
+from . import _buffers, _stream
 from .model import SplashMaterial
 
 #: Number of 20° sectors around a splash.
@@ -297,67 +298,6 @@ def _gather(table, index, out):
     return np.take(table, index, out=out, mode="clip")
 
 
-#: Table step of :func:`_sincos`: 2 pi / 1024, so the remainder |d| <= pi / 1024.
-_SINCOS_STEPS = 1024
-_SINCOS_STEP = 2.0 * np.pi / _SINCOS_STEPS
-_SINCOS_TABLE = (
-    np.sin(_SINCOS_STEP * np.arange(_SINCOS_STEPS)),
-    np.cos(_SINCOS_STEP * np.arange(_SINCOS_STEPS)),
-)
-
-
-def _sincos(x_rad, out=None, tmp=None, idx=None):
-    """``(sin x, cos x)`` to float64 accuracy, 2-3x faster than ``np.sin`` plus ``np.cos``.
-
-    ``x = k h + d`` with h = 2 pi / 1024: tabulated sin/cos of ``k h`` and Taylor series of
-    ``d`` (|d| <= pi / 1024, so the first omitted terms, d^7 / 7! and d^6 / 6!, are below
-    1e-18), combined by the angle-addition formulas.
-
-    Parameters
-    ----------
-    x_rad : (M,) ndarray
-        Finite angles [rad].
-    out : (sin, cos), two (M,) float64 ndarrays, optional
-        Where to write the results.
-    tmp : five (M,) float64 ndarrays, optional
-        Scratch space (none of them ``x_rad`` or in ``out``); allocated when not given.
-    idx : (M,) intp ndarray, optional
-        Scratch space for the table index.
-
-    Returns
-    -------
-    sin, cos : (M,) ndarray
-    """
-    n = x_rad.shape
-    s_out, c_out = (np.empty(n), np.empty(n)) if out is None else out
-    k, d, d2, p, q = [np.empty(n) for _ in range(5)] if tmp is None else tmp
-    idx = np.empty(n, np.intp) if idx is None else idx
-    np.multiply(x_rad, 1.0 / _SINCOS_STEP, out=k)
-    np.rint(k, out=k)
-    np.copyto(idx, k, casting="unsafe")
-    np.bitwise_and(idx, _SINCOS_STEPS - 1, out=idx)  # k mod 1024, also for negative k
-    np.multiply(k, _SINCOS_STEP, out=d)
-    np.subtract(x_rad, d, out=d)
-    np.multiply(d, d, out=d2)
-    np.multiply(d2, -1.0 / 20.0, out=p)  # sin d = d (1 - d2/6 (1 - d2/20))
-    p += 1.0
-    p *= d2
-    p *= -1.0 / 6.0
-    p += 1.0
-    p *= d
-    np.multiply(d2, -1.0 / 12.0, out=q)  # cos d = 1 - d2/2 (1 - d2/12)
-    q += 1.0
-    q *= d2
-    q *= -0.5
-    q += 1.0
-    s0, c0 = _gather(_SINCOS_TABLE[0], idx, k), _gather(_SINCOS_TABLE[1], idx, d)
-    np.multiply(s0, q, out=s_out)
-    s_out += np.multiply(c0, p, out=d2)
-    np.multiply(c0, q, out=c_out)
-    c_out -= np.multiply(s0, p, out=d2)
-    return s_out, c_out
-
-
 def sample_droplet_radii(drop_radius_m, rng: np.random.Generator) -> np.ndarray:
     """Log-normal droplet radii whose median scales with the impacting drop's radius.
 
@@ -525,16 +465,11 @@ def sample_splashes(
     counts = np.rint(mu_n + sd_n * rng.standard_normal(mu_n.shape))
     counts = np.clip(counts, 0, None).astype(np.int64)
 
-    # 2.-4. Per droplet, in cache-sized blocks written into the output arrays.
+    # 2.-4. Per droplet. Every droplet's uniforms come from one key drawn here, by counter
+    # (._stream): both backends derive the same uniforms from it.
+    key = _stream.draw_key(rng)
     tables = _BinTables.build(material, unique_alpha, inv, subbin_deg, k_sub)
-    if backend == "kernel":
-        from . import _sampler_kernels  # numba: loaded (compiled or read from its cache) on first use
-
-        event, sector = _sampler_kernels.expand_counts(counts)
-    else:
-        event = np.repeat(np.arange(n_ev, dtype=np.int64), counts.sum(axis=1))
-        sector = np.repeat(np.tile(np.arange(N_SECTORS, dtype=np.intp), n_ev), counts.reshape(-1))
-    m = event.size
+    m = int(counts.sum())
     one_alpha = unique_alpha.size == 1 and bool(np.all(alpha == alpha[0]))
     a_rad = np.radians(alpha[:1] if one_alpha else alpha)
     geometry = _BlockGeometry(
@@ -545,39 +480,15 @@ def sample_splashes(
         else tuple(tuple(np.ascontiguousarray(axis[:, c]) for axis in frame) for c in range(3)),
         drop_radius_m=a0[:1] if np.all(a0 == a0[:1]) else a0,
     )
-    out = _Outputs.empty(m, with_frame=frame is not None)
-    # Blocks write their kept droplets back to back (a block never writes past its own
-    # start), so droplets dropped into the surface cost no copy of the outputs.
-    n_kept, resample, dropped = 0, int(max_resample), []
+    out, event, droplet = _Outputs.empty(m, with_frame=frame is not None)
     if backend == "kernel":
-        work = _KernelScratch(min(m, _BLOCK_DROPLETS), tables, geometry, frame, m)
-        draw = _draw_block_kernel
+        n_kept = _sample_with_kernel(counts, key, tables, geometry, int(max_resample), out, event, droplet)
+        droplet = droplet[:n_kept]
     else:
-        work = _Scratch(min(m, _BLOCK_DROPLETS))
-        draw = _draw_block
-    for start in range(0, m, _BLOCK_DROPLETS):
-        stop = min(m, start + _BLOCK_DROPLETS)
-        kept, dropped_events = draw(
-            tables, geometry, event, sector[start:stop], start, stop, rng, out, n_kept, resample, work
-        )
-        n_kept += kept
-        if dropped_events is not None:
-            dropped.append(dropped_events)
-    del sector
+        n_kept, droplet = _sample_with_numpy(counts, key, tables, geometry, int(max_resample), out, event)
     n_dropped = m - n_kept
     event = event[:n_kept]
     out = out.head(n_kept)
-
-    if backend == "kernel":
-        droplet = work.droplet[:n_kept]  # written by the kernel's output pass
-    else:
-        # Droplet index within its event (event is non-decreasing by construction).
-        per_event = counts.sum(axis=1)
-        if dropped:
-            per_event -= np.bincount(np.concatenate(dropped), minlength=n_ev)
-        starts = np.cumsum(per_event) - per_event
-        droplet = np.arange(n_kept, dtype=np.int64)
-        droplet -= np.repeat(starts, per_event)
     return SplashSample(
         event=event,
         droplet=droplet,
@@ -592,18 +503,13 @@ def sample_splashes(
     )
 
 
-#: Droplets per block of :func:`_draw_block`. Every intermediate lives in a preallocated
-#: :class:`_Scratch` row of this length (256 KB in float64), so a block's working set stays
-#: in the core's cache and no temporaries are allocated: on this VM a fresh 256 KB numpy
-#: temporary cost more (page faults) than the arithmetic done on it.
+#: Droplets per block of the numpy reference (:func:`_draw_block`): its intermediates are a
+#: few arrays of this length (256 KB each in float64), so a block's working set stays in the
+#: core's cache.
 _BLOCK_DROPLETS = 1 << 15
 
 #: The largest float64 below 1 (where a droplet's position inside its sub-bin is clipped).
 _ONE_BELOW = float(np.nextafter(1.0, 0.0))
-
-#: Largest |exponent| of the float32 GEV transform ``expm1(-shape log y)``; beyond it (a
-#: shape far outside the measured range) the block's elevations are computed in float64.
-_FLOAT32_EXP_LIMIT = 80.0
 
 
 @dataclass(frozen=True)
@@ -627,7 +533,6 @@ class _BinTables:
     mu_theta: np.ndarray
     sigma_theta: np.ndarray
     shape_theta: np.ndarray
-    shape_theta_f32: np.ndarray
     gumbel: bool  # some |shape_theta| is below _GUMBEL_EPS
     inv: np.ndarray | None  # (E,) unique-inclination index of each event; None for one
 
@@ -659,7 +564,6 @@ class _BinTables:
             inner_edges=tuple(np.ascontiguousarray(cdf[..., i].reshape(-1)) for i in range(k_sub - 1)),
             cdf_lo=np.ascontiguousarray((cdf - w).reshape(-1)),
             inv_weight=inv_weight,
-            shape_theta_f32=flat["shape_theta"].astype(np.float32),
             gumbel=bool(np.any(np.abs(flat["shape_theta"]) < _GUMBEL_EPS)),
             inv=None if unique_alpha.size == 1 else inv,
             **flat,
@@ -695,162 +599,205 @@ class _Outputs:
 
     @classmethod
     def empty(cls, m, with_frame):
-        return cls(
-            phi_deg=np.empty(m),
-            theta_deg=np.empty(m),
-            speed_m_s=np.empty(m),
-            velocity_local_m_s=np.empty((m, 3)),
-            velocity_m_s=np.empty((m, 3)) if with_frame else None,
-            radius_m=np.empty(m),
+        """The outputs of ``m`` droplets and their ``event`` and ``droplet`` columns (int64),
+        from one recycled block (:mod:`._buffers`: no page faults in steady state)."""
+        specs = [("event", np.int64, 0), ("droplet", np.int64, 0)]
+        specs += [(k, np.float64, 0) for k in ("phi_deg", "theta_deg", "speed_m_s", "radius_m")]
+        specs += [("velocity_local_m_s", np.float64, 3)]
+        if with_frame:
+            specs += [("velocity_m_s", np.float64, 3)]
+        c = _buffers.columns(m, specs)
+        out = cls(
+            phi_deg=c["phi_deg"],
+            theta_deg=c["theta_deg"],
+            speed_m_s=c["speed_m_s"],
+            velocity_local_m_s=c["velocity_local_m_s"],
+            velocity_m_s=c.get("velocity_m_s"),
+            radius_m=c["radius_m"],
         )
+        return out, c["event"], c["droplet"]
 
     def head(self, n):
         """The first ``n`` droplets (views)."""
         return _Outputs(**{k: (None if v is None else v[:n]) for k, v in self.__dict__.items()})
 
 
-class _Scratch:
-    """Named scratch rows of :data:`_BLOCK_DROPLETS` elements, reused by every block of one
-    sampler call; ``row(name, n)`` is a view of the first ``n`` elements."""
-
-    _F64 = ("phi", "sin_p", "cos_p", "theta", "sin_t", "cos_t", "speed", "t0", "t1", "t2", "t3", "t4", "t5")
-    _F32 = ("radial", "z_speed", "z_radius", "gev", "shape")
-    _INDEX = ("q", "j", "b", "g", "sincos")
-
-    def __init__(self, capacity: int):
-        cap = max(1, int(capacity))
-        self.uniforms = np.empty(4 * cap)
-        self.mask = np.empty(cap, bool)
-        self._rows = {k: np.empty(cap) for k in self._F64}
-        self._rows.update({k: np.empty(cap, np.float32) for k in self._F32})
-        self._rows.update({k: np.empty(cap, np.intp) for k in self._INDEX})
-
-    def row(self, name: str, n: int) -> np.ndarray:
-        return self._rows[name][:n]
+#: The sampler's implementations: the compiled kernel and the numpy reference.
+SAMPLER_BACKENDS = ("kernel", "numpy")
 
 
-def _draw_block(tables, geometry, event, sec, start, stop, rng, out, write_at, max_resample, work):
+def _stream_keys(key: int) -> tuple[int, int, int]:
+    """The call's three stream keys: droplets, into-surface redraws, speed redraws."""
+    return key, _stream.redraw_key(key), _stream.speed_key(key)
+
+
+def _sample_with_kernel(counts, key, tables, geometry, max_resample, out, event, droplet) -> int:
+    """Every droplet through :func:`._sampler_kernels.sample_droplets`; returns how many
+    were kept (written to the head of ``out``, ``event`` and ``droplet``)."""
+    from . import _sampler_kernels  # numba: loaded (compiled or read from its cache) on first use
+
+    t, g = tables, geometry
+    n_q = t.cdf_lo.size // t.k_sub
+    frame = (
+        np.empty((0, 0, 0))
+        if g.frame_columns is None
+        else np.ascontiguousarray(np.stack([np.stack(axes) for axes in g.frame_columns]))
+    )
+    k0, k1, k2 = (np.uint64(k) for k in _stream_keys(key))
+    return int(
+        _sampler_kernels.sample_droplets(
+            np.ascontiguousarray(counts, np.int64),
+            k0,
+            k1,
+            k2,
+            np.empty(0, np.int64) if t.inv is None else np.ascontiguousarray(t.inv, np.int64),
+            np.stack(t.inner_edges) if t.inner_edges else np.empty((0, n_q)),
+            t.cdf_lo,
+            t.inv_weight,
+            t.centre_rad,
+            t.mu_v,
+            t.sigma_v,
+            t.mu_theta,
+            t.sigma_theta,
+            t.shape_theta,
+            np.where(
+                np.abs(t.shape_theta) < _GUMBEL_EPS,
+                1.0,
+                1.0 / np.where(t.shape_theta == 0, 1.0, t.shape_theta),
+            ),
+            t.k_sub,
+            t.subbin_rad,
+            np.ascontiguousarray(g.sin_a, float),
+            np.ascontiguousarray(g.cos_a, float),
+            frame,
+            np.ascontiguousarray(g.drop_radius_m, float),
+            max_resample,
+            event,
+            droplet,
+            out.phi_deg,
+            out.theta_deg,
+            out.speed_m_s,
+            out.velocity_local_m_s,
+            out.velocity_local_m_s if out.velocity_m_s is None else out.velocity_m_s,
+            out.radius_m,
+        )
+    )
+
+
+def _sample_with_numpy(counts, key, tables, geometry, max_resample, out, event):
+    """Every droplet through the numpy reference, block by block; returns the number kept
+    and their index within their impact."""
+    n_ev = counts.shape[0]
+    m = event.size
+    event[:] = np.repeat(np.arange(n_ev, dtype=np.int64), counts.sum(axis=1))
+    sector = np.repeat(np.tile(np.arange(N_SECTORS, dtype=np.intp), n_ev), counts.reshape(-1))
+    keys = _stream_keys(key)
+    # Blocks write their kept droplets back to back (a block never writes past its own
+    # start), so droplets dropped into the surface cost no copy of the outputs.
+    n_kept, dropped = 0, []
+    for start in range(0, m, _BLOCK_DROPLETS):
+        stop = min(m, start + _BLOCK_DROPLETS)
+        kept, dropped_events = _draw_block(
+            tables, geometry, event, sector[start:stop], start, stop, keys, out, n_kept, max_resample
+        )
+        n_kept += kept
+        if dropped_events is not None:
+            dropped.append(dropped_events)
+    # Droplet index within its event (event is non-decreasing by construction).
+    per_event = counts.sum(axis=1)
+    if dropped:
+        per_event -= np.bincount(np.concatenate(dropped), minlength=n_ev)
+    starts = np.cumsum(per_event) - per_event
+    droplet = np.arange(n_kept, dtype=np.int64)
+    droplet -= np.repeat(starts, per_event)
+    return n_kept, droplet
+
+
+def _positive_normal_from_uniform(u, mean, std) -> np.ndarray:
+    """Gaussian(mean, std) truncated to > 0 at the uniforms ``u`` (upper-tail inversion, as
+    :func:`_redraw_nonpositive`'s last step); at least ``tiny``."""
+    tiny = np.finfo(float).tiny
+    q = np.maximum(u * special.ndtr(mean / std), tiny)
+    return np.maximum(mean - std * special.ndtri(q), tiny)
+
+
+def _draw_block(tables, geometry, event, sec, start, stop, keys, out, write_at, max_resample):
     """Droplets ``start:stop`` of one call (``event[start:stop]``, sectors ``sec``): sub-bin,
     azimuth, speed, elevation, direction and radius of each. The droplets that still point
     into the surface after ``max_resample`` redraws are dropped; the others are written to
-    ``out`` and ``event`` from ``write_at`` on (``write_at <= start``). Returns their number.
+    ``out`` and ``event`` from ``write_at`` on (``write_at <= start``). Returns their number
+    and the events of the dropped ones (or None).
 
-    Each droplet uses four uniforms:
+    Droplet ``i`` of the call takes four uniforms, words ``2 i`` and ``2 i + 1`` of the call's
+    stream (:mod:`._stream`; ``keys``: the droplet, redraw and speed stream keys):
 
     - ``u0`` picks its sub-bin by the inverse of the sector's sub-bin CDF; where it falls
       inside that sub-bin's share of the CDF is itself uniform and independent of the
       choice, and places the azimuth inside the sub-bin (inversion of the piecewise-uniform
       azimuth law of the sector);
     - ``u1, u2`` give a Box-Muller pair of independent standard normals (speed, log-radius);
+      a speed <= 0 is replaced by a draw from the law truncated to > 0, by inversion at the
+      uniform of word ``i`` of the speed stream (a rejection step: the same law);
     - ``u3`` gives the GEV elevation by inversion.
 
-    Precision: the uniforms are float64 (53 bits). The transforms that only shape a
-    variate's law (Box-Muller, the GEV quantile after ``-log u``) run in float32, which
-    numpy vectorises about 10x faster here; their relative error (~1e-7) is far below what
-    any sample can resolve. Everything that ties outputs together (the sines and cosines of
-    the returned angles, the velocities) is float64, so ``velocity`` agrees with
-    ``(phi, theta, speed)`` to float64 rounding.
+    Plain float64 numpy: this is the reference of the compiled kernel.
     """
-    t, ev, w = tables, event[start:stop], work
+    t, ev = tables, event[start:stop]
     n = ev.size
-    row = w.row
-    u = rng.random(out=w.uniforms[: 4 * n]).reshape(4, n)
-    t0, t1, t2, t3, t4 = (row(k, n) for k in ("t0", "t1", "t2", "t3", "t4"))
-    mask = w.mask[:n]
+    key, key_redraw, key_speed = keys
+    i = np.arange(start, stop, dtype=np.uint64)
+    w0 = _stream.words(key, 2 * i)
+    w1 = _stream.words(key, 2 * i + 1)
+    u0, u2 = _stream.high_uniform(w0), _stream.low_uniform(w0)
+    u1, u3 = _stream.high_uniform(w1), _stream.low_uniform(w1)
+    del w0, w1
 
     # Sub-bin b (sector-major) and its surface-table row g.
-    if t.inv is None:
-        q = sec
-    else:
-        q = _gather(t.inv, ev, row("q", n))
-        q *= N_SECTORS
-        q += sec
-    j = row("j", n)
-    j[...] = 0
+    q = sec if t.inv is None else t.inv[ev] * N_SECTORS + sec
+    j = np.zeros(n, np.intp)
     for edges in t.inner_edges:
-        np.greater_equal(u[0], _gather(edges, q, t0), out=mask)
-        j += mask
-    b = np.multiply(sec, t.k_sub, out=row("b", n))
-    b += j
-    if t.inv is None:
-        g = b
-    else:
-        g = _gather(t.inv, ev, row("g", n))
-        g *= t.n_bins
-        g += b
+        j += u0 >= edges[q]
+    b = sec * t.k_sub + j
+    g = b if t.inv is None else t.inv[ev] * t.n_bins + b
 
     # Azimuth: phi = centre + dphi (r - 1/2), r = where u0 falls inside the sub-bin's share
     # of the sector CDF (uniform on [0, 1), independent of the sub-bin chosen).
-    r = np.subtract(u[0], _gather(t.cdf_lo, g, t0), out=t0)
-    r *= _gather(t.inv_weight, g, t1)
-    np.minimum(r, _ONE_BELOW, out=r)
-    r -= 0.5
-    r *= t.subbin_rad
-    phi_r = np.add(_gather(t.centre_rad, b, row("phi", n)), r, out=row("phi", n))
-    sin_p, cos_p = _sincos(
-        phi_r, out=(row("sin_p", n), row("cos_p", n)), tmp=(t0, t1, t2, t3, t4), idx=row("sincos", n)
-    )
+    r = np.minimum((u0 - t.cdf_lo[g]) * t.inv_weight[g], _ONE_BELOW)
+    phi_r = t.centre_rad[b] + (r - 0.5) * t.subbin_rad
 
-    # Speed and log-radius: one Box-Muller pair (float32 transform of float64 uniforms;
-    # 1 - u1 lies in (0, 1], so its log is finite).
-    radial = row("radial", n)
-    radial[...] = np.subtract(1.0, u[1], out=t0)
-    np.log(radial, out=radial)
-    radial *= -2.0
-    np.sqrt(radial, out=radial)
-    z_speed, z_radius = row("z_speed", n), row("z_radius", n)
-    z_speed[...] = np.multiply(u[2], 2.0 * np.pi, out=t0)
-    np.sin(z_speed, out=z_radius)
-    np.cos(z_speed, out=z_speed)
-    z_speed *= radial
-    z_radius *= radial
-    speed_mm_s = _gather(t.mu_v, g, row("speed", n))
-    speed_mm_s += np.multiply(_gather(t.sigma_v, g, t0), z_speed, out=t0)
-    _redraw_nonpositive(speed_mm_s, lambda i: (t.mu_v[g[i]], t.sigma_v[g[i]]), rng)
+    # Speed and log-radius: one Box-Muller pair (u1 lies in (0, 1): its log is finite).
+    radial = np.sqrt(-2.0 * np.log(u1))
+    angle = 2.0 * np.pi * u2
+    z_radius = radial * np.sin(angle)
+    speed_mm_s = t.mu_v[g] + t.sigma_v[g] * (radial * np.cos(angle))
+    bad_speed = np.flatnonzero(speed_mm_s <= 0)
+    if bad_speed.size:
+        u = _stream.high_uniform(_stream.words(key_speed, i[bad_speed]))
+        gb = g[bad_speed]
+        speed_mm_s[bad_speed] = _positive_normal_from_uniform(u, t.mu_v[gb], t.sigma_v[gb])
 
-    # Elevation: GEV by inversion, theta = loc + scale z, z = expm1(-shape log y) / shape,
-    # y = -log u3 ~ Exp(1) (float64), the rest in float32 unless it could overflow.
-    theta = row("theta", n)
-    y = np.maximum(u[3], np.finfo(float).tiny, out=t0)
-    np.log(y, out=y)
-    np.negative(y, out=y)
-    z = row("gev", n)
-    z[...] = y
-    np.log(z, out=z)
-    shape32 = _gather(t.shape_theta_f32, g, row("shape", n))
-    z *= shape32
-    np.negative(z, out=z)
-    if t.gumbel or max(z.max(initial=0.0), -z.min(initial=0.0)) > _FLOAT32_EXP_LIMIT:
-        gev_params = (np.take(t.mu_theta, g), np.take(t.sigma_theta, g), np.take(t.shape_theta, g))
-        theta[...] = _gev_from_uniform(u[3], *gev_params, t.gumbel)
-    else:
-        np.expm1(z, out=z)
-        z /= shape32
-        _gather(t.mu_theta, g, theta)
-        theta += np.multiply(_gather(t.sigma_theta, g, t0), z, out=t0)
-    theta_rad = np.multiply(theta, np.pi / 180.0, out=row("t5", n))
-    sin_t, cos_t = _sincos(
-        theta_rad, out=(row("sin_t", n), row("cos_t", n)), tmp=(t0, t1, t2, t3, t4), idx=row("sincos", n)
-    )
+    # Elevation: GEV by inversion.
+    theta = _gev_from_uniform(u3, t.mu_theta[g], t.sigma_theta[g], t.shape_theta[g], t.gumbel)
+    sin_p, cos_p = np.sin(phi_r), np.cos(phi_r)
+    theta_rad = np.radians(theta)
+    sin_t, cos_t = np.sin(theta_rad), np.cos(theta_rad)
 
     # Directions into the surface: redraw phi (within its sub-bin) and theta, then drop.
     # n = sin(a) x_hat + cos(a) (-d) in the local frame, so dir . n =
     # sin(a) cos(th) cos(ph) + cos(a) sin(th).
-    sin_a = geometry.per_event(geometry.sin_a, ev, out=t1)
-    cos_a = geometry.per_event(geometry.cos_a, ev, out=t2)
-    test = np.multiply(cos_t, cos_p, out=t0)
-    test *= sin_a
-    test += np.multiply(sin_t, cos_a, out=t3)
-    bad = np.flatnonzero(np.less_equal(test, 0.0, out=mask))
+    sin_a = geometry.sin_a[0] if geometry.sin_a.size == 1 else geometry.sin_a[ev]
+    cos_a = geometry.cos_a[0] if geometry.cos_a.size == 1 else geometry.cos_a[ev]
+    bad = np.flatnonzero(sin_a * cos_t * cos_p + cos_a * sin_t <= 0.0)
     if bad.size and max_resample:
         bad = _redraw_into_surface(
             bad,
+            i[bad],
             t,
             b[bad],
             g[bad],
             sin_a if np.ndim(sin_a) == 0 else sin_a[bad],
             cos_a if np.ndim(cos_a) == 0 else cos_a[bad],
-            rng,
+            key_redraw,
             max_resample,
             phi_r,
             theta,
@@ -869,49 +816,49 @@ def _draw_block(tables, geometry, event, sec, start, stop, rng, out, write_at, m
             x[idx] for x in (ev, phi_r, theta, speed_mm_s, z_radius, cos_p, sin_p, cos_t, sin_t)
         )
         n = idx.size
-        t0, t1, t2, t3 = (x[:n] for x in (t0, t1, t2, t3))
     sl = slice(write_at, write_at + n)
-    if write_at != start or bad.size:
-        event[sl] = ev
+    event[sl] = ev
     phi_deg = np.degrees(phi_r, out=out.phi_deg[sl])
     phi_deg[phi_deg <= -180.0] += 360.0  # (-180, 180]
     out.theta_deg[sl] = theta
     speed_m_s = np.multiply(speed_mm_s, 1.0e-3, out=out.speed_m_s[sl])
     vl = out.velocity_local_m_s[sl]
-    horiz = np.multiply(speed_m_s, cos_t, out=t0)
+    horiz = speed_m_s * cos_t
     np.multiply(horiz, cos_p, out=vl[:, 0])
     np.multiply(horiz, sin_p, out=vl[:, 1])
     np.multiply(speed_m_s, sin_t, out=vl[:, 2])
     if geometry.frame_columns is not None:
         vw = out.velocity_m_s[sl]
         for c, axes in enumerate(geometry.frame_columns):
-            acc = np.multiply(vl[:, 0], _gather(axes[0], ev, t1), out=t2)
-            acc += np.multiply(vl[:, 1], _gather(axes[1], ev, t1), out=t3)
-            acc += np.multiply(vl[:, 2], _gather(axes[2], ev, t1), out=t3)
-            vw[:, c] = acc
-    a0 = geometry.per_event(geometry.drop_radius_m, ev, out=t1)
+            vw[:, c] = vl[:, 0] * axes[0][ev] + vl[:, 1] * axes[1][ev] + vl[:, 2] * axes[2][ev]
+    a0 = geometry.drop_radius_m[0] if geometry.drop_radius_m.size == 1 else geometry.drop_radius_m[ev]
     _lognormal_radii(z_radius, a0, out=out.radius_m[sl])
     return n, dropped_events
 
 
-def _redraw_into_surface(bad, t, bb, gb, sa, ca, rng, max_resample, phi_r, theta, sin_p, cos_p, sin_t, cos_t):
+def _redraw_into_surface(
+    bad, counter, t, bb, gb, sa, ca, key_redraw, max_resample, phi_r, theta, sin_p, cos_p, sin_t, cos_t
+):
     """Redraw the azimuth (inside its sub-bin) and elevation of the droplets ``bad`` of a
     block, whose direction points into the surface, up to ``max_resample`` times; write the
     first draw that leaves the surface into ``phi_r, theta`` and their sines and cosines.
-    ``bb, gb`` are their sub-bins and table rows, ``sa, ca`` the sine and cosine of their
-    inclination (arrays over ``bad``, or scalars when shared).
+    ``counter`` are their droplet numbers in the call (candidate j of droplet i is word
+    ``i max_resample + j`` of the redraw stream), ``bb, gb`` their sub-bins and table rows,
+    ``sa, ca`` the sine and cosine of their inclination (arrays over ``bad``, or scalars).
     Returns the indices still pointing into the surface (to be dropped).
 
     All ``max_resample`` candidates of a droplet are drawn at once and the first one that
     leaves the surface is kept: the same law as redrawing one at a time until success.
     """
     k, r = bad.size, int(max_resample)
-    p_new = t.centre_rad[bb] + t.subbin_rad * (rng.random((r, k)) - 0.5)
+    w = _stream.words(key_redraw, counter[None, :] * np.uint64(r) + np.arange(r, dtype=np.uint64)[:, None])
+    p_new = t.centre_rad[bb] + t.subbin_rad * (_stream.high_uniform(w) - 0.5)
     t_new = _gev_from_uniform(
-        rng.random((r, k)), t.mu_theta[gb], t.sigma_theta[gb], t.shape_theta[gb], t.gumbel
+        _stream.low_uniform(w), t.mu_theta[gb], t.sigma_theta[gb], t.shape_theta[gb], t.gumbel
     )
-    sp, cp = (x.reshape(r, k) for x in _sincos(p_new.reshape(-1)))
-    st, ct = (x.reshape(r, k) for x in _sincos(np.radians(t_new).reshape(-1)))
+    sp, cp = np.sin(p_new), np.cos(p_new)
+    t_rad = np.radians(t_new)
+    st, ct = np.sin(t_rad), np.cos(t_rad)
     ok = sa * ct * cp + ca * st > 0
     first = ok.argmax(axis=0)
     col = np.arange(k)
@@ -925,154 +872,6 @@ def _redraw_into_surface(bad, t, bb, gb, sa, ca, rng, max_resample, phi_r, theta
         ct[first, col],
     )
     return bad[~found]
-
-
-#: The sampler's implementations: the compiled kernels and the numpy reference.
-SAMPLER_BACKENDS = ("kernel", "numpy")
-
-
-class _KernelScratch:
-    """Per-call arguments and scratch rows of :func:`_draw_block_kernel` (capacity droplets)."""
-
-    def __init__(self, capacity: int, tables, geometry, frame, n_droplets: int):
-        from . import _sampler_kernels
-
-        self.kernels = _sampler_kernels
-        #: The output ``droplet`` (index within its event) and the output pass's running
-        #: (event, next index) across blocks.
-        self.droplet = np.empty(n_droplets, np.int64)
-        self.droplet_state = np.array([-1, 0], np.int64)
-        cap = max(1, int(capacity))
-        self.uniforms = np.empty(4 * cap)
-        self.g = np.empty(cap, np.int64)
-        self.b = np.empty(cap, np.int64)
-        self.into = np.empty(cap, bool)
-        self.rows = {
-            k: np.empty(cap)
-            for k in ("phi", "sin_p", "cos_p", "speed", "z_radius", "theta", "sin_t", "cos_t")
-        }
-        t = tables
-        self.inv = np.empty(0, np.int64) if t.inv is None else np.ascontiguousarray(t.inv, np.int64)
-        n_q = t.cdf_lo.size // t.k_sub
-        self.inner_edges = np.stack(t.inner_edges) if t.inner_edges else np.empty((0, n_q))
-        self.frame = (
-            np.empty((0, 0, 0))
-            if frame is None
-            else np.ascontiguousarray(np.stack([np.stack(axes) for axes in geometry.frame_columns]))
-        )
-        self.sin_a = np.ascontiguousarray(geometry.sin_a, float)
-        self.cos_a = np.ascontiguousarray(geometry.cos_a, float)
-        self.drop_radius_m = np.ascontiguousarray(geometry.drop_radius_m, float)
-
-
-def _draw_block_kernel(tables, geometry, event, sec, start, stop, rng, out, write_at, max_resample, work):
-    """:func:`_draw_block` through the compiled kernels (same arguments, same result laws,
-    same uniforms: the block's ``4 n`` uniforms first, then the reference's redraws)."""
-    t, w, k = tables, work, work.kernels
-    ev = event[start:stop]
-    n = ev.size
-    u = rng.random(out=w.uniforms[: 4 * n]).reshape(4, n)
-    rows = {name: v[:n] for name, v in w.rows.items()}
-    g, b, into = w.g[:n], w.b[:n], w.into[:n]
-    phi, sin_p, cos_p, theta, sin_t, cos_t = (
-        rows[x] for x in ("phi", "sin_p", "cos_p", "theta", "sin_t", "cos_t")
-    )
-    speed = rows["speed"]
-    n_nonpositive, n_into = k.draw_droplets(
-        u,
-        ev,
-        sec,
-        w.inv,
-        w.inner_edges,
-        t.cdf_lo,
-        t.inv_weight,
-        t.centre_rad,
-        t.mu_v,
-        t.sigma_v,
-        t.mu_theta,
-        t.sigma_theta,
-        t.shape_theta,
-        t.k_sub,
-        t.n_bins,
-        N_SECTORS,
-        t.subbin_rad,
-        w.sin_a,
-        w.cos_a,
-        _SINCOS_TABLE[0],
-        _SINCOS_TABLE[1],
-        g,
-        b,
-        phi,
-        sin_p,
-        cos_p,
-        speed,
-        rows["z_radius"],
-        theta,
-        sin_t,
-        cos_t,
-        into,
-    )
-    if n_nonpositive:
-        _redraw_nonpositive(speed, lambda i: (t.mu_v[g[i]], t.sigma_v[g[i]]), rng)
-    dropped_events = None
-    if n_into:
-        bad = np.flatnonzero(into)
-        if max_resample:
-            # The reference's uniforms in its order (_redraw_into_surface), one compiled loop.
-            shape = (int(max_resample), bad.size)
-            phi_u, theta_u = rng.random(shape), rng.random(shape)
-            left = k.redraw_into_surface(
-                bad,
-                phi_u,
-                theta_u,
-                ev,
-                b,
-                g,
-                t.centre_rad,
-                t.subbin_rad,
-                t.mu_theta,
-                t.sigma_theta,
-                t.shape_theta,
-                w.sin_a,
-                w.cos_a,
-                _SINCOS_TABLE[0],
-                _SINCOS_TABLE[1],
-                phi,
-                theta,
-                sin_p,
-                cos_p,
-                sin_t,
-                cos_t,
-                into,
-            )
-            bad = bad[into[bad]] if left else bad[:0]
-        if bad.size:
-            dropped_events = ev[bad].copy()  # before write_droplets compacts event in place
-    kept = k.write_droplets(
-        ev,
-        into,
-        phi,
-        theta,
-        speed,
-        rows["z_radius"],
-        sin_p,
-        cos_p,
-        sin_t,
-        cos_t,
-        w.frame,
-        w.drop_radius_m,
-        write_at,
-        w.droplet_state,
-        event,
-        w.droplet,
-        out.phi_deg,
-        out.theta_deg,
-        out.speed_m_s,
-        out.velocity_local_m_s,
-        out.velocity_local_m_s if out.velocity_m_s is None else out.velocity_m_s,
-        out.radius_m,
-    )
-    return int(kept), dropped_events
 
 
 def benchmark_sampler(
