@@ -23,6 +23,12 @@ Drop factors (EGSR07 §3.3): the counts' mean and spread scale with ``(V / V_ref
 it). Above the measured 50° the surfaces are held at 50° and the counts fade with
 ``cos^2`` to zero at :data:`~compositor._constants.SPLASH_FADE_END_INCLINATION_DEG`
 (:func:`inclination_fade`). Droplet radii are log-normal (:func:`sample_droplet_radii`).
+
+Randomness: the counts come from ``rng`` directly; then one 64-bit key is drawn from it and
+every droplet's uniforms are words of a counter-based generator keyed by it and indexed by
+the droplet's number in the call (:mod:`._stream`), so a droplet is a pure function of (key,
+index) whatever order or backend draws it. The outputs are carved from recycled memory
+(:mod:`._buffers`).
 """
 
 from __future__ import annotations
@@ -392,10 +398,11 @@ def sample_splashes(
     max_resample : int
         How often a direction into the surface is redrawn before it is dropped.
     backend : {"kernel", "numpy"}
-        ``"kernel"``: the compiled per-droplet passes (:mod:`._sampler_kernels`, numba);
-        ``"numpy"``: the vectorised numpy reference. Both take the same uniforms in the same
-        order and redraw with the same numpy code, so they draw from the same laws with the
-        same random stream; they differ in rounding (~1e-6 relative in speed and elevation).
+        ``"kernel"``: the compiled per-droplet pass (:mod:`._sampler_kernels`, numba);
+        ``"numpy"``: the vectorised numpy reference. Both derive every droplet's uniforms,
+        redraws included, from the same counter-based stream (:mod:`._stream`), so they give
+        the same droplets from one ``rng``, to rounding (~1e-13 relative: the kernel's inline
+        log, exp, sine and cosine against numpy's).
 
     Returns
     -------
@@ -911,7 +918,8 @@ def benchmark_sampler(
     Returns
     -------
     float
-        Impacts per second (wall clock, including building the output arrays).
+        Impacts per second (wall clock, including building the output arrays: recycled
+        blocks, :mod:`._buffers`, so after the first chunk they cost no page faults).
     """
     from .model import load_material
 
@@ -938,8 +946,8 @@ def benchmark_sampler(
 
 def benchmark_uniforms(n_droplets: int, seed: int = 0) -> float:
     """Seconds to draw 4 uniforms per droplet for ``n_droplets`` droplets, in the sampler's
-    blocks (:data:`_BLOCK_DROPLETS`) into one reused buffer: the floor under any sampler that
-    takes its randomness from a numpy Generator, the baseline of the benchmark's sampler line."""
+    blocks (:data:`_BLOCK_DROPLETS`) into one reused buffer: the baseline issue 17 measures the
+    sampler against (the sampler itself no longer draws them from numpy: :mod:`._stream`)."""
     rng = np.random.default_rng(seed)
     buf = np.empty(4 * _BLOCK_DROPLETS)
     t0 = time.perf_counter()

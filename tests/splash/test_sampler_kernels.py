@@ -1,11 +1,11 @@
 """The compiled sampler (numba) against the numpy reference, droplet by droplet.
 
-Both backends take the same uniforms in the same order and redraw with the same numpy code
-(compositor.splash._sampler_kernels), so from one seed they give the same droplets: the same
-counts, events, drops and azimuths exactly, and speeds, elevations, velocities and radii to
-the rounding of the reference's float32 transforms (Box-Muller radial part, sines and
-cosines; the GEV after -log u). The laws themselves are tested on both backends in
-test_splash_sampler.py.
+Both backends derive every droplet's uniforms from the same counter-based stream
+(compositor.splash._stream: the call's key and the droplet's index), redraws included, so
+from one seed they give the same droplets: the same counts, events, drops and azimuths
+exactly, and speeds, elevations, velocities and radii to the rounding of the kernel's inline
+log, exp, sine and cosine against numpy's (both float64: ~1e-13 relative measured). The laws
+themselves are tested on both backends in test_splash_sampler.py and test_sampler_stream.py.
 """
 
 from __future__ import annotations
@@ -15,12 +15,13 @@ import pytest
 
 from compositor.splash import load_material, sample_splashes
 
-# Tolerances: float32 has a 6e-8 unit roundoff; the reference's float32 Box-Muller factor
-# (sqrt(-2 log(1 - u)) and its cos/sin, a few roundings) is off by <= ~1e-6 relative, so a
-# speed mu + sigma z (|z| < 6) by <= 1e-6 x sigma x 6 / mu of itself: 2e-5 relative bounds it
-# for sigma / mu < 3. The elevation loc + scale z is off by ~1e-6 x scale x |z| (scale ~ 10
-# deg, |z| < 20 in the GEV tail): 1e-3 deg absolute; a velocity component by the speed's
-# relative error plus the elevation's (1e-3 deg = 2e-5 rad) times the speed.
+# Tolerances: bounds that would hold even for a float32 transform (6e-8 unit roundoff): a
+# Box-Muller factor off by <= ~1e-6 relative moves a speed mu + sigma z (|z| < 7) by
+# <= 1e-6 x sigma x 7 / mu of itself: 2e-5 relative bounds it for sigma / mu < 3. The
+# elevation loc + scale z is off by ~1e-6 x scale x |z| (scale ~ 10 deg, |z| < 20 in the GEV
+# tail): 1e-3 deg absolute; a velocity component by the speed's relative error plus the
+# elevation's (1e-3 deg = 2e-5 rad) times the speed. Both backends are float64 now (measured
+# differences ~1e-13), so these are loose, not tight, bounds.
 SPEED_RTOL = 2e-5
 THETA_ATOL_DEG = 1e-3
 
