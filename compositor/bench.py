@@ -351,8 +351,9 @@ def _sampler_detail(r: dict) -> list[str]:
         base = r["four_uniforms_per_droplet_wood_100k_s"]
         ref = r.get("splash_sampler_impacts_per_s_numpy")
         lines.append(
-            f"  wood, 100,000 impacts: kernels {wood_s:.2f} s = {wood_s / base:.1f}x drawing 4 uniforms per "
-            f"droplet ({base:.2f} s)" + (f"; numpy reference {1e5 / ref:.2f} s" if ref else "")
+            f"  wood, 100,000 impacts: kernel {wood_s:.2f} s (serial: one core, no numba threads) = "
+            f"{wood_s / base:.1f}x drawing 4 uniforms per droplet with numpy ({base:.2f} s)"
+            + (f"; numpy reference {1e5 / ref:.2f} s" if ref else "")
         )
     return lines
 

@@ -239,29 +239,47 @@ def _transform_chunk(
     sigma_t,
     shape_t,
     inv_shape_t,
+    sin_a,
+    cos_a,
     phi,
     speed,
-    z_radius,
     theta,
-    sin_p,
-    cos_p,
-    sin_t,
-    cos_t,
+    v0,
+    v1,
+    v2,
+    radius_factor,
+    facing,
 ):
-    """The chunk's transcendental part, branch-free so that LLVM vectorises it: the
-    Box-Muller pair, the GEV quantile and the sines and cosines of both angles.
+    """The chunk's arithmetic, branch-free so that LLVM vectorises it: the Box-Muller pair,
+    the GEV quantile, the direction's sines and cosines, the velocity, the radius factor and
+    the into-surface test.
 
-    ``u1, u2, u3`` (n,): uniforms; ``mu_v ... shape_t`` (n,): the droplet's surfaces,
-    ``inv_shape_t`` 1 / shape (1 where the GEV is its Gumbel limit: a product vectorises
-    better than a division);
-    ``phi`` (n,): azimuth [rad]. Writes ``speed`` [mm/s, may be <= 0], ``z_radius`` (the
-    log-radius' standard normal), ``theta`` [deg] and the sines and cosines.
+    Parameters
+    ----------
+    n : int
+        Droplets of the chunk.
+    gumbel : bool
+        Whether some table row has |shape| < 1e-9 (the Gumbel limit).
+    u1, u2, u3 : (n,) float64
+        Uniforms in (0, 1).
+    mu_v, sigma_v, mu_t, sigma_t, shape_t : (n,) float64
+        The droplet's surfaces; ``inv_shape_t`` 1 / shape (1 in the Gumbel limit: a product
+        vectorises better than a division).
+    sin_a, cos_a : (n,) float64
+        Its impact's inclination.
+    phi : (n,) float64
+        Azimuth [rad].
+    speed, theta, v0, v1, v2, radius_factor, facing : (n,) float64
+        Outputs: speed [mm/s, may be <= 0], elevation [deg], the local velocity [m/s] at that
+        speed, ``exp(SPLASH_DROPLET_LOG_SIGMA z)`` of the log-radius normal z, and
+        ``dir . n`` (<= 0: into the surface).
     """
     for j in range(n):
         radial = math.sqrt(-2.0 * fast_log(u1[j]))
         zs, zc = sincos(u2[j] * _TWO_PI)
-        speed[j] = mu_v[j] + sigma_v[j] * (zc * radial)
-        z_radius[j] = zs * radial
+        v_mm_s = mu_v[j] + sigma_v[j] * (zc * radial)
+        speed[j] = v_mm_s
+        radius_factor[j] = _exp_small(zs * radial * _LOG_SIGMA)
         log_y = fast_log(-fast_log(u3[j]))
         shape = shape_t[j]
         small = gumbel and abs(shape) < _GUMBEL_EPS
@@ -269,11 +287,14 @@ def _transform_chunk(
         th = mu_t[j] + sigma_t[j] * z
         theta[j] = th
         sp, cp = sincos(phi[j])
-        sin_p[j] = sp
-        cos_p[j] = cp
         st, ct = sincos(th * _DEG)
-        sin_t[j] = st
-        cos_t[j] = ct
+        v = v_mm_s * 1.0e-3
+        horiz = v * ct
+        v0[j] = horiz * cp
+        v1[j] = horiz * sp
+        v2[j] = v * st
+        # dir . n = sin(a) cos(th) cos(ph) + cos(a) sin(th) (n in the local frame).
+        facing[j] = sin_a[j] * ct * cp + cos_a[j] * st
 
 
 @njit
@@ -368,11 +389,10 @@ def sample_droplets(
     ev = np.empty(cap, np.int64)
     bb = np.empty(cap, np.int64)
     gg = np.empty(cap, np.int64)
-    f = np.empty((13, cap))
+    f = np.empty((19, cap))
     u1, u2, u3, t_mu_v, t_sigma_v, t_mu_t, t_sigma_t, t_shape = f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7]
-    t_inv_shape, phi, speed, z_radius, theta = f[8], f[9], f[10], f[11], f[12]
-    sc = np.empty((4, cap))
-    sin_p, cos_p, sin_t, cos_t = sc[0], sc[1], sc[2], sc[3]
+    t_inv_shape, t_sa, t_ca, phi, speed, theta = f[8], f[9], f[10], f[11], f[12], f[13]
+    v0, v1, v2, radius_factor, facing = f[14], f[15], f[16], f[17], f[18]
 
     k = 0  # next output row
     i0 = 0  # the chunk's first droplet number in the call
@@ -425,7 +445,10 @@ def sample_droplets(
             t_sigma_t[j] = sigma_theta[g]
             t_shape[j] = shape_theta[g]
             t_inv_shape[j] = inv_shape_theta[g]
-        # 2. Speed, log-radius normal, elevation, sines and cosines.
+            ea = 0 if one_alpha else e
+            t_sa[j] = sin_a[ea]
+            t_ca[j] = cos_a[ea]
+        # 2. Speed, radius, elevation, velocity, the into-surface test.
         _transform_chunk(
             n,
             gumbel,
@@ -438,43 +461,50 @@ def sample_droplets(
             t_sigma_t,
             t_shape,
             t_inv_shape,
+            t_sa,
+            t_ca,
             phi,
             speed,
-            z_radius,
             theta,
-            sin_p,
-            cos_p,
-            sin_t,
-            cos_t,
+            v0,
+            v1,
+            v2,
+            radius_factor,
+            facing,
         )
-        # 3. Redraws and outputs.
+        # 3. The rare redraws (a speed <= 0, a direction into the surface), then the outputs.
         for j in range(n):
             ej = ev[j]
-            ea = 0 if one_alpha else ej
-            sa = sin_a[ea]
-            ca = cos_a[ea]
-            c = np.uint64(i0 + j)
             v_mm_s = speed[j]
-            if v_mm_s <= 0.0:
-                v_mm_s = positive_normal(_high(_word(key_speed, c)), t_mu_v[j], t_sigma_v[j])
             ph, th = phi[j], theta[j]
-            sp, cp, st, ct = sin_p[j], cos_p[j], sin_t[j], cos_t[j]
-            # dir . n = sin(a) cos(th) cos(ph) + cos(a) sin(th) (n in the local frame).
-            keep = sa * ct * cp + ca * st > 0.0
-            if not keep:
-                b = bb[j]
-                for rr in range(max_resample):
-                    wr = _word(key_redraw, c * n_resample + np.uint64(rr))
-                    ph2 = centre_rad[b] + subbin_rad * (_high(wr) - 0.5)
-                    th2 = gev_quantile(_low(wr), t_mu_t[j], t_sigma_t[j], t_shape[j])
-                    sp2, cp2 = sincos(ph2)
-                    st2, ct2 = sincos(th2 * _DEG)
-                    if sa * ct2 * cp2 + ca * st2 > 0.0:
-                        ph, th, sp, cp, st, ct = ph2, th2, sp2, cp2, st2, ct2
-                        keep = True
-                        break
-            if not keep:
-                continue
+            w0, w1, w2 = v0[j], v1[j], v2[j]
+            if v_mm_s <= 0.0 or facing[j] <= 0.0:
+                c = np.uint64(i0 + j)
+                if v_mm_s <= 0.0:
+                    v_mm_s = positive_normal(_high(_word(key_speed, c)), t_mu_v[j], t_sigma_v[j])
+                sa, ca = t_sa[j], t_ca[j]
+                sp, cp = sincos(ph)
+                st, ct = sincos(th * _DEG)
+                keep = facing[j] > 0.0
+                if not keep:
+                    b = bb[j]
+                    for rr in range(max_resample):
+                        wr = _word(key_redraw, c * n_resample + np.uint64(rr))
+                        ph2 = centre_rad[b] + subbin_rad * (_high(wr) - 0.5)
+                        th2 = gev_quantile(_low(wr), t_mu_t[j], t_sigma_t[j], t_shape[j])
+                        sp2, cp2 = sincos(ph2)
+                        st2, ct2 = sincos(th2 * _DEG)
+                        if sa * ct2 * cp2 + ca * st2 > 0.0:
+                            ph, th, sp, cp, st, ct = ph2, th2, sp2, cp2, st2, ct2
+                            keep = True
+                            break
+                if not keep:
+                    continue
+                v = v_mm_s * 1.0e-3
+                horiz = v * ct
+                w0 = horiz * cp
+                w1 = horiz * sp
+                w2 = v * st
             event_out[k] = ej
             if ej != last_event:
                 last_event = ej
@@ -486,20 +516,15 @@ def sample_droplets(
                 pd += 360.0  # (-180, 180]
             phi_deg_out[k] = pd
             theta_out[k] = th
-            v = v_mm_s * 1.0e-3
-            speed_out[k] = v
-            horiz = v * ct
-            v0 = horiz * cp
-            v1 = horiz * sp
-            v2 = v * st
-            vl_out[k, 0] = v0
-            vl_out[k, 1] = v1
-            vl_out[k, 2] = v2
+            speed_out[k] = v_mm_s * 1.0e-3
+            vl_out[k, 0] = w0
+            vl_out[k, 1] = w1
+            vl_out[k, 2] = w2
             if rotate:
                 for cc in range(3):
-                    vw_out[k, cc] = v0 * frame[cc, 0, ej] + v1 * frame[cc, 1, ej] + v2 * frame[cc, 2, ej]
+                    vw_out[k, cc] = w0 * frame[cc, 0, ej] + w1 * frame[cc, 1, ej] + w2 * frame[cc, 2, ej]
             a0 = drop_radius_m[0] if one_a0 else drop_radius_m[ej]
-            radius_out[k] = _exp_small(z_radius[j] * _LOG_SIGMA) * (a0 * _MEDIAN_RATIO)
+            radius_out[k] = radius_factor[j] * (a0 * _MEDIAN_RATIO)
             k += 1
         i0 += n
     return k
