@@ -24,9 +24,9 @@ import weakref
 
 import numpy as np
 
-#: Free memory the pool keeps for reuse [bytes]: above two 10,000-impact chunks of the
+#: Free memory the pool keeps for reuse [bytes]: above one 10,000-impact chunk of the
 #: roughest preset (~5M droplets x 72 B), the benchmark's unit, and a few frames' splashes.
-MAX_FREE_BYTES = 1024 * 1024 * 1024
+MAX_FREE_BYTES = 512 * 1024 * 1024
 
 #: A block is reused for a request of at least this fraction of its size (else a smaller
 #: request would pin a much larger block).

@@ -106,7 +106,10 @@ SPEED_THETA_CASES = [
 def test_speed_and_elevation_follow_their_laws(sampler, name, alpha, lo):
     m = load_material(name)
     rng = np.random.default_rng(5)
-    s = sampler(m, alpha, rng, n_events=800)
+    # 1600 impacts: every case fills the N_KS droplets of its KS tests. (800 left mud's sector
+    # at ~10,000 droplets, where the regenerated preset's wider elevation law, sigma_theta 9.0
+    # deg against 7.9, leaves the 5 % mu_theta companion at p ~ 1e-2..1e-7 over seeds.)
+    s = sampler(m, alpha, rng, n_events=1600)
     sel = in_sector(s, lo)
     v = subsample(s.speed_m_s[sel], rng)
     th = subsample(s.theta_deg[sel], rng)
