@@ -110,7 +110,7 @@ def columns(n: int, specs) -> dict[str, np.ndarray]:
         offset += -(-size // ALIGN) * ALIGN
     block = _take_block(offset + ALIGN)
     raw = block.view(_Owner).view(_Owner).view(np.ndarray)
-    weakref.finalize(raw, _give_back, block)
+    weakref.finalize(raw, _give_back, block).atexit = False  # nothing to give back at exit
     start = (-raw.ctypes.data) % ALIGN
     out = {}
     for name, dt, shape, off, size in layout:
