@@ -8,9 +8,9 @@ law), its elevation, tests the direction against the surface (redrawing it up to
 ``max_resample`` times, then dropping it), and writes its outputs, rotated into the caller's
 frame, back to back. The numpy implementation in :mod:`compositor.splash.sampler`
 (``backend="numpy"``) is the reference: it derives the same uniforms from the same counters,
-so both give the same droplets from one seed, to rounding (the kernel's sines, cosines,
-logarithms and exponentials are the inline polynomials below and in :mod:`compositor._numba`,
-the reference's numpy's; both float64).
+so both give the same droplets from one seed, to ~1e-9 relative (the kernel's sines and
+cosines are the inline polynomials below, to float64 precision; its logarithms and
+exponentials, which only shape a variate's law, are cut to ~1e-9; the reference's are numpy's).
 
 Serial loop (no ``prange``): the sampler runs on the frame-prepare thread while the main
 thread draws the previous frame (``nogil``), which already keeps both cores of the target
@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from .._constants import SPLASH_DROPLET_LOG_SIGMA, SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
-from .._numba import _INV_LN2, _LN2_HI, _LN2_LO, _bits_f64, fast_log, njit
+from .._numba import _INV_LN2, _LN2_HI, _LN2_LO, _SQRT2, _bits_f64, _f64_bits, njit
 from . import _stream
 
 _TWO_PI = 2.0 * math.pi
@@ -100,29 +100,53 @@ def sincos(x):
     return sin_x, cos_x
 
 
-#: Below this |t|, :func:`_expm1` sums its Taylor series (the first omitted term, t^7 / 7!,
-#: is < 2e-13 of t there); above it exp(t) - 1 has lost at most 3 bits.
+#: Below this |t|, :func:`_expm1_law` sums its Taylor series to t^6 (the first omitted term,
+#: t^7 / 7!, is < 1e-9 of t there); above it exp(t) - 1 has lost at most 3 bits.
 _EXPM1_SERIES_LIMIT = 0.125
 
-#: :func:`_expm1` clamps its argument here, inside the range of the inline exp. Only a GEV
+#: :func:`_expm1_law` clamps its argument here, inside the range of the inline exp. Only a GEV
 #: shape far outside any fitted range (|shape log y| > 700) reaches it; its elevation is then
 #: ~1e304 deg instead of inf, which the into-surface test and the output treat alike.
 _EXPM1_CLAMP = 699.0
 
 
+#: :func:`_exp_law` clamps its argument here (the log-radius normal's exponent 0.5 z is below
+#: 3.4: |z| <= 6.8, ._stream).
+_EXP_SMALL_LIMIT = 700.0
+
+
+# ---------------------------------------------------------------------- law-precision log and exp
+# The transforms that only shape a variate's law (the Box-Muller radius, the GEV quantile, the
+# log-normal radius factor) need far less than float64's 1e-16: their error only moves each
+# sample by ~1e-9 of its spread, which no sample can resolve. These are the inline log and exp
+# of compositor._numba with the series cut there (measured: log <= 2e-9 relative over
+# 1e-300..1e300, expm1 <= 1e-9 relative over |t| <= 50), which makes the vectorised chunk loop
+# ~15 % shorter. The returned angles' sines and cosines keep full precision (sincos).
 @njit
-def _expm1(t):
-    """``exp(t) - 1`` to ~1e-14 relative, without branches (both forms computed, one kept),
-    so a loop of it vectorises; libm's expm1 costs 4x exp through numba here."""
-    tc = min(max(t, -_EXPM1_CLAMP), _EXPM1_CLAMP)
-    p = 1.0 / 120.0 + tc * (1.0 / 720.0)
-    series = tc * (1.0 + tc * (0.5 + tc * (1.0 / 6.0 + tc * (1.0 / 24.0 + tc * p))))
-    k = np.rint(tc * _INV_LN2)
-    r = tc - k * _LN2_HI - k * _LN2_LO
-    q = 1.0 / 39916800.0
-    q = q * r + 1.0 / 3628800.0
-    q = q * r + 1.0 / 362880.0
-    q = q * r + 1.0 / 40320.0
+def _log_law(x):
+    """log of a positive, normal, finite float64 to ~2e-9 relative (``fast_log``, series to s^9)."""
+    bits = _f64_bits(x)
+    e = ((bits >> 52) & 0x7FF) - 1023
+    m = _bits_f64((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)
+    big = m > _SQRT2
+    m = m * 0.5 if big else m
+    e = e + 1 if big else e
+    s = (m - 1.0) / (m + 1.0)
+    s2 = s * s
+    p = 1.0 / 9.0
+    p = p * s2 + 1.0 / 7.0
+    p = p * s2 + 1.0 / 5.0
+    p = p * s2 + 1.0 / 3.0
+    ef = np.float64(e)
+    return ef * _LN2_HI + (2.0 * s + (2.0 * s * s2 * p + ef * _LN2_LO))
+
+
+@njit
+def _exp_core(x):
+    """exp of |x| <= 700 to ~1e-9 relative: Taylor of e^r to r^8, |r| <= ln(2)/2."""
+    k = np.rint(x * _INV_LN2)
+    r = x - k * _LN2_HI - k * _LN2_LO
+    q = 1.0 / 40320.0
     q = q * r + 1.0 / 5040.0
     q = q * r + 1.0 / 720.0
     q = q * r + 1.0 / 120.0
@@ -131,43 +155,32 @@ def _expm1(t):
     q = q * r + 0.5
     q = q * r + 1.0
     q = q * r + 1.0
-    ex = q * _bits_f64((np.int64(k) + 1023) << 52) - 1.0
-    return series if abs(tc) < _EXPM1_SERIES_LIMIT else ex
-
-
-#: The log-radius normal's exponent 0.5 z is below 3.4 (|z| <= 6.8, ._stream): the inline
-#: exp needs no range check there (see :func:`_exp_small`).
-_EXP_SMALL_LIMIT = 700.0
+    return q * _bits_f64((np.int64(k) + 1023) << 52)
 
 
 @njit
-def _exp_small(x):
-    """exp of |x| < 700, branch-free (``compositor._numba.fast_exp`` without its libm fallback)."""
-    xc = min(max(x, -_EXP_SMALL_LIMIT), _EXP_SMALL_LIMIT)
-    k = np.rint(xc * _INV_LN2)
-    r = xc - k * _LN2_HI - k * _LN2_LO
-    p = 1.0 / 39916800.0
-    p = p * r + 1.0 / 3628800.0
-    p = p * r + 1.0 / 362880.0
-    p = p * r + 1.0 / 40320.0
-    p = p * r + 1.0 / 5040.0
-    p = p * r + 1.0 / 720.0
-    p = p * r + 1.0 / 120.0
-    p = p * r + 1.0 / 24.0
-    p = p * r + 1.0 / 6.0
-    p = p * r + 0.5
-    p = p * r + 1.0
-    p = p * r + 1.0
-    return p * _bits_f64((np.int64(k) + 1023) << 52)
+def _expm1_law(t):
+    """``exp(t) - 1`` to ~1e-9 relative, branch-free (both forms computed, one kept)."""
+    tc = min(max(t, -_EXPM1_CLAMP), _EXPM1_CLAMP)
+    series = tc * (
+        1.0 + tc * (0.5 + tc * (1.0 / 6.0 + tc * (1.0 / 24.0 + tc * (1.0 / 120.0 + tc * (1.0 / 720.0)))))
+    )
+    return series if abs(tc) < _EXPM1_SERIES_LIMIT else _exp_core(tc) - 1.0
+
+
+@njit
+def _exp_law(x):
+    """exp of |x| < 700 to ~1e-9 relative, branch-free (clamped)."""
+    return _exp_core(min(max(x, -_EXP_SMALL_LIMIT), _EXP_SMALL_LIMIT))
 
 
 @njit
 def gev_quantile(u, loc, scale, shape):
     """GEV(loc, scale, shape) at the uniform ``u`` in (0, 1) (``sampler._gev_from_uniform``)."""
-    log_y = fast_log(-fast_log(u))
+    log_y = _log_law(-_log_law(u))
     if abs(shape) < _GUMBEL_EPS:
         return loc - scale * log_y
-    return loc + scale * (_expm1(-shape * log_y) / shape)
+    return loc + scale * (_expm1_law(-shape * log_y) / shape)
 
 
 # ---------------------------------------------------------------------- the truncated normal
@@ -275,15 +288,15 @@ def _transform_chunk(
         ``dir . n`` (<= 0: into the surface).
     """
     for j in range(n):
-        radial = math.sqrt(-2.0 * fast_log(u1[j]))
+        radial = math.sqrt(-2.0 * _log_law(u1[j]))
         zs, zc = sincos(u2[j] * _TWO_PI)
         v_mm_s = mu_v[j] + sigma_v[j] * (zc * radial)
         speed[j] = v_mm_s
-        radius_factor[j] = _exp_small(zs * radial * _LOG_SIGMA)
-        log_y = fast_log(-fast_log(u3[j]))
+        radius_factor[j] = _exp_law(zs * radial * _LOG_SIGMA)
+        log_y = _log_law(-_log_law(u3[j]))
         shape = shape_t[j]
         small = gumbel and abs(shape) < _GUMBEL_EPS
-        z = -log_y if small else _expm1(-shape * log_y) * inv_shape_t[j]
+        z = -log_y if small else _expm1_law(-shape * log_y) * inv_shape_t[j]
         th = mu_t[j] + sigma_t[j] * z
         theta[j] = th
         sp, cp = sincos(phi[j])

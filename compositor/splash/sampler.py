@@ -401,8 +401,8 @@ def sample_splashes(
         ``"kernel"``: the compiled per-droplet pass (:mod:`._sampler_kernels`, numba);
         ``"numpy"``: the vectorised numpy reference. Both derive every droplet's uniforms,
         redraws included, from the same counter-based stream (:mod:`._stream`), so they give
-        the same droplets from one ``rng``, to rounding (~1e-13 relative: the kernel's inline
-        log, exp, sine and cosine against numpy's).
+        the same droplets from one ``rng``, to ~1e-9 relative (the kernel's law-precision
+        inline log and exp, its sine and cosine, against numpy's).
 
     Returns
     -------

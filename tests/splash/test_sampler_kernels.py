@@ -3,8 +3,9 @@
 Both backends derive every droplet's uniforms from the same counter-based stream
 (compositor.splash._stream: the call's key and the droplet's index), redraws included, so
 from one seed they give the same droplets: the same counts, events, drops and azimuths
-exactly, and speeds, elevations, velocities and radii to the rounding of the kernel's inline
-log, exp, sine and cosine against numpy's (both float64: ~1e-13 relative measured). The laws
+exactly, and speeds, elevations, velocities and radii to the kernel's law-precision inline log
+and exp (~1e-9 relative) and its sine and cosine against numpy's (measured differences: speeds
+1e-9, elevations 3e-8 deg, radii 6e-10 relative). The laws
 themselves are tested on both backends in test_splash_sampler.py and test_sampler_stream.py.
 """
 
@@ -20,8 +21,8 @@ from compositor.splash import load_material, sample_splashes
 # <= 1e-6 x sigma x 7 / mu of itself: 2e-5 relative bounds it for sigma / mu < 3. The
 # elevation loc + scale z is off by ~1e-6 x scale x |z| (scale ~ 10 deg, |z| < 20 in the GEV
 # tail): 1e-3 deg absolute; a velocity component by the speed's relative error plus the
-# elevation's (1e-3 deg = 2e-5 rad) times the speed. Both backends are float64 now (measured
-# differences ~1e-13), so these are loose, not tight, bounds.
+# elevation's (1e-3 deg = 2e-5 rad) times the speed. The kernel is float64 with ~1e-9
+# law-precision log and exp (measured differences above), so these are loose bounds.
 SPEED_RTOL = 2e-5
 THETA_ATOL_DEG = 1e-3
 

@@ -125,9 +125,10 @@ def test_kernel_and_reference_agree_on_the_redrawn_speeds():
     k = sample_splashes(m, 20.0, np.random.default_rng(3), n_events=300, backend="kernel")
     r = sample_splashes(m, 20.0, np.random.default_rng(3), n_events=300, backend="numpy")
     np.testing.assert_array_equal(k.event, r.event)
-    # Both float64; the kernel's inline log/sin/cos and Acklam-Halley quantile against numpy's
-    # and scipy's: ~1e-13 relative measured, 1e-9 leaves room for either's last bits.
-    np.testing.assert_allclose(k.speed_m_s, r.speed_m_s, rtol=1e-9)
+    # The kernel's law-precision log (<= 2e-9 relative, _sampler_kernels._log_law) moves a
+    # Box-Muller speed by <= sigma |z| 1e-9 = 400 mm/s x 6.8 x 1e-9 = 3e-9 m/s; the redrawn ones
+    # (Acklam-Halley against scipy's ndtri) agree to ~1e-13. 1e-8 m/s bounds both.
+    np.testing.assert_allclose(k.speed_m_s, r.speed_m_s, rtol=0, atol=1e-8)
 
 
 def test_reference_blocks_do_not_change_the_droplets(monkeypatch, wood):
