@@ -1,7 +1,8 @@
 """The splash sampler's per-droplet draw as one compiled pass (numba; issue 17).
 
-:func:`sample_droplets` makes every droplet of a sampler call in one loop over impacts,
-sectors and droplets, with no per-droplet temporaries and no Python between splashes: it
+:func:`sample_droplets` makes every droplet of a sampler call in one compiled call, with no
+Python between splashes and no arrays beyond a scratch of 256 droplets that stays in the L1
+cache (:data:`CHUNK_DROPLETS`, three loops over each chunk, see there): it
 derives the droplet's four uniforms from the call's key by counter (:mod:`._stream`), picks
 its sub-bin and azimuth, draws its speed (redrawing a non-positive one from the truncated
 law), its elevation, tests the direction against the surface (redrawing it up to

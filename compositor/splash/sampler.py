@@ -297,13 +297,6 @@ def _gev_from_uniform(u, loc, scale, shape, gumbel: bool) -> np.ndarray:
     return z
 
 
-def _gather(table, index, out):
-    """``out[:] = table[index]`` for indices known to be in range. ``mode="clip"`` lets numpy
-    write straight into ``out`` (the default bounds check goes through a buffer), about
-    twice as fast on the sampler's small tables."""
-    return np.take(table, index, out=out, mode="clip")
-
-
 def sample_droplet_radii(drop_radius_m, rng: np.random.Generator) -> np.ndarray:
     """Log-normal droplet radii whose median scales with the impacting drop's radius.
 
@@ -587,10 +580,6 @@ class _BlockGeometry:
     #: ``(x_hat[:, c], y_hat[:, c], minus_d[:, c])``; None for local output.
     frame_columns: tuple | None
     drop_radius_m: np.ndarray  # (E,) or (1,) radius a0 of the impacting drop [m]
-
-    def per_event(self, x, ev, out):
-        """``x`` of each droplet of events ``ev`` (into ``out``), or its one value."""
-        return x[0] if x.size == 1 else _gather(x, ev, out)
 
 
 @dataclass
