@@ -14,12 +14,22 @@ modelled). Rain occlusion by overhangs is ignored: every pixel whose surface fac
 rain, also under a roof (the depth map does not say what is above the visible surface).
 
 Impacts are Poisson per pixel per frame interval ``[k/fps, (k+1)/fps)``, drawn per tile of
-:data:`TILE_PX` x :data:`TILE_PX` pixels from a generator keyed by (seed, frame, tile), so a frame
-always gets the same impacts whatever else is rendered. Inside a pixel the position is uniform in
-the image footprint, mapped to the pixel's tangent plane; the time is uniform in the interval; the
-drop diameter follows the flux-weighted size distribution (drops that hit are weighted by their
-fall speed); the impact velocity is v_rel of that drop. An impact whose own v_rel does not enter
-the surface (possible only with wind or motion) is discarded.
+:data:`TILE_PX` x :data:`TILE_PX` pixels from a random stream keyed by (seed, frame, tile), so a
+frame always gets the same impacts whatever else is rendered, and a tile's impacts do not depend on
+the other tiles. Per tile, the count is Poisson with the tile's total rate and each impact picks its
+pixel with probability rate / tile rate: independent Poisson counts per pixel are exactly a
+Poisson total split multinomially, and this draws one Poisson number per tile instead of 4096
+(issue 17). Inside a pixel the position is uniform in the image footprint, mapped to the pixel's
+tangent plane; the time is uniform in the interval; the drop diameter follows the flux-weighted
+size distribution (drops that hit are weighted by their fall speed), drawn by inverting its
+closed-form CDF; the impact velocity is v_rel of that drop. An impact whose own v_rel does not
+enter the surface (possible only with wind or motion) is discarded.
+
+The tile streams are one Philox-4x64 counter-based generator (Salmon et al., "Parallel random
+numbers: as easy as 1, 2, 3", SC 2011) per frame, keyed by (seed, frame), with tile (ty, tx)
+starting at counter ``(0, 0, ty, tx)``: the blocks are 2^128 draws apart, so they never overlap,
+and positioning the generator at a tile costs one state assignment (~5 us) where a keyed
+SeedSequence + PCG64 costs ~40 us.
 
 Drips (EGSR07 abstract: windowsills, trees, rooftops) fall regularly at their rate, with a phase
 keyed by (seed, drip index), from their height straight down onto their image point; their impact
@@ -154,19 +164,65 @@ def tangent_plane_points(geometry, pixel_xy: np.ndarray, rows: np.ndarray, cols:
     (E, 3) float64
         Camera-frame points; the pixel's own surface point where the ray grazes the plane.
     """
+    w = geometry.depth_m.shape[1]
+    return _tangent_plane_points_flat(geometry, pixel_xy, np.asarray(rows) * w + np.asarray(cols))
+
+
+def _gather_pixels(image: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """(E, C) float64 values of an (H, W, C) image at flat pixel indices ``flat`` (E,): one
+    ``take`` on the (H*W, C) view, ~3x faster than ``image[rows, cols]``."""
+    return np.take(image.reshape(-1, image.shape[-1]), flat, axis=0).astype(np.float64)
+
+
+def _tangent_plane_points_flat(geometry, pixel_xy: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """:func:`tangent_plane_points` with the planes' pixels given as flat indices ``row * W + col``."""
     intr = geometry.intrinsics
     ray = np.stack(
-        [(pixel_xy[:, 0] - intr.cx) / intr.fx, (pixel_xy[:, 1] - intr.cy) / intr.fy, np.ones(len(rows))],
+        [(pixel_xy[:, 0] - intr.cx) / intr.fx, (pixel_xy[:, 1] - intr.cy) / intr.fy, np.ones(len(flat))],
         axis=-1,
     )
-    n = geometry.normals_cam[rows, cols].astype(np.float64)
-    p = geometry.points_cam_m[rows, cols].astype(np.float64)
+    n = _gather_pixels(geometry.normals_cam, flat)
+    p = _gather_pixels(geometry.points_cam_m, flat)
     n_dot_r = np.sum(n * ray, axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.sum(n * p, axis=-1) / n_dot_r
     cos = np.abs(n_dot_r) / np.linalg.norm(ray, axis=-1)
     ok = np.isfinite(t) & (t > 0) & (cos > 0.05)
     return np.where(ok[:, None], ray * np.where(ok, t, 0.0)[:, None], p)
+
+
+def _search_in_tiles(cdf: np.ndarray, start: np.ndarray, end: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Per element, the first index k in ``[start, end)`` with ``cdf[k] > u`` (the inverse of each
+    tile's discrete CDF), as a vectorised bisection.
+
+    Parameters
+    ----------
+    cdf : (P,) float64
+        Concatenated per-tile CDFs, each increasing and ending at 1.
+    start, end : (E,) int64
+        Each element's tile range in ``cdf``.
+    u : (E,) float64
+        Uniforms in [0, 1).
+
+    Returns
+    -------
+    (E,) int64
+        Indices into ``cdf``; pixel k is picked with probability ``cdf[k] - cdf[k - 1]``.
+
+    One ``searchsorted`` over all P = H x W entries with unsorted keys costs ~4x more at 1080p:
+    each of its probes is a cache miss in the 16 MB array, where a bisection inside one tile
+    stays in the tile's 32 KB.
+    """
+    lo = start.copy()
+    hi = end - 1  # cdf[end - 1] = 1 > u: the answer is in [lo, hi]
+    while True:
+        open_ = lo < hi
+        if not open_.any():
+            return lo
+        mid = (lo + hi) >> 1
+        right = cdf[mid] <= u
+        lo = np.where(open_ & right, mid + 1, lo)
+        hi = np.where(open_ & ~right, mid, hi)
 
 
 class RainImpactField:
@@ -186,14 +242,8 @@ class RainImpactField:
     """
 
     def __init__(self, geometry, rain_rate_mm_h: float, fps: float, wind_m_s, seed: int, splash_labels):
-        from ..rain.drops import (
-            drop_flux_per_m2_s,
-            mean_terminal_speed_m_s,
-            sample_diameters_mm,
-            terminal_speed_m_s,
-        )
+        from ..rain.drops import drop_flux_per_m2_s, mean_terminal_speed_m_s, terminal_speed_m_s
 
-        self._sample_diameters_mm = sample_diameters_mm
         self._terminal_speed_m_s = terminal_speed_m_s
         self.geometry = geometry
         self.rain_rate_mm_h = float(rain_rate_mm_h)
@@ -224,11 +274,42 @@ class RainImpactField:
             into = -np.sum(np.where(usable[..., None], normals, 0.0) * v_rel, axis=-1)
             rate = np.where(usable, flux / v_rep * np.maximum(into, 0.0) * np.where(usable, area, 0.0), 0.0)
         self.rate_per_s = rate
+        self._build_tile_tables(rate)
+        if self.rain_rate_mm_h > 0:
+            self._diameter_table = _flux_weighted_diameter_table(self.rain_rate_mm_h)
+
+    def _build_tile_tables(self, rate: np.ndarray) -> None:
+        """The tiles with rain and, per tile, its pixels of positive rate with their cumulative
+        share of the tile's rate.
+
+        ``_pixel_cdf[_tile_start[j]:_tile_end[j]]`` is tile j's cumulative rate share over its
+        pixels ``_pixel_flat`` (flat image indices), ending at exactly 1.
+        """
+        h, wdt = rate.shape
         self.tiles = []
+        rates, keys, flats, starts = [], [], [], []
+        n = 0
         for y0 in range(0, h, TILE_PX):
             for x0 in range(0, wdt, TILE_PX):
-                if rate[y0 : y0 + TILE_PX, x0 : x0 + TILE_PX].sum() > 0:
-                    self.tiles.append((y0 // TILE_PX, x0 // TILE_PX))
+                sub = rate[y0 : y0 + TILE_PX, x0 : x0 + TILE_PX]
+                r, c = np.nonzero(sub > 0)
+                if r.size == 0:
+                    continue
+                w = sub[r, c]
+                total = float(w.sum())
+                cdf = np.cumsum(w) / total
+                cdf[-1] = 1.0
+                keys.append(cdf)
+                flats.append(((r + y0) * wdt + (c + x0)).astype(np.int32))
+                starts.append(n)
+                n += r.size
+                rates.append(total)
+                self.tiles.append((y0 // TILE_PX, x0 // TILE_PX))
+        self._tile_rate_per_s = np.array(rates, np.float64)
+        self._tile_start = np.array(starts, np.int64)
+        self._tile_end = np.append(self._tile_start[1:], n).astype(np.int64)
+        self._pixel_cdf = np.concatenate(keys) if keys else np.zeros(0)
+        self._pixel_flat = np.concatenate(flats) if flats else np.zeros(0, np.int32)
 
     def expected_impacts_per_frame(self) -> float:
         return float(self.rate_per_s.sum() / self.fps)
@@ -243,55 +324,142 @@ class RainImpactField:
         """The rain impacts of one frame as columns (see :class:`Impacts`), in tile order."""
         g = self.geometry
         dt = 1.0 / self.fps
-        t_start = frame * dt
-        rows_all, cols_all, uv_all, t_all, d_all, lod_all, life_all = [], [], [], [], [], [], []
-        for ty, tx in self.tiles:
-            y0, x0 = ty * TILE_PX, tx * TILE_PX
-            tile_rate = self.rate_per_s[y0 : y0 + TILE_PX, x0 : x0 + TILE_PX]
-            rng = keyed_rng(self.seed, STREAM_RAIN_IMPACTS, frame, ty, tx)
-            counts = rng.poisson(tile_rate * dt)
-            n = int(counts.sum())
-            if n == 0:
-                continue
-            r, c = np.nonzero(counts)
-            reps = counts[r, c]
-            rows_all.append(np.repeat(r + y0, reps))
-            cols_all.append(np.repeat(c + x0, reps))
-            uv_all.append(rng.random((n, 2)))
-            t_all.append(t_start + dt * rng.random(n))
-            d_all.append(
-                np.asarray(self._sample_diameters_mm(rng, n, self.rain_rate_mm_h, flux_weighted=True))
-            )
-            lod_all.append(rng.random(n))
-            life_all.append(rng.random(n))
-        if not rows_all:
+        if not self.tiles:
             return _empty_columns()
-        rows = np.concatenate(rows_all)
-        cols = np.concatenate(cols_all)
-        pixel_xy = np.stack([cols, rows], axis=-1) + np.concatenate(uv_all)
-        diam = np.concatenate(d_all)
+        key = np.random.SeedSequence([_u64(self.seed), STREAM_RAIN_IMPACTS, _u64(frame)]).generate_state(
+            2, np.uint64
+        )
+        bits = np.random.Philox(key=key)
+        rng = np.random.Generator(bits)
+        state = bits.state
+        counter = state["state"]["counter"]
+        counts = np.zeros(len(self.tiles), np.int64)
+        blocks = []
+        for j, (ty, tx) in enumerate(self.tiles):
+            counter[:] = (0, 0, ty, tx)
+            state["buffer_pos"] = 4  # the 4-word output buffer is empty: start at the counter
+            bits.state = state
+            n = int(rng.poisson(self._tile_rate_per_s[j] * dt))
+            if n:
+                counts[j] = n
+                # per impact: pixel choice, u, v in the pixel, time, diameter, LOD, crown life
+                blocks.append(rng.random((n, _UNIFORMS_PER_IMPACT)))
+        if not blocks:
+            return _empty_columns()
+        u = np.concatenate(blocks)
+        tile = np.repeat(np.arange(len(self.tiles)), counts)
+        flat = self._pixel_flat[
+            _search_in_tiles(self._pixel_cdf, self._tile_start[tile], self._tile_end[tile], u[:, 0])
+        ]
+        rows, cols = np.divmod(flat.astype(np.int64), g.depth_m.shape[1])
+        pixel_xy = np.stack([cols, rows], axis=-1) + u[:, 1:3]
+        diam = _flux_weighted_diameters_mm(u[:, 4], self.rain_rate_mm_h, self._diameter_table)
         v_t = self._terminal_speed_m_s(diam)
         v_rel = -v_t[:, None] * self.up + self.wind_horizontal_m_s - self._surface_velocity_at(rows, cols)
-        normal = g.normals_cam[rows, cols].astype(np.float64)
+        normal = _gather_pixels(g.normals_cam, flat)
         normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
         speed = np.linalg.norm(v_rel, axis=-1)
         keep = (speed > 0) & (np.sum(normal * v_rel, axis=-1) < 0)
         direction = v_rel / np.where(speed > 0, speed, 1.0)[:, None]
         cols_out = {
-            "time_s": np.concatenate(t_all),
-            "position_cam_m": tangent_plane_points(g, pixel_xy, rows, cols),
+            "time_s": frame * dt + dt * u[:, 3],
+            "position_cam_m": _tangent_plane_points_flat(g, pixel_xy, flat),
             "pixel_xy": pixel_xy,
-            "label": np.asarray(g.labels)[rows, cols].astype(np.int32),
+            "label": np.asarray(g.labels).reshape(-1)[flat].astype(np.int32),
             "normal_cam": normal,
             "fall_direction_cam": direction,
             "impact_speed_m_s": speed,
             "drop_diameter_mm": diam,
-            "lod_uniform": np.concatenate(lod_all),
-            "crown_life_u": np.concatenate(life_all),
+            "lod_uniform": u[:, 5],
+            "crown_life_u": u[:, 6],
             "is_drip": np.zeros(rows.size, bool),
         }
         cols_out["material_id"] = cols_out["label"].copy()
+        if keep.all():  # still air over still surfaces: every impact enters its surface
+            return cols_out
         return {k: v[keep] for k, v in cols_out.items()}
+
+
+#: Uniform variates drawn per rain impact (pixel, u, v, time, diameter, LOD, crown life).
+_UNIFORMS_PER_IMPACT: int = 7
+
+#: The flux-weighted drop-size quantile function is tabulated at ``u = i / M`` for
+#: M = :data:`_DIAMETER_QUANTILE_INTERVALS` (found by index, no search); a draw starts from
+#: the linear interpolation between its two nodes, which also bracket it, and is refined by
+#: Newton steps that fall back to bisection when they leave the bracket (the upper tail,
+#: where the pdf is ~e^-25 of its peak at 1 mm/h, is steep in u). Converged when the step is
+#: below :data:`_DIAMETER_TOLERANCE_MM` or the CDF is met to :data:`_CDF_ROUNDING`
+#: (measured: |cdf(D) - u| <= 3e-15 from 0.1 to 300 mm/h, tests/impacts/test_impacts_sampling.py).
+_DIAMETER_QUANTILE_INTERVALS: int = 4096
+_DIAMETER_TOLERANCE_MM: float = 1e-11
+_CDF_ROUNDING: float = 16.0 * np.finfo(np.float64).eps  # diameter_cdf rounds to ~5 ulp (1.1e-15)
+_DIAMETER_MAX_ITERATIONS: int = 100  # bisection of 5.5 mm to 1e-11 needs 39
+
+
+def _invert_flux_weighted_cdf(u, d, lo, hi, rain_rate_mm_h: float) -> np.ndarray:
+    """``D`` in ``[lo, hi]`` with ``diameter_cdf(D, flux_weighted=True) = u``, all (E,) float64,
+    by safeguarded Newton from ``d`` (the bracket must hold the root)."""
+    from ..rain.drops import diameter_cdf, diameter_pdf_per_mm
+
+    d, lo, hi = np.array(d, np.float64), np.array(lo, np.float64), np.array(hi, np.float64)
+    todo = np.arange(d.size)
+    for _ in range(_DIAMETER_MAX_ITERATIONS):
+        if todo.size == 0:
+            return d
+        x, a, b, uu = d[todo], lo[todo], hi[todo], u[todo]
+        f = diameter_cdf(x, rain_rate_mm_h, flux_weighted=True) - uu
+        a = np.where(f < 0, x, a)
+        b = np.where(f < 0, b, x)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = x - f / diameter_pdf_per_mm(x, rain_rate_mm_h, flux_weighted=True)
+        new = np.where((step >= a) & (step <= b), step, 0.5 * (a + b))
+        d[todo], lo[todo], hi[todo] = new, a, b
+        # done when the step or the bracket is below the tolerance, or the CDF is met to its
+        # rounding (in the flat upper tail D is ill-conditioned, the probability is not)
+        moving = (np.abs(new - x) > _DIAMETER_TOLERANCE_MM) & (b - a > _DIAMETER_TOLERANCE_MM)
+        moving &= np.abs(f) > _CDF_ROUNDING
+        todo = todo[moving]
+    raise ArithmeticError("the drop-size quantile did not converge")  # cannot happen: bisection halves
+
+
+def _flux_weighted_diameter_table(rain_rate_mm_h: float) -> np.ndarray:
+    """(M + 1,) float64: the flux-weighted diameter quantiles [mm] at ``u = i / M``."""
+    from ..rain.drops import D_MAX_MM, D_MIN_MM, diameter_cdf
+
+    m = _DIAMETER_QUANTILE_INTERVALS
+    d = np.linspace(D_MIN_MM, D_MAX_MM, 16 * m + 1)
+    u = np.arange(m + 1) / m
+    start = np.interp(u, diameter_cdf(d, rain_rate_mm_h, flux_weighted=True), d)
+    table = _invert_flux_weighted_cdf(
+        u, start, np.full(m + 1, D_MIN_MM), np.full(m + 1, D_MAX_MM), rain_rate_mm_h
+    )
+    table[0], table[-1] = D_MIN_MM, D_MAX_MM
+    return table
+
+
+def _flux_weighted_diameters_mm(u: np.ndarray, rain_rate_mm_h: float, table: np.ndarray) -> np.ndarray:
+    """Drop diameters [mm] of the drops that hit, by inverting the flux-weighted CDF at ``u``.
+
+    Parameters
+    ----------
+    u : (E,) float64
+        Uniform variates in [0, 1).
+    rain_rate_mm_h : float
+    table : (M + 1,) ndarray
+        :func:`_flux_weighted_diameter_table` of the same rate.
+
+    Returns
+    -------
+    (E,) float64
+        ``D`` with ``diameter_cdf(D, flux_weighted=True) = u`` to float64 rounding (one uniform
+        per drop, where :func:`~compositor.rain.drops.sample_diameters_mm`'s rejection draws
+        a variable number, which does not vectorise across tiles).
+    """
+    m = table.size - 1
+    x = u * m
+    i = np.minimum(x.astype(np.int64), m - 1)
+    lo, hi = table[i], table[i + 1]
+    return _invert_flux_weighted_cdf(u, lo + (x - i) * (hi - lo), lo, hi, rain_rate_mm_h)
 
 
 def _empty_columns() -> dict:

@@ -81,10 +81,11 @@ def pass_energies():
         assert len(table) == 0  # export off
         return _energy(batch, geometry.intrinsics.fx), len(batch), batch.weight
 
-    # 24 frames (about 2,400 splashes): the kept subset's energy then scatters by about 1 %
-    # around the full pass's, so a 5 % error stands out of the 3 % tolerance.
+    # 48 frames (about 4,800 splashes): the kept subset's energy then scatters by about 1 %
+    # around the full pass's (sd 0.9 % over seeds 2-5; with 24 frames it was 1.1-1.6 %, and
+    # issue 17's impact stream drew a -1.9 % there), so a 5 % error stands out of the 3 % tolerance.
     return _with_and_without_lod(
-        geometry, 50.0, 2, range(2, 26), measure, max_droplet_age_s=0.02, lod_min_keep_fraction=0.5
+        geometry, 50.0, 2, range(2, 50), measure, max_droplet_age_s=0.02, lod_min_keep_fraction=0.5
     )
 
 

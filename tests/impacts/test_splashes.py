@@ -225,7 +225,10 @@ def test_crowns_on_corona_materials_only_at_low_inclination(wood):
     assert wood.forms_corona
     flat, _ = patch_geometry(materials={0: wood})
     sim = SplashSimulator(flat, 50.0, FPS, 0.5 / FPS, seed=5)
-    crowns = sim.crowns_for_exposure(3)
+    # ~60 impacts per frame on the patch, of which ~0.7 (the largest drops) form a crown big
+    # enough to draw: 35-40 % of the exposures show one, and runs of 10 empty frames occur, so
+    # take the first of frames 3-32 that does (a pure function of the seed and impact stream)
+    crowns = next(c for c in map(sim.crowns_for_exposure, range(3, 33)) if c.n_triangles)
     assert crowns.n_triangles > 0 and crowns.n_subframes == 8
     assert np.all(crowns.opacity > 0) and np.all(crowns.weight > 0)
     vertices, radiance, alpha = crowns.sheets()  # what Renderer.render_triangles takes
