@@ -262,17 +262,23 @@ class RainImpactField:
             for label, vel in geometry.surface_velocity_m_s.items():
                 v_surf[labels == label] = np.asarray(vel, np.float64).reshape(3)
         self._surface_velocity_map = v_surf if v_surf.ndim == 3 else None
-        normals = geometry.normals_cam.astype(np.float64)
-        area = geometry.pixel_area_m2.astype(np.float64)
-        usable = np.isfinite(area) & np.all(np.isfinite(normals), axis=-1)
+        # the rate is computed on the usable pixels only (a 1080p frame has 2M: full-image
+        # float64 (H, W, 3) temporaries cost ~0.3 s and ~150 MB of peak memory, issue 17)
+        area32 = geometry.pixel_area_m2
+        usable = np.isfinite(area32) & np.isfinite(geometry.normals_cam).all(axis=-1)
         usable &= np.isin(labels, np.fromiter(splash_labels, np.int64, len(splash_labels)))
         rate = np.zeros((h, wdt))
         if self.rain_rate_mm_h > 0 and usable.any():
             flux = drop_flux_per_m2_s(self.rain_rate_mm_h)
             v_rep = mean_terminal_speed_m_s(self.rain_rate_mm_h)
-            v_rel = -self.up * v_rep + self.wind_horizontal_m_s - v_surf
-            into = -np.sum(np.where(usable[..., None], normals, 0.0) * v_rel, axis=-1)
-            rate = np.where(usable, flux / v_rep * np.maximum(into, 0.0) * np.where(usable, area, 0.0), 0.0)
+            flat = np.flatnonzero(usable)
+            normals = geometry.normals_cam.reshape(-1, 3)[flat].astype(np.float64)
+            v_rel = -self.up * v_rep + self.wind_horizontal_m_s
+            if self._surface_velocity_map is not None:
+                v_rel = v_rel - self._surface_velocity_map.reshape(-1, 3)[flat]
+            into = -np.sum(normals * v_rel, axis=-1)
+            area = area32.reshape(-1)[flat].astype(np.float64)
+            rate.reshape(-1)[flat] = flux / v_rep * np.maximum(into, 0.0) * area
         self.rate_per_s = rate
         self._build_tile_tables(rate)
         if self.rain_rate_mm_h > 0:
