@@ -12,7 +12,9 @@ It prints, as a table and optionally as JSON:
   drawing 4 uniform numbers per droplet), streak-appearance build time;
 * first-frame latency in a fresh process, cold (numba compiles the kernels into an empty
   cache) and warm (compiled kernels read from the cache), and the splash simulation of one
-  1080p frame at 25 mm/h on its own;
+  1080p frame at 25 mm/h on its own (and its first stage, the new impacts);
+* one steady-state 1080p frame stage by stage (decode, streak geometry, splash droplets,
+  crowns, the droplet-deposition kernel, GL passes with composite and read-back, encode);
 * farm scaling: frames/s with 1 and 2 spawned worker processes, and the speed-up.
 
 Scenes are generated into a temporary folder with ``samples/street/make_sample.py`` logic.
@@ -169,6 +171,8 @@ def run_benchmark(
         "warm": _first_frame_in_fresh_process(scene, str(base / "warm.mp4"), numba_cache),
     }
     results["splash_simulation_1080p_25mm_s"] = splash_simulation_seconds(scene, frames=4 if quick else 8)
+    results["impact_sampling_1080p_25mm_s"] = impact_sampling_seconds(scene, frames=8 if quick else 16)
+    results["frame_stages_1080p_25mm_s"] = frame_stage_seconds(scene, frames=4 if quick else 8)
     rates = {}
     m = 4 if quick else 12
     for rate in (1.0, 10.0, 25.0, 100.0):
@@ -270,6 +274,119 @@ def splash_simulation_seconds(
         renderer.release()
 
 
+def impact_sampling_seconds(paths: dict, *, frames: int = 16, rain_rate: float = 25.0) -> float:
+    """Mean seconds of one frame's rain impacts (``RainImpactField.sample``: the per-tile
+    Poisson counts, pixels, positions, times, drop sizes), the first stage of the splash
+    simulation, over frames 1..``frames`` after one untimed frame."""
+    from .pipeline import FrameRenderer, Scene
+    from .settings import RenderJob
+
+    job = RenderJob(output="unused.mp4", progress=False, streaks=False, rain_rate=rain_rate, **paths)
+    scene = Scene.load(job)
+    renderer = FrameRenderer(scene)
+    try:
+        field = renderer._splash_simulator(scene.index_of(scene.frame_numbers[0]))._rain
+        field.sample(0)
+        t0 = time.perf_counter()
+        for k in range(1, frames + 1):
+            field.sample(k)
+        return (time.perf_counter() - t0) / frames
+    finally:
+        renderer.release()
+
+
+#: The stages of :func:`frame_stage_seconds`, in the order they run.
+FRAME_STAGES: tuple[str, ...] = (
+    "decode",
+    "streak geometry",
+    "splash droplets",
+    "crowns",
+    "droplet deposition (CPU kernel)",
+    "GL passes + composite + read-back",
+    "encode",
+)
+
+
+def frame_stage_seconds(
+    paths: dict, *, frames: int = 8, warmup: int = 4, rain_rate: float = 25.0
+) -> dict[str, float]:
+    """Mean seconds per steady-state frame of each stage of :data:`FRAME_STAGES`, run one
+    after another on one thread (a render overlaps the prepare stages, streak geometry to
+    crowns, with the rest on a worker thread: their sum is not the render's frame time).
+
+    The plate is decoded to code values and the result encoded with rainify's settings, as
+    ``run_job`` does for a video; "droplet deposition" is ``gl._paths.deposit_paths`` (numba,
+    on the CPU) inside ``Renderer.render_droplets``, "GL passes" the rest of
+    ``FrameRenderer.render_codes``; "encode" includes the encoder's final flush, spread
+    over the frames. Frames 1..``warmup`` run untimed first (kernels, caches, earlier births).
+    """
+    from . import io
+    from .gl import droplets as gl_droplets
+    from .pipeline import FrameInputs, FrameRenderer, Scene
+    from .settings import RenderJob
+
+    job = RenderJob(output="unused.mp4", progress=False, rain_rate=rain_rate, **paths)
+    scene = Scene.load(job)
+    renderer = FrameRenderer(scene)
+    spent = dict.fromkeys(FRAME_STAGES, 0.0)
+    kernel = gl_droplets.deposit_paths
+
+    def timed(stage, fn, *args, **kwargs):
+        t = time.perf_counter()
+        out = fn(*args, **kwargs)
+        spent[stage] += time.perf_counter() - t
+        return out
+
+    numbers = scene.frame_numbers[: warmup + frames]
+    with tempfile.TemporaryDirectory(prefix="rainify-stages-") as tmp:
+        src = scene.source
+        sink = io.open_sink(
+            str(Path(tmp) / "stages.mp4"),
+            width=src.width,
+            height=src.height,
+            fps=src.fps_fraction,
+            transfer=src.transfer,
+        )
+
+        def deposit_timed(*args, **kwargs):
+            return timed("droplet deposition (CPU kernel)", kernel, *args, **kwargs)
+
+        gl_droplets.deposit_paths = deposit_timed
+        try:
+            sim = renderer._splash_simulator(scene.index_of(numbers[0]))
+            plates = src.iter_codes([scene.index_of(n) for n in numbers])
+            for i, n in enumerate(numbers):
+                if i == warmup:
+                    spent.update(dict.fromkeys(FRAME_STAGES, 0.0))
+                _, codes = timed("decode", next, plates)
+                streaks = timed(
+                    "streak geometry",
+                    renderer._field.batch,
+                    n / scene.fps,
+                    renderer.exposure_s,
+                    renderer._appearance,
+                )
+                droplets, particles = timed("splash droplets", sim.droplets_for_exposure, n)
+                crowns = timed("crowns", sim.crowns_for_exposure, n)
+                inputs = FrameInputs(n, streaks, droplets, crowns, particles, None)
+                out = timed(
+                    "GL passes + composite + read-back",
+                    renderer.render_codes,
+                    n,
+                    codes,
+                    inputs,
+                    transfer=src.transfer,
+                    dtype=sink.code_dtype,
+                )
+                timed("encode", sink.write_codes, out, n)
+            timed("encode", sink.close)
+        finally:
+            gl_droplets.deposit_paths = kernel
+            renderer.release()
+    spent["GL passes + composite + read-back"] -= spent["droplet deposition (CPU kernel)"]
+    return {k: v / max(1, len(numbers) - warmup) for k, v in spent.items()}
+
+
 def _droplets_per_impact(material: str, alpha_deg: float = 30.0) -> float:
     """Mean droplets per splash of ``material`` at ``alpha_deg`` (the sampler's work per impact)."""
     import numpy as np
@@ -368,6 +485,15 @@ def _fresh_latency_lines(r: dict) -> list[str]:
     if "splash_simulation_1080p_25mm_s" in r:
         lines.append(
             f"splash simulation, one 1080p frame, 25 mm/h: {r['splash_simulation_1080p_25mm_s']:8.3f} s"
+        )
+    if "impact_sampling_1080p_25mm_s" in r:
+        lines.append(f"  of which the frame's new rain impacts: {r['impact_sampling_1080p_25mm_s']:8.3f} s")
+    stages = r.get("frame_stages_1080p_25mm_s")
+    if stages:
+        total = sum(stages.values())
+        lines.append(
+            f"one steady-state 1080p frame, 25 mm/h, stage by stage on one thread ({total:.2f} s): "
+            + ", ".join(f"{k} {v:.3f} s ({100 * v / total:.0f} %)" for k, v in stages.items())
         )
     return lines
 
