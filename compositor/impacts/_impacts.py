@@ -265,7 +265,8 @@ class RainImpactField:
         # the rate is computed on the usable pixels only (a 1080p frame has 2M: full-image
         # float64 (H, W, 3) temporaries cost ~0.3 s and ~150 MB of peak memory, issue 17)
         area32 = geometry.pixel_area_m2
-        usable = np.isfinite(area32) & np.isfinite(geometry.normals_cam).all(axis=-1)
+        n = geometry.normals_cam  # a component sum is finite iff all three are (unit vectors)
+        usable = np.isfinite(area32) & np.isfinite(n[..., 0] + n[..., 1] + n[..., 2])
         usable &= np.isin(labels, np.fromiter(splash_labels, np.int64, len(splash_labels)))
         rate = np.zeros((h, wdt))
         if self.rain_rate_mm_h > 0 and usable.any():
@@ -276,7 +277,7 @@ class RainImpactField:
             v_rel = -self.up * v_rep + self.wind_horizontal_m_s
             if self._surface_velocity_map is not None:
                 v_rel = v_rel - self._surface_velocity_map.reshape(-1, 3)[flat]
-            into = -np.sum(normals * v_rel, axis=-1)
+            into = -(normals @ v_rel if v_rel.ndim == 1 else np.einsum("ij,ij->i", normals, v_rel))
             area = area32.reshape(-1)[flat].astype(np.float64)
             rate.reshape(-1)[flat] = flux / v_rep * np.maximum(into, 0.0) * area
         self.rate_per_s = rate
