@@ -317,8 +317,10 @@ def frame_stage_seconds(
     The plate is decoded to code values and the result encoded with rainify's settings, as
     ``run_job`` does for a video; "droplet deposition" is ``gl._paths.deposit_paths`` (numba,
     on the CPU) inside ``Renderer.render_droplets``, "GL passes" the rest of
-    ``FrameRenderer.render_codes``; "encode" includes the encoder's final flush, spread
-    over the frames. Frames 1..``warmup`` run untimed first (kernels, caches, earlier births).
+    ``FrameRenderer.render_codes``. Frames 1..``warmup`` run untimed first (kernels, caches,
+    earlier births), except for "encode": x264 encodes ~20 frames behind what it is given
+    (its lookahead and frame threads), so it is every write and the final flush, divided by
+    all the frames written.
     """
     from . import io
     from .gl import droplets as gl_droplets
@@ -357,7 +359,7 @@ def frame_stage_seconds(
             plates = src.iter_codes([scene.index_of(n) for n in numbers])
             for i, n in enumerate(numbers):
                 if i == warmup:
-                    spent.update(dict.fromkeys(FRAME_STAGES, 0.0))
+                    spent.update({k: 0.0 for k in FRAME_STAGES if k != "encode"})
                 _, codes = timed("decode", next, plates)
                 streaks = timed(
                     "streak geometry",
@@ -384,7 +386,9 @@ def frame_stage_seconds(
             gl_droplets.deposit_paths = kernel
             renderer.release()
     spent["GL passes + composite + read-back"] -= spent["droplet deposition (CPU kernel)"]
-    return {k: v / max(1, len(numbers) - warmup) for k, v in spent.items()}
+    per_frame = {k: v / max(1, len(numbers) - warmup) for k, v in spent.items()}
+    per_frame["encode"] = spent["encode"] / max(1, len(numbers))
+    return per_frame
 
 
 def _droplets_per_impact(material: str, alpha_deg: float = 30.0) -> float:

@@ -150,9 +150,11 @@ def test_splash_budget_raises_the_threshold_and_keeps_the_energy():
     geometry, _ = plane_geometry(width=96, height=72, fov_deg=30.0, materials={0: plastic})
     base = dict(lod_min_keep_fraction=0.001)  # the budget must be reachable above the p_min floor
     free = _rain_on(geometry, **base)
-    frames = range(10, 40)
+    # 60 frames, and the budget rounded: ~9 kept / 3 sits at the 2|3 edge, and with 30 frames
+    # the kept count's own Poisson noise (~10 %) and the 4 calibration frames' decided the test
+    frames = range(10, 70)
     kept_free = [np.sum(free._event_weights(free.impacts_for_frame(k)) > 0) for k in frames]
-    budget = max(1, int(np.mean(kept_free) / 3))
+    budget = max(1, round(np.mean(kept_free) / 3))
     n_impacts = np.mean([len(free.impacts_for_frame(k)) for k in frames])
     assert budget > 3 * 0.001 * n_impacts, (budget, n_impacts)
     capped = _rain_on(geometry, max_splashes_per_frame=budget, **base)
