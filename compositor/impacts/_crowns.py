@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._constants import WATER_REFRACTIVE_INDEX
+from ..optics.dielectric import fresnel_unpolarised
 from ._lod import lod_weights
 
 if TYPE_CHECKING:
@@ -37,16 +39,15 @@ CROWN_CUSPS: int = 12
 CROWN_RIM_FLARE: float = 0.15
 CROWN_CUSP_HEIGHT_FRACTION: float = 0.3
 
-#: Opacity of the thin water sheet, independent of the radiance (which the renderer's appearance
-#: supplies): an assumption — a sheet ~0.1 mm thick is mostly transparent; 0.35 keeps the crown
-#: visible but see-through as in EGSR07 Fig. 5b renders.
-CROWN_SHEET_OPACITY: float = 0.35
+#: Refractive index of the crown's water sheet (air -> water), for its Fresnel reflectance
+#: (:func:`sheet_reflectance`); the droplet sprite's own value.
+CROWN_SHEET_INDEX: float = WATER_REFRACTIVE_INDEX
 
 TRIANGLES_PER_CROWN: int = 2 * CROWN_SEGMENTS + CROWN_CUSPS
 
 #: Smallest fully-grown crown radius drawn [px]. The renderer rasterises triangles by pixel
 #: centres, so a smaller crown would light either nothing or a whole pixel; its energy, opacity x
-#: wall area (< 0.35 x 2 pi R H < 0.2 px^2 of radiance for <= 20 ms), is left out. The splash's
+#: wall area (< 2 pi R H x its reflectance < 0.2 px^2 of radiance for <= 20 ms), is left out. The splash's
 #: droplets carry its visible energy at such distances.
 CROWN_MIN_RADIUS_PX: float = 0.5
 
@@ -258,6 +259,39 @@ def crown_selection(simulator: SplashSimulator, imp: Impacts, depth_m: np.ndarra
     return sel[big], height[big], radius[big], crown_weight[big]
 
 
+def sheet_reflectance(triangles_cam_m: np.ndarray) -> np.ndarray:
+    """Opacity of crown-sheet triangles seen from the camera: the thin sheet's reflectance.
+
+    A crown is a water film ~0.1 mm thick: it absorbs next to nothing and barely displaces what
+    is behind it, so what it adds to the picture is the light it reflects, and the background
+    shows through the rest. Each triangle is drawn with alpha = the reflectance of a
+    non-absorbing slab, ``2 R / (1 + R)`` (the incoherent sum of its two faces' multiple
+    reflections), with ``R`` the unpolarised Fresnel reflectance of water at the angle between
+    the view ray to the triangle's centroid and its normal: ~0.04 where the wall faces the
+    camera, rising toward 1 where it is seen edge-on, so a crown reads as a see-through sheet
+    with bright flanks, not as a flat disc. Its radiance (:class:`CrownBatch`) is the
+    environment's, which the reflection sends to the camera.
+
+    Parameters
+    ----------
+    triangles_cam_m : (..., 3, 3) ndarray
+        Triangle vertices in the camera frame [m] (camera at the origin).
+
+    Returns
+    -------
+    (...) float32 ndarray
+        Opacity in [0, 1]; 0 for a degenerate triangle (a crown at age 0).
+    """
+    v = np.asarray(triangles_cam_m, np.float64)
+    normal = np.cross(v[..., 1, :] - v[..., 0, :], v[..., 2, :] - v[..., 0, :])
+    centroid = v.mean(axis=-2)
+    norm = np.linalg.norm(normal, axis=-1) * np.linalg.norm(centroid, axis=-1)
+    ok = norm > 0
+    cos_i = np.abs(np.einsum("...i,...i->...", normal, centroid)) / np.where(ok, norm, 1.0)
+    r = fresnel_unpolarised(cos_i, 1.0, CROWN_SHEET_INDEX)
+    return np.where(ok, 2.0 * r / (1.0 + r), 0.0).astype(np.float32)
+
+
 def crowns_for_exposure(simulator: SplashSimulator, frame_number: int) -> CrownBatch:
     """Crowns of corona splashes at the sub-frame times of frame ``frame_number``'s exposure.
 
@@ -311,7 +345,7 @@ def crowns_for_exposure(simulator: SplashSimulator, frame_number: int) -> CrownB
                 r, t = camera_from_sim[si, :3, :3], camera_from_sim[si, :3, 3]  # (C, 3, 3), (C, 3)
                 tris = np.einsum("cij,ctvj->ctvi", r, tris) + t[:, None, None, :]
             verts.append(tris.reshape(-1, 3, 3))
-            opac.append(np.full(tris.shape[0] * TRIANGLES_PER_CROWN, CROWN_SHEET_OPACITY))
+            opac.append(sheet_reflectance(tris).reshape(-1))
             wts.append(np.repeat(crown_weight[ci], TRIANGLES_PER_CROWN))
             subs.append(np.repeat(si, TRIANGLES_PER_CROWN))
     if verts:

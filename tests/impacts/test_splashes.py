@@ -282,3 +282,28 @@ def test_crowns_grow_linearly_to_the_scaled_crown_size(wood):
         h_full, _ = crown_size_m(wood, all_imp["drop_diameter_mm"][e] / 2000, all_imp["impact_speed_m_s"][e])
         # float32 vertices ~3 m from the camera carry ~2.4e-7 m of rounding
         np.testing.assert_allclose(heights[c], h_full * scale * (1 + CROWN_CUSP_HEIGHT_FRACTION), atol=1e-6)
+
+
+def test_crown_sheets_reflect_as_a_water_film():
+    """A crown triangle's opacity is the reflectance of a thin water slab, 2R / (1 + R): at
+    normal incidence R = ((n - 1) / (n + 1))^2 (0.0204 for water, slab 0.0400), seen edge-on
+    it reflects everything, and in between it grows with the angle (a see-through sheet with
+    bright flanks, not a flat pale disc)."""
+    from compositor.impacts._crowns import sheet_reflectance
+
+    n = 1.333
+    r0 = ((n - 1) / (n + 1)) ** 2
+    far = 1e4  # a small triangle facing the camera straight on, far along the optical axis
+    facing = np.array([[0.0, 0.0, far], [1e-3, 0.0, far], [0.0, 1e-3, far]])
+    # the same triangle tilted about the x axis by 0..89.9 degrees
+    angles = np.radians([0.0, 30.0, 60.0, 80.0, 89.9])
+    tri = []
+    for a in angles:
+        c, s = np.cos(a), np.sin(a)
+        rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+        tri.append((facing - [0, 0, far]) @ rot.T + [0, 0, far])
+    opacity = sheet_reflectance(np.array(tri))
+    # 1e-5: the centroid is 1e-7 rad off the optical axis, float32 output
+    assert opacity[0] == pytest.approx(2 * r0 / (1 + r0), abs=1e-5)
+    assert np.all(np.diff(opacity) > 0) and opacity[-1] > 0.9
+    assert sheet_reflectance(np.zeros((1, 3, 3)))[0] == 0.0  # a crown at age 0 has no area
