@@ -43,6 +43,10 @@ CROWN_CUSP_HEIGHT_FRACTION: float = 0.3
 #: (:func:`sheet_reflectance`); the droplet sprite's own value.
 CROWN_SHEET_INDEX: float = WATER_REFRACTIVE_INDEX
 
+#: Crown triangles and their opacity through the compiled :func:`._kernels.crown_sheets`;
+#: False takes the numpy reference :func:`crown_sheets_numpy` (the tests compare the two).
+_CROWN_KERNEL = True
+
 TRIANGLES_PER_CROWN: int = 2 * CROWN_SEGMENTS + CROWN_CUSPS
 
 #: Smallest fully-grown crown radius drawn [px]. The renderer rasterises triangles by pixel
@@ -292,6 +296,46 @@ def sheet_reflectance(triangles_cam_m: np.ndarray) -> np.ndarray:
     return np.where(ok, 2.0 * r / (1.0 + r), 0.0).astype(np.float32)
 
 
+def crown_sheets_numpy(
+    centre_cam_m, normal_cam, azimuth_x_cam, height_m, radius_m, subframe, camera_from_sim
+):
+    """(C * T, 3, 3) float32 triangles of C crowns in the camera frame and their (C * T,)
+    float32 opacity: :func:`crown_triangles`, each crown moved by its sub-frame's camera
+    ``camera_from_sim[subframe]`` ((S, 4, 4), None: a static camera), :func:`sheet_reflectance`;
+    the numpy reference of :func:`._kernels.crown_sheets`."""
+    tris = crown_triangles(centre_cam_m, normal_cam, azimuth_x_cam, height_m, radius_m)
+    if camera_from_sim is not None:
+        r, t = camera_from_sim[subframe, :3, :3], camera_from_sim[subframe, :3, 3]  # (C, 3, 3), (C, 3)
+        tris = np.einsum("cij,ctvj->ctvi", r, tris) + t[:, None, None, :]
+    return tris.reshape(-1, 3, 3).astype(np.float32), sheet_reflectance(tris).reshape(-1)
+
+
+def _compiled_crown_sheets(
+    centre_cam_m, normal_cam, azimuth_x_cam, height_m, radius_m, subframe, camera_from_sim
+):
+    """:func:`crown_sheets_numpy` through the compiled :func:`._kernels.crown_sheets`."""
+    from ._kernels import crown_sheets
+
+    if camera_from_sim is None:
+        rotation, translation = np.zeros((0, 3, 3)), np.zeros((0, 3))
+    else:
+        rotation = np.ascontiguousarray(camera_from_sim[:, :3, :3], np.float64)
+        translation = np.ascontiguousarray(camera_from_sim[:, :3, 3], np.float64)
+    f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
+    return crown_sheets(
+        _TEMPLATE,
+        f64(centre_cam_m),
+        f64(normal_cam),
+        f64(azimuth_x_cam),
+        f64(height_m),
+        f64(radius_m),
+        np.ascontiguousarray(subframe, np.int64),
+        rotation,
+        translation,
+        float(CROWN_SHEET_INDEX),
+    )
+
+
 def crowns_for_exposure(simulator: SplashSimulator, frame_number: int) -> CrownBatch:
     """Crowns of corona splashes at the sub-frame times of frame ``frame_number``'s exposure.
 
@@ -334,18 +378,18 @@ def crowns_for_exposure(simulator: SplashSimulator, frame_number: int) -> CrownB
             else:  # the azimuth chosen in the birth camera, as a static camera chooses it
                 r = born.camera_from_sim_m[:3, :3]
                 axis_x = perpendicular_unit(imp.normal_cam[e] @ r.T, imp.fall_direction_cam[e] @ r.T) @ r
-            tris = crown_triangles(
+            sheets = crown_sheets_numpy if not _CROWN_KERNEL else _compiled_crown_sheets
+            tris, opacity = sheets(
                 imp.position_cam_m[e],
                 imp.normal_cam[e],
                 axis_x,
                 height[ci] * scale[si, ci],
                 radius[ci] * scale[si, ci],
+                si,
+                camera_from_sim,
             )
-            if camera_from_sim is not None:
-                r, t = camera_from_sim[si, :3, :3], camera_from_sim[si, :3, 3]  # (C, 3, 3), (C, 3)
-                tris = np.einsum("cij,ctvj->ctvi", r, tris) + t[:, None, None, :]
-            verts.append(tris.reshape(-1, 3, 3))
-            opac.append(sheet_reflectance(tris).reshape(-1))
+            verts.append(tris)
+            opac.append(opacity)
             wts.append(np.repeat(crown_weight[ci], TRIANGLES_PER_CROWN))
             subs.append(np.repeat(si, TRIANGLES_PER_CROWN))
     if verts:

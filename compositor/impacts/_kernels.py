@@ -267,3 +267,99 @@ def exposure_positions(
                 pos[s, k, 2] = np.nan
         k += 1
     return sel, pos
+
+
+@njit
+def _slab_reflectance(cos_i, n1, n2):
+    """``_crowns.sheet_reflectance`` of one triangle: 2 R / (1 + R), R the unpolarised
+    Fresnel reflectance (``optics.dielectric.fresnel_unpolarised``) at ``cos_i``."""
+    ci = min(max(cos_i, 0.0), 1.0)
+    sin_t2 = (n1 / n2) ** 2 * (1.0 - ci * ci)
+    if sin_t2 >= 1.0:
+        r = 1.0
+    else:
+        ct = math.sqrt(max(1.0 - sin_t2, 0.0))
+        rs = (n1 * ci - n2 * ct) / (n1 * ci + n2 * ct)
+        rp = (n2 * ci - n1 * ct) / (n2 * ci + n1 * ct)
+        r = 0.5 * (rs * rs + rp * rp)
+    return 2.0 * r / (1.0 + r)
+
+
+@njit
+def crown_sheets(
+    template, centre, normal, axis_x, height_m, radius_m, subframe, rotation, translation, index
+):
+    """Crown triangles and their sheet opacity in one pass (``_crowns.crown_triangles`` then
+    the optional sub-frame camera transform then ``_crowns.sheet_reflectance``).
+
+    Parameters
+    ----------
+    template : (T, 3, 3) float64
+        The unit crown (``_crowns._TEMPLATE``).
+    centre, normal, axis_x : (C, 3) float64
+        Impact points, normals (any length), local x axes (unit, perpendicular to the normal).
+    height_m, radius_m : (C,) float64
+    subframe : (C,) int64
+        Sub-frame of each crown (indexes ``rotation`` and ``translation``).
+    rotation : (S, 3, 3) float64, translation : (S, 3) float64
+        Camera-from-simulation transform of each sub-frame; ``S = 0``: none (static camera).
+    index : float
+        Refractive index of the sheet.
+
+    Returns
+    -------
+    vertices : (C * T, 3, 3) float32
+    opacity : (C * T,) float32
+    """
+    c_n = centre.shape[0]
+    t_n = template.shape[0]
+    vertices = np.empty((c_n * t_n, 3, 3), np.float32)
+    opacity = np.empty(c_n * t_n, np.float32)
+    moved = rotation.shape[0] > 0
+    v = np.empty((3, 3))
+    for c in range(c_n):
+        ln = math.sqrt(normal[c, 0] ** 2 + normal[c, 1] ** 2 + normal[c, 2] ** 2)
+        n0, n1, n2 = normal[c, 0] / ln, normal[c, 1] / ln, normal[c, 2] / ln
+        x0, x1, x2 = axis_x[c, 0], axis_x[c, 1], axis_x[c, 2]
+        y0 = n1 * x2 - n2 * x1
+        y1 = n2 * x0 - n0 * x2
+        y2 = n0 * x1 - n1 * x0
+        r = radius_m[c]
+        h = height_m[c]
+        s = subframe[c]
+        for t in range(t_n):
+            for j in range(3):
+                lx = template[t, j, 0] * r
+                ly = template[t, j, 1] * r
+                lz = template[t, j, 2] * h
+                p0 = centre[c, 0] + lx * x0 + ly * y0 + lz * n0
+                p1 = centre[c, 1] + lx * x1 + ly * y1 + lz * n1
+                p2 = centre[c, 2] + lx * x2 + ly * y2 + lz * n2
+                if moved:
+                    q0 = rotation[s, 0, 0] * p0 + rotation[s, 0, 1] * p1 + rotation[s, 0, 2] * p2
+                    q1 = rotation[s, 1, 0] * p0 + rotation[s, 1, 1] * p1 + rotation[s, 1, 2] * p2
+                    q2 = rotation[s, 2, 0] * p0 + rotation[s, 2, 1] * p1 + rotation[s, 2, 2] * p2
+                    p0 = q0 + translation[s, 0]
+                    p1 = q1 + translation[s, 1]
+                    p2 = q2 + translation[s, 2]
+                v[j, 0] = p0
+                v[j, 1] = p1
+                v[j, 2] = p2
+            k = c * t_n + t
+            for j in range(3):
+                for i in range(3):
+                    vertices[k, j, i] = v[j, i]
+            e10, e11, e12 = v[1, 0] - v[0, 0], v[1, 1] - v[0, 1], v[1, 2] - v[0, 2]
+            e20, e21, e22 = v[2, 0] - v[0, 0], v[2, 1] - v[0, 1], v[2, 2] - v[0, 2]
+            m0 = e11 * e22 - e12 * e21
+            m1 = e12 * e20 - e10 * e22
+            m2 = e10 * e21 - e11 * e20
+            g0 = (v[0, 0] + v[1, 0] + v[2, 0]) / 3.0
+            g1 = (v[0, 1] + v[1, 1] + v[2, 1]) / 3.0
+            g2 = (v[0, 2] + v[1, 2] + v[2, 2]) / 3.0
+            norm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2) * math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+            if norm > 0:
+                opacity[k] = _slab_reflectance(abs(m0 * g0 + m1 * g1 + m2 * g2) / norm, 1.0, index)
+            else:
+                opacity[k] = 0.0
+    return vertices, opacity

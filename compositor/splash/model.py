@@ -35,7 +35,7 @@ from .._atomic import atomic_write_text
 from .._constants import SPLASH_MAX_MEASURED_INCLINATION_DEG
 from .._resources import presets_dir
 from ..errors import InputError
-from ._polynomial import TERMS_PER_ORDER
+from ._polynomial import TERMS_PER_ORDER, design_matrix
 from ._polynomial import evaluate as _evaluate_poly
 
 #: The seven surfaces, in the paper's order (EGSR07 §5.2).
@@ -252,6 +252,41 @@ class SplashMaterial:
         if key in SIGMA_FLOOR:
             value = np.maximum(value, SIGMA_FLOOR[key])
         return value
+
+    def evaluate_many(self, keys, alpha_deg, phi_deg) -> dict[str, np.ndarray]:
+        """Several surfaces at the same (alpha, phi), each exactly as :meth:`evaluate` gives it.
+
+        The folding, clipping and polynomial terms are computed once for all ``keys`` (the
+        sampler evaluates five or more surfaces on the same grid for every material and frame);
+        each surface is the same terms times its coefficients, so the values are equal to
+        :meth:`evaluate`'s bit for bit.
+
+        Parameters
+        ----------
+        keys : iterable of str
+            Some of :data:`SURFACE_KEYS`.
+        alpha_deg, phi_deg : array_like
+            Inclination and azimuth in degrees; broadcast together.
+
+        Returns
+        -------
+        dict[str, ndarray]
+            Keyed by ``keys``; each of the broadcast shape of the inputs.
+        """
+        a = np.clip(np.asarray(alpha_deg, float), 0.0, SPLASH_MAX_MEASURED_INCLINATION_DEG)
+        p = fold_phi_deg(phi_deg)
+        terms = design_matrix(a, p, 3)
+        by_order = {10: terms, 6: np.ascontiguousarray(terms[..., :6])}
+        out = {}
+        for key in keys:
+            if key not in SURFACE_ORDERS:
+                raise KeyError(f"unknown surface {key!r}; expected one of {SURFACE_KEYS}")
+            c = np.asarray(self.coefficients[key], float)
+            value = by_order[c.shape[-1]] @ c
+            if key in SIGMA_FLOOR:
+                value = np.maximum(value, SIGMA_FLOOR[key])
+            out[key] = value
+        return out
 
     def surfaces(self, alpha_deg, phi_deg) -> dict[str, np.ndarray]:
         """All seven surfaces at (alpha, phi), as :meth:`evaluate` gives them.

@@ -345,7 +345,7 @@ def _per_event(value, n_events: int, name: str) -> np.ndarray:
 def _surfaces_on_grid(material: SplashMaterial, alpha_deg, phi_deg, keys) -> dict:
     a = np.asarray(alpha_deg, float)[:, None]
     p = np.asarray(phi_deg, float)[None, :]
-    return {k: material.evaluate(k, a, p) for k in keys}
+    return material.evaluate_many(keys, a, p)
 
 
 def sample_splashes(

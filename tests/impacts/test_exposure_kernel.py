@@ -76,3 +76,56 @@ def test_landing_kernel_gives_the_reference_landing_ages(monkeypatch):
         ages[kernel] = _ballistics.landing_age_s(origin, velocity, geometry, 0.2)
     np.testing.assert_array_equal(ages[True], ages[False])
     assert 0.05 < np.mean(ages[False] < 0.2) < 0.999  # both landed and still-flying droplets
+
+
+def _crown_batch(monkeypatch, kernel: bool, frame: int):
+    from compositor.impacts import _crowns
+
+    monkeypatch.setattr(_crowns, "_CROWN_KERNEL", kernel)
+    flat, _ = patch_geometry(materials={0: load_material("wood")})
+    sim = SplashSimulator(flat, 100.0, FPS, 0.5 / FPS, seed=5)
+    return sim.crowns_for_exposure(frame)
+
+
+def test_crown_kernel_gives_the_reference_sheets(monkeypatch):
+    # The same triangles and opacities; float32 output of float64 arithmetic in another order
+    # (the kernel sums per vertex, the reference per array), so equal to 2 float32 ulps.
+    for frame in (3, 4, 5):
+        k, r = _crown_batch(monkeypatch, True, frame), _crown_batch(monkeypatch, False, frame)
+        assert k.n_triangles == r.n_triangles
+        if not r.n_triangles:
+            continue
+        np.testing.assert_allclose(k.vertices_cam_m, r.vertices_cam_m, rtol=2.5e-7, atol=1e-9)
+        np.testing.assert_allclose(k.opacity, r.opacity, rtol=1e-6, atol=1e-7)
+        assert 0.0 < float(r.opacity.mean()) < 0.5  # see-through sheets, some bright flanks
+        break
+    else:
+        raise AssertionError("no crowns in frames 3-5")
+
+
+def test_crown_kernel_moved_by_a_camera_transform(monkeypatch):
+    """Through a sub-frame camera transform (a moving camera), kernel and reference agree, and
+    the transform changes what they give (so the comparison would see it ignored)."""
+    from compositor.impacts import _crowns
+
+    rng = np.random.default_rng(1)
+    c_n = 40
+    centre = rng.normal(0.0, 0.5, (c_n, 3)) + [0.0, 1.0, 5.0]
+    normal = np.tile([0.0, -1.0, 0.0], (c_n, 1)) + rng.normal(0, 0.05, (c_n, 3))
+    axis_x = _crowns.perpendicular_unit(
+        normal / np.linalg.norm(normal, axis=1)[:, None], np.array([1.0, 0, 0])
+    )
+    height, radius = rng.uniform(1e-3, 4e-3, c_n), rng.uniform(2e-3, 6e-3, c_n)
+    sub = rng.integers(0, 4, c_n)
+    transforms = np.tile(np.eye(4), (4, 1, 1))
+    for s in range(4):
+        a = 0.1 * (s + 1)
+        transforms[s, :3, :3] = [[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]
+        transforms[s, :3, 3] = [0.2 * s, -0.1, 0.3]
+    args = (centre, normal, axis_x, height, radius, sub)
+    kv, ko = _crowns._compiled_crown_sheets(*args, transforms)
+    rv, ro = _crowns.crown_sheets_numpy(*args, transforms)
+    np.testing.assert_allclose(kv, rv, rtol=2.5e-7, atol=1e-9)
+    np.testing.assert_allclose(ko, ro, rtol=1e-6, atol=1e-7)
+    sv, _ = _crowns.crown_sheets_numpy(*args, None)
+    assert np.abs(sv - rv).max() > 0.1

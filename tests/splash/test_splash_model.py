@@ -51,6 +51,18 @@ def test_evaluate_matches_the_polynomial_in_paper_order(wood):
         assert wood.evaluate(key, a, p) == pytest.approx(float(terms[: c.size] @ c), rel=1e-12)
 
 
+def test_evaluate_many_is_evaluate_on_one_shared_grid(wood):
+    # the sampler's shared-terms path: bit for bit what evaluate gives, folding, clipping and
+    # the sigma floors included (alpha beyond the measured range, phi of both signs)
+    a = np.linspace(-5.0, 60.0, 14)[:, None]
+    p = np.linspace(-180.0, 180.0, 25)[None, :]
+    many = wood.evaluate_many(SURFACE_KEYS, a, p)
+    for key in SURFACE_KEYS:
+        np.testing.assert_array_equal(many[key], wood.evaluate(key, a, p))
+    with pytest.raises(KeyError, match="mu_X"):
+        wood.evaluate_many(("mu_X",), a, p)
+
+
 def test_sigma_is_clamped_to_its_floor():
     coeffs = {
         "mu_N": [5, 0, 0, 0, 0, 0],
