@@ -424,3 +424,150 @@ def spread_scale(r_px_far: np.ndarray, length_px: np.ndarray, weight: np.ndarray
         target = np.maximum(MAX_SPREAD_ALPHA, f0)
         s_spread = np.minimum(np.sqrt(w / target), np.where(length > 1e-6, w * streak / target, np.inf))
     return np.maximum(s0, s_spread)
+
+
+#: Most copies a thinned streak is drawn as (issue 15 §1, :func:`streak_copies`). On the sample
+#: street at 640x360 and 25 mm/h the heaviest far drops (weight 1.5e4, peak alpha ~2.7 at the
+#: minimum size) need 22 copies to reach MAX_SPREAD_ALPHA; 32 bounds the instances of a drop
+#: (the pass's instances grow ~3x there: 11.8k drops, 35.8k copies). What a capped copy still
+#: carries above MAX_SPREAD_ALPHA the capsule shader spreads, as before (slightly wider).
+MAX_STREAK_COPIES: int = 32
+
+#: Image area per copy of a thinned streak, in units of the copy's drawn footprint
+#: ``(L + 2 r_d) x 2 r_d`` [1]: the copies of one drop are scattered uniformly over a disc of
+#: ``m x`` this many footprints, so they rarely overlap (two copies' sum stays under the
+#: clamp). An assumption that sets only where the copies fall, never their energy.
+STREAK_COPY_AREA_FOOTPRINTS: float = 4.0
+
+
+def streak_copies(data: np.ndarray, fx: float, fy: float) -> np.ndarray:
+    """Thinned streaks drawn as several copies at their own positions (issue 15 §1).
+
+    A far drop kept with weight w stands for w drops scattered through its slab. Drawn in one
+    place at the minimum size its peak per-pixel alpha ``a = w f(s0)`` (:func:`spread_scale`)
+    may be far above 1 (2.7 for the sample street's heaviest), and the capsule shader's
+    widening alone (radius x sqrt(a / MAX_SPREAD_ALPHA)) turns it into a soft round disc up to
+    ~15 px wide, which reads as a blob, not rain. So a segment the shader would widen (``a >
+    max(MAX_SPREAD_ALPHA, f(s0))``, never one of weight 1) is
+    drawn as ``m = min(MAX_STREAK_COPIES, ceil(a / max(MAX_SPREAD_ALPHA, f(s0))))`` copies of weight
+    ``w / m``: the same streak (length, direction, depth, layer) translated in its own z-plane
+    by an image offset uniform in a disc of area ``m STREAK_COPY_AREA_FOOTPRINTS`` footprints
+    around it. The energy is the segment's exactly (m x w/m) before occlusion; each copy is
+    depth-tested where it lands, which in expectation over the drops' uniform positions keeps
+    the visible energy (a drop behind a wall moved beside it is as likely as the converse).
+    Each copy is a thin streak of peak alpha ~MAX_SPREAD_ALPHA, so far rain reads as many
+    faint short streaks, as the w drops would. Only segments not clipped at the near plane
+    (``v0 = 0, v1 = 1``) are copied: a thinned far drop never reaches it.
+
+    The offsets are a deterministic hash of the drop's radius (float32 bits, constant over a
+    drop's life and continuous-random across drops) and the copy index, so a drop's copies keep
+    their places from frame to frame and in every farm chunk.
+
+    Parameters
+    ----------
+    data : (N,) ndarray of SEGMENT_DTYPE
+        Packed segments (:func:`pack_segments`).
+    fx, fy : float
+        Focal lengths [px].
+
+    Returns
+    -------
+    (M,) ndarray of SEGMENT_DTYPE
+        ``data`` itself when no segment needs copies; else the segments that need none, then
+        the copies.
+    """
+    if not data.shape[0]:
+        return data
+    whole = (data["v0"] == 0.0) & (data["v1"] == 1.0)
+    src, shift, weight = streak_copy_plan(
+        data["start"], data["end"], data["radius"], data["weight"], fx, fy, eligible=whole
+    )
+    if not src.size:
+        return data
+    copies = data[src]
+    copies["start"] = data["start"][src] + shift
+    copies["end"] = data["end"][src] + shift
+    copies["weight"] = weight
+    keep = np.ones(data.shape[0], bool)
+    keep[src] = False
+    return np.concatenate([data[keep], copies])
+
+
+def streak_copy_plan(
+    start_cam_m: np.ndarray,
+    end_cam_m: np.ndarray,
+    radius_m: np.ndarray,
+    weight: np.ndarray,
+    fx: float,
+    fy: float,
+    eligible: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The copies :func:`streak_copies` draws (also used by the numpy reference).
+
+    Parameters
+    ----------
+    start_cam_m, end_cam_m : (N, 3) ndarray
+        Segment ends [m], in front of the near plane.
+    radius_m, weight : (N,) ndarray
+        As packed (float32 values: the offsets hash the radius's bits).
+    fx, fy : float
+        Focal lengths [px].
+    eligible : (N,) bool ndarray, optional
+        Which segments may be copied (default all).
+
+    Returns
+    -------
+    src : (M,) intp
+        The segment each copy is of (every copied segment appears m >= 2 times, consecutively).
+    shift : (M, 3) float64
+        Translation of the copy [m, camera frame; z = 0].
+    weight : (M,) float64
+        Weight of the copy, w / m.
+    """
+    p0 = np.asarray(start_cam_m, np.float64).reshape(-1, 3)
+    p1 = np.asarray(end_cam_m, np.float64).reshape(-1, 3)
+    r32 = np.ascontiguousarray(radius_m, np.float32).reshape(-1)
+    w = np.asarray(weight, np.float64).reshape(-1)
+    z_far = np.maximum(p0[:, 2], p1[:, 2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_px = min(fx, fy) * r32 / z_far
+        length = np.hypot(
+            fx * (p1[:, 0] / p1[:, 2] - p0[:, 0] / p0[:, 2]), fy * (p1[:, 1] / p1[:, 2] - p0[:, 1] / p0[:, 2])
+        )
+        s0 = np.maximum(1.0, MIN_SPLAT_RADIUS_PX / r_px)
+        streak = np.where(length > 1e-6, 2.0 * r_px / np.maximum(length, 1e-6), np.inf)
+        f0 = np.minimum(1.0 / s0**2, streak / s0)
+        peak = w * f0
+        # the spread rule's target (spread_scale): a drop of weight 1 is never copied
+        target = np.maximum(MAX_SPREAD_ALPHA, f0)
+    heavy = peak > target
+    if eligible is not None:
+        heavy &= eligible
+    heavy = np.flatnonzero(heavy)
+    counts = np.minimum(np.ceil(peak[heavy] / target[heavy]), MAX_STREAK_COPIES).astype(np.int64)
+    src = np.repeat(heavy, counts)
+    copy = np.arange(src.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    m = np.repeat(counts, counts).astype(np.float64)
+    r_draw = s0[src] * r_px[src]
+    footprint = (length[src] + 2.0 * r_draw) * 2.0 * r_draw
+    radius_px = np.sqrt(m * STREAK_COPY_AREA_FOOTPRINTS * footprint / np.pi)
+    with np.errstate(over="ignore"):
+        key = r32[src].view(np.uint32).astype(np.uint64) * np.uint64(1_000_003) + copy.astype(np.uint64)
+    u1 = _unit(key)
+    u2 = _unit(key ^ np.uint64(0x94D049BB133111EB))
+    rho = radius_px * np.sqrt(u1)
+    z_mid = 0.5 * (p0[src, 2] + p1[src, 2])
+    shift = np.zeros((src.size, 3))
+    shift[:, 0] = rho * np.cos(2.0 * np.pi * u2) * z_mid / fx
+    shift[:, 1] = rho * np.sin(2.0 * np.pi * u2) * z_mid / fy
+    return src, shift, w[src] / m
+
+
+def _unit(key: np.ndarray) -> np.ndarray:
+    """Uniform [0, 1) doubles from uint64 keys (the splitmix64 finaliser's top 53 bits)."""
+    with np.errstate(over="ignore"):
+        z = key + np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(np.float64) / 9007199254740992.0

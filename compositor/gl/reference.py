@@ -20,7 +20,14 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..scene.camera import Intrinsics
-from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, STATIC_MOTION_SQ, droplet_segments, spread_scale
+from ._prep import (
+    MIN_SPLAT_RADIUS_PX,
+    NEAR_PLANE_M,
+    STATIC_MOTION_SQ,
+    droplet_segments,
+    spread_scale,
+    streak_copy_plan,
+)
 from .batches import DropletBatch, StreakBatch
 from .droplets import premultiplied_sprite, sprite_mean_radiance
 
@@ -188,13 +195,34 @@ def streaks_numpy(
     scene_z = scene_depth_or_inf(depth_m, intrinsics)
     acc = np.zeros((intrinsics.height, intrinsics.width, 4))
     tex = np.asarray(textures, np.float64)
+    # thinned streaks as copies (_prep.streak_copies): those entirely in front of the near plane
+    start = np.asarray(batch.start_cam_m, np.float32).reshape(-1, 3)
+    end = np.asarray(batch.end_cam_m, np.float32).reshape(-1, 3)
+    radius = np.asarray(batch.radius_m, np.float32).reshape(-1)
+    weight = np.asarray(batch.weight, np.float32).reshape(-1)
+    with np.errstate(invalid="ignore"):
+        whole = np.isfinite(start).all(1) & np.isfinite(end).all(1) & (radius > 0) & (weight > 0)
+        whole &= (start[:, 2] >= near_m) & (end[:, 2] >= near_m)
+    src, shift, w_copy = streak_copy_plan(
+        start, end, radius, weight, intrinsics.fx, intrinsics.fy, eligible=whole
+    )
+    copied = np.zeros(len(batch), bool)
+    copied[src] = True
     for i in range(len(batch)):
         p0 = np.asarray(batch.start_cam_m[i], np.float64)
         p1 = np.asarray(batch.end_cam_m[i], np.float64)
         r, w = float(batch.radius_m[i]), float(batch.weight[i])
-        if not (np.isfinite(p0).all() and np.isfinite(p1).all() and r > 0 and w > 0):
+        if copied[i] or not (np.isfinite(p0).all() and np.isfinite(p1).all() and r > 0 and w > 0):
             continue
         _segment_coverage(acc, p0, p1, r, w, tex[int(batch.layer[i])], intrinsics, scene_z, near_m)
+    for j, i in enumerate(src):
+        # the copy's ends as the renderer packs them (float32)
+        p0 = (start[i] + shift[j]).astype(np.float32).astype(np.float64)
+        p1 = (end[i] + shift[j]).astype(np.float32).astype(np.float64)
+        w = float(np.float32(w_copy[j]))
+        _segment_coverage(
+            acc, p0, p1, float(radius[i]), w, tex[int(batch.layer[i])], intrinsics, scene_z, near_m
+        )
     return clamp_alpha_numpy(acc)
 
 

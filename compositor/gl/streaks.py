@@ -64,7 +64,7 @@ import moderngl
 import numpy as np
 
 from ..errors import SettingsError
-from ._prep import SEGMENT_ATTRIBUTES, SEGMENT_DTYPE, SEGMENT_FORMAT, pack_segments
+from ._prep import SEGMENT_ATTRIBUTES, SEGMENT_DTYPE, SEGMENT_FORMAT, pack_segments, streak_copies
 from ._programs import camera_program
 from .batches import StreakBatch
 from .targets import INITIAL_INSTANCES, GpuLayer, upload_instances
@@ -147,6 +147,8 @@ class StreakPass:
                 f"streak layer {int(data['layer'].min())}..{int(data['layer'].max())} outside "
                 f"the texture array's 0..{self._streak_layers - 1}"
             )
+        # thinned far drops as several thin copies, not one widened disc (issue 15 §1)
+        data = streak_copies(data, self.intrinsics.fx, self.intrinsics.fy)
         self._begin_accumulation(self._target("rain") if keep_on_gpu else None)
         self._draw_segments(data, self._streak_tex)
         if keep_on_gpu:

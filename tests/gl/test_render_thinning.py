@@ -77,7 +77,11 @@ def test_the_rain_check_catches_the_unspread_rule_and_a_5_percent_error(wide_ren
     prog = wide_renderer._capsule
     set_uniform(prog, "u_max_spread_alpha", 1.0e30)  # the rule before issue 15: no spreading
     try:
-        (a_full, sat_full), (a_old, sat_old) = _rain_pair(wide_renderer)
+        from unittest import mock
+
+        # ... and no copies (gl/_prep.streak_copies): one place, the drop's own size
+        with mock.patch("compositor.gl.streaks.streak_copies", lambda data, fx, fy: data):
+            (a_full, sat_full), (a_old, sat_old) = _rain_pair(wide_renderer)
     finally:
         from compositor.gl._prep import MAX_SPREAD_ALPHA
 
