@@ -12,6 +12,18 @@ at 640x360). "Unthinned" is the same job with the drop field's budget above its 
 drop count and the splash level of detail off (every splash drawn with weight 1): the
 render the thinning stands in for. The frames are rendered through ``FrameRenderer.render``
 (the layers read back after the clamp, as ``--aov`` writes them).
+
+With ``--chunks K`` the unthinned render is made in K parts that fit in memory (the whole
+unthinned field of the 640x360 street, 21.6 M drops and 8.4 M droplets a frame, took > 14 GB
+in one piece): the drop field as K depth ranges between ``--near`` and ``--far`` (each an
+unthinned DropField of its own, the same Poisson field in law), the splashes as the K
+groups of impacts whose own uniform variate (``lod_uniform``) is in [j/K, (j+1)/K), each
+with weight 1 (the unthinned splashes, partitioned). Each part's pass is drawn and read back;
+the parts' layers are added and clamped once, as one pass would be. That equals the one-pass
+render where no part is clamped on its own: each part's clamp loss is printed
+(``*_part_clamp_loss_max``) to show it. The default render's passes are drawn the same way
+(streaks: ``render_streaks``, no fog; splashes: ``render_droplets`` with the crowns), so
+only the level of detail differs.
 """
 
 from __future__ import annotations
@@ -205,6 +217,129 @@ def _write_crops(folder: Path, name: str, k: int, bg, out) -> None:
     io.write_image(str(folder / f"{name}_{k}_splash.png"), io.linear_to_srgb(np.clip(splash[..., :3], 0, 1)))
 
 
+def _parts_split(job_near: float, job_far: float, chunks: int) -> list[tuple[float, float]]:
+    """K depth ranges [m] between near and far, geometric (the drops per range grow as z^3)."""
+    edges = np.geomspace(job_near, job_far, chunks + 1)
+    return list(zip(edges[:-1], edges[1:], strict=True))
+
+
+def measure_chunked(width, height, rain_rate, frames, seed, chunks, passes=("rain", "splash")):
+    """Default vs unthinned rain and splash passes, the unthinned one in ``chunks`` parts
+    (module docstring). Returns the summary of :func:`_summary` plus the parts' clamp losses."""
+    from unittest import mock
+
+    from compositor import RenderJob
+    from compositor.impacts import SplashSettings, SplashSimulator, _births, _crowns
+    from compositor.pipeline import SPLASH_LOD_MIN_RADIUS_PX, FrameRenderer, Scene
+    from compositor.rain.field import DropField
+
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = _scene_paths(width, height, Path(tmp))
+        job = RenderJob(output="/tmp/unused.mp4", rain_rate=rain_rate, seed=seed, **paths)
+        scene = Scene.load(job)
+        fr = FrameRenderer(scene)
+        r = fr.renderer
+        stats = {"default": [], "unthinned": []}
+        part_loss = {"rain": 0.0, "splash": 0.0}
+        for k in frames:
+            inputs, _ = fr._begin(k, None)
+            row_d, row_u = {}, {}
+            if "rain" in passes and inputs.streaks is not None:
+                with _clamp_spy() as sums:
+                    layer = r.render_streaks(inputs.streaks).copy()
+                row_d["rain_clamp_loss"] = 1.0 - sums[0][1] / max(sums[0][0], 1e-30)
+                _layer_stats(row_d, "rain", layer)
+                acc = np.zeros_like(layer, np.float64)
+                for near_m, far_m in _parts_split(job.near, job.far, chunks):
+                    part = DropField(
+                        scene.intrinsics,
+                        scene.up_cam,
+                        fr.rain_rate_mm_h,
+                        seed=seed,
+                        wind_m_s=tuple(fr.wind_m_s),
+                        near_m=near_m,
+                        far_m=far_m,
+                        max_drops=10**12,  # above any expected count: no slab is thinned
+                    )
+                    batch = part.batch(k / scene.fps, fr.exposure_s, fr._appearance)
+                    assert float(batch.weight.max(initial=1.0)) < 1.0 + 1e-3, "an unthinned part is thinned"
+                    with _clamp_spy() as sums:
+                        acc += r.render_streaks(batch)
+                    part_loss["rain"] = max(part_loss["rain"], 1.0 - sums[0][1] / max(sums[0][0], 1e-30))
+                    del part, batch
+                _layer_stats(row_u, "rain", _clamped(acc))
+            if "splash" in passes and inputs.droplets is not None:
+                with _clamp_spy() as sums:
+                    layer = _splash_layer(fr, inputs.droplets, inputs.crowns)
+                row_d["splash_clamp_loss"] = 1.0 - sums[0][1] / max(sums[0][0], 1e-30)
+                _layer_stats(row_d, "splash", layer)
+                sim = fr._splash_simulator(scene.index_of(k))
+                acc = np.zeros_like(layer, np.float64)
+                for j in range(chunks):
+                    lo, hi = j / chunks, (j + 1) / chunks
+                    part = SplashSimulator(
+                        sim.geometry,
+                        fr.rain_rate_mm_h,
+                        scene.fps,
+                        fr.exposure_s,
+                        seed=seed,
+                        wind_m_s=fr.wind_m_s,
+                        settings=SplashSettings(lod=False, lod_min_radius_px=SPLASH_LOD_MIN_RADIUS_PX),
+                        crown_radiance_rgb=sim.crown_radiance_rgb,
+                    )
+
+                    def group(simulator, imp, lo=lo, hi=hi):
+                        u = np.asarray(imp.lod_uniform)
+                        return ((u >= lo) & (u < hi)).astype(np.float64)
+
+                    def crown_group(simulator, radius_px, uniform, lo=lo, hi=hi):
+                        u = np.asarray(uniform)
+                        return ((u >= lo) & (u < hi)).astype(np.float64)
+
+                    with (
+                        mock.patch.object(_births, "event_weights", group),
+                        mock.patch.object(_crowns, "crown_weights", crown_group),
+                    ):
+                        droplets, _ = part.droplets_for_exposure(k)
+                        crowns = part.crowns_for_exposure(k)
+                    with _clamp_spy() as sums:
+                        acc += _splash_layer(fr, droplets, crowns)
+                    part_loss["splash"] = max(part_loss["splash"], 1.0 - sums[0][1] / max(sums[0][0], 1e-30))
+                    del part, droplets, crowns
+                _layer_stats(row_u, "splash", _clamped(acc))
+            stats["default"].append(row_d)
+            stats["unthinned"].append(row_u)
+            print(json.dumps({"frame": k, "default": row_d, "unthinned": row_u}), file=sys.stderr, flush=True)
+        fr.release()
+    out = _summary(stats)
+    out["rain_part_clamp_loss_max"] = part_loss["rain"]
+    out["splash_part_clamp_loss_max"] = part_loss["splash"]
+    return out
+
+
+def _splash_layer(fr, droplets, crowns) -> np.ndarray:
+    """The splash pass as ``FrameRenderer.render`` draws it (analytic paths, crowns)."""
+    sheets = crowns.sheets() if crowns is not None and crowns.n_triangles else None
+    return fr.renderer.render_droplets(droplets, mode="analytic", merge_subpixel=True, sheets=sheets).copy()
+
+
+def _clamped(acc: np.ndarray) -> np.ndarray:
+    """The renderer's alpha clamp of a premultiplied layer (``clamp_alpha_inplace``), float64."""
+    from compositor.gl.targets import clamp_alpha_inplace
+
+    out = acc.astype(np.float32)
+    clamp_alpha_inplace(out)
+    return out
+
+
+def _layer_stats(row: dict, name: str, layer: np.ndarray) -> None:
+    a = layer[..., 3]
+    row[f"{name}_alpha_mean"] = float(a.mean(dtype=np.float64))
+    row[f"{name}_saturated"] = float(np.mean(a >= SATURATED_ALPHA))
+    if name == "splash":
+        row["splash_specks"], row["splash_blobs"] = speck_fraction(a)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--width", type=int, default=640)
@@ -215,8 +350,17 @@ def main(argv=None) -> int:
     ap.add_argument("--crops", type=Path, default=None, help="write beauty and splash PNGs here")
     ap.add_argument("--no-unthinned", action="store_true", help="only the default render (specks)")
     ap.add_argument("--light", action="store_true", help="a lightly thinned reference (weights <= ~10)")
+    ap.add_argument("--chunks", type=int, default=0, help="the unthinned render in this many parts")
+    ap.add_argument("--passes", default="rain,splash", help="with --chunks: which passes to measure")
     args = ap.parse_args(argv)
     frames = [int(x) for x in args.frames.split(",")]
+    if args.chunks:
+        passes = tuple(args.passes.split(","))
+        result = measure_chunked(
+            args.width, args.height, args.rain_rate, frames, args.seed, args.chunks, passes
+        )
+        print(json.dumps(result, indent=1))
+        return 0
     result = measure(
         args.width,
         args.height,

@@ -150,3 +150,52 @@ def test_the_splash_check_catches_the_unspread_rule_and_a_5_percent_error(wide_r
     (a_full, sat_full), (a_old, sat_old) = _splash_pair(wide_renderer, spread=False)
     assert a_old / a_full - 1.0 < -ALPHA_RTOL
     assert sat_old > sat_full + SATURATED_EXCESS
+
+
+def _heavy_far_drop(renderer, copies=True):
+    """One far drop of weight 333 at 30 m, r_px = 0.05 (peak alpha 1.5 at the minimum size, as
+    on the sample street): (its layer, its analytic energy w pi r_px^2)."""
+    from unittest import mock
+
+    k = renderer.intrinsics
+    renderer.set_scene_depth(np.full((k.height, k.width), np.inf))
+    radius = 0.05 * 30.0 / k.fx
+    start = np.array([[0.0, -0.3, 30.0]])  # near the image centre
+    end = start + [0.0, 9.0 / 48.0, 0.0]
+    patch = mock.patch("compositor.gl.streaks.streak_copies", lambda data, fx, fy: data)
+    with patch if not copies else mock.patch.dict({}):
+        heavy = renderer.render_streaks(streak_batch(start, end, radius, weight=333.0)).copy()
+    return heavy, 333.0 * np.pi * 0.05**2
+
+
+def _widest_blob_px(alpha, lit=1e-3):
+    """Width [px] across the fall (image x) of the widest 8-connected blob of alpha > lit."""
+    from scipy import ndimage
+
+    labels, n = ndimage.label(alpha > lit, structure=np.ones((3, 3)))
+    return max(int(np.ptp(np.nonzero(labels == i)[1])) + 1 for i in range(1, n + 1))
+
+
+def test_a_heavy_far_drop_is_drawn_as_thin_streaks_with_its_energy(wide_renderer):
+    """Issue 15: a thinned far drop is several thin streaks (copies at their own places), not a
+    soft disc: every lit blob at most 3 px wide (a streak drawn at the minimum radius 0.75 px
+    lights 2-3 columns), peak alpha near MAX_SPREAD_ALPHA (copies seldom overlap), and the
+    energy w pi r_px^2 within 3 % (no occlusion, the copies inside the frame; a sub-pixel disc
+    sampled at pixel centres has its energy only on average over its sub-pixel position, and
+    12 copies leave a ~1-2 % spread)."""
+    from compositor.gl._prep import MAX_SPREAD_ALPHA
+
+    heavy, one = _heavy_far_drop(wide_renderer)
+    a = heavy[..., 3].astype(np.float64)
+    assert a.sum() == pytest.approx(one, rel=0.03)
+    assert _widest_blob_px(a) <= 3
+    assert a.max() <= 2.0 * MAX_SPREAD_ALPHA
+
+
+def test_the_thin_streak_check_catches_the_widened_disc(wide_renderer):
+    """The rule before: one disc widened to peak MAX_SPREAD_ALPHA, ~5 px across (radius 0.75 x
+    sqrt(1.5 / 0.125) = 2.6 px): the same energy, but the width check fails."""
+    heavy, one = _heavy_far_drop(wide_renderer, copies=False)
+    a = heavy[..., 3].astype(np.float64)
+    assert a.sum() == pytest.approx(one, rel=0.03)
+    assert _widest_blob_px(a) >= 5
