@@ -15,7 +15,7 @@ render the thinning stands in for. The frames are rendered through ``FrameRender
 
 With ``--chunks K`` the unthinned render is made in K parts that fit in memory (the whole
 unthinned field of the 640x360 street, 21.6 M drops and 8.4 M droplets a frame, took > 14 GB
-in one piece): the drop field as K depth ranges between ``--near`` and ``--far`` (each an
+in one piece): the drop field as K depth ranges of equal volume between the job's near and far planes (each an
 unthinned DropField of its own, the same Poisson field in law), the splashes as the K
 groups of impacts whose own uniform variate (``lod_uniform``) is in [j/K, (j+1)/K), each
 with weight 1 (the unthinned splashes, partitioned). Each part's pass is drawn and read back;
@@ -203,6 +203,8 @@ def _summary(stats: dict) -> dict:
         return out
     d, u = out["default"], out["unthinned"]
     for layer in ("rain", "splash"):
+        if f"{layer}_alpha_mean" not in u:
+            continue
         out[f"{layer}_alpha_ratio"] = d[f"{layer}_alpha_mean"] / max(u[f"{layer}_alpha_mean"], 1e-30)
         out[f"{layer}_saturated_excess"] = d[f"{layer}_saturated"] - u[f"{layer}_saturated"]
     return out
@@ -218,8 +220,9 @@ def _write_crops(folder: Path, name: str, k: int, bg, out) -> None:
 
 
 def _parts_split(job_near: float, job_far: float, chunks: int) -> list[tuple[float, float]]:
-    """K depth ranges [m] between near and far, geometric (the drops per range grow as z^3)."""
-    edges = np.geomspace(job_near, job_far, chunks + 1)
+    """K depth ranges [m] between near and far holding equal frustum volumes (equal drops)."""
+    cubes = np.linspace(job_near**3, job_far**3, chunks + 1)
+    edges = np.cbrt(cubes)
     return list(zip(edges[:-1], edges[1:], strict=True))
 
 
@@ -262,7 +265,8 @@ def measure_chunked(width, height, rain_rate, frames, seed, chunks, passes=("rai
                         max_drops=10**12,  # above any expected count: no slab is thinned
                     )
                     batch = part.batch(k / scene.fps, fr.exposure_s, fr._appearance)
-                    assert float(batch.weight.max(initial=1.0)) < 1.0 + 1e-3, "an unthinned part is thinned"
+                    # every slab kept whole: weights n V_box / N_k = 1 up to the Poisson draw of N_k
+                    assert float(batch.weight.max(initial=1.0)) < 1.1, "an unthinned part is thinned"
                     with _clamp_spy() as sums:
                         acc += r.render_streaks(batch)
                     part_loss["rain"] = max(part_loss["rain"], 1.0 - sums[0][1] / max(sums[0][0], 1e-30))

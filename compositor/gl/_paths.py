@@ -69,6 +69,19 @@ SPLASH_COPY_WEIGHT: float = 8.0
 #: Most copies of one thinned splash (bounds the cost; beyond it the copies carry more).
 MAX_SPLASH_COPIES: int = 64
 
+#: Peak alpha one drawn part of a thinned droplet may add to a pixel [1] (issue 15 §1). A
+#: droplet of a splash kept with weight w carries w droplets' energy; at 1080p and 100 mm/h
+#: (weights ~10^3, droplets 3x wider than at 640x360) one such droplet alone puts several
+#: units of alpha on its pixels, which the clamp loses (7 % of the pass). A thinned droplet
+#: whose energy per pixel of its path, ``E / max(1, L)`` (E its deposited energy, L its
+#: projected path length [px]), exceeds this is drawn as ``k = ceil(E / max(1, L) / this)``
+#: parts of energy E / k, each at its own copy position (up to :data:`MAX_DROPLET_PARTS`).
+#: 0.25: four overlapping parts reach the clamp.
+PART_PEAK_ALPHA: float = 0.25
+
+#: Most parts one thinned droplet is drawn as (bounds the deposit's cost).
+MAX_DROPLET_PARTS: int = 32
+
 #: Image area per unit of weight over which the copies of a thinned splash are scattered
 #: [px^2]: the w splashes it stands for would have been spread about one per pixel. An
 #: assumption (on the sample street at 640x360 and 25 mm/h ~55k splashes are alive over ~100k
@@ -117,9 +130,11 @@ def _copy_offset(splash, copy, attempt, radius_px):
     return rho * math.cos(2.0 * math.pi * u2), rho * math.sin(2.0 * math.pi * u2)
 
 
-def copy_offsets_numpy(splash: int, copies: int, radius_px: float) -> np.ndarray:
-    """(copies, _COPY_TRIES, 2) candidate offsets [px] of a thinned splash's copies (numpy)."""
-    j, t = np.meshgrid(np.arange(copies), np.arange(_COPY_TRIES), indexing="ij")
+def copy_offsets_numpy(splash: int, copies, radius_px: float) -> np.ndarray:
+    """(C, _COPY_TRIES, 2) candidate offsets [px] of a thinned splash's copies (numpy):
+    copies 0..copies-1 for an int, else the copy indices given."""
+    index = np.arange(copies) if np.ndim(copies) == 0 else np.asarray(copies, np.int64)
+    j, t = np.meshgrid(index, np.arange(_COPY_TRIES), indexing="ij")
     with np.errstate(over="ignore"):
         key = np.uint64(splash) * np.uint64(1_000_003) + (j * 8 + t).astype(np.uint64)
     u1 = (splitmix64(key) >> np.uint64(11)).astype(np.float64) / 9007199254740992.0
@@ -191,31 +206,76 @@ def _tent(energy, scene_z, x, y, z, e):
 
 
 @njit(cache=True, nogil=True)
-def _offsets(
-    pos, i, splash, w, fx, fy, cx, cy, scene_z, near, area, depth_ratio, copy_weight, max_copies, out
-):
-    """out[0] = the offset [px] of droplet i's copy (i mod m) of splash ``splash`` (only that
-    copy is needed: the droplet goes to it whole); returns m."""
-    out[0, 0] = 0.0
-    out[0, 1] = 0.0
-    if w <= copy_weight:
-        return 1
-    m = min(max_copies, int(math.ceil(w / copy_weight)))
-    radius_px = math.sqrt(w * area / math.pi)
-    # the droplet's first sample in front of the near plane: where the eligibility is tested
-    k0 = -1
+def _tent_moved(energy, scene_z, x, y, ox, oy, z, e, depth_ratio):
+    """A piece of a thinned droplet's copy: e's visible part as drawn in place (the tent at
+    (x, y), depth-tested there, so a copy keeps exactly the in-place energy), moved to the
+    tent at (x + ox, y + oy) onto the pixels of the same surface (z <= z_s <= depth_ratio z:
+    not onto a nearer surface, the sky or the background beyond a depth edge, no halo); the
+    share the moved tent cannot place stays in place."""
+    h, wd = energy.shape
+    vis = 0.0  # sum of the in-place tent's weights on visible pixels
+    i0 = int(math.floor(x))
+    j0 = int(math.floor(y))
+    tx = x - i0
+    ty = y - j0
+    for dj in range(2):
+        for di in range(2):
+            row = j0 + dj
+            col = i0 + di
+            if 0 <= row < h and 0 <= col < wd and z <= scene_z[row, col]:
+                vis += (ty if dj else 1.0 - ty) * (tx if di else 1.0 - tx)
+    if vis <= 0.0:
+        return
+    i1 = int(math.floor(x + ox))
+    j1 = int(math.floor(y + oy))
+    sx = x + ox - i1
+    sy = y + oy - j1
+    placed = 0.0
+    for dj in range(2):
+        for di in range(2):
+            row = j1 + dj
+            col = i1 + di
+            if 0 <= row < h and 0 <= col < wd:
+                zs = scene_z[row, col]
+                if z <= zs and zs <= depth_ratio * z:
+                    wgt = (sy if dj else 1.0 - sy) * (sx if di else 1.0 - sx)
+                    energy[row, col] += e * vis * wgt
+                    placed += wgt
+    rest = e * vis * (1.0 - placed)
+    if rest <= 0.0:
+        return
+    for dj in range(2):
+        for di in range(2):
+            row = j0 + dj
+            col = i0 + di
+            if 0 <= row < h and 0 <= col < wd and z <= scene_z[row, col]:
+                energy[row, col] += rest * (ty if dj else 1.0 - ty) * (tx if di else 1.0 - tx) / vis
+
+
+@njit(cache=True, nogil=True)
+def _first_sample(pos, i, near):
+    """Index of droplet i's first finite sample in front of the near plane, or -1."""
     for k in range(pos.shape[0]):
         if np.isfinite(pos[k, i, 0]) and np.isfinite(pos[k, i, 1]) and pos[k, i, 2] >= near:
-            k0 = k
-            break
+            return k
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def _offset(pos, i, k0, splash, copy, radius_px, fx, fy, cx, cy, scene_z, depth_ratio, out):
+    """out[0] = the offset [px] of copy ``copy`` of splash ``splash`` for droplet i (first
+    sample k0): the first of _COPY_TRIES candidates where the scene depth says the same
+    surface is, else (0, 0)."""
+    out[0, 0] = 0.0
+    out[0, 1] = 0.0
     if k0 < 0:
-        return m
+        return
     h, wd = scene_z.shape
     z = float(pos[k0, i, 2])
     x = fx * pos[k0, i, 0] / z + cx
     y = fy * pos[k0, i, 1] / z + cy
     for attempt in range(_COPY_TRIES):
-        ox, oy = _copy_offset(splash, i % m, attempt, radius_px)
+        ox, oy = _copy_offset(splash, copy, attempt, radius_px)
         col = int(math.floor(x + ox))
         row = int(math.floor(y + oy))
         if 0 <= col < wd and 0 <= row < h:
@@ -223,13 +283,17 @@ def _offsets(
             if zs >= z and zs <= z * depth_ratio:
                 out[0, 0] = ox
                 out[0, 1] = oy
-                break
-    return m
+                return
+
+
+def droplet_parts(energy: float, path_px: float) -> int:
+    """How many parts a thinned droplet is drawn as (:data:`PART_PEAK_ALPHA`)."""
+    return int(min(MAX_DROPLET_PARTS, max(1, math.ceil(energy / max(1.0, path_px) / PART_PEAK_ALPHA))))
 
 
 @njit(cache=True, nogil=True)
 def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, step, area, depth_ratio,
-          copy_weight, max_copies, energy, out, fill):  # fmt: skip
+          copy_weight, max_copies, part_peak, max_parts, energy, out, fill):  # fmt: skip
     """One pass over (S, N, 3) positions: deposit the small segments (each droplet's copies),
     count (fill=False) or write (fill=True) the large ones into out (M, 8): start xyz, end
     xyz, radius, weight."""
@@ -247,9 +311,6 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
         if not (r > 0.0 and r < np.inf and w > 0.0 and w < np.inf):
             continue
         n_pieces = 0
-        if fill:
-            _offsets(pos, i, splash_id[i], w, fx, fy, cx, cy, scene_z, near, area, depth_ratio,
-                                copy_weight, max_copies, offs)  # fmt: skip
         for k in range(n_sub):
             ok = True
             for c in range(3):
@@ -314,10 +375,34 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
                         out[m, 6] = r
                         out[m, 7] = w * share
                     m += 1
-        # each droplet goes, whole, to one copy: droplet i to copy i mod m
+        if not fill or n_pieces == 0:
+            continue
+        if w <= copy_weight:  # not thinned (or lightly): in place
+            for q in range(n_pieces):
+                _tent(energy, scene_z, pieces[q, 0], pieces[q, 1], pieces[q, 2], pieces[q, 3])
+            continue
+        # a thinned droplet: to copy i mod m of its splash, in k parts when its energy per
+        # pixel of path is above part_peak (part j > 0 to copy slot i mod m + j m)
+        m_copies = min(max_copies, int(math.ceil(w / copy_weight)))
+        e_tot = 0.0
+        path = 0.0
         for q in range(n_pieces):
-            _tent(energy, scene_z, pieces[q, 0] + offs[0, 0], pieces[q, 1] + offs[0, 1], pieces[q, 2],
-                  pieces[q, 3])  # fmt: skip
+            e_tot += pieces[q, 3]
+            if q:
+                path += math.hypot(pieces[q, 0] - pieces[q - 1, 0], pieces[q, 1] - pieces[q - 1, 1])
+        k_parts = int(min(max_parts, max(1, math.ceil(e_tot / max(1.0, path) / part_peak))))
+        radius_px = math.sqrt(w * area * k_parts / math.pi)
+        k0 = _first_sample(pos, i, near)
+        for j in range(k_parts):
+            _offset(pos, i, k0, splash_id[i], i % m_copies + j * m_copies, radius_px, fx, fy, cx, cy,
+                    scene_z, depth_ratio, offs)  # fmt: skip
+            moved = offs[0, 0] != 0.0 or offs[0, 1] != 0.0
+            for q in range(n_pieces):
+                if moved:
+                    _tent_moved(energy, scene_z, pieces[q, 0], pieces[q, 1], offs[0, 0], offs[0, 1],
+                                pieces[q, 2], pieces[q, 3] / k_parts, depth_ratio)  # fmt: skip
+                else:
+                    _tent(energy, scene_z, pieces[q, 0], pieces[q, 1], pieces[q, 2], pieces[q, 3] / k_parts)
     return m
 
 
@@ -375,7 +460,8 @@ def deposit_paths(
     energy = np.zeros(sz.shape, np.float64)
     args = (float(fx), float(fy), float(cx), float(cy), sz, float(near_m), MIN_SPLAT_RADIUS_PX,
             float(step_px), SPREAD_AREA_PER_WEIGHT_PX2, SPREAD_DEPTH_RATIO,
-            float(min(copy_weight, 1e300)), MAX_SPLASH_COPIES)  # fmt: skip
+            float(min(copy_weight, 1e300)), MAX_SPLASH_COPIES, PART_PEAK_ALPHA,
+            MAX_DROPLET_PARTS)  # fmt: skip
     pos = np.ascontiguousarray(pos)
     m = _walk(pos, radius, w, ids, *args, energy, np.zeros((0, 8)), False)
     out = np.empty((m, 8))
@@ -413,28 +499,13 @@ def deposit_paths_numpy(
     big = ok & (min(fx, fy) * radius / np.maximum(start[:, 2], end[:, 2]) >= MIN_SPLAT_RADIUS_PX)
     h, wd = scene_z.shape
     xs, ys, zs, es = [], [], [], []
+    moved = []  # (x, y, ox, oy, z, e) of the pieces of copies drawn away from their splash
     valid = np.isfinite(pos).all(2)
     for i in range(n):
         r, wi = rad[i], w_in[i]
         if not (r > 0 and np.isfinite(r) and wi > 0 and np.isfinite(wi)):
             continue
-        m = 1 if wi <= copy_weight else min(MAX_SPLASH_COPIES, math.ceil(wi / copy_weight))
-        offsets = np.zeros((m, 2))
         first = np.flatnonzero(valid[:, i] & (pos[:, i, 2] >= near_m))
-        if m > 1 and first.size:
-            p = pos[first[0], i]
-            x0, y0 = fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy
-            cand = copy_offsets_numpy(int(ids[i]), m, math.sqrt(wi * SPREAD_AREA_PER_WEIGHT_PX2 / math.pi))
-            for j in range(m):
-                for ox, oy in cand[j]:
-                    col, row = math.floor(x0 + ox), math.floor(y0 + oy)
-                    if (
-                        0 <= col < wd
-                        and 0 <= row < h
-                        and p[2] <= scene_z[row, col] <= p[2] * SPREAD_DEPTH_RATIO
-                    ):
-                        offsets[j] = ox, oy
-                        break
         segments = []
         for k in range(n_sub):
             if not valid[k, i]:
@@ -450,7 +521,7 @@ def deposit_paths_numpy(
                 segments.append((p, p + 0.5 * (p - pos[k - 1, i]), 0.5 / n_sub))
             if not prev_ok and not next_ok:
                 segments.append((p, p, 1.0 / n_sub))
-        q = 0
+        px, py, pz, pe = [], [], [], []
         for a, b, share in segments:
             if max(a[2], b[2]) < near_m or min(fx, fy) * r / max(a[2], b[2]) >= MIN_SPLAT_RADIUS_PX:
                 continue
@@ -460,17 +531,78 @@ def deposit_paths_numpy(
             t = (np.arange(n_pieces) + 0.5) / n_pieces
             pts = a[None] + t[:, None] * (b - a)[None]
             pts = pts[pts[:, 2] >= near_m]
-            copy = np.full(pts.shape[0], i % m)
-            q += pts.shape[0]
             z = pts[:, 2]
-            xs.append(fx * pts[:, 0] / z + cx - 0.5 + offsets[copy, 0])
-            ys.append(fy * pts[:, 1] / z + cy - 0.5 + offsets[copy, 1])
-            zs.append(z)
-            es.append(4.0 * wi * share * fx * fy * r * r / n_pieces / z**2)
+            px.append(fx * pts[:, 0] / z + cx - 0.5)
+            py.append(fy * pts[:, 1] / z + cy - 0.5)
+            pz.append(z)
+            pe.append(4.0 * wi * share * fx * fy * r * r / n_pieces / z**2)
+        if not px:
+            continue
+        px, py, pz, pe = (np.concatenate(v) for v in (px, py, pz, pe))
+        if wi <= copy_weight:
+            xs.append(px), ys.append(py), zs.append(pz), es.append(pe)
+            continue
+        # thinned: droplet i to copy i mod m of its splash, in k parts (part j: slot i mod m + j m)
+        m = min(MAX_SPLASH_COPIES, math.ceil(wi / copy_weight))
+        k_parts = droplet_parts(float(pe.sum()), float(np.hypot(np.diff(px), np.diff(py)).sum()))
+        radius_px = math.sqrt(wi * SPREAD_AREA_PER_WEIGHT_PX2 * k_parts / math.pi)
+        slots = i % m + m * np.arange(k_parts)
+        cand = copy_offsets_numpy(int(ids[i]), slots, radius_px)
+        for j in range(k_parts):
+            offset = None
+            if first.size:
+                p = pos[first[0], i]
+                x0, y0 = fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy
+                for ox, oy in cand[j]:
+                    col, row = math.floor(x0 + ox), math.floor(y0 + oy)
+                    if (
+                        0 <= col < wd
+                        and 0 <= row < h
+                        and p[2] <= scene_z[row, col] <= p[2] * SPREAD_DEPTH_RATIO
+                    ):
+                        offset = (ox, oy)
+                        break
+            if offset is None:
+                xs.append(px), ys.append(py), zs.append(pz), es.append(pe / k_parts)
+            else:
+                moved.append((px, py, offset[0], offset[1], pz, pe / k_parts))
     energy = np.zeros((h, wd))
     if xs:
         _tent_numpy(energy, scene_z, *(np.concatenate(v) for v in (xs, ys, zs, es)))
+    for x, y, ox, oy, z, e in moved:
+        _moved_numpy(energy, scene_z, x, y, ox, oy, z, e)
     return (start[big], end[big], radius[big], w[big]), energy.astype(np.float32)
+
+
+def _tent_weights(x, y, h, wd):
+    """The four tent pixels of points (x, y): rows, cols (P, 4) int, weights (P, 4), inside (P, 4)."""
+    i0, j0 = np.floor(x), np.floor(y)
+    tx, ty = x - i0, y - j0
+    rows, cols, wgts = [], [], []
+    for dj in (0, 1):
+        for di in (0, 1):
+            rows.append((j0 + dj).astype(np.int64))
+            cols.append((i0 + di).astype(np.int64))
+            wgts.append((tx if di else 1 - tx) * (ty if dj else 1 - ty))
+    rows, cols, wgts = np.stack(rows, 1), np.stack(cols, 1), np.stack(wgts, 1)
+    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < wd)
+    return np.where(inside, rows, 0), np.where(inside, cols, 0), wgts, inside
+
+
+def _moved_numpy(energy, scene_z, x, y, ox, oy, z, e) -> None:
+    """Pieces of one moved copy (the kernel's ``_tent_moved``, from its docstring)."""
+    h, wd = scene_z.shape
+    r0, c0, w0, in0 = _tent_weights(x, y, h, wd)
+    vis0 = in0 & (z[:, None] <= scene_z[r0, c0])
+    vis = (w0 * vis0).sum(1)
+    r1, c1, w1, in1 = _tent_weights(x + ox, y + oy, h, wd)
+    zs1 = scene_z[r1, c1]
+    ok1 = in1 & (z[:, None] <= zs1) & (zs1 <= SPREAD_DEPTH_RATIO * z[:, None])
+    placed = (w1 * ok1).sum(1)
+    np.add.at(energy, (r1[ok1], c1[ok1]), ((e * vis)[:, None] * w1)[ok1])
+    rest = np.where(vis > 0, e * vis * (1.0 - placed), 0.0)
+    share = np.where(vis0, w0, 0.0) / np.where(vis > 0, vis, 1.0)[:, None]
+    np.add.at(energy, (r0[vis0], c0[vis0]), (rest[:, None] * share)[vis0])
 
 
 def _tent_numpy(energy, scene_z, x, y, z, e) -> None:
