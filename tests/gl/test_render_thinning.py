@@ -199,3 +199,58 @@ def test_the_thin_streak_check_catches_the_widened_disc(wide_renderer):
     a = heavy[..., 3].astype(np.float64)
     assert a.sum() == pytest.approx(one, rel=0.03)
     assert _widest_blob_px(a) >= 5
+
+
+@pytest.fixture(scope="module")
+def hd_renderer(ctx):
+    """192x108 (fx = 166 px): droplets twice as wide on screen as in ``wide_renderer``."""
+    r = Renderer(Intrinsics.from_fov(192, 108, 60.0), ctx)
+    r.set_streak_textures(constant_textures([0.6, 0.7, 0.8]))
+    r.set_droplet_sprite(disc_sprite(16, [0.9, 1.0, 1.1]))
+    yield r
+    r.release()
+
+
+def _heavy_splash_pair(renderer, weight_error=1.0, parts=32):
+    """4000 splashes of 40 droplets (r_px 0.04) against 4 of them with weight 1000: the weights
+    of 1080p at 100 mm/h, where one thinned droplet alone puts several units of alpha on its
+    few pixels. ``parts``: MAX_DROPLET_PARTS (1: each droplet drawn whole, at one copy)."""
+    from unittest import mock
+
+    from compositor.gl import _paths
+
+    k = renderer.intrinsics
+    n, m, n_droplet = 4000, 4, 40
+    pos, z_m = _splashes(k, np.random.default_rng(2007), n, n_droplet)
+    renderer.set_scene_depth(np.full((k.height, k.width), z_m + 0.05))
+    radius = np.full(pos.shape[1], 0.002, np.float32)
+    splash = np.repeat(np.arange(n), n_droplet)
+
+    def render(p, w):
+        md = p.shape[1]
+        batch = DropletBatch(p, radius[:md], np.full(md, w, np.float32), splash[:md])
+        with mock.patch.object(_paths, "MAX_DROPLET_PARTS", parts):
+            return renderer.render_droplets(batch, "analytic", merge_subpixel=True).copy()
+
+    full = render(pos, 1.0)
+    thin = render(pos[:, : m * n_droplet], weight_error * n / m)
+    return _stats(full), _stats(thin)
+
+
+def test_heavily_thinned_splashes_keep_their_alpha_after_the_clamp(hd_renderer):
+    """Weight 1000: the droplets drawn in parts at their own copy positions keep the alpha of
+    the 4000 splashes within 3 % (measured 0.984), with no more saturated pixels (+0.1 %)."""
+    (a_full, sat_full), (a_thin, sat_thin) = _heavy_splash_pair(hd_renderer)
+    assert a_full > 0.02
+    assert abs(a_thin / a_full - 1.0) < ALPHA_RTOL
+    assert sat_thin <= sat_full + SATURATED_EXCESS
+
+
+def test_the_heavy_splash_check_catches_whole_droplets_and_a_5_percent_error(hd_renderer):
+    """The same check fails for a 5 % weight error, and for droplets drawn whole (one copy
+    each: the rule before, measured 0.51 of the alpha and 1.5 % of the frame saturated)."""
+    (a_full, _), (a_bad, _) = _heavy_splash_pair(hd_renderer, weight_error=0.95)
+    assert abs(a_bad / a_full - 1.0) > ALPHA_RTOL
+    (a_full, sat_full), (a_old, sat_old) = _heavy_splash_pair(hd_renderer, parts=1)
+    assert a_old / a_full - 1.0 < -ALPHA_RTOL
+    assert sat_old > sat_full + SATURATED_EXCESS
