@@ -440,7 +440,7 @@ MAX_STREAK_COPIES: int = 32
 STREAK_COPY_AREA_FOOTPRINTS: float = 4.0
 
 
-def streak_copies(data: np.ndarray, fx: float, fy: float) -> np.ndarray:
+def streak_copies(data: np.ndarray, fx: float, fy: float, image_px=None) -> np.ndarray:
     """Thinned streaks drawn as several copies at their own positions (issue 15 §1).
 
     A far drop kept with weight w stands for w drops scattered through its slab. Drawn in one
@@ -469,6 +469,8 @@ def streak_copies(data: np.ndarray, fx: float, fy: float) -> np.ndarray:
         Packed segments (:func:`pack_segments`).
     fx, fy : float
         Focal lengths [px].
+    image_px : (cx, cy, width, height), optional
+        See :func:`streak_copy_plan`.
 
     Returns
     -------
@@ -480,7 +482,7 @@ def streak_copies(data: np.ndarray, fx: float, fy: float) -> np.ndarray:
         return data
     whole = (data["v0"] == 0.0) & (data["v1"] == 1.0)
     src, shift, weight = streak_copy_plan(
-        data["start"], data["end"], data["radius"], data["weight"], fx, fy, eligible=whole
+        data["start"], data["end"], data["radius"], data["weight"], fx, fy, eligible=whole, image_px=image_px
     )
     if not src.size:
         return data
@@ -501,6 +503,7 @@ def streak_copy_plan(
     fx: float,
     fy: float,
     eligible: np.ndarray | None = None,
+    image_px: tuple[float, float, float, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The copies :func:`streak_copies` draws (also used by the numpy reference).
 
@@ -514,6 +517,8 @@ def streak_copy_plan(
         Focal lengths [px].
     eligible : (N,) bool ndarray, optional
         Which segments may be copied (default all).
+    image_px : (cx, cy, width, height), optional
+        The image [px]: copies that would leave it are reflected into it.
 
     Returns
     -------
@@ -556,10 +561,22 @@ def streak_copy_plan(
     u1 = _unit(key)
     u2 = _unit(key ^ np.uint64(0x94D049BB133111EB))
     rho = radius_px * np.sqrt(u1)
+    dx = rho * np.cos(2.0 * np.pi * u2)
+    dy = rho * np.sin(2.0 * np.pi * u2)
+    if image_px is not None:
+        # a copy that would leave the image is reflected into it (offset -> -offset on that
+        # axis): the field's drops beyond the border, which are not drawn, would have sent
+        # copies in as often (a uniform field), so the frame keeps its energy, not 2-3 % less
+        cx, cy, width, height = image_px
+        mid = 0.5 * (p0[src] + p1[src])
+        x_mid = fx * mid[:, 0] / mid[:, 2] + cx
+        y_mid = fy * mid[:, 1] / mid[:, 2] + cy
+        dx = np.where((x_mid + dx < 0.0) | (x_mid + dx > width), -dx, dx)
+        dy = np.where((y_mid + dy < 0.0) | (y_mid + dy > height), -dy, dy)
     z_mid = 0.5 * (p0[src, 2] + p1[src, 2])
     shift = np.zeros((src.size, 3))
-    shift[:, 0] = rho * np.cos(2.0 * np.pi * u2) * z_mid / fx
-    shift[:, 1] = rho * np.sin(2.0 * np.pi * u2) * z_mid / fy
+    shift[:, 0] = dx * z_mid / fx
+    shift[:, 1] = dy * z_mid / fy
     return src, shift, w[src] / m
 
 

@@ -204,7 +204,14 @@ def streaks_numpy(
         whole = np.isfinite(start).all(1) & np.isfinite(end).all(1) & (radius > 0) & (weight > 0)
         whole &= (start[:, 2] >= near_m) & (end[:, 2] >= near_m)
     src, shift, w_copy = streak_copy_plan(
-        start, end, radius, weight, intrinsics.fx, intrinsics.fy, eligible=whole
+        start,
+        end,
+        radius,
+        weight,
+        intrinsics.fx,
+        intrinsics.fy,
+        eligible=whole,
+        image_px=(intrinsics.cx, intrinsics.cy, intrinsics.width, intrinsics.height),
     )
     copied = np.zeros(len(batch), bool)
     copied[src] = True

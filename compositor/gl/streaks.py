@@ -148,7 +148,8 @@ class StreakPass:
                 f"the texture array's 0..{self._streak_layers - 1}"
             )
         # thinned far drops as several thin copies, not one widened disc (issue 15 §1)
-        data = streak_copies(data, self.intrinsics.fx, self.intrinsics.fy)
+        k = self.intrinsics
+        data = streak_copies(data, k.fx, k.fy, (k.cx, k.cy, k.width, k.height))
         self._begin_accumulation(self._target("rain") if keep_on_gpu else None)
         self._draw_segments(data, self._streak_tex)
         if keep_on_gpu:

@@ -80,7 +80,7 @@ def test_the_rain_check_catches_the_unspread_rule_and_a_5_percent_error(wide_ren
         from unittest import mock
 
         # ... and no copies (gl/_prep.streak_copies): one place, the drop's own size
-        with mock.patch("compositor.gl.streaks.streak_copies", lambda data, fx, fy: data):
+        with mock.patch("compositor.gl.streaks.streak_copies", lambda data, *args: data):
             (a_full, sat_full), (a_old, sat_old) = _rain_pair(wide_renderer)
     finally:
         from compositor.gl._prep import MAX_SPREAD_ALPHA
@@ -162,7 +162,7 @@ def _heavy_far_drop(renderer, copies=True):
     radius = 0.05 * 30.0 / k.fx
     start = np.array([[0.0, -0.3, 30.0]])  # near the image centre
     end = start + [0.0, 9.0 / 48.0, 0.0]
-    patch = mock.patch("compositor.gl.streaks.streak_copies", lambda data, fx, fy: data)
+    patch = mock.patch("compositor.gl.streaks.streak_copies", lambda data, *args: data)
     with patch if not copies else mock.patch.dict({}):
         heavy = renderer.render_streaks(streak_batch(start, end, radius, weight=333.0)).copy()
     return heavy, 333.0 * np.pi * 0.05**2
@@ -254,3 +254,25 @@ def test_the_heavy_splash_check_catches_whole_droplets_and_a_5_percent_error(hd_
     (a_full, sat_full), (a_old, sat_old) = _heavy_splash_pair(hd_renderer, parts=1)
     assert a_old / a_full - 1.0 < -ALPHA_RTOL
     assert sat_old > sat_full + SATURATED_EXCESS
+
+
+def test_streak_copies_match_the_numpy_reference(wide_renderer):
+    """Far drops of weight 333 near the frame's border (copies reflected into it): the GL pass
+    equals ``reference.streaks_numpy`` (the render tests' tolerance), and keeps w pi r_px^2."""
+    from render_helpers import assert_pass_close
+
+    from compositor.gl.reference import streaks_numpy
+
+    k = wide_renderer.intrinsics
+    wide_renderer.set_scene_depth(np.full((k.height, k.width), np.inf))
+    z, r_px = 30.0, 0.05
+    px = np.array([2.0, 48.0, 93.0, 10.0])
+    py = np.array([3.0, 50.0, 27.0, 20.0])
+    start = np.c_[(px - k.cx) * z / k.fx, (py - k.cy) * z / k.fy, np.full(4, z)]
+    end = start + [0.0, 9.0 / 48.0, 0.0]
+    batch = streak_batch(start, end, r_px * z / k.fx, weight=333.0)
+    gl = wide_renderer.render_streaks(batch).astype(np.float64)
+    ref = streaks_numpy(batch, k, None, constant_textures([0.6, 0.7, 0.8]))
+    assert_pass_close("streaks", gl, ref)
+    # 4 x 333 pi r_px^2, within 3 % (sub-pixel discs sampled at pixel centres; 48 copies)
+    assert gl[..., 3].sum() == pytest.approx(4 * 333.0 * np.pi * r_px**2, rel=0.03)
