@@ -41,6 +41,16 @@ stands for would be scattered: the same energy, m times less piled up, and spark
 than a smooth disc (which reads as a blob). On the 640x360 street at 25 mm/h the clamp then
 takes 1.5 % of the point energy instead of 6.3 % (in place).
 
+Where one thinned droplet alone would saturate its pixels (weights ~10^3 at 1080p and
+100 mm/h), it is drawn in ``k`` parts of energy 1/k each, part j at copy slot
+``i mod m + j m`` of its splash, over a disc k times larger (:data:`PART_PEAK_ALPHA`,
+:func:`droplet_parts`). A moved copy's piece keeps exactly the energy the droplet shows in
+place: its tent is depth-tested where the droplet is, and that visible energy is put on the
+moved tent's pixels of the same surface (``z <= z_s <= SPREAD_DEPTH_RATIO z``), what the moved
+tent cannot place staying in place (``_tent_moved``). Testing the depth at the moved position
+instead lost 0.7 % of the street's splash energy (droplets falling back onto their surface,
+moved to where it is nearer).
+
 The numba kernel :func:`deposit_paths` does both in one pass over the (S, N) positions with
 no per-segment arrays (1.4 M droplets x 8 sub-frames at 1080p); :func:`deposit_paths_numpy`
 is its reference, built from ``droplet_segments`` and vectorised numpy, for the tests.

@@ -28,7 +28,8 @@ MIN_SPLAT_RADIUS_PX: float = 0.75
 #: projected length [px]) is at most this, or at most what the same drop of weight 1 gives
 #: (:func:`spread_scale`). 0.125 keeps the sum of a few overlapping spread streaks below the
 #: clamp (the thinned far rain of the sample street covers ~7 % of the frame's alpha); a drop
-#: of weight 1 is never widened.
+#: of weight 1 is never widened. A heavy segment is first drawn as copies (:func:`streak_copies`)
+#: of this peak; only what a copy capped at MAX_STREAK_COPIES still carries above it is widened.
 MAX_SPREAD_ALPHA: float = 0.125
 
 #: A segment whose motion relative to the pixel ray is below 1e-4 drop radii over the
