@@ -27,17 +27,17 @@ spaced at most half a pixel sum along the path to a constant within a few percen
 trail's intensity along it is flat. A static sub-pixel droplet shares its energy between the
 up to four pixels around it (by its sub-pixel position) instead of one.
 
-Thinned splashes (issue 15 §1). A splash the level of detail keeps with weight w stands for
-w splashes. Drawn in one place, its droplets (all from one impact point) put w times one
-splash's energy on a few pixels, which saturate, and the alpha clamp loses what the weight
-keeps. Its sub-pixel droplets are therefore drawn as ``m = ceil(w / SPLASH_COPY_WEIGHT)``
-copies: copy j of every droplet of the splash is moved by the same pixel offset, uniform in a
-disc of area ``w SPREAD_AREA_PER_WEIGHT_PX2`` around the splash (a deterministic hash of the
-splash and j, so every frame and every chunk draws it alike), where the scene depth says the
-same surface is (:data:`SPREAD_DEPTH_RATIO`), and each droplet goes, whole, with its
-continuous path and weight, to one copy (droplet i to copy i mod m: the cost of drawing it
-once). So the pass holds m splashes, each 1/m of the kept one's droplets, where the w it
-stands for would be scattered: the same energy, m times less piled up, and sparkle rather
+Thinned splashes (issue 15 §1). A splash the level of detail keeps with weight w stands for w
+splashes. Drawn in one place, its droplets (all from one impact point) put w times one splash's
+energy on a few pixels, which saturate, and the alpha clamp loses what the weight keeps. Its
+sub-pixel droplets are therefore drawn as ``m = ceil(w / SPLASH_COPY_WEIGHT)`` copies: copy j
+of every droplet of the splash is moved by the same pixel offset, uniform in a disc of area ``w
+SPREAD_AREA_PER_WEIGHT_PX2`` (radius at most ``MAX_SPREAD_RADIUS_PX``) around the splash (a
+deterministic hash of the splash and j, so every frame and every chunk draws it alike), where
+the scene depth says the same surface is (:data:`SPREAD_DEPTH_RATIO`), and each droplet goes,
+whole, with its continuous path and weight, to one copy (droplet i to copy i mod m: the cost of
+drawing it once). So the pass holds m splashes, each 1/m of the kept one's droplets, where the
+w it stands for would be scattered: the same energy, m times less piled up, and sparkle rather
 than a smooth disc (which reads as a blob). On the 640x360 street at 25 mm/h the clamp then
 takes 1.5 % of the point energy instead of 6.3 % (in place).
 
@@ -93,10 +93,17 @@ PART_PEAK_ALPHA: float = 0.25
 MAX_DROPLET_PARTS: int = 32
 
 #: Image area per unit of weight over which the copies of a thinned splash are scattered
-#: [px^2]: the w splashes it stands for would have been spread about one per pixel. An
-#: assumption (on the sample street at 640x360 and 25 mm/h ~55k splashes are alive over ~100k
-#: pixels of ground, ~0.5 per pixel), which sets only where the copies fall, never the energy.
-SPREAD_AREA_PER_WEIGHT_PX2: float = 1.0
+#: [px^2]. An assumption, which sets only where the copies fall, never the energy: the w
+#: splashes a kept one stands for are spread over the band of the surface where splashes are
+#: this small. With 1 px^2 (about one splash per pixel, the density of the 640x360 street at
+#: 25 mm/h) the 13 copies of a weight-100 splash formed a sparkling cluster ~11 px wide that
+#: reads as a soft blob on the road at 1:1; with 16 px^2 they are separate sparkles (the
+#: street's splash alpha unchanged to 0.1 %).
+SPREAD_AREA_PER_WEIGHT_PX2: float = 16.0
+
+#: Largest radius of the disc a thinned splash's copies are scattered over [px]: bounds how
+#: far a copy moves (the weights ~10^3 of 1080p at 100 mm/h, with parts, would give ~400 px).
+MAX_SPREAD_RADIUS_PX: float = 64.0
 
 #: A copy lands only where the scene depth z_s satisfies z <= z_s <= this x z (z the
 #: droplet's depth at its first sample): on the surface its splash is on, not in front of a
@@ -303,7 +310,7 @@ def droplet_parts(energy: float, path_px: float) -> int:
 
 @njit(cache=True, nogil=True)
 def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, step, area, depth_ratio,
-          copy_weight, max_copies, part_peak, max_parts, energy, out, fill):  # fmt: skip
+          copy_weight, max_copies, part_peak, max_parts, max_radius, energy, out, fill):  # fmt: skip
     """One pass over (S, N, 3) positions: deposit the small segments (each droplet's copies),
     count (fill=False) or write (fill=True) the large ones into out (M, 8): start xyz, end
     xyz, radius, weight."""
@@ -401,7 +408,7 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
             if q:
                 path += math.hypot(pieces[q, 0] - pieces[q - 1, 0], pieces[q, 1] - pieces[q - 1, 1])
         k_parts = int(min(max_parts, max(1, math.ceil(e_tot / max(1.0, path) / part_peak))))
-        radius_px = math.sqrt(w * area * k_parts / math.pi)
+        radius_px = min(max_radius, math.sqrt(w * area * k_parts / math.pi))
         k0 = _first_sample(pos, i, near)
         for j in range(k_parts):
             _offset(pos, i, k0, splash_id[i], i % m_copies + j * m_copies, radius_px, fx, fy, cx, cy,
@@ -429,6 +436,7 @@ def deposit_paths(
     step_px: float = PATH_STEP_PX,
     splash_id: np.ndarray | None = None,
     copy_weight: float = SPLASH_COPY_WEIGHT,
+    spread_area_px2: float = SPREAD_AREA_PER_WEIGHT_PX2,
 ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """Split a droplet exposure into capsules and the point energies of sub-pixel paths (numba).
 
@@ -450,6 +458,8 @@ def deposit_paths(
         its own.
     copy_weight : float
         :data:`SPLASH_COPY_WEIGHT` (``inf``: thinned splashes are drawn in one place).
+    spread_area_px2 : float
+        :data:`SPREAD_AREA_PER_WEIGHT_PX2`.
 
     Returns
     -------
@@ -469,9 +479,9 @@ def deposit_paths(
     sz = np.ascontiguousarray(scene_z, np.float64)
     energy = np.zeros(sz.shape, np.float64)
     args = (float(fx), float(fy), float(cx), float(cy), sz, float(near_m), MIN_SPLAT_RADIUS_PX,
-            float(step_px), SPREAD_AREA_PER_WEIGHT_PX2, SPREAD_DEPTH_RATIO,
+            float(step_px), float(spread_area_px2), SPREAD_DEPTH_RATIO,
             float(min(copy_weight, 1e300)), MAX_SPLASH_COPIES, PART_PEAK_ALPHA,
-            MAX_DROPLET_PARTS)  # fmt: skip
+            MAX_DROPLET_PARTS, MAX_SPREAD_RADIUS_PX)  # fmt: skip
     pos = np.ascontiguousarray(pos)
     m = _walk(pos, radius, w, ids, *args, energy, np.zeros((0, 8)), False)
     out = np.empty((m, 8))
@@ -492,6 +502,7 @@ def deposit_paths_numpy(
     step_px: float = PATH_STEP_PX,
     splash_id: np.ndarray | None = None,
     copy_weight: float = SPLASH_COPY_WEIGHT,
+    spread_area_px2: float = SPREAD_AREA_PER_WEIGHT_PX2,
 ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """Reference of :func:`deposit_paths` (same arguments and results; capsules in
     :func:`droplet_segments` order), written from the module docstring in plain numpy: the
@@ -555,7 +566,7 @@ def deposit_paths_numpy(
         # thinned: droplet i to copy i mod m of its splash, in k parts (part j: slot i mod m + j m)
         m = min(MAX_SPLASH_COPIES, math.ceil(wi / copy_weight))
         k_parts = droplet_parts(float(pe.sum()), float(np.hypot(np.diff(px), np.diff(py)).sum()))
-        radius_px = math.sqrt(wi * SPREAD_AREA_PER_WEIGHT_PX2 * k_parts / math.pi)
+        radius_px = min(MAX_SPREAD_RADIUS_PX, math.sqrt(wi * spread_area_px2 * k_parts / math.pi))
         slots = i % m + m * np.arange(k_parts)
         cand = copy_offsets_numpy(int(ids[i]), slots, radius_px)
         for j in range(k_parts):

@@ -171,9 +171,10 @@ def test_continuous_and_subframe_passes_carry_the_same_energy(renderer, camera):
 
 
 def test_numba_kernel_matches_the_numpy_reference_for_thinned_splashes(camera):
-    """Splashes of weight 20..300 (3..38 copies over discs of 2.5..10 px radius) on a
-    surface with sky above and a pole in front: the energies agree (rtol 1e-5, as above); the
-    copies add nothing to the sky or the pole that the splashes drawn in place do not."""
+    """Splashes of weight 20..300 (3..38 copies over discs of 2.5..10 px radius: 1 px^2 per
+    weight, so that the 64x48 frame holds them) on a surface with sky above and a pole in
+    front: the energies agree (rtol 1e-5, as above); the copies add nothing to the sky or the
+    pole that the splashes drawn in place do not."""
     rng = np.random.default_rng(151)
     b = ballistic_droplets(rng, 60, 8, radius_m=(0.0005, 0.002), speed_m_s=2.0)
     splash = np.repeat(np.arange(12), 5)  # 12 splashes of 5 droplets
@@ -183,8 +184,8 @@ def test_numba_kernel_matches_the_numpy_reference_for_thinned_splashes(camera):
     scene_z[:8] = np.inf  # sky
     k = camera
     args = (b.positions_cam_m, b.radius_m, weight, k.fx, k.fy, k.cx, k.cy, scene_z)
-    _, en1 = deposit_paths(*args, splash_id=splash)
-    _, en2 = deposit_paths_numpy(*args, splash_id=splash)
+    _, en1 = deposit_paths(*args, splash_id=splash, spread_area_px2=1.0)
+    _, en2 = deposit_paths_numpy(*args, splash_id=splash, spread_area_px2=1.0)
     _, in_place = deposit_paths(*args, splash_id=splash, copy_weight=np.inf)
     assert en2.sum() > 0.5
     # the copies moved the energy of the droplets 2-2.5 m away (the 3 m surface is within
