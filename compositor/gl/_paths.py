@@ -29,27 +29,25 @@ up to four pixels around it (by its sub-pixel position) instead of one.
 
 Thinned splashes (issue 15 §1). A splash the level of detail keeps with weight w stands for w
 splashes. Drawn in one place, its droplets (all from one impact point) put w times one splash's
-energy on a few pixels, which saturate, and the alpha clamp loses what the weight keeps. Its
-sub-pixel droplets are therefore drawn as ``m = ceil(w / SPLASH_COPY_WEIGHT)`` copies: copy j
-of every droplet of the splash is moved by the same pixel offset, uniform in a disc of area ``w
-SPREAD_AREA_PER_WEIGHT_PX2`` (radius at most ``MAX_SPREAD_RADIUS_PX``) around the splash (a
-deterministic hash of the splash and j, so every frame and every chunk draws it alike), where
-the scene depth says the same surface is (:data:`SPREAD_DEPTH_RATIO`), and each droplet goes,
-whole, with its continuous path and weight, to one copy (droplet i to copy i mod m: the cost of
-drawing it once). So the pass holds m splashes, each 1/m of the kept one's droplets, where the
-w it stands for would be scattered: the same energy, m times less piled up, and sparkle rather
-than a smooth disc (which reads as a blob). On the 640x360 street at 25 mm/h the clamp then
-takes 1.5 % of the point energy instead of 6.3 % (in place).
-
-Where one thinned droplet alone would saturate its pixels (weights ~10^3 at 1080p and
-100 mm/h), it is drawn in ``k`` parts of energy 1/k each, part j at copy slot
-``i mod m + j m`` of its splash, over a disc k times larger (:data:`PART_PEAK_ALPHA`,
-:func:`droplet_parts`). A moved copy's piece keeps exactly the energy the droplet shows in
-place: its tent is depth-tested where the droplet is, and that visible energy is put on the
-moved tent's pixels of the same surface (``z <= z_s <= SPREAD_DEPTH_RATIO z``), what the moved
-tent cannot place staying in place (``_tent_moved``). Testing the depth at the moved position
-instead lost 0.7 % of the street's splash energy (droplets falling back onto their surface,
-moved to where it is nearer).
+energy on a few pixels, which saturate, and the alpha clamp loses what the weight keeps. A sub-
+pixel droplet of weight w > SPLASH_COPY_WEIGHT is therefore drawn away from its splash, with
+its continuous path and weight: moved by a pixel offset uniform in a disc of area ``w
+SPREAD_AREA_PER_WEIGHT_PX2`` (radius at most ``MAX_SPREAD_RADIUS_PX``) around it (a
+deterministic hash of the splash and the droplet's copy slot), where the scene depth says the
+same surface is (:data:`SPREAD_DEPTH_RATIO`; up to :data:`_COPY_TRIES` offsets, else in place).
+Where the droplet alone would still saturate its pixels (weights ~10^3 at 1080p and 100 mm/h)
+it is drawn in ``k`` parts of energy 1/k, each at its own slot ``i K + j`` (K =
+MAX_DROPLET_PARTS) over a disc k times larger (:data:`PART_PEAK_ALPHA`, :func:`droplet_parts`).
+So the pass holds the kept droplets scattered as the w splashes they stand for would be: the
+same energy, not piled up, sparkle rather than a smooth disc (which reads as a blob). Each
+droplet is scattered on its own (a far splash's shape is below a pixel); grouping a splash's
+droplets into ceil(w / 8) copies, as the first version did, left 8 splashes' droplets at each
+copy's impact point, which at 1080p and 100 mm/h saturated 0.3 % of the frame. A moved piece
+keeps exactly the energy the droplet shows in place: its tent is depth-tested where the droplet
+is, and that visible energy is put on the moved tent's pixels of the same surface (``z <= z_s
+<= SPREAD_DEPTH_RATIO z``), what the moved tent cannot place staying in place
+(``_tent_moved``). Testing the depth at the moved position instead lost 0.7 % of the street's splash energy
+(droplets falling back onto their surface, moved to where it is nearer).
 
 The numba kernel :func:`deposit_paths` does both in one pass over the (S, N) positions with
 no per-segment arrays (1.4 M droplets x 8 sub-frames at 1080p); :func:`deposit_paths_numpy`
@@ -69,15 +67,12 @@ from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, droplet_segments
 #: (see the module docstring: tents at <= 0.5 px spacing sum to a flat trail).
 PATH_STEP_PX: float = 0.5
 
-#: Weight per copy of a thinned splash (issue 15 §1, module docstring): a splash of weight w
-#: is drawn as ceil(w / this) copies. The splash budget's weights reach 310 on the 640x360
-#: street at 25 mm/h; measured there (frame 11, 56k droplets), the clamp takes 6.3 % of the
-#: point energy in place, 1.5 % with 8, 1.2 % with 4, 1.0 % with 2 (the deposit: 0.17, 0.26,
-#: 0.40 s, against 0.18 s in place; the copies' offsets cost): 8 is where more stop paying.
+#: Weight above which a splash droplet is drawn away from its splash (issue 15 §1, module
+#: docstring); a lighter one (w <= 8: at most 8 splashes' droplets on one impact point) is
+#: drawn in place. The first version grouped a splash's droplets into ceil(w / this) copies;
+#: measured then on the 640x360 street (frame 11, 56k droplets) the clamp took 6.3 % of the
+#: point energy in place, 1.5 % with 8, 1.0 % with 2.
 SPLASH_COPY_WEIGHT: float = 8.0
-
-#: Most copies of one thinned splash (bounds the cost; beyond it the copies carry more).
-MAX_SPLASH_COPIES: int = 64
 
 #: Peak alpha one drawn part of a thinned droplet may add to a pixel [1] (issue 15 §1). A
 #: droplet of a splash kept with weight w carries w droplets' energy; at 1080p and 100 mm/h
@@ -86,8 +81,10 @@ MAX_SPLASH_COPIES: int = 64
 #: whose energy per pixel of its path, ``E / max(1, L)`` (E its deposited energy, L its
 #: projected path length [px]), exceeds this is drawn as ``k = ceil(E / max(1, L) / this)``
 #: parts of energy E / k, each at its own copy position (up to :data:`MAX_DROPLET_PARTS`).
-#: 0.25: four overlapping parts reach the clamp.
-PART_PEAK_ALPHA: float = 0.25
+#: Measured on the 1080p street at 100 mm/h (frame 11): the point energies lose 0.52 % to
+#: the clamp and saturate 0.078 % of the frame with 0.25, 0.31 % and 0.041 % with 0.1 (the
+#: deposit 0.56-0.80 s and 0.82-0.94 s; 0.52-0.54 s both at 25 mm/h, 0.34 s in place).
+PART_PEAK_ALPHA: float = 0.1
 
 #: Most parts one thinned droplet is drawn as (bounds the deposit's cost).
 MAX_DROPLET_PARTS: int = 32
@@ -158,13 +155,6 @@ def copy_offsets_numpy(splash: int, copies, radius_px: float) -> np.ndarray:
     u2 = (splitmix64(key ^ np.uint64(_MIX2)) >> np.uint64(11)).astype(np.float64) / 9007199254740992.0
     rho = radius_px * np.sqrt(u1)
     return np.stack([rho * np.cos(2 * np.pi * u2), rho * np.sin(2 * np.pi * u2)], -1)
-
-
-def copies_of(weight: float) -> int:
-    """How many copies a splash of this weight is drawn as."""
-    return (
-        1 if weight <= SPLASH_COPY_WEIGHT else min(MAX_SPLASH_COPIES, math.ceil(weight / SPLASH_COPY_WEIGHT))
-    )
 
 
 @njit(cache=True, nogil=True)
@@ -310,7 +300,7 @@ def droplet_parts(energy: float, path_px: float) -> int:
 
 @njit(cache=True, nogil=True)
 def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, step, area, depth_ratio,
-          copy_weight, max_copies, part_peak, max_parts, max_radius, energy, out, fill):  # fmt: skip
+          copy_weight, part_peak, max_parts, max_radius, energy, out, fill):  # fmt: skip
     """One pass over (S, N, 3) positions: deposit the small segments (each droplet's copies),
     count (fill=False) or write (fill=True) the large ones into out (M, 8): start xyz, end
     xyz, radius, weight."""
@@ -398,9 +388,8 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
             for q in range(n_pieces):
                 _tent(energy, scene_z, pieces[q, 0], pieces[q, 1], pieces[q, 2], pieces[q, 3])
             continue
-        # a thinned droplet: to copy i mod m of its splash, in k parts when its energy per
-        # pixel of path is above part_peak (part j > 0 to copy slot i mod m + j m)
-        m_copies = min(max_copies, int(math.ceil(w / copy_weight)))
+        # a thinned droplet: scattered on its own (copy slot i K + j, K = max_parts), in k parts
+        # when its energy per pixel of path is above part_peak
         e_tot = 0.0
         path = 0.0
         for q in range(n_pieces):
@@ -411,7 +400,7 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
         radius_px = min(max_radius, math.sqrt(w * area * k_parts / math.pi))
         k0 = _first_sample(pos, i, near)
         for j in range(k_parts):
-            _offset(pos, i, k0, splash_id[i], i % m_copies + j * m_copies, radius_px, fx, fy, cx, cy,
+            _offset(pos, i, k0, splash_id[i], i * max_parts + j, radius_px, fx, fy, cx, cy,
                     scene_z, depth_ratio, offs)  # fmt: skip
             moved = offs[0, 0] != 0.0 or offs[0, 1] != 0.0
             for q in range(n_pieces):
@@ -480,7 +469,7 @@ def deposit_paths(
     energy = np.zeros(sz.shape, np.float64)
     args = (float(fx), float(fy), float(cx), float(cy), sz, float(near_m), MIN_SPLAT_RADIUS_PX,
             float(step_px), float(spread_area_px2), SPREAD_DEPTH_RATIO,
-            float(min(copy_weight, 1e300)), MAX_SPLASH_COPIES, PART_PEAK_ALPHA,
+            float(min(copy_weight, 1e300)), PART_PEAK_ALPHA,
             MAX_DROPLET_PARTS, MAX_SPREAD_RADIUS_PX)  # fmt: skip
     pos = np.ascontiguousarray(pos)
     m = _walk(pos, radius, w, ids, *args, energy, np.zeros((0, 8)), False)
@@ -508,7 +497,8 @@ def deposit_paths_numpy(
     :func:`droplet_segments` order), written from the module docstring in plain numpy: the
     capsules from ``droplet_segments``; each droplet's sub-pixel path, one droplet at a time,
     as its pieces in time order (sample by sample: the segment to the next sample, the head
-    half slot, the tail half slot, the isolated slot), droplet i to copy i mod m."""
+    half slot, the tail half slot, the isolated slot), a thinned droplet i scattered in k parts at
+    copy slots i K + j."""
     pos = np.array(positions_cam_m, np.float64)
     n_sub, n = pos.shape[:2]
     rad = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
@@ -563,11 +553,10 @@ def deposit_paths_numpy(
         if wi <= copy_weight:
             xs.append(px), ys.append(py), zs.append(pz), es.append(pe)
             continue
-        # thinned: droplet i to copy i mod m of its splash, in k parts (part j: slot i mod m + j m)
-        m = min(MAX_SPLASH_COPIES, math.ceil(wi / copy_weight))
+        # thinned: droplet i scattered on its own, in k parts (part j: copy slot i K + j)
         k_parts = droplet_parts(float(pe.sum()), float(np.hypot(np.diff(px), np.diff(py)).sum()))
         radius_px = min(MAX_SPREAD_RADIUS_PX, math.sqrt(wi * spread_area_px2 * k_parts / math.pi))
-        slots = i % m + m * np.arange(k_parts)
+        slots = i * MAX_DROPLET_PARTS + np.arange(k_parts)
         cand = copy_offsets_numpy(int(ids[i]), slots, radius_px)
         for j in range(k_parts):
             offset = None
