@@ -12,6 +12,8 @@ splat size adds w (r_px / 0.75)^2 ~ 1.5 of alpha to its pixels (as a 1.5e4-weigh
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 from render_helpers import constant_textures, disc_sprite, streak_batch
@@ -163,7 +165,7 @@ def _heavy_far_drop(renderer, copies=True):
     start = np.array([[0.0, -0.3, 30.0]])  # near the image centre
     end = start + [0.0, 9.0 / 48.0, 0.0]
     patch = mock.patch("compositor.gl.streaks.streak_copies", lambda data, *args: data)
-    with patch if not copies else mock.patch.dict({}):
+    with patch if not copies else contextlib.nullcontext():
         heavy = renderer.render_streaks(streak_batch(start, end, radius, weight=333.0)).copy()
     return heavy, 333.0 * np.pi * 0.05**2
 
