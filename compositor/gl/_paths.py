@@ -33,11 +33,11 @@ energy on a few pixels, which saturate, and the alpha clamp loses what the weigh
 pixel droplet of weight w > SPLASH_COPY_WEIGHT is therefore drawn away from its splash, with
 its continuous path and weight: moved by a pixel offset uniform in a disc of area ``w
 SPREAD_AREA_PER_WEIGHT_PX2`` (radius at most ``MAX_SPREAD_RADIUS_PX``) around it (a
-deterministic hash of the splash and the droplet's copy slot), where the scene depth says the
+deterministic hash of the droplet's key and its copy slot), where the scene depth says the
 same surface is (:data:`SPREAD_DEPTH_RATIO`; up to :data:`_COPY_TRIES` offsets, else in place).
 Where the droplet alone would still saturate its pixels (weights ~10^3 at 1080p and 100 mm/h)
-it is drawn in ``k`` parts of energy 1/k, each at its own slot ``i K + j`` (K =
-MAX_DROPLET_PARTS) over a disc k times larger (:data:`PART_PEAK_ALPHA`, :func:`droplet_parts`).
+it is drawn in ``k`` parts of energy 1/k, each at its own slot ``j < k <= MAX_DROPLET_PARTS``
+over a disc k times larger (:data:`PART_PEAK_ALPHA`, :func:`droplet_parts`).
 So the pass holds the kept droplets scattered as the w splashes they stand for would be: the
 same energy, not piled up, sparkle rather than a smooth disc (which reads as a blob). Each
 droplet is scattered on its own (a far splash's shape is below a pixel); grouping a splash's
@@ -388,7 +388,7 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
             for q in range(n_pieces):
                 _tent(energy, scene_z, pieces[q, 0], pieces[q, 1], pieces[q, 2], pieces[q, 3])
             continue
-        # a thinned droplet: scattered on its own (copy slot i K + j, K = max_parts), in k parts
+        # a thinned droplet: scattered on its own (its key, copy slot j), in k parts
         # when its energy per pixel of path is above part_peak
         e_tot = 0.0
         path = 0.0
@@ -400,7 +400,7 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
         radius_px = min(max_radius, math.sqrt(w * area * k_parts / math.pi))
         k0 = _first_sample(pos, i, near)
         for j in range(k_parts):
-            _offset(pos, i, k0, splash_id[i], i * max_parts + j, radius_px, fx, fy, cx, cy,
+            _offset(pos, i, k0, splash_id[i], j, radius_px, fx, fy, cx, cy,
                     scene_z, depth_ratio, offs)  # fmt: skip
             moved = offs[0, 0] != 0.0 or offs[0, 1] != 0.0
             for q in range(n_pieces):
@@ -443,8 +443,9 @@ def deposit_paths(
     step_px : float
         Largest spacing of the energy pieces along a path [px].
     splash_id : (N,) int ndarray, optional
-        The splash each droplet belongs to (its copies move together); default: each droplet
-        its own.
+        Each droplet's key, the same in every exposure it is drawn in
+        (:meth:`DropletBatch.scatter_keys`), which places its scatter; default: its index in
+        the batch.
     copy_weight : float
         :data:`SPLASH_COPY_WEIGHT` (``inf``: thinned splashes are drawn in one place).
     spread_area_px2 : float
@@ -498,7 +499,7 @@ def deposit_paths_numpy(
     capsules from ``droplet_segments``; each droplet's sub-pixel path, one droplet at a time,
     as its pieces in time order (sample by sample: the segment to the next sample, the head
     half slot, the tail half slot, the isolated slot), a thinned droplet i scattered in k parts at
-    copy slots i K + j."""
+    copy slots j < k of its key."""
     pos = np.array(positions_cam_m, np.float64)
     n_sub, n = pos.shape[:2]
     rad = np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,))
@@ -553,10 +554,10 @@ def deposit_paths_numpy(
         if wi <= copy_weight:
             xs.append(px), ys.append(py), zs.append(pz), es.append(pe)
             continue
-        # thinned: droplet i scattered on its own, in k parts (part j: copy slot i K + j)
+        # thinned: droplet i scattered on its own, in k parts (part j: its key, copy slot j)
         k_parts = droplet_parts(float(pe.sum()), float(np.hypot(np.diff(px), np.diff(py)).sum()))
         radius_px = min(MAX_SPREAD_RADIUS_PX, math.sqrt(wi * spread_area_px2 * k_parts / math.pi))
-        slots = i * MAX_DROPLET_PARTS + np.arange(k_parts)
+        slots = np.arange(k_parts)
         cand = copy_offsets_numpy(int(ids[i]), slots, radius_px)
         for j in range(k_parts):
             offset = None

@@ -66,14 +66,32 @@ class DropletBatch:
     weight : (N,) float32
         Level-of-detail weight (1 = one physical droplet).
     splash_id : (N,) int64 or None
-        The splash each droplet belongs to: the renderer draws a thinned splash as several
-        copies that move together (:mod:`compositor.gl._paths`). None: each droplet its own.
+        The splash each droplet belongs to (its birth frame and index there), the same in every
+        exposure it is drawn in.
+    droplet_number : (N,) int64 or None
+        The droplet's number in its splash.
     """
 
     positions_cam_m: np.ndarray
     radius_m: np.ndarray
     weight: np.ndarray
     splash_id: np.ndarray | None = None
+    droplet_number: np.ndarray | None = None
+
+    def scatter_keys(self) -> np.ndarray | None:
+        """(N,) int64 key of each droplet, the same in every exposure it is drawn in: its splash
+        and its number there, mixed (wrapping uint64 arithmetic). The renderer hashes it to
+        scatter a thinned droplet (:mod:`compositor.gl._paths`), so a droplet flying over
+        several frames keeps its place in the scatter (keyed by its index in the batch, it
+        jumped every frame: a flicker). None without splash ids (then the batch index); without
+        droplet numbers the batch index stands for them."""
+        if self.splash_id is None:
+            return None
+        number = np.arange(len(self)) if self.droplet_number is None else self.droplet_number
+        with np.errstate(over="ignore"):
+            splash = np.asarray(self.splash_id, np.int64).view(np.uint64)
+            key = splash * np.uint64(1_000_003) + np.asarray(number, np.int64).view(np.uint64)
+        return key.view(np.int64)
 
     def __len__(self) -> int:
         return int(self.radius_m.shape[0])

@@ -155,7 +155,7 @@ class DropletPass:
             n_valid = np.isfinite(z).sum(0)
             z_mid = np.where(n_valid > 0, np.nansum(z, 0) / np.maximum(n_valid, 1), np.nan)
             radius, weight = self._lens.defocused(batch.radius_m, batch.weight, z_mid)
-            batch = DropletBatch(batch.positions_cam_m, radius, weight, batch.splash_id)
+            batch = DropletBatch(batch.positions_cam_m, radius, weight, batch.splash_id, batch.droplet_number)
         if len(batch) and batch.positions_cam_m.shape[0]:
             if mode == "subframes":
                 if merge_subpixel:
@@ -188,7 +188,7 @@ class DropletPass:
                     k.cx,
                     k.cy,
                     self._scene_z,
-                    splash_id=batch.splash_id,
+                    splash_id=batch.scatter_keys(),
                 )
                 if not energy.any():
                     energy = None

@@ -164,7 +164,7 @@ def droplets_for_exposure(
     sim = simulator
     k = int(frame_number)
     times = sim.subframe_times_s(k)
-    pos_parts, rad_parts, w_parts, id_parts = [], [], [], []
+    pos_parts, rad_parts, w_parts, id_parts, num_parts = [], [], [], [], []
     birth_frames = sim._birth_frames(k, sim.settings.max_droplet_age_s)
     sim._prefetch_births(birth_frames)
     moving = sim.camera is not None
@@ -187,6 +187,7 @@ def droplets_for_exposure(
             rad_parts.append(born.radius_m[sel].astype(np.float32))
             w_parts.append(weight[sel].astype(np.float32))
             id_parts.append(f * (1 << 32) + born.event_index[sel].astype(np.int64))  # (frame, event)
+            num_parts.append(born.droplet[sel].astype(np.int64))
     s = times.size
     if pos_parts:
         batch = DropletBatch(
@@ -194,6 +195,7 @@ def droplets_for_exposure(
             np.concatenate(rad_parts),
             np.concatenate(w_parts),
             np.concatenate(id_parts),
+            np.concatenate(num_parts),
         )
     else:
         batch = DropletBatch(

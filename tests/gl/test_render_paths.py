@@ -194,3 +194,37 @@ def test_numba_kernel_matches_the_numpy_reference_for_thinned_splashes(camera):
     np.testing.assert_allclose(en1, en2, rtol=1e-5, atol=1e-7)
     assert en1[:8].sum() <= in_place[:8].sum() * (1 + 1e-5) + 1e-7
     assert en1[8:, 40:].sum() == 0.0
+
+
+def test_a_thinned_droplet_keeps_its_scatter_from_frame_to_frame(camera):
+    """A thinned droplet is scattered by a hash of its key (its splash and its number there,
+    ``DropletBatch.scatter_keys``), not of its index in the batch: in the next frame's batch,
+    where other droplets come before it, its energy lands on the same pixels. Companion: keyed
+    by the batch index (no splash ids), the same droplet lands elsewhere (a flicker)."""
+    k = camera
+    scene_z = np.full((k.height, k.width), 3.0)
+    # droplet X: static, 3 m away at the image centre, weight 60 (scattered over ~30 px^2 x 60)
+    x = np.array([[[0.0, 0.0, 2.9]]] * 8, np.float32)
+    # droplet Y: far off in the left edge, a different splash, drawn before X in frame 2
+    y = np.array([[[-2.9 * k.cx / k.fx * 0.95, 0.0, 2.9]]] * 8, np.float32)
+    r, w = np.float32(0.0006), np.float32(60.0)
+
+    def energy(batch):
+        _, e = deposit_paths(
+            batch.positions_cam_m, batch.radius_m, batch.weight, k.fx, k.fy, k.cx, k.cy, scene_z,
+            splash_id=batch.scatter_keys(),
+        )  # fmt: skip
+        return e
+
+    frame1 = DropletBatch(x, np.array([r]), np.array([w]), np.array([7 << 32 | 3]), np.array([11]))
+    frame2 = DropletBatch(
+        np.concatenate([y, x], axis=1), np.array([r, r]), np.array([w, w]),
+        np.array([8 << 32 | 0, 7 << 32 | 3]), np.array([2, 11]),
+    )  # fmt: skip
+    e1, e2 = energy(frame1), energy(frame2)
+    right = np.s_[:, k.width // 4 :]  # X's scatter; Y's stays within a quarter of the width
+    assert e1.sum() > 0 and e1[right].sum() == pytest.approx(e1.sum(), rel=1e-6)
+    assert e2[:, : k.width // 4].sum() > 0  # Y is drawn
+    np.testing.assert_array_equal(e2[right], e1[right])
+    by_index = [DropletBatch(b.positions_cam_m, b.radius_m, b.weight) for b in (frame1, frame2)]
+    assert not np.array_equal(energy(by_index[1])[right], energy(by_index[0])[right])
