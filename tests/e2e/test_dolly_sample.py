@@ -27,6 +27,8 @@ def test_the_dolly_sample_renders_with_its_track(tmp_path):
         "--env", tmp_path / "env.exr",
         "--mask", tmp_path / "mask.####.png",  # per frame: label 0 is the sky (the depth's +inf)
         "--materials", tmp_path / "materials.toml",
+        # the streaks and fog alone here; the README command's splashes are checked below
+        "--no-splashes",
         "--rain", "heavy",
         "-o", out,
         "--no-progress",
@@ -53,3 +55,26 @@ def test_the_dolly_sample_renders_with_its_track(tmp_path):
         np.testing.assert_array_equal(labels == 0, ~np.isfinite(pixels(f"depth.{k:04d}.exr", oiio.FLOAT)))
         assert {1, 2, 3} <= set(np.unique(labels).tolist())  # asphalt road, concrete pavement, brick walls
     assert np.mean(masks[3] != masks[0]) > 0.01
+
+    # The README's command also draws the splashes (world-locked for the moving camera): they
+    # land on the ground of every frame's own mask, never in that frame's sky.
+    from compositor.io._aov import read_aov_exr
+
+    rainify(
+        tmp_path / "dolly.mp4",
+        "--depth", tmp_path / "depth.####.exr",
+        "--camera", tmp_path / "dolly.chan",
+        "--env", tmp_path / "env.exr",
+        "--mask", tmp_path / "mask.####.png",
+        "--materials", tmp_path / "materials.toml",
+        "--rain", "heavy",
+        "--frames", "3-4",
+        "--aov", tmp_path / "aov.####.exr", "--aov-precision", "float",
+        "-o", tmp_path / "splashes.mp4",
+        "--no-progress",
+    )  # fmt: skip
+    for k in (3, 4):
+        splash_alpha = read_aov_exr(tmp_path / f"aov.{k:04d}.exr")["splash.A"]
+        ground = masks[k - 1] == 1  # the asphalt road
+        assert np.mean(splash_alpha[ground] > 1e-3) > 0.02
+        assert splash_alpha[masks[k - 1] == 0].max() < 1e-6
