@@ -118,6 +118,18 @@ def _frozen_array(values) -> np.ndarray:
     return a
 
 
+def _model_domain(alpha_deg, phi_deg) -> tuple[np.ndarray, np.ndarray]:
+    """(alpha, phi) as the surfaces are evaluated (docs/design.md §5): alpha clipped to the
+    measured [0°, 50°], phi folded to |phi| in [0°, 180°]."""
+    alpha = np.clip(np.asarray(alpha_deg, float), 0.0, SPLASH_MAX_MEASURED_INCLINATION_DEG)
+    return alpha, fold_phi_deg(phi_deg)
+
+
+def _floored(key: str, value: np.ndarray) -> np.ndarray:
+    """A surface's value, at least :data:`SIGMA_FLOOR` ``[key]`` for a ``sigma_*`` surface."""
+    return np.maximum(value, SIGMA_FLOOR[key]) if key in SIGMA_FLOOR else value
+
+
 @dataclass(frozen=True, eq=False)
 class SplashMaterial:
     """One material of the EGSR07 splash model (54 coefficients + crown and provenance).
@@ -246,12 +258,8 @@ class SplashMaterial:
             Broadcast shape of the inputs, in the surface's paper units
             (:data:`SURFACE_UNITS`).
         """
-        a = np.clip(np.asarray(alpha_deg, float), 0.0, SPLASH_MAX_MEASURED_INCLINATION_DEG)
-        p = fold_phi_deg(phi_deg)
-        value = self.evaluate_raw(key, a, p)
-        if key in SIGMA_FLOOR:
-            value = np.maximum(value, SIGMA_FLOOR[key])
-        return value
+        a, p = _model_domain(alpha_deg, phi_deg)
+        return _floored(key, self.evaluate_raw(key, a, p))
 
     def evaluate_many(self, keys, alpha_deg, phi_deg) -> dict[str, np.ndarray]:
         """Several surfaces at the same (alpha, phi), each exactly as :meth:`evaluate` gives it.
@@ -273,19 +281,14 @@ class SplashMaterial:
         dict[str, ndarray]
             Keyed by ``keys``; each of the broadcast shape of the inputs.
         """
-        a = np.clip(np.asarray(alpha_deg, float), 0.0, SPLASH_MAX_MEASURED_INCLINATION_DEG)
-        p = fold_phi_deg(phi_deg)
-        terms = design_matrix(a, p, 3)
+        terms = design_matrix(*_model_domain(alpha_deg, phi_deg), 3)
         by_order = {10: terms, 6: np.ascontiguousarray(terms[..., :6])}
         out = {}
         for key in keys:
             if key not in SURFACE_ORDERS:
                 raise KeyError(f"unknown surface {key!r}; expected one of {SURFACE_KEYS}")
             c = np.asarray(self.coefficients[key], float)
-            value = by_order[c.shape[-1]] @ c
-            if key in SIGMA_FLOOR:
-                value = np.maximum(value, SIGMA_FLOOR[key])
-            out[key] = value
+            out[key] = _floored(key, by_order[c.shape[-1]] @ c)
         return out
 
     def surfaces(self, alpha_deg, phi_deg) -> dict[str, np.ndarray]:
