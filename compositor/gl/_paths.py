@@ -158,33 +158,24 @@ def copy_offsets_numpy(splash: int, copies, radius_px: float) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def _segment_pieces(a, b, radius, w_seg, fx, fy, cx, cy, near, step, buf, count):
-    """Append the segment's energy pieces (x, y [px, pixel centres at integers], z, e) to buf
-    (grown when full); returns (buf, count)."""
-    za, zb = a[2], b[2]
-    if max(za, zb) < near:
-        return buf, count
-    # projected length (at the clipped ends' depths, for the piece count only)
-    zpa, zpb = max(za, near), max(zb, near)
-    dx = fx * b[0] / zpb - fx * a[0] / zpa
-    dy = fy * b[1] / zpb - fy * a[1] / zpa
-    n = max(1, int(math.ceil(math.sqrt(dx * dx + dy * dy) / step)))
-    e0 = 4.0 * w_seg * fx * fy * radius * radius / n
+def _pieces_into(ax, ay, az, bx, by, bz, e_seg, fx, fy, cx, cy, near, n, buf, count):
+    """Write the n energy pieces of segment a -> b (x, y [px, pixel centres at integers], z,
+    e) into buf[count:count + n] (the caller made room); returns the new count. ``e_seg`` is
+    ``4 w_seg fx fy r^2``; piece j sits at t = (j + 1/2) / n with e_seg / (n z^2)."""
+    e0 = e_seg / n
+    dx, dy, dz = bx - ax, by - ay, bz - az
     for j in range(n):
         t = (j + 0.5) / n
-        z = za + t * (zb - za)
+        z = az + t * dz
         if z < near:
             continue
-        if count == buf.shape[0]:
-            grown = np.empty((2 * buf.shape[0], 4))
-            grown[:count] = buf[:count]
-            buf = grown
-        buf[count, 0] = fx * (a[0] + t * (b[0] - a[0])) / z + cx - 0.5
-        buf[count, 1] = fy * (a[1] + t * (b[1] - a[1])) / z + cy - 0.5
+        inv = 1.0 / z
+        buf[count, 0] = fx * (ax + t * dx) * inv + cx - 0.5
+        buf[count, 1] = fy * (ay + t * dy) * inv + cy - 0.5
         buf[count, 2] = z
-        buf[count, 3] = e0 / (z * z)
+        buf[count, 3] = e0 * inv * inv
         count += 1
-    return buf, count
+    return count
 
 
 @njit(cache=True, nogil=True)
@@ -213,74 +204,60 @@ def _tent(energy, scene_z, x, y, z, e):
 
 
 @njit(cache=True, nogil=True)
-def _tent_moved(energy, scene_z, x, y, ox, oy, z, e, depth_ratio):
-    """A piece of a thinned droplet's copy: e's visible part as drawn in place (the tent at
-    (x, y), depth-tested there, so a copy keeps exactly the in-place energy), moved to the
-    tent at (x + ox, y + oy) onto the pixels of the same surface (z <= z_s <= depth_ratio z:
-    not onto a nearer surface, the sky or the background beyond a depth edge, no halo); the
-    share the moved tent cannot place stays in place."""
-    h, wd = energy.shape
-    vis = 0.0  # sum of the in-place tent's weights on visible pixels
+def _visible_weight(scene_z, x, y, z):
+    """Sum of the tent weights at (x, y) of the pixels where a piece at depth z is visible."""
+    h, wd = scene_z.shape
+    vis = 0.0
+    if not (x > -1.0 and x < wd and y > -1.0 and y < h):
+        return vis
     i0 = int(math.floor(x))
     j0 = int(math.floor(y))
     tx = x - i0
     ty = y - j0
     for dj in range(2):
+        row = j0 + dj
+        if row < 0 or row >= h:
+            continue
         for di in range(2):
-            row = j0 + dj
             col = i0 + di
-            if 0 <= row < h and 0 <= col < wd and z <= scene_z[row, col]:
+            if 0 <= col < wd and z <= scene_z[row, col]:
                 vis += (ty if dj else 1.0 - ty) * (tx if di else 1.0 - tx)
-    if vis <= 0.0:
-        return
-    i1 = int(math.floor(x + ox))
-    j1 = int(math.floor(y + oy))
-    sx = x + ox - i1
-    sy = y + oy - j1
+    return vis
+
+
+@njit(cache=True, nogil=True)
+def _tent_on_surface(energy, scene_z, x, y, z, e, depth_ratio):
+    """e shared by bilinear weights among the pixels around (x, y) of the surface at depth z
+    (z <= z_s <= depth_ratio z); returns the share of the tent that found no such pixel."""
+    h, wd = scene_z.shape
+    i1 = int(math.floor(x))
+    j1 = int(math.floor(y))
+    sx = x - i1
+    sy = y - j1
     placed = 0.0
     for dj in range(2):
+        row = j1 + dj
+        if row < 0 or row >= h:
+            continue
+        wy = sy if dj else 1.0 - sy
         for di in range(2):
-            row = j1 + dj
             col = i1 + di
-            if 0 <= row < h and 0 <= col < wd:
-                zs = scene_z[row, col]
-                if z <= zs and zs <= depth_ratio * z:
-                    wgt = (sy if dj else 1.0 - sy) * (sx if di else 1.0 - sx)
-                    energy[row, col] += e * vis * wgt
-                    placed += wgt
-    rest = e * vis * (1.0 - placed)
-    if rest <= 0.0:
-        return
-    for dj in range(2):
-        for di in range(2):
-            row = j0 + dj
-            col = i0 + di
-            if 0 <= row < h and 0 <= col < wd and z <= scene_z[row, col]:
-                energy[row, col] += rest * (ty if dj else 1.0 - ty) * (tx if di else 1.0 - tx) / vis
+            if col < 0 or col >= wd:
+                continue
+            zs = scene_z[row, col]
+            if z <= zs and zs <= depth_ratio * z:
+                wgt = wy * (sx if di else 1.0 - sx)
+                energy[row, col] += e * wgt
+                placed += wgt
+    return 1.0 - placed
 
 
 @njit(cache=True, nogil=True)
-def _first_sample(pos, i, near):
-    """Index of droplet i's first finite sample in front of the near plane, or -1."""
-    for k in range(pos.shape[0]):
-        if np.isfinite(pos[k, i, 0]) and np.isfinite(pos[k, i, 1]) and pos[k, i, 2] >= near:
-            return k
-    return -1
-
-
-@njit(cache=True, nogil=True)
-def _offset(pos, i, k0, splash, copy, radius_px, fx, fy, cx, cy, scene_z, depth_ratio, out):
-    """out[0] = the offset [px] of copy ``copy`` of splash ``splash`` for droplet i (first
-    sample k0): the first of _COPY_TRIES candidates where the scene depth says the same
-    surface is, else (0, 0)."""
-    out[0, 0] = 0.0
-    out[0, 1] = 0.0
-    if k0 < 0:
-        return
+def _offset(x, y, z, splash, copy, radius_px, scene_z, depth_ratio):
+    """The offset [px] of copy ``copy`` of splash ``splash`` for a droplet first seen at
+    pixel (x, y) and depth z: the first of _COPY_TRIES candidates where the scene depth says
+    the same surface is, else (0, 0)."""
     h, wd = scene_z.shape
-    z = float(pos[k0, i, 2])
-    x = fx * pos[k0, i, 0] / z + cx
-    y = fy * pos[k0, i, 1] / z + cy
     for attempt in range(_COPY_TRIES):
         ox, oy = _copy_offset(splash, copy, attempt, radius_px)
         col = int(math.floor(x + ox))
@@ -288,9 +265,46 @@ def _offset(pos, i, k0, splash, copy, radius_px, fx, fy, cx, cy, scene_z, depth_
         if 0 <= col < wd and 0 <= row < h:
             zs = scene_z[row, col]
             if zs >= z and zs <= z * depth_ratio:
-                out[0, 0] = ox
-                out[0, 1] = oy
-                return
+                return ox, oy
+    return 0.0, 0.0
+
+
+#: Tiles the droplets are visited in [px]: rows of this many pixels, then columns of
+#: :data:`_ORDER_TILE_COLS_PX`. The deposit's cost is memory traffic (the energy and depth
+#: arrays are 16 MB each at 1080p): in the simulator's order (splash by splash, birth frame by
+#: birth frame, i.e. ~15 sweeps over the image) each droplet's tents miss the cache; visited
+#: tile by tile they hit it (measured, 1080p street, 25 mm/h: 0.28 -> 0.23 s). Only the order
+#: of the sums changes (rounding), never what is added where.
+_ORDER_TILE_ROWS_PX = 8
+_ORDER_TILE_COLS_PX = 64
+
+
+@njit(cache=True, nogil=True)
+def _tile_order(pos, fx, fy, cx, cy, near, height, width):
+    """Droplet indices sorted (stably, counting sort) by the image tile of their first sample
+    in front of the near plane (droplets with none first)."""
+    n_sub, n = pos.shape[0], pos.shape[1]
+    n_cols = width // _ORDER_TILE_COLS_PX + 1
+    n_keys = (height // _ORDER_TILE_ROWS_PX + 1) * n_cols + 1
+    key = np.zeros(n, np.int64)
+    for i in range(n):
+        for k in range(n_sub):
+            x, y, z = pos[k, i, 0], pos[k, i, 1], pos[k, i, 2]
+            if np.isfinite(x) and np.isfinite(y) and np.isfinite(z) and z >= near:
+                col = min(max(int((fx * x / z + cx) // _ORDER_TILE_COLS_PX), 0), n_cols - 1)
+                row = min(max(int((fy * y / z + cy) // _ORDER_TILE_ROWS_PX), 0), n_keys // n_cols - 1)
+                key[i] = 1 + row * n_cols + col
+                break
+    start = np.zeros(n_keys + 1, np.int64)
+    for i in range(n):
+        start[key[i] + 1] += 1
+    for c in range(n_keys):
+        start[c + 1] += start[c]
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[start[key[i]]] = i
+        start[key[i]] += 1
+    return order
 
 
 def droplet_parts(energy: float, path_px: float) -> int:
@@ -300,89 +314,108 @@ def droplet_parts(energy: float, path_px: float) -> int:
 
 @njit(cache=True, nogil=True)
 def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, step, area, depth_ratio,
-          copy_weight, part_peak, max_parts, max_radius, energy, out, fill):  # fmt: skip
-    """One pass over (S, N, 3) positions: deposit the small segments (each droplet's copies),
-    count (fill=False) or write (fill=True) the large ones into out (M, 8): start xyz, end
-    xyz, radius, weight."""
-    n_sub, n = pos.shape[0], pos.shape[1]
+          copy_weight, part_peak, max_parts, max_radius, energy):  # fmt: skip
+    """One pass over (S, N, 3) positions: deposit the small segments (each thinned droplet's
+    parts) into energy; returns the large ones (M, 8): start xyz, end xyz, radius, weight.
+
+    Per droplet: its S samples are read once into locals; its pieces go into one reused
+    buffer (with, for a thinned droplet, the share of each piece's in-place tent that is
+    visible, computed once for all its parts). What a thinned droplet's parts cannot place
+    where they moved is summed per piece and put in place once (the rule of the module docstring).
+    """
+    n_sub = pos.shape[0]
     f_min = min(fx, fy)
     inv_s = 1.0 / n_sub
-    a = np.empty(3)
-    b = np.empty(3)
-    offs = np.zeros((1, 2))
-    pieces = np.empty((256, 4))
+    px = np.empty(n_sub)
+    py = np.empty(n_sub)
+    pz = np.empty(n_sub)
+    ok = np.zeros(n_sub, np.bool_)
+    h, wd = scene_z.shape
+    order = _tile_order(pos, fx, fy, cx, cy, near, h, wd)
+    pieces = np.empty((1024, 6))  # x, y, z, e, visible share, energy kept in place
+    out = np.empty((64, 8))
     m = 0
-    for i in range(n):
+    for i in order:
         r = float(radius[i])
         w = float(weight[i])
         if not (r > 0.0 and r < np.inf and w > 0.0 and w < np.inf):
             continue
+        k0 = -1  # first finite sample in front of the near plane
+        for k in range(n_sub):
+            px[k] = pos[k, i, 0]
+            py[k] = pos[k, i, 1]
+            pz[k] = pos[k, i, 2]
+            ok[k] = np.isfinite(px[k]) and np.isfinite(py[k]) and np.isfinite(pz[k])
+            if k0 < 0 and ok[k] and pz[k] >= near:
+                k0 = k
+        e_r = 4.0 * w * fx * fy * r * r
         n_pieces = 0
         for k in range(n_sub):
-            ok = True
-            for c in range(3):
-                if not np.isfinite(pos[k, i, c]):
-                    ok = False
-            if not ok:
+            if not ok[k]:
                 continue
-            prev_ok = k > 0
-            if prev_ok:
-                for c in range(3):
-                    if not np.isfinite(pos[k - 1, i, c]):
-                        prev_ok = False
-            next_ok = k + 1 < n_sub
-            if next_ok:
-                for c in range(3):
-                    if not np.isfinite(pos[k + 1, i, c]):
-                        next_ok = False
+            prev_ok = k > 0 and ok[k - 1]
+            next_ok = k + 1 < n_sub and ok[k + 1]
             # the segments this sample starts (droplet_segments' four cases, same shares:
             # interior, head extension, tail extension, isolated)
             for case in range(4):
                 if case == 0:
                     if not next_ok:
                         continue
-                    for c in range(3):
-                        a[c] = pos[k, i, c]
-                        b[c] = pos[k + 1, i, c]
+                    ax, ay, az = px[k], py[k], pz[k]
+                    bx, by, bz = px[k + 1], py[k + 1], pz[k + 1]
                     share = inv_s
                 elif case == 1:
                     if prev_ok or not next_ok:
                         continue
-                    for c in range(3):
-                        p = float(pos[k, i, c])
-                        a[c] = p - 0.5 * (float(pos[k + 1, i, c]) - p)
-                        b[c] = p
+                    bx, by, bz = px[k], py[k], pz[k]
+                    ax = bx - 0.5 * (px[k + 1] - bx)
+                    ay = by - 0.5 * (py[k + 1] - by)
+                    az = bz - 0.5 * (pz[k + 1] - bz)
                     share = 0.5 * inv_s
                 elif case == 2:
                     if not prev_ok or next_ok:
                         continue
-                    for c in range(3):
-                        p = float(pos[k, i, c])
-                        a[c] = p
-                        b[c] = p + 0.5 * (p - float(pos[k - 1, i, c]))
+                    ax, ay, az = px[k], py[k], pz[k]
+                    bx = ax + 0.5 * (ax - px[k - 1])
+                    by = ay + 0.5 * (ay - py[k - 1])
+                    bz = az + 0.5 * (az - pz[k - 1])
                     share = 0.5 * inv_s
                 else:
                     if prev_ok or next_ok:
                         continue
-                    for c in range(3):
-                        a[c] = pos[k, i, c]
-                        b[c] = pos[k, i, c]
+                    ax, ay, az = px[k], py[k], pz[k]
+                    bx, by, bz = ax, ay, az
                     share = inv_s
-                if max(a[2], b[2]) < near:
+                z_far = max(az, bz)
+                if z_far < near:
                     continue
-                if f_min * r / max(a[2], b[2]) < r_min:
-                    if fill:
-                        pieces, n_pieces = _segment_pieces(a, b, r, w * share, fx, fy, cx, cy, near, step,
-                                                           pieces, n_pieces)  # fmt: skip
-                else:
-                    if fill:
-                        for c in range(3):
-                            out[m, c] = a[c]
-                            out[m, 3 + c] = b[c]
-                        out[m, 6] = r
-                        out[m, 7] = w * share
+                if f_min * r / z_far >= r_min:
+                    if m == out.shape[0]:
+                        grown = np.empty((2 * m, 8))
+                        grown[:m] = out
+                        out = grown
+                    out[m, 0] = ax
+                    out[m, 1] = ay
+                    out[m, 2] = az
+                    out[m, 3] = bx
+                    out[m, 4] = by
+                    out[m, 5] = bz
+                    out[m, 6] = r
+                    out[m, 7] = w * share
                     m += 1
-        if not fill or n_pieces == 0:
+                    continue
+                # projected length (at the clipped ends' depths, for the piece count only)
+                zpa, zpb = max(az, near), max(bz, near)
+                dx = fx * bx / zpb - fx * ax / zpa
+                dy = fy * by / zpb - fy * ay / zpa
+                n_seg = max(1, int(math.ceil(math.sqrt(dx * dx + dy * dy) / step)))
+                if n_pieces + n_seg > pieces.shape[0]:
+                    grown = np.empty((2 * (n_pieces + n_seg), 6))
+                    grown[:n_pieces] = pieces[:n_pieces]
+                    pieces = grown
+                n_pieces = _pieces_into(ax, ay, az, bx, by, bz, e_r * share, fx, fy, cx, cy, near, n_seg,
+                                        pieces, n_pieces)  # fmt: skip
+        if n_pieces == 0:
             continue
         if w <= copy_weight:  # not thinned (or lightly): in place
             for q in range(n_pieces):
@@ -396,20 +429,39 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
             e_tot += pieces[q, 3]
             if q:
                 path += math.hypot(pieces[q, 0] - pieces[q - 1, 0], pieces[q, 1] - pieces[q - 1, 1])
+            pieces[q, 4] = _visible_weight(scene_z, pieces[q, 0], pieces[q, 1], pieces[q, 2])
+            pieces[q, 5] = 0.0
         k_parts = int(min(max_parts, max(1, math.ceil(e_tot / max(1.0, path) / part_peak))))
         radius_px = min(max_radius, math.sqrt(w * area * k_parts / math.pi))
-        k0 = _first_sample(pos, i, near)
+        x0 = y0 = z0 = 0.0
+        if k0 >= 0:
+            z0 = pz[k0]
+            x0 = fx * px[k0] / z0 + cx
+            y0 = fy * py[k0] / z0 + cy
+        inv_k = 1.0 / k_parts
         for j in range(k_parts):
-            _offset(pos, i, k0, splash_id[i], j, radius_px, fx, fy, cx, cy,
-                    scene_z, depth_ratio, offs)  # fmt: skip
-            moved = offs[0, 0] != 0.0 or offs[0, 1] != 0.0
+            ox = oy = 0.0
+            if k0 >= 0:
+                ox, oy = _offset(x0, y0, z0, splash_id[i], j, radius_px, scene_z, depth_ratio)
+            if ox == 0.0 and oy == 0.0:
+                for q in range(n_pieces):
+                    pieces[q, 5] += pieces[q, 3] * inv_k * pieces[q, 4]
+                continue
             for q in range(n_pieces):
-                if moved:
-                    _tent_moved(energy, scene_z, pieces[q, 0], pieces[q, 1], offs[0, 0], offs[0, 1],
-                                pieces[q, 2], pieces[q, 3] / k_parts, depth_ratio)  # fmt: skip
-                else:
-                    _tent(energy, scene_z, pieces[q, 0], pieces[q, 1], pieces[q, 2], pieces[q, 3] / k_parts)
-    return m
+                vis = pieces[q, 4]
+                if vis <= 0.0:
+                    continue
+                e_vis = pieces[q, 3] * inv_k * vis
+                missed = _tent_on_surface(energy, scene_z, pieces[q, 0] + ox, pieces[q, 1] + oy, pieces[q, 2],
+                                          e_vis, depth_ratio)  # fmt: skip
+                if missed > 0.0:
+                    pieces[q, 5] += e_vis * missed
+        # what stays in place: on the visible pixels of each piece's own tent, by its weights
+        for q in range(n_pieces):
+            vis = pieces[q, 4]
+            if vis > 0.0 and pieces[q, 5] > 0.0:
+                _tent(energy, scene_z, pieces[q, 0], pieces[q, 1], pieces[q, 2], pieces[q, 5] / vis)
+    return out[:m]
 
 
 def deposit_paths(
@@ -472,10 +524,7 @@ def deposit_paths(
             float(step_px), float(spread_area_px2), SPREAD_DEPTH_RATIO,
             float(min(copy_weight, 1e300)), PART_PEAK_ALPHA,
             MAX_DROPLET_PARTS, MAX_SPREAD_RADIUS_PX)  # fmt: skip
-    pos = np.ascontiguousarray(pos)
-    m = _walk(pos, radius, w, ids, *args, energy, np.zeros((0, 8)), False)
-    out = np.empty((m, 8))
-    _walk(pos, radius, w, ids, *args, energy, out, True)
+    out = _walk(np.ascontiguousarray(pos), radius, w, ids, *args, energy)
     return (out[:, 0:3], out[:, 3:6], out[:, 6], out[:, 7]), energy.astype(np.float32)
 
 
