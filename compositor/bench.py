@@ -312,18 +312,22 @@ def frame_stage_seconds(
 ) -> dict[str, float]:
     """Mean seconds per steady-state frame of each stage of :data:`FRAME_STAGES`, run one
     after another on one thread (a render overlaps the prepare stages, streak geometry to
-    crowns, with the rest on a worker thread: their sum is not the render's frame time).
+    droplet deposition, with the rest on a worker thread: their sum is not the render's frame
+    time).
 
     The plate is decoded to code values and the result encoded with rainify's settings, as
-    ``run_job`` does for a video; "droplet deposition" is ``gl._paths.deposit_paths`` (numba,
-    on the CPU) inside ``Renderer.render_droplets``, "GL passes" the rest of
-    ``FrameRenderer.render_codes``. Frames 1..``warmup`` run untimed first (kernels, caches,
-    earlier births), except for "encode": x264 encodes ~20 frames behind what it is given
-    (its lookahead and frame threads), so it is every write and the final flush, divided by
+    ``run_job`` does for a video; "droplet deposition" is the droplets' split into capsules
+    and point energies (``gl._paths.split_droplet_paths``: the numba kernel ``deposit_paths``
+    on the CPU), "streak geometry" the drops of the exposure and their capsules
+    (``DropField.batch``, ``gl.streaks.split_streaks``), all four parts of
+    ``FrameRenderer.prepare``; "GL passes" is ``FrameRenderer.render_codes``.
+    Frames 1..``warmup`` run untimed first (kernels, caches, earlier births), except for
+    "encode": x264 encodes ~20 frames behind what it is given (its lookahead and frame
+    threads), so it is every write and the final flush, divided by
     all the frames written.
     """
     from . import io
-    from .gl import droplets as gl_droplets
+    from .gl.streaks import split_streaks
     from .pipeline import FrameInputs, FrameRenderer, Scene
     from .settings import RenderJob
 
@@ -331,7 +335,6 @@ def frame_stage_seconds(
     scene = Scene.load(job)
     renderer = FrameRenderer(scene)
     spent = dict.fromkeys(FRAME_STAGES, 0.0)
-    kernel = gl_droplets.deposit_paths
 
     def timed(stage, fn, *args, **kwargs):
         t = time.perf_counter()
@@ -350,10 +353,6 @@ def frame_stage_seconds(
             transfer=src.transfer,
         )
 
-        def deposit_timed(*args, **kwargs):
-            return timed("droplet deposition (CPU kernel)", kernel, *args, **kwargs)
-
-        gl_droplets.deposit_paths = deposit_timed
         try:
             sim = renderer._splash_simulator(scene.index_of(numbers[0]))
             plates = src.iter_codes([scene.index_of(n) for n in numbers])
@@ -368,9 +367,11 @@ def frame_stage_seconds(
                     renderer.exposure_s,
                     renderer._appearance,
                 )
+                segments = timed("streak geometry", split_streaks, streaks, scene.intrinsics, renderer._lens)
                 droplets, particles = timed("splash droplets", sim.droplets_for_exposure, n)
                 crowns = timed("crowns", sim.crowns_for_exposure, n)
-                inputs = FrameInputs(n, streaks, droplets, crowns, particles, None)
+                paths = timed("droplet deposition (CPU kernel)", renderer._droplet_paths, n, droplets)
+                inputs = FrameInputs(n, streaks, droplets, crowns, particles, None, paths, segments)
                 out = timed(
                     "GL passes + composite + read-back",
                     renderer.render_codes,
@@ -383,9 +384,7 @@ def frame_stage_seconds(
                 timed("encode", sink.write_codes, out, n)
             timed("encode", sink.close)
         finally:
-            gl_droplets.deposit_paths = kernel
             renderer.release()
-    spent["GL passes + composite + read-back"] -= spent["droplet deposition (CPU kernel)"]
     per_frame = {k: v / max(1, len(numbers) - warmup) for k, v in spent.items()}
     per_frame["encode"] = spent["encode"] / max(1, len(numbers))
     return per_frame

@@ -46,8 +46,8 @@ copy's impact point, which at 1080p and 100 mm/h saturated 0.3 % of the frame. A
 keeps exactly the energy the droplet shows in place: its tent is depth-tested where the droplet
 is, and that visible energy is put on the moved tent's pixels of the same surface (``z <= z_s
 <= SPREAD_DEPTH_RATIO z``), what the moved tent cannot place staying in place
-(``_tent_moved``). Testing the depth at the moved position instead lost 0.7 % of the street's splash energy
-(droplets falling back onto their surface, moved to where it is nearer).
+(``_tent_on_surface``). Testing the depth at the moved position instead lost 0.7 % of the
+street's splash energy (droplets falling back onto their surface, moved to where it is nearer).
 
 The numba kernel :func:`deposit_paths` does both in one pass over the (S, N) positions with
 no per-segment arrays (1.4 M droplets x 8 sub-frames at 1080p); :func:`deposit_paths_numpy`
@@ -57,6 +57,8 @@ is its reference, built from ``droplet_segments`` and vectorised numpy, for the 
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -313,15 +315,16 @@ def droplet_parts(energy: float, path_px: float) -> int:
 
 
 @njit(cache=True, nogil=True)
-def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, step, area, depth_ratio,
-          copy_weight, part_peak, max_parts, max_radius, energy):  # fmt: skip
-    """One pass over (S, N, 3) positions: deposit the small segments (each thinned droplet's
-    parts) into energy; returns the large ones (M, 8): start xyz, end xyz, radius, weight.
+def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, step, area,
+          depth_ratio, copy_weight, part_peak, max_parts, max_radius, energy):  # fmt: skip
+    """One pass over the droplets ``order`` of (S, N, 3) positions: deposit their small
+    segments (each thinned droplet's parts) into energy; returns the large ones (M, 8): start
+    xyz, end xyz, radius, weight.
 
     Per droplet: its S samples are read once into locals; its pieces go into one reused
     buffer (with, for a thinned droplet, the share of each piece's in-place tent that is
     visible, computed once for all its parts). What a thinned droplet's parts cannot place
-    where they moved is summed per piece and put in place once (the rule of the module docstring).
+    where they moved is summed per piece and put in place once (the module docstring's rule).
     """
     n_sub = pos.shape[0]
     f_min = min(fx, fy)
@@ -330,8 +333,6 @@ def _walk(pos, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, 
     py = np.empty(n_sub)
     pz = np.empty(n_sub)
     ok = np.zeros(n_sub, np.bool_)
-    h, wd = scene_z.shape
-    order = _tile_order(pos, fx, fy, cx, cy, near, h, wd)
     pieces = np.empty((1024, 6))  # x, y, z, e, visible share, energy kept in place
     out = np.empty((64, 8))
     m = 0
@@ -524,8 +525,102 @@ def deposit_paths(
             float(step_px), float(spread_area_px2), SPREAD_DEPTH_RATIO,
             float(min(copy_weight, 1e300)), PART_PEAK_ALPHA,
             MAX_DROPLET_PARTS, MAX_SPREAD_RADIUS_PX)  # fmt: skip
-    out = _walk(np.ascontiguousarray(pos), radius, w, ids, *args, energy)
+    pos = np.ascontiguousarray(pos)
+    order = _tile_order(pos, float(fx), float(fy), float(cx), float(cy), float(near_m), *sz.shape)
+    # the droplets in DEPOSIT_PARTS runs of the tile order, each into its own energy map, the
+    # first on this thread and the others on the pool's (the kernel releases the GIL): always
+    # the same runs and the same order of the sums, so the result does not depend on the cores
+    runs = np.array_split(order, DEPOSIT_PARTS)
+    energies = [energy] + [np.zeros(sz.shape, np.float64) for _ in runs[1:]]
+    pending = [
+        _pool().submit(_walk, pos, run, radius, w, ids, *args, e)
+        for run, e in zip(runs[1:], energies[1:], strict=True)
+    ]
+    outs = [_walk(pos, runs[0], radius, w, ids, *args, energy)] + [f.result() for f in pending]
+    for e in energies[1:]:
+        energy += e
+    out = np.concatenate(outs) if len(outs) > 1 else outs[0]
     return (out[:, 0:3], out[:, 3:6], out[:, 6], out[:, 7]), energy.astype(np.float32)
+
+
+#: How many runs of the tile order :func:`deposit_paths` deposits at once, on as many threads:
+#: two, the cores of this project's reference machine; fixed, so that the sums (hence the
+#: image, to the last bit) are the same on any machine.
+DEPOSIT_PARTS: int = 2
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    """The threads that deposit the runs after the first (made on first use)."""
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=DEPOSIT_PARTS - 1, thread_name_prefix="rainify-deposit")
+    return _POOL
+
+
+@dataclass
+class DropletPaths:
+    """One exposure's droplets split for drawing (:func:`split_droplet_paths`).
+
+    Attributes
+    ----------
+    segments : (start, end, radius, weight)
+        (M, 3), (M, 3), (M,), (M,) float64: the segments drawn as capsules.
+    energy : (H, W) float32 or None
+        Point energy of the sub-pixel paths (None where none lands).
+    """
+
+    segments: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    energy: np.ndarray | None
+
+
+def defocused_batch(batch, lens):
+    """``batch`` with each droplet's radius and weight through ``lens`` (a
+    :class:`~compositor.gl._lens.ThinLens`, or None: unchanged), at its mean depth over the
+    exposure (``ThinLens.defocused``)."""
+    from .batches import DropletBatch
+
+    if lens is None or not len(batch) or not batch.positions_cam_m.shape[0]:
+        return batch
+    z = batch.positions_cam_m[..., 2].astype(np.float64)
+    n_valid = np.isfinite(z).sum(0)
+    z_mid = np.where(n_valid > 0, np.nansum(z, 0) / np.maximum(n_valid, 1), np.nan)
+    radius, weight = lens.defocused(batch.radius_m, batch.weight, z_mid)
+    return DropletBatch(batch.positions_cam_m, radius, weight, batch.splash_id, batch.droplet_number)
+
+
+def split_droplet_paths(batch, intrinsics, scene_z: np.ndarray, lens=None) -> DropletPaths:
+    """The CPU half of the continuous droplet pass (``render_droplets(mode="analytic",
+    merge_subpixel=True)``): the batch through the lens, then :func:`deposit_paths`.
+
+    No GL: the pipeline runs it for the next frame on its prepare thread while this frame's
+    GL passes run (``FrameRenderer.prepare``; the kernel releases the GIL).
+
+    Parameters
+    ----------
+    batch : DropletBatch
+    intrinsics : Intrinsics
+    scene_z : (H, W) float32 ndarray
+        The occlusion depth (:func:`compositor.gl.targets.occlusion_depth` of the frame's depth).
+    lens : ThinLens or None
+    """
+    batch = defocused_batch(batch, lens)
+    k = intrinsics
+    if not len(batch) or not batch.positions_cam_m.shape[0]:
+        empty = np.zeros((0, 3))
+        return DropletPaths((empty, empty, np.zeros(0), np.zeros(0)), None)
+    segments, energy = deposit_paths(
+        batch.positions_cam_m,
+        batch.radius_m,
+        batch.weight,
+        k.fx,
+        k.fy,
+        k.cx,
+        k.cy,
+        scene_z,
+        splash_id=batch.scatter_keys(),
+    )
+    return DropletPaths(segments, energy if energy.any() else None)
 
 
 def deposit_paths_numpy(
@@ -650,7 +745,8 @@ def _tent_weights(x, y, h, wd):
 
 
 def _moved_numpy(energy, scene_z, x, y, ox, oy, z, e) -> None:
-    """Pieces of one moved copy (the kernel's ``_tent_moved``, from its docstring)."""
+    """Pieces of one moved copy (the kernel's moved tents, ``_tent_on_surface``, from the
+    module docstring)."""
     h, wd = scene_z.shape
     r0, c0, w0, in0 = _tent_weights(x, y, h, wd)
     vis0 = in0 & (z[:, None] <= scene_z[r0, c0])

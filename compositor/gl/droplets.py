@@ -33,7 +33,7 @@ import moderngl
 import numpy as np
 
 from ..errors import SettingsError
-from ._paths import deposit_paths
+from ._paths import DropletPaths, defocused_batch, split_droplet_paths
 from ._prep import (
     SPLAT_ATTRIBUTES,
     SPLAT_DTYPE,
@@ -105,7 +105,7 @@ class DropletPass:
 
     def render_droplets(
         self,
-        batch: DropletBatch,
+        batch: DropletBatch | DropletPaths,
         mode: str = "subframes",
         out: np.ndarray | None = None,
         *,
@@ -117,7 +117,10 @@ class DropletPass:
 
         Parameters
         ----------
-        batch : DropletBatch
+        batch : DropletBatch or DropletPaths
+            The droplets, or their analytic split already made on the CPU
+            (:func:`~compositor.gl._paths.split_droplet_paths`, with this renderer's lens and
+            scene depth; drawn with ``mode="analytic"``, ``merge_subpixel=True`` only).
         mode : {"subframes", "analytic"}
             Average of S sprite splats (EGSR07 §6.2) or analytic capsules through them (the
             path's exposure is continuous).
@@ -150,54 +153,41 @@ class DropletPass:
             raise SettingsError("set_droplet_sprite() must be called before render_droplets()")
         self._begin_accumulation(self._target("splash") if keep_on_gpu else None)
         energy = None
-        if self._lens is not None and len(batch) and batch.positions_cam_m.shape[0]:
-            z = batch.positions_cam_m[..., 2].astype(np.float64)
-            n_valid = np.isfinite(z).sum(0)
-            z_mid = np.where(n_valid > 0, np.nansum(z, 0) / np.maximum(n_valid, 1), np.nan)
-            radius, weight = self._lens.defocused(batch.radius_m, batch.weight, z_mid)
-            batch = DropletBatch(batch.positions_cam_m, radius, weight, batch.splash_id, batch.droplet_number)
-        if len(batch) and batch.positions_cam_m.shape[0]:
-            if mode == "subframes":
-                if merge_subpixel:
-                    k = self.intrinsics
-                    data, energy = split_splats(
-                        batch.positions_cam_m,
-                        batch.radius_m,
-                        batch.weight,
-                        k.fx,
-                        k.fy,
-                        k.cx,
-                        k.cy,
-                        self._scene_z,
-                    )
+        if isinstance(batch, DropletPaths):
+            if mode != "analytic" or not merge_subpixel:
+                raise SettingsError("split droplet paths are drawn with mode='analytic', merge_subpixel=True")
+            energy = self._draw_paths(batch)
+        elif mode == "analytic" and merge_subpixel:
+            energy = self._draw_paths(split_droplet_paths(batch, self.intrinsics, self._scene_z, self._lens))
+        else:
+            batch = defocused_batch(batch, self._lens)
+            if len(batch) and batch.positions_cam_m.shape[0]:
+                if mode == "subframes":
+                    if merge_subpixel:
+                        k = self.intrinsics
+                        data, energy = split_splats(
+                            batch.positions_cam_m,
+                            batch.radius_m,
+                            batch.weight,
+                            k.fx,
+                            k.fy,
+                            k.cx,
+                            k.cy,
+                            self._scene_z,
+                        )
+                    else:
+                        data = pack_splats(batch.positions_cam_m, batch.radius_m, batch.weight)
+                    if data.shape[0]:
+                        upload_instances(self._splat_buf, data)
+                        self._depth_tex.use(0)
+                        self._sprite_tex.use(1)
+                        n_splats = int(data.shape[0])
+                        self._splat_vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=n_splats)
                 else:
-                    data = pack_splats(batch.positions_cam_m, batch.radius_m, batch.weight)
-                if data.shape[0]:
-                    upload_instances(self._splat_buf, data)
-                    self._depth_tex.use(0)
-                    self._sprite_tex.use(1)
-                    self._splat_vao.render(moderngl.TRIANGLE_STRIP, vertices=4, instances=int(data.shape[0]))
-            elif merge_subpixel:
-                k = self.intrinsics
-                (start, end, radius, weight), energy = deposit_paths(
-                    batch.positions_cam_m,
-                    batch.radius_m,
-                    batch.weight,
-                    k.fx,
-                    k.fy,
-                    k.cx,
-                    k.cy,
-                    self._scene_z,
-                    splash_id=batch.scatter_keys(),
-                )
-                if not energy.any():
-                    energy = None
-                self._draw_segments(pack_segments(start, end, radius, weight, 0), self._mean_tex)
-            else:
-                start, end, radius, weight = droplet_segments(
-                    batch.positions_cam_m, batch.radius_m, batch.weight
-                )
-                self._draw_segments(pack_segments(start, end, radius, weight, 0), self._mean_tex)
+                    start, end, radius, weight = droplet_segments(
+                        batch.positions_cam_m, batch.radius_m, batch.weight
+                    )
+                    self._draw_segments(pack_segments(start, end, radius, weight, 0), self._mean_tex)
         if sheets is not None:
             self._draw_sheets(*sheets)
         if keep_on_gpu:
@@ -213,6 +203,11 @@ class DropletPass:
         add_point_energies(energy, self._sprite_mean_rgba, out)
         clamp_alpha_inplace(out)
         return out
+
+    def _draw_paths(self, paths: DropletPaths) -> np.ndarray | None:
+        """Draw the capsules of a split exposure; returns its point energy (or None)."""
+        self._draw_segments(pack_segments(*paths.segments, 0), self._mean_tex)
+        return paths.energy
 
 
 def premultiplied_sprite(sprite: np.ndarray) -> np.ndarray:

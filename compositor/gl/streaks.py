@@ -60,6 +60,8 @@ the drop field's level-of-detail budget, is what sets the time on software GL.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import moderngl
 import numpy as np
 
@@ -68,6 +70,34 @@ from ._prep import SEGMENT_ATTRIBUTES, SEGMENT_DTYPE, SEGMENT_FORMAT, pack_segme
 from ._programs import camera_program
 from .batches import StreakBatch
 from .targets import INITIAL_INSTANCES, GpuLayer, upload_instances
+
+
+@dataclass
+class StreakSegments:
+    """One exposure's streaks as the capsule instances drawn (:func:`split_streaks`).
+
+    Attributes
+    ----------
+    data : (M,) ndarray of SEGMENT_DTYPE
+    """
+
+    data: np.ndarray
+
+
+def split_streaks(batch: StreakBatch, intrinsics, lens=None) -> StreakSegments:
+    """The CPU half of the streak pass: the drops through ``lens`` (a
+    :class:`~compositor.gl._lens.ThinLens` or None; each drop at its mid-exposure depth),
+    near-clipped and packed (:func:`~compositor.gl._prep.pack_segments`), and the thinned far
+    drops as several thin copies, not one widened disc (issue 15 §1,
+    :func:`~compositor.gl._prep.streak_copies`). No GL: the pipeline runs it on its prepare
+    thread (``FrameRenderer.prepare``)."""
+    radius, weight = batch.radius_m, batch.weight
+    if lens is not None and len(batch):
+        z_mid = 0.5 * (batch.start_cam_m[:, 2].astype(np.float64) + batch.end_cam_m[:, 2])
+        radius, weight = lens.defocused(radius, weight, z_mid)
+    data = pack_segments(batch.start_cam_m, batch.end_cam_m, radius, weight, batch.layer)
+    k = intrinsics
+    return StreakSegments(streak_copies(data, k.fx, k.fy, (k.cx, k.cy, k.width, k.height)))
 
 
 class StreakPass:
@@ -116,13 +146,15 @@ class StreakPass:
         self._streak_layers = n_layers
 
     def render_streaks(
-        self, batch: StreakBatch, out: np.ndarray | None = None, *, keep_on_gpu: bool = False
+        self, batch: StreakBatch | StreakSegments, out: np.ndarray | None = None, *, keep_on_gpu: bool = False
     ) -> np.ndarray | GpuLayer:
         """GN06 streaks of one exposure.
 
         Parameters
         ----------
-        batch : StreakBatch
+        batch : StreakBatch or StreakSegments
+            The drops, or their segments already made on the CPU (:func:`split_streaks`, with
+            this renderer's intrinsics and lens).
         out : (H, W, 4) float32 ndarray, optional
             Written in place and returned.
         keep_on_gpu : bool
@@ -137,19 +169,14 @@ class StreakPass:
         self._check_alive()
         if self._streak_tex is None:
             raise SettingsError("set_streak_textures() must be called before render_streaks()")
-        radius, weight = batch.radius_m, batch.weight
-        if self._lens is not None and len(batch):
-            z_mid = 0.5 * (batch.start_cam_m[:, 2].astype(np.float64) + batch.end_cam_m[:, 2])
-            radius, weight = self._lens.defocused(radius, weight, z_mid)
-        data = pack_segments(batch.start_cam_m, batch.end_cam_m, radius, weight, batch.layer)
+        if not isinstance(batch, StreakSegments):
+            batch = split_streaks(batch, self.intrinsics, self._lens)
+        data = batch.data
         if data.shape[0] and (data["layer"].min() < 0 or data["layer"].max() >= self._streak_layers):
             raise SettingsError(
                 f"streak layer {int(data['layer'].min())}..{int(data['layer'].max())} outside "
                 f"the texture array's 0..{self._streak_layers - 1}"
             )
-        # thinned far drops as several thin copies, not one widened disc (issue 15 §1)
-        k = self.intrinsics
-        data = streak_copies(data, k.fx, k.fy, (k.cx, k.cy, k.width, k.height))
         self._begin_accumulation(self._target("rain") if keep_on_gpu else None)
         self._draw_segments(data, self._streak_tex)
         if keep_on_gpu:

@@ -29,6 +29,15 @@ from ..errors import SettingsError
 #: Scene depth stored for "no surface" (finite, so no GL implementation's NaN handling matters).
 NO_SURFACE_DEPTH_M: float = 3.0e38
 
+
+def occlusion_depth(depth_m: np.ndarray) -> np.ndarray:
+    """(H, W) float32: the depth the passes occlude against, holes (NaN, inf, <= 0) set to
+    :data:`NO_SURFACE_DEPTH_M` (what :meth:`Targets.set_scene_depth` uploads; pure numpy, so
+    the CPU side of a frame can use it off the GL thread)."""
+    d = np.asarray(depth_m).astype(np.float32, copy=False)
+    return np.where(np.isfinite(d) & (d > 0), d, np.float32(NO_SURFACE_DEPTH_M)).astype(np.float32)
+
+
 #: Instances the persistent instance buffers hold when made (grown when a frame needs more).
 INITIAL_INSTANCES: int = 1024
 
@@ -111,8 +120,7 @@ class Targets:
                 f"scene depth is {d.shape[::-1] if d.ndim == 2 else d.shape}, the camera is "
                 f"{self.width}x{self.height}"
             )
-        d = d.astype(np.float32, copy=False)
-        z = np.where(np.isfinite(d) & (d > 0), d, np.float32(NO_SURFACE_DEPTH_M)).astype(np.float32)
+        z = occlusion_depth(d)
         self._depth_tex.write(z)
         self._scene_z = z
 

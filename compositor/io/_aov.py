@@ -66,10 +66,9 @@ def normalised_layer(rgba: np.ndarray) -> np.ndarray:
 def filled_depth(depth_m: np.ndarray) -> np.ndarray:
     """(H, W) float32: the depth the renderer uses for occlusion, holes (NaN, inf, <= 0) filled
     with its "no surface" depth (``Renderer.set_scene_depth``)."""
-    from ..gl.renderer import NO_SURFACE_DEPTH_M
+    from ..gl.targets import occlusion_depth
 
-    d = np.asarray(depth_m, np.float32)
-    return np.where(np.isfinite(d) & (d > 0), d, np.float32(NO_SURFACE_DEPTH_M)).astype(np.float32)
+    return occlusion_depth(depth_m)
 
 
 def aov_channels(

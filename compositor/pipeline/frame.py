@@ -46,6 +46,8 @@ class RenderedFrame:
     layers: dict[str, np.ndarray]
     particles: object = None
     splash_events: object = None
+    droplet_paths: object = None
+    streak_segments: object = None
 
 
 @dataclass
@@ -65,6 +67,12 @@ class FrameInputs:
         The frame's particle table (for --export-particles).
     splash_events : object or None
         The frame's splash events (for --export-splashes).
+    droplet_paths : DropletPaths or None
+        ``droplets`` split for drawing on the CPU (``gl._paths.split_droplet_paths``: capsules
+        and point energies); None: the renderer splits them.
+    streak_segments : StreakSegments or None
+        ``streaks`` as the capsules drawn (``gl.streaks.split_streaks``); None: the renderer
+        makes them.
     """
 
     frame_number: int
@@ -73,6 +81,8 @@ class FrameInputs:
     crowns: object
     particles: object = None
     splash_events: object = None
+    droplet_paths: object = None
+    streak_segments: object = None
 
 
 class FrameRenderer:
@@ -89,13 +99,13 @@ class FrameRenderer:
             world_from_shot = scene.camera_track.pose(float(scene.camera_track.frames[0]))
             self.wind_m_s = world_from_shot[:3, :3].T @ self.wind_m_s
         self.renderer = Renderer(scene.intrinsics)
+        self._lens = None
         if job.defocus:
             from ..gl._lens import ThinLens
 
             k = scene.intrinsics
-            self.renderer.set_lens(
-                ThinLens.from_camera(k.fx, k.width, job.focus_m, job.f_number, job.sensor_width_mm)
-            )
+            self._lens = ThinLens.from_camera(k.fx, k.width, job.focus_m, job.f_number, job.sensor_width_mm)
+            self.renderer.set_lens(self._lens)
         self.fall_dir_cam = self._fall_direction()
         self._field = None
         self._appearance = None
@@ -104,6 +114,8 @@ class FrameRenderer:
         self._fog_cache: tuple[np.ndarray, np.ndarray] | None = None
         self._fog_gpu: tuple[np.ndarray, object] | None = None
         self._depth_uploaded: np.ndarray | None = None
+        # (depth map, its occlusion depth) for the droplet split on the prepare thread
+        self._occlusion_cache: tuple[np.ndarray, np.ndarray] | None = None
         self._splash = None
         self._splash_geometry = None
         if job.streaks and self.rain_rate_mm_h > 0:
@@ -239,8 +251,10 @@ class FrameRenderer:
         worker thread while this one is drawn, composited and encoded (numpy releases the GIL
         in its array loops). Deterministic: the same frame gives the same inputs in any order.
         """
+        from ..gl.streaks import split_streaks
+
         scene = self.scene
-        streaks = None
+        streaks = streak_segments = None
         if self._field is not None:
             moving = {}
             if scene.camera_moves:
@@ -251,16 +265,33 @@ class FrameRenderer:
                     ),
                 )
             streaks = self._field.batch(frame_number / scene.fps, self.exposure_s, self._appearance, **moving)
-        droplets = crowns = particles = splash_events = None
+            streak_segments = split_streaks(streaks, scene.intrinsics, self._lens)
+        droplets = crowns = particles = splash_events = droplet_paths = None
         if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
             sim = self._splash_simulator(scene.index_of(frame_number))
             droplets, particles = sim.droplets_for_exposure(frame_number)
             crowns = sim.crowns_for_exposure(frame_number)
+            droplet_paths = self._droplet_paths(frame_number, droplets)
             if scene.job.export_splashes:
                 from ..impacts import splash_event_table
 
                 splash_events = splash_event_table(sim, frame_number)
-        return FrameInputs(frame_number, streaks, droplets, crowns, particles, splash_events)
+        return FrameInputs(
+            frame_number, streaks, droplets, crowns, particles, splash_events, droplet_paths, streak_segments
+        )
+
+    def _droplet_paths(self, frame_number: int, droplets):
+        """The droplets' analytic split (capsules and the point energy of the sub-pixel paths,
+        ``gl._paths.split_droplet_paths``) against this frame's depth: the CPU half of the
+        splash pass, done here so that it overlaps the previous frame's GL passes."""
+        from ..gl._paths import split_droplet_paths
+        from ..gl.targets import occlusion_depth
+
+        depth = self.scene.depth.for_index(self.scene.index_of(frame_number))
+        cached = self._occlusion_cache
+        if cached is None or cached[0] is not depth:
+            cached = self._occlusion_cache = (depth, occlusion_depth(depth))
+        return split_droplet_paths(droplets, self.scene.intrinsics, cached[1], self._lens)
 
     def render(
         self,
@@ -284,7 +315,8 @@ class FrameRenderer:
         h, w = depth.shape
         passes: dict[str, np.ndarray] = {}
         if inputs.streaks is not None:
-            passes["rain"] = self.renderer.render_streaks(inputs.streaks)
+            streaks = inputs.streaks if inputs.streak_segments is None else inputs.streak_segments
+            passes["rain"] = self.renderer.render_streaks(streaks)
             if self._fog_radiance is not None:
                 passes["rain"] = self._with_fog(passes["rain"], depth)
         else:
@@ -294,7 +326,7 @@ class FrameRenderer:
             # (nearly all of a street's) deposited along their path as point energies; crowns
             # are drawn into the same layer
             passes["splash"] = self.renderer.render_droplets(
-                inputs.droplets,
+                inputs.droplets if inputs.droplet_paths is None else inputs.droplet_paths,
                 mode="analytic",
                 merge_subpixel=True,
                 sheets=self._crown_sheets(inputs),
@@ -365,13 +397,14 @@ class FrameRenderer:
         over the background equals [rain over fog, splash] ("over" is associative)."""
         parts = []
         if inputs.streaks is not None:
-            parts.append(self.renderer.render_streaks(inputs.streaks, keep_on_gpu=True))
+            streaks = inputs.streaks if inputs.streak_segments is None else inputs.streak_segments
+            parts.append(self.renderer.render_streaks(streaks, keep_on_gpu=True))
             if self._fog_radiance is not None:
                 parts.append(self._fog_on_gpu(depth))
         if inputs.droplets is not None:
             parts.append(
                 self.renderer.render_droplets(
-                    inputs.droplets,
+                    inputs.droplets if inputs.droplet_paths is None else inputs.droplet_paths,
                     mode="analytic",  # continuous motion blur (issue 15): capsules, paths
                     merge_subpixel=True,
                     sheets=self._crown_sheets(inputs),

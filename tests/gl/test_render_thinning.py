@@ -131,7 +131,7 @@ def _splash_pair(renderer, weight_error=1.0, spread=True):
         def unspread(*args, **kwargs):
             return original(*args, **{**kwargs, "copy_weight": np.inf})
 
-        with mock.patch("compositor.gl.droplets.deposit_paths", unspread):
+        with mock.patch("compositor.gl._paths.deposit_paths", unspread):
             return renderer.render_droplets(batch, "analytic", merge_subpixel=True).copy()
 
     full = render(pos, 1.0)
