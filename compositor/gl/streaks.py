@@ -66,6 +66,7 @@ import moderngl
 import numpy as np
 
 from ..errors import SettingsError
+from ._occlusion import cull_hidden_segments
 from ._prep import SEGMENT_ATTRIBUTES, SEGMENT_DTYPE, SEGMENT_FORMAT, pack_segments, streak_copies
 from ._programs import camera_program
 from .batches import StreakBatch
@@ -84,20 +85,26 @@ class StreakSegments:
     data: np.ndarray
 
 
-def split_streaks(batch: StreakBatch, intrinsics, lens=None) -> StreakSegments:
+def split_streaks(batch: StreakBatch, intrinsics, lens=None, depth_tiles=None) -> StreakSegments:
     """The CPU half of the streak pass: the drops through ``lens`` (a
     :class:`~compositor.gl._lens.ThinLens` or None; each drop at its mid-exposure depth),
-    near-clipped and packed (:func:`~compositor.gl._prep.pack_segments`), and the thinned far
+    near-clipped and packed (:func:`~compositor.gl._prep.pack_segments`), the thinned far
     drops as several thin copies, not one widened disc (issue 15 §1,
-    :func:`~compositor.gl._prep.streak_copies`). No GL: the pipeline runs it on its prepare
-    thread (``FrameRenderer.prepare``)."""
+    :func:`~compositor.gl._prep.streak_copies`), and, given ``depth_tiles`` (the
+    :func:`~compositor.gl._occlusion.depth_tile_maxima` of the occlusion depth drawn
+    against), without the segments hidden behind the scene wherever they could be drawn
+    (:func:`~compositor.gl._occlusion.cull_hidden_segments`: the same image, fewer
+    instances). No GL: the pipeline runs it on its prepare thread (``FrameRenderer.prepare``)."""
     radius, weight = batch.radius_m, batch.weight
     if lens is not None and len(batch):
         z_mid = 0.5 * (batch.start_cam_m[:, 2].astype(np.float64) + batch.end_cam_m[:, 2])
         radius, weight = lens.defocused(radius, weight, z_mid)
     data = pack_segments(batch.start_cam_m, batch.end_cam_m, radius, weight, batch.layer)
     k = intrinsics
-    return StreakSegments(streak_copies(data, k.fx, k.fy, (k.cx, k.cy, k.width, k.height)))
+    data = streak_copies(data, k.fx, k.fy, (k.cx, k.cy, k.width, k.height))
+    if depth_tiles is not None:
+        data = cull_hidden_segments(data, k.fx, k.fy, k.cx, k.cy, k.width, k.height, depth_tiles)
+    return StreakSegments(data)
 
 
 class StreakPass:
@@ -170,7 +177,7 @@ class StreakPass:
         if self._streak_tex is None:
             raise SettingsError("set_streak_textures() must be called before render_streaks()")
         if not isinstance(batch, StreakSegments):
-            batch = split_streaks(batch, self.intrinsics, self._lens)
+            batch = split_streaks(batch, self.intrinsics, self._lens, self._depth_tiles)
         data = batch.data
         if data.shape[0] and (data["layer"].min() < 0 or data["layer"].max() >= self._streak_layers):
             raise SettingsError(

@@ -25,6 +25,7 @@ import moderngl
 import numpy as np
 
 from ..errors import SettingsError
+from ._occlusion import depth_tile_maxima
 
 #: Scene depth stored for "no surface" (finite, so no GL implementation's NaN handling matters).
 NO_SURFACE_DEPTH_M: float = 3.0e38
@@ -85,6 +86,7 @@ class Targets:
         self._objects: list = []
         self._depth_tex = self._tex(1)
         self._scene_z = np.full((h, w), NO_SURFACE_DEPTH_M, np.float32)  # what _depth_tex holds
+        self._depth_tiles = depth_tile_maxima(self._scene_z)  # its tile maxima (streak culling)
         self._depth_tex.write(self._scene_z)
         # GL-side layers (GpuLayer): name -> (texture, framebuffer), made on first use
         self._targets: dict[str, tuple[moderngl.Texture, moderngl.Framebuffer]] = {}
@@ -123,6 +125,7 @@ class Targets:
         z = occlusion_depth(d)
         self._depth_tex.write(z)
         self._scene_z = z
+        self._depth_tiles = depth_tile_maxima(z)
 
     def upload_layer(self, name: str, layer: np.ndarray) -> GpuLayer:
         """Put a premultiplied (H, W, 4) layer into the target ``name`` (e.g. a static rain

@@ -114,8 +114,8 @@ class FrameRenderer:
         self._fog_cache: tuple[np.ndarray, np.ndarray] | None = None
         self._fog_gpu: tuple[np.ndarray, object] | None = None
         self._depth_uploaded: np.ndarray | None = None
-        # (depth map, its occlusion depth) for the droplet split on the prepare thread
-        self._occlusion_cache: tuple[np.ndarray, np.ndarray] | None = None
+        # (depth map, its occlusion depth, their tile maxima) for the prepare thread's splits
+        self._occlusion_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._splash = None
         self._splash_geometry = None
         if job.streaks and self.rain_rate_mm_h > 0:
@@ -265,7 +265,8 @@ class FrameRenderer:
                     ),
                 )
             streaks = self._field.batch(frame_number / scene.fps, self.exposure_s, self._appearance, **moving)
-            streak_segments = split_streaks(streaks, scene.intrinsics, self._lens)
+            _, depth_tiles = self._occlusion(frame_number)
+            streak_segments = split_streaks(streaks, scene.intrinsics, self._lens, depth_tiles)
         droplets = crowns = particles = splash_events = droplet_paths = None
         if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
             sim = self._splash_simulator(scene.index_of(frame_number))
@@ -285,13 +286,23 @@ class FrameRenderer:
         ``gl._paths.split_droplet_paths``) against this frame's depth: the CPU half of the
         splash pass, done here so that it overlaps the previous frame's GL passes."""
         from ..gl._paths import split_droplet_paths
+
+        scene_z, _ = self._occlusion(frame_number)
+        return split_droplet_paths(droplets, self.scene.intrinsics, scene_z, self._lens)
+
+    def _occlusion(self, frame_number: int) -> tuple[np.ndarray, np.ndarray]:
+        """The occlusion depth of frame ``frame_number`` (``gl.targets.occlusion_depth``, what
+        the GL side draws against) and its tile maxima (``gl._occlusion.depth_tile_maxima``),
+        made once per depth map."""
+        from ..gl._occlusion import depth_tile_maxima
         from ..gl.targets import occlusion_depth
 
         depth = self.scene.depth.for_index(self.scene.index_of(frame_number))
         cached = self._occlusion_cache
         if cached is None or cached[0] is not depth:
-            cached = self._occlusion_cache = (depth, occlusion_depth(depth))
-        return split_droplet_paths(droplets, self.scene.intrinsics, cached[1], self._lens)
+            scene_z = occlusion_depth(depth)
+            cached = self._occlusion_cache = (depth, scene_z, depth_tile_maxima(scene_z))
+        return cached[1], cached[2]
 
     def render(
         self,
