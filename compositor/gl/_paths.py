@@ -527,34 +527,41 @@ def deposit_paths(
             MAX_DROPLET_PARTS, MAX_SPREAD_RADIUS_PX)  # fmt: skip
     pos = np.ascontiguousarray(pos)
     order = _tile_order(pos, float(fx), float(fy), float(cx), float(cy), float(near_m), *sz.shape)
-    # the droplets in DEPOSIT_PARTS runs of the tile order, each into its own energy map, the
-    # first on this thread and the others on the pool's (the kernel releases the GIL): always
-    # the same runs and the same order of the sums, so the result does not depend on the cores
-    runs = np.array_split(order, DEPOSIT_PARTS)
-    energies = [energy] + [np.zeros(sz.shape, np.float64) for _ in runs[1:]]
+    # the tile order cut into DEPOSIT_RUNS runs, dealt in turn to DEPOSIT_THREADS threads (this
+    # one and the pool's; the kernel releases the GIL), each into its own energy map: the far
+    # rows, where droplets are heavily thinned and drawn in many parts, are shared out. Always
+    # the same runs and the same order of the sums, so the image does not depend on the cores.
+    runs = np.array_split(order, DEPOSIT_RUNS)
+    shares = [np.concatenate(runs[t::DEPOSIT_THREADS]) for t in range(DEPOSIT_THREADS)]
+    energies = [energy] + [np.zeros(sz.shape, np.float64) for _ in shares[1:]]
     pending = [
-        _pool().submit(_walk, pos, run, radius, w, ids, *args, e)
-        for run, e in zip(runs[1:], energies[1:], strict=True)
+        _pool().submit(_walk, pos, share, radius, w, ids, *args, e)
+        for share, e in zip(shares[1:], energies[1:], strict=True)
     ]
-    outs = [_walk(pos, runs[0], radius, w, ids, *args, energy)] + [f.result() for f in pending]
+    outs = [_walk(pos, shares[0], radius, w, ids, *args, energy)] + [f.result() for f in pending]
     for e in energies[1:]:
         energy += e
     out = np.concatenate(outs) if len(outs) > 1 else outs[0]
     return (out[:, 0:3], out[:, 3:6], out[:, 6], out[:, 7]), energy.astype(np.float32)
 
 
-#: How many runs of the tile order :func:`deposit_paths` deposits at once, on as many threads:
-#: two, the cores of this project's reference machine; fixed, so that the sums (hence the
-#: image, to the last bit) are the same on any machine.
-DEPOSIT_PARTS: int = 2
+#: Threads :func:`deposit_paths` deposits on: two, the cores of this project's reference
+#: machine; fixed, with :data:`DEPOSIT_RUNS`, so that the sums (hence the image, to the last
+#: bit) are the same on any machine.
+DEPOSIT_THREADS: int = 2
+
+#: Runs of the tile order dealt in turn to the threads. The cost per droplet grows with its
+#: thinning (its parts), which is heaviest in the far rows: two halves of the order took
+#: 1.14 s and 0.19 s on the 1080p street at 100 mm/h; 16 interleaved runs balance them.
+DEPOSIT_RUNS: int = 16
 _POOL: ThreadPoolExecutor | None = None
 
 
 def _pool() -> ThreadPoolExecutor:
-    """The threads that deposit the runs after the first (made on first use)."""
+    """The threads that deposit the shares after the first (made on first use)."""
     global _POOL
     if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=DEPOSIT_PARTS - 1, thread_name_prefix="rainify-deposit")
+        _POOL = ThreadPoolExecutor(max_workers=DEPOSIT_THREADS - 1, thread_name_prefix="rainify-deposit")
     return _POOL
 
 
