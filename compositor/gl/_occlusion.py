@@ -26,8 +26,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from .._numba import njit
 from ._prep import MAX_SPREAD_ALPHA, MIN_SPLAT_RADIUS_PX
 
 #: Side of the square tiles over which the scene depth's maxima are taken [px]. Smaller tiles
@@ -50,7 +50,7 @@ def depth_tile_maxima(scene_z: np.ndarray, tile_px: int = OCCLUSION_TILE_PX) -> 
     return padded.reshape(th, tile_px, tw, tile_px).max(axis=(1, 3))
 
 
-@njit(cache=True, nogil=True)
+@njit
 def _visible(start, end, radius, weight, fx, fy, cx, cy, width, height, tiles, tile_px, margin):
     """keep[i]: segment i may put a fragment in front of the scene (see the module docstring)."""
     n = start.shape[0]

@@ -61,8 +61,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from .._numba import njit
 from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, droplet_segments
 
 #: Largest spacing of the energy pieces along a sub-pixel droplet's projected path [px]
@@ -128,7 +128,7 @@ def splitmix64(x: np.ndarray) -> np.ndarray:
         return z ^ (z >> np.uint64(31))
 
 
-@njit(cache=True, nogil=True)
+@njit
 def _mix(x):
     z = x + np.uint64(_GOLDEN)
     z = (z ^ (z >> np.uint64(30))) * np.uint64(_MIX1)
@@ -136,7 +136,7 @@ def _mix(x):
     return z ^ (z >> np.uint64(31))
 
 
-@njit(cache=True, nogil=True)
+@njit
 def _copy_offset(splash, copy, attempt, radius_px):
     """Offset [px] of copy ``copy`` (try ``attempt``) of a splash: uniform in the disc."""
     key = np.uint64(splash) * np.uint64(1_000_003) + np.uint64(copy * 8 + attempt)
@@ -159,7 +159,7 @@ def copy_offsets_numpy(splash: int, copies, radius_px: float) -> np.ndarray:
     return np.stack([rho * np.cos(2 * np.pi * u2), rho * np.sin(2 * np.pi * u2)], -1)
 
 
-@njit(cache=True, nogil=True)
+@njit
 def _pieces_into(ax, ay, az, bx, by, bz, e_seg, fx, fy, cx, cy, near, n, buf, count):
     """Write the n energy pieces of segment a -> b (x, y [px, pixel centres at integers], z,
     e) into buf[count:count + n] (the caller made room); returns the new count. ``e_seg`` is
@@ -180,7 +180,7 @@ def _pieces_into(ax, ay, az, bx, by, bz, e_seg, fx, fy, cx, cy, near, n, buf, co
     return count
 
 
-@njit(cache=True, nogil=True)
+@njit
 def _tent(energy, scene_z, x, y, z, e):
     """e shared among the four pixels around (x, y) by bilinear weights, depth-tested."""
     h, wd = energy.shape
@@ -205,7 +205,7 @@ def _tent(energy, scene_z, x, y, z, e):
             energy[row, col] += e * wx * wy
 
 
-@njit(cache=True, nogil=True)
+@njit
 def _visible_weight(scene_z, x, y, z):
     """Sum of the tent weights at (x, y) of the pixels where a piece at depth z is visible."""
     h, wd = scene_z.shape
@@ -227,7 +227,7 @@ def _visible_weight(scene_z, x, y, z):
     return vis
 
 
-@njit(cache=True, nogil=True)
+@njit
 def _tent_on_surface(energy, scene_z, x, y, z, e, depth_ratio):
     """e shared by bilinear weights among the pixels around (x, y) of the surface at depth z
     (z <= z_s <= depth_ratio z); returns the share of the tent that found no such pixel."""
@@ -254,7 +254,7 @@ def _tent_on_surface(energy, scene_z, x, y, z, e, depth_ratio):
     return 1.0 - placed
 
 
-@njit(cache=True, nogil=True)
+@njit
 def _offset(x, y, z, splash, copy, radius_px, scene_z, depth_ratio):
     """The offset [px] of copy ``copy`` of splash ``splash`` for a droplet first seen at
     pixel (x, y) and depth z: the first of _COPY_TRIES candidates where the scene depth says
@@ -281,7 +281,7 @@ _ORDER_TILE_ROWS_PX = 8
 _ORDER_TILE_COLS_PX = 64
 
 
-@njit(cache=True, nogil=True)
+@njit
 def _tile_order(pos, fx, fy, cx, cy, near, height, width):
     """Droplet indices sorted (stably, counting sort) by the image tile of their first sample
     in front of the near plane (droplets with none first)."""
@@ -314,7 +314,7 @@ def droplet_parts(energy: float, path_px: float) -> int:
     return int(min(MAX_DROPLET_PARTS, max(1, math.ceil(energy / max(1.0, path_px) / PART_PEAK_ALPHA))))
 
 
-@njit(cache=True, nogil=True)
+@njit
 def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, step, area,
           depth_ratio, copy_weight, part_peak, max_parts, max_radius, energy):  # fmt: skip
     """One pass over the droplets ``order`` of (S, N, 3) positions: deposit their small
