@@ -319,14 +319,17 @@ def frame_stage_seconds(
     ``run_job`` does for a video; "droplet deposition" is the droplets' split into capsules
     and point energies (``gl._paths.split_droplet_paths``: the numba kernel ``deposit_paths``
     on the CPU), "streak geometry" the drops of the exposure and their capsules
-    (``DropField.batch``, ``gl.streaks.split_streaks``), all four parts of
-    ``FrameRenderer.prepare``; "GL passes" is ``FrameRenderer.render_codes``.
+    (``DropField.batch``, ``gl.streaks.split_streaks``), "crowns" their sheets and the
+    triangles' packing (``gl.sheets.checked_sheets``), all parts of ``FrameRenderer.prepare``
+    (which makes the streaks on a thread of their own meanwhile); "GL passes" is
+    ``FrameRenderer.render_codes``.
     Frames 1..``warmup`` run untimed first (kernels, caches, earlier births), except for
     "encode": x264 encodes ~20 frames behind what it is given (its lookahead and frame
     threads), so it is every write and the final flush, divided by
     all the frames written.
     """
     from . import io
+    from .gl.sheets import checked_sheets
     from .gl.streaks import split_streaks
     from .pipeline import FrameInputs, FrameRenderer, Scene
     from .settings import RenderJob
@@ -370,8 +373,9 @@ def frame_stage_seconds(
                 segments = timed("streak geometry", split_streaks, streaks, scene.intrinsics, renderer._lens)
                 droplets, particles = timed("splash droplets", sim.droplets_for_exposure, n)
                 crowns = timed("crowns", sim.crowns_for_exposure, n)
+                sheets = timed("crowns", checked_sheets, *crowns.sheets()) if crowns.n_triangles else None
                 paths = timed("droplet deposition (CPU kernel)", renderer._droplet_paths, n, droplets)
-                inputs = FrameInputs(n, streaks, droplets, crowns, particles, None, paths, segments)
+                inputs = FrameInputs(n, streaks, droplets, crowns, particles, None, paths, segments, sheets)
                 out = timed(
                     "GL passes + composite + read-back",
                     renderer.render_codes,

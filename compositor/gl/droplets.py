@@ -110,7 +110,7 @@ class DropletPass:
         out: np.ndarray | None = None,
         *,
         merge_subpixel: bool = False,
-        sheets: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        sheets: tuple[np.ndarray, np.ndarray, np.ndarray] | np.ndarray | None = None,
         keep_on_gpu: bool = False,
     ) -> np.ndarray | GpuLayer:
         """Motion-blurred splash droplets of one exposure.
@@ -133,9 +133,10 @@ class DropletPass:
             trails, S points per droplet); "analytic": each path segment's energy deposited
             continuously along its projected path (``_paths.deposit_paths``), the other
             segments drawn as capsules: continuous motion blur, what the pipeline draws.
-        sheets : (vertices, radiance, alpha), optional
+        sheets : (vertices, radiance, alpha) or (3 K,) ndarray of SHEET_DTYPE, optional
             Thin sheets (crowns) drawn into the same layer, as :meth:`render_triangles` draws
-            them, before the alpha clamp: one read-back for the whole splash layer.
+            them, before the alpha clamp: one read-back for the whole splash layer; or those
+            triangles packed already (:func:`compositor.gl.sheets.checked_sheets`).
         keep_on_gpu : bool
             Leave the layer in the target ``"splash"`` and return a :class:`GpuLayer`; the
             merged sub-pixel splats go with it as a point-energy map (uploaded, 4 bytes a
@@ -188,7 +189,9 @@ class DropletPass:
                         batch.positions_cam_m, batch.radius_m, batch.weight
                     )
                     self._draw_segments(pack_segments(start, end, radius, weight, 0), self._mean_tex)
-        if sheets is not None:
+        if isinstance(sheets, np.ndarray):  # packed already (gl.sheets.checked_sheets)
+            self._draw_sheet_vertices(sheets)
+        elif sheets is not None:
             self._draw_sheets(*sheets)
         if keep_on_gpu:
             if energy is None:

@@ -67,16 +67,31 @@ class SheetPass:
 
     def _draw_sheets(self, vertices_cam_m, radiance, alpha) -> None:
         """Add thin sheets to the current accumulation (see :meth:`render_triangles`)."""
-        v = np.asarray(vertices_cam_m)
-        if v.ndim != 3 or v.shape[1:] != (3, 3):
-            raise SettingsError(f"triangle vertices must be (K, 3, 3), got {v.shape}")
-        if np.shape(radiance) != (v.shape[0], 3) or np.shape(alpha) != (v.shape[0],):
-            raise SettingsError(
-                f"triangle radiance must be ({v.shape[0]}, 3) and alpha ({v.shape[0]},), got "
-                f"{np.shape(radiance)} and {np.shape(alpha)}"
-            )
-        data = pack_sheets(v, radiance, alpha)
+        self._draw_sheet_vertices(checked_sheets(vertices_cam_m, radiance, alpha))
+
+    def _draw_sheet_vertices(self, data: np.ndarray) -> None:
+        """Add packed sheet vertices (:func:`checked_sheets`) to the current accumulation."""
         if data.shape[0]:
             upload_instances(self._sheet_buf, data)
             self._depth_tex.use(0)
             self._sheet_vao.render(moderngl.TRIANGLES, vertices=int(data.shape[0]))
+
+
+def checked_sheets(vertices_cam_m, radiance, alpha) -> np.ndarray:
+    """The sheets' vertices as the sheet pass draws them (:func:`~compositor.gl._prep.pack_sheets`),
+    after checking the shapes (one line naming what is wrong). Pure numpy: the pipeline packs a
+    frame's crowns on its prepare thread (``FrameRenderer.prepare``).
+
+    Returns
+    -------
+    (3 K',) ndarray of SHEET_DTYPE
+    """
+    v = np.asarray(vertices_cam_m)
+    if v.ndim != 3 or v.shape[1:] != (3, 3):
+        raise SettingsError(f"triangle vertices must be (K, 3, 3), got {v.shape}")
+    if np.shape(radiance) != (v.shape[0], 3) or np.shape(alpha) != (v.shape[0],):
+        raise SettingsError(
+            f"triangle radiance must be ({v.shape[0]}, 3) and alpha ({v.shape[0]},), got "
+            f"{np.shape(radiance)} and {np.shape(alpha)}"
+        )
+    return pack_sheets(v, radiance, alpha)

@@ -7,6 +7,7 @@ splash simulator); frame k is a pure function of (inputs, settings, seed, k)
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,8 +47,6 @@ class RenderedFrame:
     layers: dict[str, np.ndarray]
     particles: object = None
     splash_events: object = None
-    droplet_paths: object = None
-    streak_segments: object = None
 
 
 @dataclass
@@ -73,6 +72,9 @@ class FrameInputs:
     streak_segments : StreakSegments or None
         ``streaks`` as the capsules drawn (``gl.streaks.split_streaks``); None: the renderer
         makes them.
+    crown_sheets : (3 K,) ndarray of SHEET_DTYPE or None
+        The crowns' triangles as drawn (``gl.sheets.checked_sheets``); None: none, or the
+        renderer packs ``crowns``.
     """
 
     frame_number: int
@@ -83,6 +85,7 @@ class FrameInputs:
     splash_events: object = None
     droplet_paths: object = None
     streak_segments: object = None
+    crown_sheets: object = None
 
 
 class FrameRenderer:
@@ -116,6 +119,7 @@ class FrameRenderer:
         self._depth_uploaded: np.ndarray | None = None
         # (depth map, its occlusion depth, their tile maxima) for the prepare thread's splits
         self._occlusion_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._streak_pool: ThreadPoolExecutor | None = None
         self._splash = None
         self._splash_geometry = None
         if job.streaks and self.rain_rate_mm_h > 0:
@@ -245,41 +249,71 @@ class FrameRenderer:
         )
 
     def prepare(self, frame_number: int) -> FrameInputs:
-        """The CPU work of frame ``frame_number``: streak geometry, splash droplets and crowns.
+        """The CPU work of frame ``frame_number``: streak geometry and capsules, splash droplets,
+        crowns, and the droplets' split into capsules and point energies.
 
         No GL and no state the GL side uses, so :func:`render` runs it for the next frame on a
-        worker thread while this one is drawn, composited and encoded (numpy releases the GIL
-        in its array loops). Deterministic: the same frame gives the same inputs in any order.
+        worker thread while this one is drawn, composited and encoded (numpy and the kernels
+        release the GIL); the streaks are made on a thread of their own while this one
+        simulates the splashes. Deterministic: the same frame gives the same inputs in any
+        order.
         """
-        from ..gl.streaks import split_streaks
-
         scene = self.scene
-        streaks = streak_segments = None
-        if self._field is not None:
-            moving = {}
-            if scene.camera_moves:
-                moving = dict(
-                    camera_from_shot_open_m=np.linalg.inv(scene.shot_from_camera(frame_number)),
-                    camera_from_shot_close_m=np.linalg.inv(
-                        scene.shot_from_camera(frame_number + self._shutter_span_frames())
-                    ),
-                )
-            streaks = self._field.batch(frame_number / scene.fps, self.exposure_s, self._appearance, **moving)
+        streak_job = None
+        if self._field is not None:  # on the streak thread, while this one simulates splashes
             _, depth_tiles = self._occlusion(frame_number)
-            streak_segments = split_streaks(streaks, scene.intrinsics, self._lens, depth_tiles)
-        droplets = crowns = particles = splash_events = droplet_paths = None
+            streak_job = self._streak_worker().submit(self._streaks, frame_number, depth_tiles)
+        droplets = crowns = particles = splash_events = droplet_paths = crown_sheets = None
         if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
+            from ..gl.sheets import checked_sheets
+
             sim = self._splash_simulator(scene.index_of(frame_number))
             droplets, particles = sim.droplets_for_exposure(frame_number)
             crowns = sim.crowns_for_exposure(frame_number)
+            if crowns.n_triangles:
+                crown_sheets = checked_sheets(*crowns.sheets())
             droplet_paths = self._droplet_paths(frame_number, droplets)
             if scene.job.export_splashes:
                 from ..impacts import splash_event_table
 
                 splash_events = splash_event_table(sim, frame_number)
+        streaks, streak_segments = streak_job.result() if streak_job is not None else (None, None)
         return FrameInputs(
-            frame_number, streaks, droplets, crowns, particles, splash_events, droplet_paths, streak_segments
+            frame_number,
+            streaks,
+            droplets,
+            crowns,
+            particles,
+            splash_events,
+            droplet_paths,
+            streak_segments,
+            crown_sheets,
         )
+
+    def _streaks(self, frame_number: int, depth_tiles: np.ndarray):
+        """(StreakBatch, StreakSegments) of frame ``frame_number``'s exposure: the drops and
+        their capsules (``gl.streaks.split_streaks``, hidden ones culled against
+        ``depth_tiles``)."""
+        from ..gl.streaks import split_streaks
+
+        scene = self.scene
+        moving = {}
+        if scene.camera_moves:
+            moving = dict(
+                camera_from_shot_open_m=np.linalg.inv(scene.shot_from_camera(frame_number)),
+                camera_from_shot_close_m=np.linalg.inv(
+                    scene.shot_from_camera(frame_number + self._shutter_span_frames())
+                ),
+            )
+        streaks = self._field.batch(frame_number / scene.fps, self.exposure_s, self._appearance, **moving)
+        return streaks, split_streaks(streaks, scene.intrinsics, self._lens, depth_tiles)
+
+    def _streak_worker(self) -> ThreadPoolExecutor:
+        """The thread that makes a frame's streaks while :meth:`prepare` simulates its splashes
+        (made on first use, shut down by :meth:`release`)."""
+        if self._streak_pool is None:
+            self._streak_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rainify-streaks")
+        return self._streak_pool
 
     def _droplet_paths(self, frame_number: int, droplets):
         """The droplets' analytic split (capsules and the point energy of the sub-pixel paths,
@@ -349,6 +383,8 @@ class FrameRenderer:
 
     @staticmethod
     def _crown_sheets(inputs: FrameInputs):
+        if inputs.crown_sheets is not None:
+            return inputs.crown_sheets
         crowns = inputs.crowns
         return crowns.sheets() if crowns.n_triangles else None
 
@@ -452,6 +488,9 @@ class FrameRenderer:
         return streaks
 
     def release(self) -> None:
+        if self._streak_pool is not None:
+            self._streak_pool.shutdown(wait=True)
+            self._streak_pool = None
         self.renderer.release()
 
 
