@@ -1,8 +1,8 @@
 """The splash sampler's per-droplet draw as one compiled pass (numba; issue 17).
 
 :func:`sample_droplets` makes every droplet of a sampler call in one compiled call, with no
-Python between splashes and no arrays beyond a scratch of 256 droplets that stays in the L1
-cache (:data:`CHUNK_DROPLETS`, three loops over each chunk, see there): it
+Python between splashes and no arrays beyond a scratch of 256 droplets that stays in the
+core's caches (:data:`CHUNK_DROPLETS`, a few loops over each chunk, see there): it
 derives the droplet's four uniforms from the call's key by counter (:mod:`._stream`), picks
 its sub-bin and azimuth, draws its speed (redrawing a non-positive one from the truncated
 law), its elevation, tests the direction against the surface (redrawing it up to
@@ -11,7 +11,8 @@ frame, back to back. The numpy implementation in :mod:`compositor.splash.sampler
 (``backend="numpy"``) is the reference: it derives the same uniforms from the same counters,
 so both give the same droplets from one seed, to ~1e-9 relative (the kernel's sines and
 cosines are the inline polynomials below, to float64 precision; its logarithms and
-exponentials, which only shape a variate's law, are cut to ~1e-9; the reference's are numpy's).
+exponentials, which only shape a variate's law, are cut to ~1e-9; the reference's are numpy's;
+the transforms may fuse a multiply and an add, :data:`njit_fma`).
 
 Serial loop (no ``prange``): the sampler runs on the frame-prepare thread while the main
 thread draws the previous frame (``nogil``), which already keeps both cores of the target
@@ -27,8 +28,18 @@ import math
 import numpy as np
 
 from .._constants import SPLASH_DROPLET_LOG_SIGMA, SPLASH_DROPLET_MEDIAN_RADIUS_RATIO
-from .._numba import _INV_LN2, _LN2_HI, _LN2_LO, _SQRT2, _bits_f64, _f64_bits, njit
+from .._numba import _INV_LN2, _LN2_HI, _LN2_LO, _SQRT2, _bits_f64, _f64_bits, njit, numba
 from . import _stream
+
+#: The decorator of the transforms (every function below but :func:`sample_droplets` and the
+#: stream's :func:`_word`, :func:`_high`, :func:`_low`): :data:`compositor._numba.njit` plus
+#: fastmath's ``contract`` flag only, which lets LLVM fuse a multiply and an add into one FMA
+#: (one rounding instead of two: each fused operation is as exact or more than numpy's). No
+#: reassociation (the Cody-Waite reductions below depend on the order of their operations),
+#: no finite-math or reciprocal flags. The droplet walk, the azimuth and the outputs' unit
+#: conversions stay in :func:`sample_droplets` without it, so the azimuth rounds exactly as
+#: the numpy reference's (the tests compare it bit for bit). Measured: 7 % of the kernel.
+njit_fma = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
 _TWO_PI = 2.0 * math.pi
 _DEG = math.pi / 180.0
@@ -85,7 +96,7 @@ _C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015
 _C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
 
 
-@njit
+@njit_fma
 def sincos(x):
     """(sin x, cos x) of a float64 |x| < 1e6 (see above), to ~1e-16 absolute."""
     k = np.rint(x * _TWO_OVER_PI)
@@ -93,6 +104,36 @@ def sincos(x):
     z = r * r
     s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
     c = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    q = np.int64(k) & 3
+    sq = c if (q & 1) else s
+    cq = s if (q & 1) else c
+    sin_x = -sq if (q & 2) else sq
+    cos_x = -cq if ((q + 1) & 2) else cq
+    return sin_x, cos_x
+
+
+@njit_fma
+def _sincos_poly(r):
+    """(sin r, cos r) of a float64 |r| <= pi/4 (fdlibm's kernels, < 1 ulp)."""
+    z = r * r
+    s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    c = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    return s, c
+
+
+@njit_fma
+def sincos_turn(u):
+    """(sin 2 pi u, cos 2 pi u) of a float64 u in [0, 1], to ~1e-16 absolute.
+
+    The Box-Muller angle as a fraction of a turn: its quadrant is ``rint(4 u)`` and the
+    remainder ``4 u - rint(4 u)`` is exact in float64 (4 u is exact, and so is the difference
+    of two floats within a factor 2 of each other or of an integer of its binade), so the only
+    rounding before the polynomials is the product by pi/2: no Cody-Waite reduction needed.
+    """
+    t = 4.0 * u
+    k = np.rint(t)
+    r = (t - k) * (0.5 * math.pi)
+    s, c = _sincos_poly(r)
     q = np.int64(k) & 3
     sq = c if (q & 1) else s
     cq = s if (q & 1) else c
@@ -123,7 +164,7 @@ _EXP_SMALL_LIMIT = 700.0
 # of compositor._numba with the series cut there (measured: log <= 2e-9 relative over
 # 1e-300..1e300, expm1 <= 1e-9 relative over |t| <= 50), which makes the vectorised chunk loop
 # ~15 % shorter. The returned angles' sines and cosines keep full precision (sincos).
-@njit
+@njit_fma
 def _log_law(x):
     """log of a positive, normal, finite float64 to ~2e-9 relative (``fast_log``, series to s^9)."""
     bits = _f64_bits(x)
@@ -142,7 +183,7 @@ def _log_law(x):
     return ef * _LN2_HI + (2.0 * s + (2.0 * s * s2 * p + ef * _LN2_LO))
 
 
-@njit
+@njit_fma
 def _exp_core(x):
     """exp of |x| <= 700 to ~1e-9 relative: Taylor of e^r to r^8, |r| <= ln(2)/2."""
     k = np.rint(x * _INV_LN2)
@@ -159,7 +200,7 @@ def _exp_core(x):
     return q * _bits_f64((np.int64(k) + 1023) << 52)
 
 
-@njit
+@njit_fma
 def _expm1_law(t):
     """``exp(t) - 1`` to ~1e-9 relative, branch-free (both forms computed, one kept)."""
     tc = min(max(t, -_EXPM1_CLAMP), _EXPM1_CLAMP)
@@ -169,13 +210,13 @@ def _expm1_law(t):
     return series if abs(tc) < _EXPM1_SERIES_LIMIT else _exp_core(tc) - 1.0
 
 
-@njit
+@njit_fma
 def _exp_law(x):
     """exp of |x| < 700 to ~1e-9 relative, branch-free (clamped)."""
     return _exp_core(min(max(x, -_EXP_SMALL_LIMIT), _EXP_SMALL_LIMIT))
 
 
-@njit
+@njit_fma
 def gev_quantile(u, loc, scale, shape):
     """GEV(loc, scale, shape) at the uniform ``u`` in (0, 1) (``sampler._gev_from_uniform``)."""
     log_y = _log_law(-_log_law(u))
@@ -201,12 +242,12 @@ _SQRT_2PI = math.sqrt(2.0 * math.pi)
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 
 
-@njit
+@njit_fma
 def _ndtr(x):
     return 0.5 * math.erfc(-x * _INV_SQRT2)
 
 
-@njit
+@njit_fma
 def _ndtri(p):
     """The standard normal quantile at p in (0, 1)."""
     if p < _P_LOW or p > 1.0 - _P_LOW:
@@ -226,7 +267,7 @@ def _ndtri(p):
     return x - u / (1.0 + 0.5 * x * u)
 
 
-@njit
+@njit_fma
 def positive_normal(u, mean, std):
     """Gaussian(mean, std) truncated to > 0 at the uniform ``u`` by upper-tail inversion,
     ``mean - std ndtri(u P(V > 0))`` (``sampler._redraw_nonpositive``), at least ``tiny``."""
@@ -240,7 +281,7 @@ def positive_normal(u, mean, std):
 CHUNK_DROPLETS = 256
 
 
-@njit
+@njit_fma
 def _transform_chunk(
     n,
     gumbel,
@@ -255,7 +296,9 @@ def _transform_chunk(
     inv_shape_t,
     sin_a,
     cos_a,
-    phi,
+    delta,
+    sc,
+    cc,
     speed,
     theta,
     v0,
@@ -267,6 +310,12 @@ def _transform_chunk(
     """The chunk's arithmetic, branch-free so that LLVM vectorises it: the Box-Muller pair,
     the GEV quantile, the direction's sines and cosines, the velocity, the radius factor and
     the into-surface test.
+
+    Six sweeps over the chunk, each a short dependency chain: in one loop a droplet's chain
+    (log, log, expm1, then the elevation's sine and cosine, then the into-surface test) was
+    longer than the core's reorder window holds, so it could not overlap the next droplets'
+    and waited on latency (measured: the same arithmetic in six sweeps takes 13.5 ns per
+    droplet on the development machine's L1-resident chunk, in one loop 21.5 ns).
 
     Parameters
     ----------
@@ -281,33 +330,49 @@ def _transform_chunk(
         vectorises better than a division).
     sin_a, cos_a : (n,) float64
         Its impact's inclination.
-    phi : (n,) float64
-        Azimuth [rad].
+    delta : (n,) float64
+        Azimuth less its sub-bin's centre [rad], |delta| <= half a sub-bin (<= 10 deg).
+    sc, cc : (n,) float64
+        Sine and cosine of the sub-bin's centre: the azimuth's sine and cosine are
+        ``sin(c + delta)``, ``cos(c + delta)`` by the addition theorem, with delta inside
+        the polynomials' range (no reduction).
     speed, theta, v0, v1, v2, radius_factor, facing : (n,) float64
         Outputs: speed [mm/s, may be <= 0], elevation [deg], the local velocity [m/s] at that
         speed, ``exp(SPLASH_DROPLET_LOG_SIGMA z)`` of the log-radius normal z, and
-        ``dir . n`` (<= 0: into the surface).
+        ``dir . n`` (<= 0: into the surface). ``theta`` and ``radius_factor`` hold
+        intermediates between the sweeps.
     """
+    # log y, y = -log u3 ~ Exp(1), in two sweeps; then the GEV quantile.
     for j in range(n):
-        radial = math.sqrt(-2.0 * _log_law(u1[j]))
-        zs, zc = sincos(u2[j] * _TWO_PI)
-        v_mm_s = mu_v[j] + sigma_v[j] * (zc * radial)
-        speed[j] = v_mm_s
-        radius_factor[j] = _exp_law(zs * radial * _LOG_SIGMA)
-        log_y = _log_law(-_log_law(u3[j]))
+        theta[j] = -_log_law(u3[j])
+    for j in range(n):
+        theta[j] = _log_law(theta[j])
+    for j in range(n):
         shape = shape_t[j]
+        log_y = theta[j]
         small = gumbel and abs(shape) < _GUMBEL_EPS
         z = -log_y if small else _expm1_law(-shape * log_y) * inv_shape_t[j]
-        th = mu_t[j] + sigma_t[j] * z
-        theta[j] = th
-        sp, cp = sincos(phi[j])
+        theta[j] = mu_t[j] + sigma_t[j] * z
+    # The Box-Muller radius, then the pair (speed, log-radius).
+    for j in range(n):
+        radius_factor[j] = math.sqrt(-2.0 * _log_law(u1[j]))
+    for j in range(n):
+        radial = radius_factor[j]
+        zs, zc = sincos_turn(u2[j])
+        speed[j] = mu_v[j] + sigma_v[j] * (zc * radial)
+        radius_factor[j] = _exp_law(zs * radial * _LOG_SIGMA)
+    # The direction, the velocity and the into-surface test.
+    for j in range(n):
+        th = theta[j]
+        sd, cd = _sincos_poly(delta[j])
+        sp = sc[j] * cd + cc[j] * sd
+        cp = cc[j] * cd - sc[j] * sd
         st, ct = sincos(th * _DEG)
-        v = v_mm_s * 1.0e-3
+        v = speed[j] * 1.0e-3
         horiz = v * ct
         v0[j] = horiz * cp
         v1[j] = horiz * sp
         v2[j] = v * st
-        # dir . n = sin(a) cos(th) cos(ph) + cos(a) sin(th) (n in the local frame).
         facing[j] = sin_a[j] * ct * cp + cos_a[j] * st
 
 
@@ -346,11 +411,11 @@ def sample_droplets(
 ):
     """Draw and write every droplet of a sampler call; returns how many were kept.
 
-    Chunks of :data:`CHUNK_DROPLETS` droplets in three loops: the uniforms, sub-bin, azimuth
-    and table look-ups (scalar: gathers); the transforms (:func:`_transform_chunk`,
-    vectorised); the redraws, the into-surface test and the outputs (scalar: branches,
-    scattered per-event data). In one loop the transforms' long dependency chains made it
-    latency-bound (3-4x slower).
+    Chunks of :data:`CHUNK_DROPLETS` droplets in four steps: the uniforms, sub-bin, azimuth
+    and table look-ups (scalar: gathers); the transforms (:func:`_transform_chunk`, six
+    vectorised sweeps); the rare redraws, in place (scalar: branches); the outputs, a straight
+    vectorised copy when the chunk dropped no droplet (else a scalar loop that compacts them).
+    In one loop the transforms' long dependency chains made it latency-bound (3-4x slower).
 
     Parameters
     ----------
@@ -402,19 +467,28 @@ def sample_droplets(
     cap = CHUNK_DROPLETS
     ev = np.empty(cap, np.int64)
     bb = np.empty(cap, np.int64)
-    gg = np.empty(cap, np.int64)
-    f = np.empty((19, cap))
+    nth = np.empty(cap, np.int64)  # the droplet's number in its event before any drop
+    dropped = np.zeros(cap, np.bool_)
+    f = np.empty((21, cap))
     u1, u2, u3, t_mu_v, t_sigma_v, t_mu_t, t_sigma_t, t_shape = f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7]
     t_inv_shape, t_sa, t_ca, phi, speed, theta = f[8], f[9], f[10], f[11], f[12], f[13]
-    v0, v1, v2, radius_factor, facing = f[14], f[15], f[16], f[17], f[18]
+    v0, v1, v2, radius_factor, facing, delta, t_sc = f[14], f[15], f[16], f[17], f[18], f[19], f[20]
+    t_cc = np.empty(cap)
+    # Sine and cosine of each sub-bin's centre (the azimuth's by the addition theorem).
+    sin_c = np.empty(centre_rad.size)
+    cos_c = np.empty(centre_rad.size)
+    for b in range(centre_rad.size):
+        sin_c[b], cos_c[b] = sincos(centre_rad[b])
+    a0_one = drop_radius_m[0] * _MEDIAN_RATIO if one_a0 else 0.0
 
     k = 0  # next output row
     i0 = 0  # the chunk's first droplet number in the call
-    e = 0  # the walk over (event, sector, droplet)
+    e = 0  # the walk over (event, sector)
     s = 0
     left = counts[0, 0] if n_events > 0 else 0
-    last_event = -1
-    index = 0
+    nth_e = 0  # droplets of event e walked so far
+    shift_event = -1  # the last event that lost a droplet, and how many it lost so far
+    shift = 0
     total = 0
     for x in counts.ravel():
         total += x
@@ -427,8 +501,11 @@ def sample_droplets(
                 if s == n_sectors:
                     s = 0
                     e += 1
+                    nth_e = 0
                 left = counts[e, s]
             left -= 1
+            nth[j] = nth_e
+            nth_e += 1
             ui = 0 if inv.size == 0 else inv[e]
             q = ui * n_sectors + s
             c = np.uint64(i0 + j)
@@ -449,10 +526,13 @@ def sample_droplets(
             r = (u0 - cdf_lo[g]) * inv_weight[g]
             if r > _ONE_BELOW:
                 r = _ONE_BELOW
-            phi[j] = centre_rad[b] + (r - 0.5) * subbin_rad
+            dl = (r - 0.5) * subbin_rad
+            delta[j] = dl
+            phi[j] = centre_rad[b] + dl
+            t_sc[j] = sin_c[b]
+            t_cc[j] = cos_c[b]
             ev[j] = e
             bb[j] = b
-            gg[j] = g
             t_mu_v[j] = mu_v[g]
             t_sigma_v[j] = sigma_v[g]
             t_mu_t[j] = mu_theta[g]
@@ -477,7 +557,9 @@ def sample_droplets(
             t_inv_shape,
             t_sa,
             t_ca,
-            phi,
+            delta,
+            t_sc,
+            t_cc,
             speed,
             theta,
             v0,
@@ -486,59 +568,91 @@ def sample_droplets(
             radius_factor,
             facing,
         )
-        # 3. The rare redraws (a speed <= 0, a direction into the surface), then the outputs.
+        # 3a. The rare redraws (a speed <= 0, a direction into the surface), in place.
+        n_drop = 0
         for j in range(n):
-            ej = ev[j]
+            if speed[j] > 0.0 and facing[j] > 0.0:
+                continue
+            c = np.uint64(i0 + j)
             v_mm_s = speed[j]
             ph, th = phi[j], theta[j]
-            w0, w1, w2 = v0[j], v1[j], v2[j]
-            if v_mm_s <= 0.0 or facing[j] <= 0.0:
-                c = np.uint64(i0 + j)
-                if v_mm_s <= 0.0:
-                    v_mm_s = positive_normal(_high(_word(key_speed, c)), t_mu_v[j], t_sigma_v[j])
-                sa, ca = t_sa[j], t_ca[j]
-                sp, cp = sincos(ph)
-                st, ct = sincos(th * _DEG)
-                keep = facing[j] > 0.0
-                if not keep:
-                    b = bb[j]
-                    for rr in range(max_resample):
-                        wr = _word(key_redraw, c * n_resample + np.uint64(rr))
-                        ph2 = centre_rad[b] + subbin_rad * (_high(wr) - 0.5)
-                        th2 = gev_quantile(_low(wr), t_mu_t[j], t_sigma_t[j], t_shape[j])
-                        sp2, cp2 = sincos(ph2)
-                        st2, ct2 = sincos(th2 * _DEG)
-                        if sa * ct2 * cp2 + ca * st2 > 0.0:
-                            ph, th, sp, cp, st, ct = ph2, th2, sp2, cp2, st2, ct2
-                            keep = True
-                            break
-                if not keep:
-                    continue
-                v = v_mm_s * 1.0e-3
-                horiz = v * ct
-                w0 = horiz * cp
-                w1 = horiz * sp
-                w2 = v * st
-            event_out[k] = ej
-            if ej != last_event:
-                last_event = ej
-                index = 0
-            droplet_out[k] = index
-            index += 1
-            pd = ph * _RAD_TO_DEG
-            if pd <= -180.0:
-                pd += 360.0  # (-180, 180]
-            phi_deg_out[k] = pd
-            theta_out[k] = th
-            speed_out[k] = v_mm_s * 1.0e-3
-            vl_out[k, 0] = w0
-            vl_out[k, 1] = w1
-            vl_out[k, 2] = w2
+            if v_mm_s <= 0.0:
+                v_mm_s = positive_normal(_high(_word(key_speed, c)), t_mu_v[j], t_sigma_v[j])
+            sa, ca = t_sa[j], t_ca[j]
+            sp, cp = sincos(ph)
+            st, ct = sincos(th * _DEG)
+            keep = facing[j] > 0.0
+            if not keep:
+                b = bb[j]
+                for rr in range(max_resample):
+                    wr = _word(key_redraw, c * n_resample + np.uint64(rr))
+                    ph2 = centre_rad[b] + subbin_rad * (_high(wr) - 0.5)
+                    th2 = gev_quantile(_low(wr), t_mu_t[j], t_sigma_t[j], t_shape[j])
+                    sp2, cp2 = sincos(ph2)
+                    st2, ct2 = sincos(th2 * _DEG)
+                    if sa * ct2 * cp2 + ca * st2 > 0.0:
+                        ph, th, sp, cp, st, ct = ph2, th2, sp2, cp2, st2, ct2
+                        keep = True
+                        break
+            if not keep:
+                dropped[j] = True
+                n_drop += 1
+                continue
+            v = v_mm_s * 1.0e-3
+            horiz = v * ct
+            speed[j] = v_mm_s
+            phi[j] = ph
+            theta[j] = th
+            v0[j] = horiz * cp
+            v1[j] = horiz * sp
+            v2[j] = v * st
+        # 3b. The outputs: straight copies (vectorised) when the chunk dropped none.
+        if n_drop == 0:
+            for j in range(n):
+                kk = k + j
+                ej = ev[j]
+                event_out[kk] = ej
+                droplet_out[kk] = nth[j] - (shift if ej == shift_event else 0)
+                pd = phi[j] * _RAD_TO_DEG
+                phi_deg_out[kk] = pd + 360.0 if pd <= -180.0 else pd  # (-180, 180]
+                theta_out[kk] = theta[j]
+                speed_out[kk] = speed[j] * 1.0e-3
+                vl_out[kk, 0] = v0[j]
+                vl_out[kk, 1] = v1[j]
+                vl_out[kk, 2] = v2[j]
+                radius_out[kk] = radius_factor[j] * (a0_one if one_a0 else drop_radius_m[ej] * _MEDIAN_RATIO)
             if rotate:
-                for cc in range(3):
-                    vw_out[k, cc] = w0 * frame[cc, 0, ej] + w1 * frame[cc, 1, ej] + w2 * frame[cc, 2, ej]
-            a0 = drop_radius_m[0] if one_a0 else drop_radius_m[ej]
-            radius_out[k] = radius_factor[j] * (a0 * _MEDIAN_RATIO)
-            k += 1
+                for j in range(n):
+                    kk = k + j
+                    ej = ev[j]
+                    for cc in range(3):
+                        fc = frame[cc]
+                        vw_out[kk, cc] = v0[j] * fc[0, ej] + v1[j] * fc[1, ej] + v2[j] * fc[2, ej]
+            k += n
+        else:
+            for j in range(n):
+                ej = ev[j]
+                if dropped[j]:
+                    dropped[j] = False
+                    if ej != shift_event:
+                        shift_event = ej
+                        shift = 0
+                    shift += 1
+                    continue
+                event_out[k] = ej
+                droplet_out[k] = nth[j] - (shift if ej == shift_event else 0)
+                pd = phi[j] * _RAD_TO_DEG
+                phi_deg_out[k] = pd + 360.0 if pd <= -180.0 else pd
+                theta_out[k] = theta[j]
+                speed_out[k] = speed[j] * 1.0e-3
+                vl_out[k, 0] = v0[j]
+                vl_out[k, 1] = v1[j]
+                vl_out[k, 2] = v2[j]
+                if rotate:
+                    for cc in range(3):
+                        fc = frame[cc]
+                        vw_out[k, cc] = v0[j] * fc[0, ej] + v1[j] * fc[1, ej] + v2[j] * fc[2, ej]
+                radius_out[k] = radius_factor[j] * (a0_one if one_a0 else drop_radius_m[ej] * _MEDIAN_RATIO)
+                k += 1
         i0 += n
     return k

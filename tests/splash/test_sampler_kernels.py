@@ -53,6 +53,15 @@ def test_kernel_draws_the_reference_droplets(name, alpha):
     _assert_same_droplets(k, r)
 
 
+@pytest.mark.parametrize("subbin_deg", [20.0, 1.0])
+def test_kernel_draws_the_reference_droplets_at_any_subbin_width(subbin_deg):
+    # The kernel's azimuth sine and cosine come from its sub-bin centre's by the addition
+    # theorem, the offset up to half a sub-bin (10 deg at 20 deg sub-bins).
+    k, r = _both(load_material("wood"), 30.0, 6, n_events=100, subbin_deg=subbin_deg)
+    assert k.n_droplets > 10_000
+    _assert_same_droplets(k, r)
+
+
 def test_kernel_matches_with_mixed_inclinations_frames_and_drops():
     # Steep normals in the camera frame: many directions into the surface, redrawn and some
     # dropped (max_resample=1), several blocks of droplets, per-event drop radii.

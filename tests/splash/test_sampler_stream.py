@@ -84,6 +84,20 @@ def test_kernel_sincos_matches_numpy():
     assert np.all(np.abs(c - np.cos(x)) <= tol)
 
 
+def test_kernel_sine_and_cosine_of_a_turn_match_numpy():
+    # sincos_turn(u) = (sin 2 pi u, cos 2 pi u), the Box-Muller angle: the quadrant from 4 u,
+    # an exact remainder, one rounding in the product by pi/2 and fdlibm's kernels (< 1 ulp):
+    # <= 3e-16 absolute. numpy's own sin(2 pi u) rounds 2 pi u first (<= 4.4e-16 x 2 pi u,
+    # up to 2.8e-15 near u = 1, where sin's slope is 1): 3.2e-15 bounds the difference.
+    w = _stream.words(12345, np.arange(20_000))
+    u = np.concatenate([_stream.high_uniform(w), np.linspace(0.0, 1.0, 4097), [2.0**-33, 1 - 2.0**-33]])
+    s, c = np.array([kernels.sincos_turn(v) for v in u]).T
+    assert np.all(np.abs(s - np.sin(2 * np.pi * u)) <= 3.2e-15)
+    assert np.all(np.abs(c - np.cos(2 * np.pi * u)) <= 3.2e-15)
+    # Companion: a turn 1e-12 too long is far outside that bound.
+    assert np.max(np.abs(s - np.sin(2 * np.pi * (1 + 1e-12) * u))) > 1e-13
+
+
 def _constant_material(**values) -> SplashMaterial:
     coeffs = {k: np.zeros(6 if SURFACE_ORDERS[k] == 2 else 10) for k in SURFACE_KEYS}
     base = dict(
