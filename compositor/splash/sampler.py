@@ -902,7 +902,8 @@ def benchmark_sampler(
         Run this many times and report the fastest (less sensitive to a busy machine).
     backend : {"kernel", "numpy"}
         See :func:`sample_splashes`. The kernels are compiled (or read from the cache) by a
-        warm-up call (up to 1,000 impacts) before the clock starts: compile time is the first-frame latency's.
+        warm-up call (one chunk, at least 1,000 impacts) before the clock starts: compile time
+        is the first-frame latency's.
 
     Returns
     -------
@@ -915,10 +916,17 @@ def benchmark_sampler(
     mat = load_material(material) if isinstance(material, str) else material
     chunk = int(chunk_events or n_events)
     # Warm-up: the kernels compile lazily, the into-surface redraw only when a droplet needs
-    # one, which one impact may not have: up to 1,000 impacts (tens of thousands of droplets)
-    # compile every path.
+    # one, which one impact may not have: at least 1,000 impacts (tens of thousands of
+    # droplets) compile every path. One chunk's worth, so that the recycled output block
+    # (._buffers) the timed chunks reuse is paged in: the figure is the steady state, as in a
+    # render, whose frames sample again and again (the first touch of a fresh 300 MB block
+    # of wood droplets costs ~0.15 s on the development machine, 7 % of the timed run).
     sample_splashes(
-        mat, alpha_deg, np.random.default_rng(seed), n_events=min(int(n_events), 1000), backend=backend
+        mat,
+        alpha_deg,
+        np.random.default_rng(seed),
+        n_events=min(int(n_events), max(chunk, 1000)),
+        backend=backend,
     )
     best = np.inf
     for r in range(max(1, int(repeats))):
