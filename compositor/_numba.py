@@ -137,4 +137,97 @@ def fast_exp(x):
     return p * _bits_f64((np.int64(k) + 1023) << 52)
 
 
-__all__ = ["CACHE_DIR", "default_cache_dir", "fast_exp", "fast_log", "njit", "numba"]
+# ---------------------------------------------------------------- loading the cache early
+#: The kernels a render calls from Python, by module (their callees are linked into them:
+#: loading a caller's cached machine code needs none of theirs). :func:`load_cached_kernels`
+#: reads every signature the cache holds of these; ``tests/test_numba_cache.py`` checks that
+#: each exists and that a render after the load compiles or loads nothing more.
+RENDER_KERNELS: dict[str, tuple[str, ...]] = {
+    "compositor.splash._sampler_kernels": ("sample_droplets",),
+    "compositor.impacts._kernels": ("landing_ages", "exposure_positions", "crown_sheets"),
+    "compositor.gl._paths": ("_walk",),
+}
+
+
+def cached_signatures(dispatcher) -> list[tuple]:
+    """The signatures of ``dispatcher`` whose machine code numba's on-disk cache holds for
+    this function's current bytecode and this CPU (the keys of its index file that
+    ``Dispatcher.compile`` would find; numba's own ``_index_key``)."""
+    cache = getattr(dispatcher, "_cache", None)
+    index_file = getattr(cache, "_cache_file", None)
+    if index_file is None:  # cache=False, or a numba without an index file
+        return []
+    codegen = dispatcher.targetctx.codegen()
+    return [key[0] for key in index_file._load_index() if cache._index_key(key[0], codegen) == key]
+
+
+def load_cached_kernels(kernels: dict[str, tuple[str, ...]] | None = None) -> int:
+    """Load the cached machine code of ``kernels`` (default :data:`RENDER_KERNELS`) now.
+
+    numba otherwise loads a kernel at its first call, in the middle of the first frame (on
+    the birth threads, then the GL thread: ~0.4-0.7 s warm on the development machine). Run
+    on a thread while the inputs are read, most of it is LLVM linking the object code, which
+    releases the GIL (llvmlite's ctypes calls). Signatures the cache does not hold are
+    compiled at first call as before; modules not yet imported are imported here.
+
+    Returns
+    -------
+    int
+        The number of signatures loaded.
+    """
+    import importlib
+
+    loaded = 0
+    for module_name, names in (RENDER_KERNELS if kernels is None else kernels).items():
+        module = importlib.import_module(module_name)
+        for name in names:
+            dispatcher = getattr(module, name, None)
+            if dispatcher is None or not hasattr(dispatcher, "compile"):
+                continue  # renamed: the test of RENDER_KERNELS names it
+            for signature in cached_signatures(dispatcher):
+                if signature not in dispatcher.overloads:
+                    dispatcher.compile(signature)
+                    loaded += 1
+    return loaded
+
+
+_LOADER: list = []  # the one loader thread of this process, once started
+
+
+def start_loading_kernels():
+    """:func:`load_cached_kernels` on a daemon thread, once per process; returns the thread.
+
+    The caller imports the kernels' modules first (``compositor.impacts`` and
+    ``compositor.splash``), so that the thread imports nothing while the caller imports:
+    two threads importing one package's modules can each wait for the other's module lock.
+    A failure in the thread (an unreadable cache file) leaves the kernels to load at their
+    first call, as without it.
+    """
+    import threading
+
+    if not _LOADER:
+        thread = threading.Thread(target=_load_quietly, name="rainify-kernels", daemon=True)
+        _LOADER.append(thread)
+        thread.start()
+    return _LOADER[0]
+
+
+def _load_quietly() -> None:
+    try:
+        load_cached_kernels()
+    except Exception:  # noqa: BLE001 - a warm-up: the first call loads or compiles instead
+        pass
+
+
+__all__ = [
+    "CACHE_DIR",
+    "RENDER_KERNELS",
+    "cached_signatures",
+    "default_cache_dir",
+    "fast_exp",
+    "fast_log",
+    "load_cached_kernels",
+    "njit",
+    "numba",
+    "start_loading_kernels",
+]

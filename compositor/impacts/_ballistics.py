@@ -8,6 +8,7 @@ and its age, so a droplet born in an earlier frame is regenerated exactly in any
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
@@ -229,24 +230,39 @@ def _surface_table(geometry) -> np.ndarray:
     """Per-pixel rows (n_x, n_y, n_z, n . P, depth), (H*W, 5) float32, cached on the geometry.
 
     float32 as the geometry itself is (n . P to ~1e-7 relative: a micrometre at 10 m).
+    Built once per geometry under a lock (the first frame's two birth threads both ask for
+    it at once) and in bands of ``_TABLE_BAND_ROWS`` rows: the float64 temporaries of a band
+    are ~4 MB, where the whole 1080p frame's were ~150 MB per thread; the same arithmetic per
+    row, so the same floats.
     """
     key = id(geometry)
     cached = _TABLE_CACHE.get(key)
     if cached is not None and cached[0] is geometry:
         return cached[1]
-    n = geometry.normals_cam.reshape(-1, 3).astype(np.float64)
-    pts = geometry.points_cam_m.reshape(-1, 3).astype(np.float64)
-    table = np.empty((n.shape[0], 5), np.float32)
-    table[:, :3] = n
-    table[:, 3] = np.sum(n * pts, axis=1)
-    table[:, 4] = geometry.depth_m.reshape(-1)
-    if len(_TABLE_CACHE) > 8:
-        _TABLE_CACHE.clear()
-    _TABLE_CACHE[key] = (geometry, table)
-    return table
+    with _TABLE_LOCK:
+        cached = _TABLE_CACHE.get(key)
+        if cached is not None and cached[0] is geometry:
+            return cached[1]
+        normals = geometry.normals_cam.reshape(-1, 3)
+        points = geometry.points_cam_m.reshape(-1, 3)
+        depth = geometry.depth_m.reshape(-1)
+        table = np.empty((normals.shape[0], 5), np.float32)
+        for a in range(0, normals.shape[0], _TABLE_BAND_ROWS):
+            b = a + _TABLE_BAND_ROWS
+            n = normals[a:b].astype(np.float64)
+            table[a:b, :3] = n
+            table[a:b, 3] = np.sum(n * points[a:b].astype(np.float64), axis=1)
+            table[a:b, 4] = depth[a:b]
+        if len(_TABLE_CACHE) > 8:
+            _TABLE_CACHE.clear()
+        _TABLE_CACHE[key] = (geometry, table)
+        return table
 
 
 _TABLE_CACHE: dict[int, tuple[object, np.ndarray]] = {}
+_TABLE_LOCK = threading.Lock()
+#: Rows of :func:`_surface_table` computed at a time (64k rows: 1.5 MB per float64 (N, 3) temporary).
+_TABLE_BAND_ROWS = 65536
 
 
 def landing_age_s(

@@ -48,6 +48,8 @@ def render(
         them on the GL side and yields the beauty only (the same, to float32 rounding),
         as ``run_job`` does unless the passes are written (``--aov``).
     """
+    if not isinstance(job_or_scene, Scene):
+        _start_loading_kernels(job_or_scene)
     scene = job_or_scene if isinstance(job_or_scene, Scene) else Scene.load(job_or_scene)
     numbers = _select_frames(scene, frames)
     _warn_notices(scene, stacklevel=3)
@@ -87,6 +89,21 @@ def _stream(scene: Scene, numbers: list[int], read, draw) -> Iterator:
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         renderer.release()
+
+
+def _start_loading_kernels(job: RenderJob) -> None:
+    """Load the splash kernels' cached machine code on a thread while the scene's inputs are
+    read (``compositor._numba.start_loading_kernels``); their modules are imported here first,
+    on this thread. Only a job with splashes calls them."""
+    if not (job.splashes and job.mask is not None):
+        return
+    import compositor.gl._paths  # noqa: F401
+    import compositor.impacts._kernels  # noqa: F401
+    import compositor.splash._sampler_kernels  # noqa: F401
+
+    from .._numba import start_loading_kernels
+
+    start_loading_kernels()
 
 
 def _select_frames(scene: Scene, frames: Sequence[int] | None) -> list[int]:
@@ -146,6 +163,7 @@ def run_job(
 
     _refuse_overwriting_inputs(job)
     check_exports(job)
+    _start_loading_kernels(job)
     scene = Scene.load(job)
     numbers = _select_frames(scene, frames)
     show = job.progress if progress is None else progress
