@@ -52,10 +52,14 @@ CRF_CODECS: frozenset[str] = frozenset(
 )
 
 #: x264's rate-control lookahead [frames] (its own default for preset "medium" is 40, its
-#: "faster" preset uses 20). Every frame in it holds about 4.5 MB at 1080p, and the lookahead
-#: thread competes for the cores. Measured on the 1080p street, 48 frames at crf 18: peak RSS
-#: 1633 -> 1460 MiB, 52 -> 50 s, and the file 9.19 -> 9.18 MB.
-X264_RC_LOOKAHEAD = 20
+#: "faster" preset uses 20, "superfast" 10). Every frame in it holds about 6.4 MiB at 1080p
+#: (the frame and its quarter-size planes for the lookahead's motion search), and the
+#: lookahead thread competes for the cores. Measured on the 1080p street, 48 frames at crf 18:
+#: 40 -> 20: peak RSS 1633 -> 1460 MiB, 52 -> 50 s, the file 9.19 -> 9.18 MB; 20 -> 10
+#: (2026-12-18, encoding a rainify render of the street, each in a fresh process): x264's
+#: memory 220 -> 156 MiB, PSNR against the frames given 40.549 -> 40.404 dB, the file
+#: 6.436 -> 6.386 MB (15: 188 MiB, 40.543 dB); docs/performance.md.
+X264_RC_LOOKAHEAD = 10
 
 #: FFmpeg colour tags for what rainify writes (values of the AVCOL_* enums).
 _AVCOL_PRI_BT709 = 1

@@ -73,8 +73,17 @@ def _stream(scene: Scene, numbers: list[int], read, draw) -> Iterator:
     One worker thread prepares frame i + 1 (numpy: streak geometry, splash simulation) while
     this thread draws, composites and hands frame i to the caller (GL, encoding).
     """
-    renderer = FrameRenderer(scene)
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rainify-prepare")
+    if numbers and scene.job.splashes and scene.labels is not None and not scene.camera_moves:
+        # the first frame's scene geometry (normals and areas: ~0.35 s at 1080p, what its
+        # splash simulator starts with) is built on the worker while this thread sets up the GL
+        # (a moving camera's simulator starts from frame 0's and builds the others as it goes)
+        pool.submit(scene.geometry, scene.index_of(numbers[0]))
+    try:
+        renderer = FrameRenderer(scene)
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
     try:
         indices = [scene.index_of(k) for k in numbers]
         pending = pool.submit(renderer.prepare, numbers[0]) if numbers else None
