@@ -120,11 +120,12 @@ def _peak_rss_of_run(paths: dict, output: str, frames: int, rain_rate: float) ->
     env = dict(
         os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package_parent, os.environ.get("PYTHONPATH")]))
     )
-    out = subprocess.run(
+    out = subprocess.run(  # cwd: "-c" puts it first on sys.path, so another checkout there would win
         [sys.executable, "-c", code, json.dumps(["composite", *args])],
         capture_output=True,
         text=True,
         env=env,
+        cwd=package_parent,
     )
     if out.returncode != 0:
         raise RuntimeError(f"the memory run of {frames} frames failed:\n{out.stderr[-2000:]}")
@@ -233,8 +234,12 @@ def _first_frame_in_fresh_process(paths: dict, output: str, numba_cache_dir: Pat
         PYTHONPATH=os.pathsep.join(filter(None, [package_parent, os.environ.get("PYTHONPATH")])),
     )
     t0 = time.perf_counter()
-    out = subprocess.run(
-        [sys.executable, "-c", code, json.dumps(job)], capture_output=True, text=True, env=env
+    out = subprocess.run(  # cwd: as in _peak_rss_of_run, the code measured is this package's
+        [sys.executable, "-c", code, json.dumps(job)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=package_parent,
     )
     seconds = time.perf_counter() - t0
     if out.returncode != 0:
