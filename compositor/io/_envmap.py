@@ -11,7 +11,6 @@ import os
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from ..errors import InputError, SettingsError
 from ..optics.envmap import EnvironmentMap
@@ -109,6 +108,10 @@ def _blur_latlong(img: np.ndarray, sigma_px: float) -> np.ndarray:
     """Gaussian blur wrapping in azimuth and clamping at the poles."""
     if sigma_px <= 0:
         return img
+    # imported here: only an estimated environment needs it, and at the top it put ~0.2-0.4 s of
+    # scipy.ndimage on every command's start-up (compositor.io is imported to check a job)
+    from scipy import ndimage
+
     return ndimage.gaussian_filter(img, sigma=(sigma_px, sigma_px, 0), mode=("nearest", "wrap", "nearest"))
 
 
