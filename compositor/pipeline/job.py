@@ -48,6 +48,8 @@ def render(
         them on the GL side and yields the beauty only (the same, to float32 rounding),
         as ``run_job`` does unless the passes are written (``--aov``).
     """
+    if not isinstance(job_or_scene, Scene):
+        _start_loading_kernels(job_or_scene)
     scene = job_or_scene if isinstance(job_or_scene, Scene) else Scene.load(job_or_scene)
     numbers = _select_frames(scene, frames)
     _warn_notices(scene, stacklevel=3)
@@ -71,8 +73,17 @@ def _stream(scene: Scene, numbers: list[int], read, draw) -> Iterator:
     One worker thread prepares frame i + 1 (numpy: streak geometry, splash simulation) while
     this thread draws, composites and hands frame i to the caller (GL, encoding).
     """
-    renderer = FrameRenderer(scene)
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rainify-prepare")
+    if numbers and scene.job.splashes and scene.labels is not None and not scene.camera_moves:
+        # the first frame's scene geometry (normals and areas: ~0.35 s at 1080p, what its
+        # splash simulator starts with) is built on the worker while this thread sets up the GL
+        # (a moving camera's simulator starts from frame 0's and builds the others as it goes)
+        pool.submit(scene.geometry, scene.index_of(numbers[0]))
+    try:
+        renderer = FrameRenderer(scene)
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
     try:
         indices = [scene.index_of(k) for k in numbers]
         pending = pool.submit(renderer.prepare, numbers[0]) if numbers else None
@@ -87,6 +98,22 @@ def _stream(scene: Scene, numbers: list[int], read, draw) -> Iterator:
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         renderer.release()
+
+
+def _start_loading_kernels(job: RenderJob) -> None:
+    """Load the splash kernels' cached machine code on a thread while the scene's inputs are
+    read (``compositor._numba.start_loading_kernels``); their modules are imported here first,
+    on this thread. Only a job with splashes calls them."""
+    if not (job.splashes and job.mask is not None):
+        return
+    import compositor.gl._occlusion  # noqa: F401
+    import compositor.gl._paths  # noqa: F401
+    import compositor.impacts._kernels  # noqa: F401
+    import compositor.splash._sampler_kernels  # noqa: F401
+
+    from .._numba import start_loading_kernels
+
+    start_loading_kernels()
 
 
 def _select_frames(scene: Scene, frames: Sequence[int] | None) -> list[int]:
@@ -146,6 +173,7 @@ def run_job(
 
     _refuse_overwriting_inputs(job)
     check_exports(job)
+    _start_loading_kernels(job)
     scene = Scene.load(job)
     numbers = _select_frames(scene, frames)
     show = job.progress if progress is None else progress
