@@ -37,7 +37,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
 from .._constants import (
     REFERENCE_DROP_RADIUS_M,
@@ -1106,6 +1106,8 @@ def sector_speed_cdf(
     material, alpha_deg, phi_lo_deg, speed_m_s, *, subbin_deg=SPLASH_SUBBIN_DEG, max_resample=4
 ):
     """CDF of kept droplets' speed [m/s] in a 20° sector: mixture of truncated Gaussians."""
+    from scipy import stats  # here: importing it costs ~0.5 s, and a render never calls this
+
     w, mu, sd = _speed_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample)
     v = np.asarray(speed_m_s, float).reshape(-1)[:, None] * 1e3
     p0 = stats.norm.cdf(0.0, mu, sd)
@@ -1117,6 +1119,8 @@ def sector_speed_pdf(
     material, alpha_deg, phi_lo_deg, speed_m_s, *, subbin_deg=SPLASH_SUBBIN_DEG, max_resample=4
 ):
     """Density [1/(m/s)] matching :func:`sector_speed_cdf`."""
+    from scipy import stats  # here: importing it costs ~0.5 s, and a render never calls this
+
     w, mu, sd = _speed_mixture(material, alpha_deg, phi_lo_deg, subbin_deg, max_resample)
     v = np.asarray(speed_m_s, float).reshape(-1)[:, None] * 1e3
     pdf = stats.norm.pdf(v, mu, sd) / stats.norm.sf(0.0, mu, sd) * (v > 0) * 1e3
@@ -1136,6 +1140,8 @@ def sector_count_pmf(material, alpha_deg, phi_deg, k) -> np.ndarray:
     k : array_like of int
         Counts >= 0.
     """
+    from scipy import stats  # here: importing it costs ~0.5 s, and a render never calls this
+
     a = float(np.clip(alpha_deg, 0.0, SPLASH_MAX_MEASURED_INCLINATION_DEG))
     mu = float(material.evaluate("mu_N", a, phi_deg))
     sd = float(material.evaluate("sigma_N", a, phi_deg))
