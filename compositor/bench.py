@@ -335,7 +335,6 @@ def frame_stage_seconds(
     """
     from . import io
     from .gl.sheets import checked_sheets
-    from .gl.streaks import split_streaks
     from .pipeline import FrameInputs, FrameRenderer, Scene
     from .settings import RenderJob
 
@@ -368,14 +367,9 @@ def frame_stage_seconds(
                 if i == warmup:
                     spent.update({k: 0.0 for k in FRAME_STAGES if k != "encode"})
                 _, codes = timed("decode", next, plates)
-                streaks = timed(
-                    "streak geometry",
-                    renderer._field.batch,
-                    n / scene.fps,
-                    renderer.exposure_s,
-                    renderer._appearance,
-                )
-                segments = timed("streak geometry", split_streaks, streaks, scene.intrinsics, renderer._lens)
+                # what prepare does, on this thread: the occlusion tiles, then the streaks
+                tiles = timed("streak geometry", renderer._occlusion, n)[1]
+                streaks, segments = timed("streak geometry", renderer._streaks, n, tiles)
                 droplets, particles = timed("splash droplets", sim.droplets_for_exposure, n)
                 crowns = timed("crowns", sim.crowns_for_exposure, n)
                 sheets = timed("crowns", checked_sheets, *crowns.sheets()) if crowns.n_triangles else None
