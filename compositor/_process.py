@@ -29,15 +29,53 @@ def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
 
     Returns whether the cap was set (False off Linux/glibc, where this does nothing).
     """
+    mallopt = _mallopt()
+    return mallopt is not None and mallopt(_M_ARENA_MAX, int(arenas)) == 1
+
+
+#: glibc's ``mallopt`` parameter for the mmap threshold (``malloc.h``:
+#: ``#define M_MMAP_THRESHOLD -3``).
+_M_MMAP_THRESHOLD = -3
+
+#: Allocations of at least this many bytes get pages of their own (mmap), which go back to
+#: the system when freed [B]. glibc's own threshold starts at 128 KiB and rises to the largest
+#: block freed so far (up to 32 MiB); after the first frame a render's per-frame arrays (1080p
+#: maps of 8-16 MB, droplet positions of 10-30 MB) then come from the heap, where the freed
+#: ones stay as free chunks (~200 MiB by the end of a 1080p run). Measured on the 1080p
+#: street, 48 frames at 25 mm/h, peak RSS: glibc's default 1264 / 1273 MiB, 8 MiB 1237, 2 MiB
+#: 1224, 1 MiB 1191 / 1194, 512 KiB 1191; 128 KiB (nearly every array) had slowed the splash
+#: simulation 1.6x with page faults (docs/performance.md). Through the CLI, back to back on a
+#: quiet machine: 1257 / 1272 MiB in 43.1 / 36.3 s without, 1202 / 1194 MiB in 45.4 / 37.2 s
+#: with 1 MiB.
+MALLOC_MMAP_THRESHOLD_BYTES = 1 << 20
+
+
+def set_mmap_threshold(nbytes: int = MALLOC_MMAP_THRESHOLD_BYTES) -> bool:
+    """Fix glibc's mmap threshold at ``nbytes`` for the rest of the process.
+
+    Returns whether it was set (False off Linux/glibc, where this does nothing).
+    """
+    mallopt = _mallopt()
+    return mallopt is not None and mallopt(_M_MMAP_THRESHOLD, int(nbytes)) == 1
+
+
+def configure_malloc() -> bool:
+    """:func:`limit_malloc_arenas` and :func:`set_mmap_threshold`, for a process rainify owns
+    (call before threads start); returns whether both were set."""
+    return limit_malloc_arenas() & set_mmap_threshold()
+
+
+def _mallopt():
+    """glibc's ``mallopt``, or None where there is none."""
     if not sys.platform.startswith("linux"):
-        return False
+        return None
     try:
         mallopt = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallopt
     except (OSError, AttributeError):
-        return False
+        return None
     mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
     mallopt.restype = ctypes.c_int
-    return mallopt(_M_ARENA_MAX, int(arenas)) == 1
+    return mallopt
 
 
 #: ``prctl`` option asking the kernel to send a signal when the parent dies

@@ -64,10 +64,10 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):  #
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rainify`` script; returns the exit status."""
-    from .._process import limit_malloc_arenas
+    from .._process import configure_malloc
     from .._signals import install_stop_handlers, restore_handlers
 
-    limit_malloc_arenas()
+    configure_malloc()
     warnings.showwarning = _show_warning
     previous = install_stop_handlers()  # SIGTERM and SIGHUP (farms, timeout) act as Ctrl-C does
     try:

@@ -92,11 +92,11 @@ def _limit_threads(threads: int) -> None:
 def _worker_main(job, tasks, results, threads: int | None = None, parent_pid: int | None = None) -> None:
     """Body of one spawned worker: render the chunks handed to it until told to stop, or
     until the driver ``parent_pid`` goes away (SIGKILL, SIGTERM: no worker outlives it)."""
-    from .._process import exit_with_parent, limit_malloc_arenas
+    from .._process import configure_malloc, exit_with_parent
 
     if parent_pid is not None:
         exit_with_parent(parent_pid)
-    limit_malloc_arenas()  # this process is ours (spawned for the farm)
+    configure_malloc()  # this process is ours (spawned for the farm)
     if threads is not None:
         _limit_threads(threads)
     try:
