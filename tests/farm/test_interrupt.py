@@ -74,7 +74,15 @@ def _start(job, hooks, cache, *args, **env):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # the render as a terminal starts it: under `nohup` the tests' own SIGHUP is ignored, and
+        # rainify rightly leaves an ignored SIGHUP alone, so the child would never see the signal
+        preexec_fn=_default_sighup,
     )
+
+
+def _default_sighup() -> None:
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
 def _wait_for(paths, proc, timeout_s=300.0):
