@@ -213,6 +213,14 @@ def start_loading_kernels():
     return _LOADER[0]
 
 
+def finish_loading_kernels() -> None:
+    """Wait for the loader thread of :func:`start_loading_kernels`, if this process started
+    one (at most its ~0.5 s): what must not run beside its imports (``compositor._usd``)
+    calls this first."""
+    if _LOADER:
+        _LOADER[0].join()
+
+
 def _load_quietly() -> None:
     try:
         load_cached_kernels()
@@ -227,6 +235,7 @@ __all__ = [
     "default_cache_dir",
     "fast_exp",
     "fast_log",
+    "finish_loading_kernels",
     "load_cached_kernels",
     "njit",
     "numba",

@@ -824,7 +824,10 @@ class ExportSink:
 
     # ------------------------------------------------------------------ USD
     def _open_usd(self) -> None:
-        from pxr import Usd, UsdGeom
+        from .._usd import usd_modules
+
+        pxr = usd_modules()
+        Usd, UsdGeom, Sdf = pxr.Usd, pxr.UsdGeom, pxr.Sdf
 
         folder = os.path.dirname(os.path.abspath(self.path))
         # USD picks the format by the extension: keep it on the temporary file
@@ -850,8 +853,6 @@ class ExportSink:
                if self.frame_space == "camera" else "")
         )  # fmt: skip
         api = UsdGeom.PrimvarsAPI(points.GetPrim())
-        from pxr import Sdf
-
         self._primvars = {
             "weight": api.CreatePrimvar("weight", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex),
             "age": api.CreatePrimvar("age", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex),
@@ -862,10 +863,11 @@ class ExportSink:
         }
         self._stage = stage
         self._points = points
+        self._vt = pxr.Vt
         self._frames: list[int] = []
 
     def _usd_frame(self, table: ParticleTable) -> None:
-        from pxr import Vt
+        Vt = self._vt
 
         k = float(table.frame)
         cols = self._columns(table)

@@ -234,9 +234,12 @@ def _read_chan(path: Path, units_per_metre: float, image_size) -> CameraTrack:
 
 def _read_usd(path: Path, units_per_metre: float, image_size, prim_path) -> CameraTrack:
     try:
-        from pxr import Usd, UsdGeom
+        from .._usd import usd_modules
+
+        pxr = usd_modules()
     except ImportError:  # pragma: no cover - usd-core is a declared dependency
         raise InputError(path, "reading USD cameras needs usd-core (pip install usd-core)") from None
+    Usd, UsdGeom = pxr.Usd, pxr.UsdGeom
     stage = Usd.Stage.Open(str(path))
     if stage is None:
         raise InputError(path, "not a USD stage USD can open")

@@ -4,11 +4,13 @@ particles agreeing with the splash file, chunks and resumes, bad paths."""
 from __future__ import annotations
 
 import csv
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from e2e_helpers import rainify, write_exr, write_png
+from e2e_helpers import REPO, rainify, write_exr, write_png
 
 from compositor.impacts import read_ply
 from compositor.scene.camera import Intrinsics, up_from_pitch
@@ -271,3 +273,38 @@ def test_splash_lod_off_exports_every_splash_with_weight_one_through_the_cli(spl
     with open(tmp_path / "s.0001.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) > 100 and {r["weight"] for r in rows} == {"1"}, len(rows)
+
+
+# The whole-shot USD export once hung for good in CI: usd-core's libraries, loaded while the
+# kernel loader thread imported scipy.linalg, each waited for what the other held (see
+# compositor/_usd.py). The script runs the rainify command in a process whose kernel loader is
+# made to take 2 s (so that it is certainly running when the export opens) and records, when
+# ``pxr`` is first imported, whether the loader thread is still alive.
+_WATCH_PXR = """
+import sys, threading, time
+import compositor._numba as nb
+nb.load_cached_kernels = lambda kernels=None: time.sleep(2.0)
+if {skip_wait}:
+    nb.finish_loading_kernels = lambda: None
+seen = []
+def hook(event, args):
+    if event == "import" and args[0] == "pxr" and not seen:
+        seen.append(any(t.name == "rainify-kernels" and t.is_alive() for t in threading.enumerate()))
+sys.addaudithook(hook)
+from compositor.cli import main
+status = main(sys.argv[1:])
+print("loader alive at pxr import:", seen, "status:", status)
+"""
+
+
+@pytest.mark.parametrize("skip_wait", [False, True], ids=["rainify", "companion-no-wait"])
+def test_usd_is_imported_only_after_the_kernel_loader_finished(split_ground, tmp_path, skip_wait):
+    args = _args(split_ground, tmp_path / "r.####.png", "--export-particles", tmp_path / "shot.usda")
+    proc = subprocess.run(
+        [sys.executable, "-c", _WATCH_PXR.format(skip_wait=skip_wait), *map(str, args)],
+        capture_output=True, text=True, timeout=300, cwd=REPO,
+    )  # fmt: skip
+    assert "status: 0" in proc.stdout, proc.stderr
+    # the companion (no wait) imports pxr beside the running loader: the hazard the test sees
+    expected = "[True]" if skip_wait else "[False]"
+    assert f"loader alive at pxr import: {expected}" in proc.stdout, proc.stdout
