@@ -70,6 +70,20 @@ _SWS_MATRIX = {1: "ITU709", 4: "FCC", 5: "ITU601", 6: "ITU601", 7: "SMPTE240M", 
 #: Untagged video at least this tall is taken as HD (BT.709 matrix), else SD (BT.601).
 _HD_MIN_HEIGHT_PX = 720
 _AVCOL_RANGE_MPEG = 1
+_AVCOL_RANGE_JPEG = 2
+#: Encoders whose YUV is full range (JPEG's): FFmpeg's mjpeg refuses limited-range YUV unless
+#: told to be non-standard, and players read its frames as full range.
+_FULL_RANGE_CODECS = frozenset({"mjpeg"})
+#: DNxHD's fixed profiles take only a few (frame size, bitrate, pixel format) triples; its
+#: resolution-independent DNxHR profiles take any frame size from 256x120. The profile for
+#: each pixel format FFmpeg's dnxhd encoder takes: HQ (8-bit 4:2:2), HQX (10-bit 4:2:2),
+#: 4:4:4 (10-bit).
+_DNXHR_PROFILES = {
+    "yuv422p": "dnxhr_hq",
+    "yuv422p10le": "dnxhr_hqx",
+    "yuv444p10le": "dnxhr_444",
+    "gbrp10le": "dnxhr_444",
+}
 _AVCOL_TRC = {"rec709": 1, "linear": 8, "srgb": 13}
 
 #: Containers whose header frame count is the number of coded frames (the MP4/MOV
@@ -152,7 +166,8 @@ def choose_pix_fmt(codec: str, width: int, height: int, pix_fmt: str | None = No
 
     Default: ``yuv420p`` when both sizes are even (the most compatible), else ``yuv444p``
     (chroma at full resolution represents any size); for encoders offering neither,
-    the first format they list that fits the size.
+    the first format they list that fits the size (any, when both sizes are even: dnxhd's
+    ``yuv422p``).
 
     Raises
     ------
@@ -183,8 +198,8 @@ def choose_pix_fmt(codec: str, width: int, height: int, pix_fmt: str | None = No
     for name in preferred:
         if not formats or name in formats:
             return name
-    for name in formats:
-        if not _subsampled(name, width, height) and not av.VideoFormat(name).has_palette:
+    for name in formats:  # the encoder's own order; a subsampled format needs even sizes
+        if (not odd or not _subsampled(name, width, height)) and not av.VideoFormat(name).has_palette:
             return name
     raise SettingsError(
         f"encoder {codec} cannot encode a {width}x{height} frame (its pixel formats "
@@ -618,17 +633,39 @@ class VideoSink(FrameSink):
             options["crf"] = str(int(crf))
         if self.codec in ("libx264", "libx264rgb"):
             options["rc-lookahead"] = str(X264_RC_LOOKAHEAD)
+        if self.codec == "dnxhd" and self.pix_fmt in _DNXHR_PROFILES:
+            options["profile"] = _DNXHR_PROFILES[self.pix_fmt]
         stream.options = options
         cc = stream.codec_context
         cc.time_base = Fraction(1) / self.fps_fraction
         self._rgb_target = _is_rgb(self.pix_fmt)
+        self._full_range = self.codec in _FULL_RANGE_CODECS
         if not self._rgb_target:
             cc.colorspace = _AVCOL_SPC_BT709
-            cc.color_range = _AVCOL_RANGE_MPEG
+            cc.color_range = _AVCOL_RANGE_JPEG if self._full_range else _AVCOL_RANGE_MPEG
         cc.color_primaries = _AVCOL_PRI_BT709
         cc.color_trc = _AVCOL_TRC[self.transfer]
         self._deep = _bits(self.pix_fmt) > 8
         self._stream = stream
+        self._open_encoder(cc)
+
+    def _open_encoder(self, cc) -> None:
+        """Open the encoder now, so that settings it refuses (a frame size DNxHR does not
+        take, say) are one clear error before any frame is rendered, in FFmpeg's words."""
+        level = av.logging.get_level()
+        av.logging.set_level(av.logging.ERROR)
+        try:
+            with av.logging.Capture() as logs:
+                cc.open()
+        except _FFMPEG_ERRORS as exc:
+            said = [one_line(text) for lvl, _name, text in logs if lvl <= av.logging.ERROR and text.strip()]
+            reason = said[0] if said else _reason(exc)
+            raise SettingsError(
+                f"--codec {self.codec}: FFmpeg cannot encode a {self.width}x{self.height} {self.pix_fmt} "
+                f"video with it ({reason}); choose another codec or frame size"
+            ) from None
+        finally:
+            av.logging.set_level(level)
 
     def _mux(self, packets) -> None:
         self._container.mux(packets)
@@ -662,7 +699,11 @@ class VideoSink(FrameSink):
         if self._rgb_target:
             frame = frame.reformat(format=self.pix_fmt)
         else:
-            frame = frame.reformat(format=self.pix_fmt, dst_colorspace="ITU709", dst_color_range="MPEG")
+            frame = frame.reformat(
+                format=self.pix_fmt,
+                dst_colorspace="ITU709",
+                dst_color_range="JPEG" if self._full_range else "MPEG",
+            )
         frame.pts = self._n
         frame.time_base = Fraction(1) / self.fps_fraction
         self._guard(lambda: self._encode(frame))

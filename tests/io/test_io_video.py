@@ -569,3 +569,59 @@ def test_x264_gets_the_shorter_lookahead_and_codes_go_in_as_they_are(tmp_path):
         back = src.read_codes(1)
     err = np.abs(back.astype(int) - codes.astype(int))
     assert err[:, :6].max() <= 3 and err[:, 10:].max() <= 3  # two flat colours (crf 18, 4:4:4)
+
+
+# ---------------------------------------------------------------- encoders with rules of their own
+def _flat_codes_video(path, codec, width, height, code):
+    """A 3-frame video of one flat sRGB code value (R = G = B), through ``VideoSink``."""
+    sink = VideoSink(path, width=width, height=height, fps=Fraction(24), codec=codec, crf=None)
+    for _ in range(3):
+        sink.write_codes(np.full((height, width, 3), code, np.uint8))
+    sink.close()
+
+
+def _decoded_by_opencv(path) -> np.ndarray:
+    """The first frame as OpenCV's own FFmpeg decodes it (BGR uint8): a reader independent of
+    PyAV's and of rainify's range handling."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    ok, frame = cap.read()
+    cap.release()
+    assert ok, path
+    return frame
+
+
+def test_mjpeg_is_written_full_range_and_decodes_to_the_codes_given(tmp_path):
+    # FFmpeg's mjpeg refuses limited-range YUV; written full range and tagged so, a flat code
+    # 200 decodes to 200 (JPEG quality rounds by a code or two). Read as limited range it
+    # would come back as 16 + 200 * 219 / 255 = 188 (or 214 the other way): 12 codes off.
+    path = tmp_path / "m.mov"
+    _flat_codes_video(path, "mjpeg", 64, 48, 200)
+    with av.open(str(path)) as c:
+        assert c.streams.video[0].codec_context.color_range == 2  # AVCOL_RANGE_JPEG
+    decoded = _decoded_by_opencv(path).astype(float)
+    assert abs(decoded.mean() - 200) <= 2.0, decoded.mean()
+
+
+def test_dnxhd_takes_any_frame_size_from_256x120_through_dnxhr(tmp_path):
+    # DNxHD's fixed profiles take only a few size/bitrate pairs; rainify asks for DNxHR HQ
+    # (8-bit 4:2:2) when the pixel format is yuv422p, which any size from 256x120 fits
+    path = tmp_path / "d.mov"
+    _flat_codes_video(path, "dnxhd", 320, 240, 120)
+    with av.open(str(path)) as c:
+        cc = c.streams.video[0].codec_context
+        assert (cc.width, cc.height, cc.format.name) == (320, 240, "yuv422p")
+        assert cc.profile == "DNXHR HQ", cc.profile
+    decoded = _decoded_by_opencv(path).astype(float)
+    assert abs(decoded.mean() - 120) <= 2.0, decoded.mean()
+
+
+def test_a_frame_size_the_encoder_refuses_is_one_line_before_any_frame(tmp_path):
+    path = tmp_path / "out" / "small.mov"
+    with pytest.raises(SettingsError) as info:
+        VideoSink(path, width=160, height=90, fps=Fraction(24), codec="dnxhd", crf=None)
+    message = str(info.value)
+    assert "\n" not in message and message.startswith("--codec dnxhd: FFmpeg cannot encode a 160x90")
+    assert "at least 256x120" in message  # FFmpeg's own reason
+    assert not (tmp_path / "out").exists() or os.listdir(tmp_path / "out") == []
