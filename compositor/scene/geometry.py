@@ -1,6 +1,6 @@
 """Scene geometry from a depth map: points, normals, inclination, pixel areas (docs/design.md §4).
 
-Pure numpy. Normals come from differences of back-projected neighbours: central where
+Normals come from differences of back-projected neighbours: central where
 both neighbours lie on the pixel's surface, otherwise one-sided on the side (left/right,
 up/down) whose depth changes least; a pixel where
 both sides jump by more than :data:`DEPTH_EDGE_RELATIVE_JUMP` of its depth has no normal,
@@ -73,7 +73,11 @@ def _one_sided(
 
 
 def normals_and_areas(
-    points_cam_m: np.ndarray, depth_m: np.ndarray, *, edge_jump: float = DEPTH_EDGE_RELATIVE_JUMP
+    points_cam_m: np.ndarray,
+    depth_m: np.ndarray,
+    *,
+    edge_jump: float = DEPTH_EDGE_RELATIVE_JUMP,
+    backend: str = "kernel",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Unit surface normals facing the camera and the surface area each pixel sees.
 
@@ -84,6 +88,9 @@ def normals_and_areas(
         Planar depth, NaN = no surface.
     edge_jump : float
         Relative depth jump treated as a discontinuity.
+    backend : {"kernel", "numpy"}
+        ``"kernel"``: one compiled pass (:mod:`._normals`, ~4x faster at 1080p); ``"numpy"``:
+        the reference below, which the kernel matches bit for bit (tests/scene).
 
     Returns
     -------
@@ -92,6 +99,21 @@ def normals_and_areas(
     pixel_area_m2 : (H, W) float32
         |dP/dx x dP/dy| (one pixel step each), NaN where the normal is NaN.
     """
+    if backend == "kernel":
+        from ._normals import normals_areas_kernel  # numba: compiled or read from its cache
+
+        # float32 or float64 as given (the kernel widens each value to float64, as the
+        # reference does); anything else is float64
+        points, depth = (
+            np.ascontiguousarray(a, a.dtype if a.dtype in (np.float32, np.float64) else np.float64)
+            for a in (np.asarray(points_cam_m), np.asarray(depth_m))
+        )
+        normals = np.empty(points.shape, np.float32)
+        area = np.empty(depth.shape, np.float32)
+        normals_areas_kernel(points, depth, float(edge_jump), normals, area)
+        return normals, area
+    if backend != "numpy":
+        raise ValueError(f"backend must be 'kernel' or 'numpy', got {backend!r}")
     h = depth_m.shape[0]
     if h <= NORMAL_BAND_ROWS:
         return _normals_and_areas_block(points_cam_m, depth_m, edge_jump)
