@@ -65,7 +65,9 @@ def hooks(tmp_path):
 
 
 def _start(job, hooks, cache, *args, **env):
-    environment = subprocess_env(cache, **env)
+    # faulthandler: a render that does not stop is made to print every thread's stack
+    # (SIGABRT, _wait_for_exit), so that a hang says where it hangs
+    environment = subprocess_env(cache, PYTHONFAULTHANDLER="1", **env)
     environment["PYTHONPATH"] = os.pathsep.join([str(hooks), environment["PYTHONPATH"]])
     return subprocess.Popen(
         [sys.executable, "-m", "compositor", "render", str(job), "--frames", "1-4", *args],
@@ -85,6 +87,21 @@ def _default_sighup() -> None:
         signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
+def _wait_for_exit(proc, timeout_s: float = 30.0) -> None:
+    """Wait for the render to end; if it does not, fail with the stacks of its threads."""
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        raise AssertionError(
+            f"the render did not stop within {timeout_s:g} s; its threads:\n{proc.stderr.read()[-12000:]}"
+        ) from None
+
+
 def _wait_for(paths, proc, timeout_s=300.0):
     deadline = time.monotonic() + timeout_s
     while not all(os.path.exists(p) for p in paths):
@@ -97,7 +114,7 @@ def _wait_for(paths, proc, timeout_s=300.0):
 def _interrupt(proc) -> float:
     t0 = time.monotonic()
     proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=30)
+    _wait_for_exit(proc)
     return time.monotonic() - t0
 
 
@@ -136,7 +153,7 @@ def test_a_stop_signal_removes_a_half_written_video(tiny_scene, cache_dir, tmp_p
     proc = _start(job, hooks, cache_dir, RAINIFY_TEST_HANG_FRAME="3", RAINIFY_TEST_READY=str(ready))
     _wait_for([ready], proc)
     proc.send_signal(signum)
-    proc.wait(timeout=30)
+    _wait_for_exit(proc)
     stderr = proc.stderr.read()
     assert proc.returncode == 128 + signum, stderr  # the shell's status for a signal
     assert "rainify: interrupted" in stderr and "Traceback" not in stderr
