@@ -202,7 +202,7 @@ def simulate_births(simulator: SplashSimulator, frame: int) -> _Born:
     )
     depth = imp.position_cam_m[:, 2].copy()
     camera_from_sim = None
-    if view is not None:
+    if view is not None and sim.moving:
         from ._simulator import _rigid_inverse, moved_impacts
 
         m = view.shot_from_camera_m

@@ -355,7 +355,7 @@ def crowns_for_exposure(simulator: SplashSimulator, frame_number: int) -> CrownB
     times = sim.subframe_times_s(k)
     verts, opac, wts, subs = [], [], [], []
     camera_from_sim = None
-    if sim.settings.crowns and sim.camera is not None:
+    if sim.settings.crowns and sim.moving:
         camera_from_sim = np.stack([sim.camera_from_sim(t * sim.fps) for t in times])
     if sim.settings.crowns:
         for f in sim._birth_frames(k, CROWN_LIFE_RANGE_S[1]):

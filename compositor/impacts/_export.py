@@ -303,7 +303,7 @@ def particle_table(simulator, frame_number: int) -> ParticleTable:
     per_frame = (1 << _ID_BITS) // period
     rows = []
     # a moving camera: the droplets fly in the shot frame; rows are in the camera at the frame's start
-    cam = sim.camera_from_sim(k) if sim.camera is not None else None
+    cam = sim.camera_from_sim(k) if sim.moving else None
     for f in sim._birth_frames(k, sim.settings.max_droplet_age_s):
         born = sim._born(f)
         end = born.birth_s + born.landing_age_s

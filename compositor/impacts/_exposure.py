@@ -46,10 +46,14 @@ _LANDING_WINDOW_S = LANDING_COARSE_STEPS * LANDING_STEP_S
 _EXPOSURE_KERNEL = True
 
 
-def exposure_positions_numpy(simulator: SplashSimulator, born: _Born, weight: np.ndarray, times: np.ndarray):
+def exposure_positions_numpy(
+    simulator: SplashSimulator, born: _Born, weight: np.ndarray, times: np.ndarray, geometry=None
+):
     """The drawn droplets of one birth frame (alive at some sub-frame time, kept by the
     level of detail) and their (S, K, 3) float32 positions, NaN where they do not exist:
-    the numpy reference of :func:`._kernels.exposure_positions` (and the drag path)."""
+    the numpy reference of :func:`._kernels.exposure_positions` (and the drag path), tested
+    against ``geometry`` (default ``simulator.geometry``)."""
+    geometry = simulator.geometry if geometry is None else geometry
     ages = times[:, None] - born.birth_s[None, :]
     alive = (ages >= 0) & (ages < born.landing_age_s[None, :])
     sel = np.flatnonzero(alive.any(axis=0) & (weight > 0))
@@ -57,7 +61,7 @@ def exposure_positions_numpy(simulator: SplashSimulator, born: _Born, weight: np
         return sel, np.zeros((times.size, 0, 3), np.float32)
     age_sel = ages[:, sel]
     pos, _ = simulator._state(born, sel, age_sel, with_velocity=False)
-    exist = alive[:, sel] & ~outside_view(pos, simulator.geometry)
+    exist = alive[:, sel] & ~outside_view(pos, geometry)
     # The landing search verified every coarse-step age before the coarse step it
     # stopped in, so only the sub-frames of that last step can be behind the
     # surface; elsewhere the renderer's depth test hides the rare droplet that dips
@@ -65,7 +69,7 @@ def exposure_positions_numpy(simulator: SplashSimulator, born: _Born, weight: np
     last_step = exist & (age_sel >= born.landing_age_s[sel] - _LANDING_WINDOW_S)
     sub, drop = np.nonzero(last_step)
     if sub.size:
-        behind, _ = surface_relation(pos[sub, drop], simulator.geometry)  # all in view
+        behind, _ = surface_relation(pos[sub, drop], geometry)  # all in view
         exist[sub[behind], drop[behind]] = False
     pos[~exist] = np.nan
     return sel, pos.astype(np.float32)
@@ -167,7 +171,8 @@ def droplets_for_exposure(
     pos_parts, rad_parts, w_parts, id_parts, num_parts = [], [], [], [], []
     birth_frames = sim._birth_frames(k, sim.settings.max_droplet_age_s)
     sim._prefetch_births(birth_frames)
-    moving = sim.camera is not None
+    moving = sim.moving
+    geometry = sim.exposure_geometry(k)
     if moving:
         camera_from_sim = np.stack([sim.camera_from_sim(t * sim.fps) for t in times])
     for f in birth_frames:
@@ -179,9 +184,9 @@ def droplets_for_exposure(
         if moving:
             sel, pos = exposure_positions_moving(sim, born, weight, times, camera_from_sim)
         elif born.drag_per_m is None and _EXPOSURE_KERNEL:
-            sel, pos = exposure_positions_kernel(sim.geometry, born, weight, times)
+            sel, pos = exposure_positions_kernel(geometry, born, weight, times)
         else:
-            sel, pos = exposure_positions_numpy(sim, born, weight, times)
+            sel, pos = exposure_positions_numpy(sim, born, weight, times, geometry)
         if sel.size:
             pos_parts.append(pos)
             rad_parts.append(born.radius_m[sel].astype(np.float32))

@@ -66,6 +66,12 @@ class CameraMotion:
         World up in the shot frame (gravity is ``-g up_shot``).
     world_from_shot : (4, 4) array_like
         The shot frame in the track's world frame [m] (what ``--particle-frame world`` writes).
+    moves : bool
+        False: a static camera whose depth or labels change from frame to frame (a depth or
+        mask sequence). Its births are simulated on their own frame's surfaces, as a moving
+        camera's are, and kept for the frames after (one simulator for the shot); with no
+        motion, ``shot_from_camera`` is the identity and the simulator's outputs are in the
+        camera frame, as for a static scene (docs/design.md §9).
     """
 
     geometry_of: Callable
@@ -73,6 +79,7 @@ class CameraMotion:
     frame_numbers: Sequence[int]
     up_shot: np.ndarray
     world_from_shot: np.ndarray
+    moves: bool = True
 
     def birth_frame(self, frame: int) -> int:
         """The input frame whose depth and pose stand for birth frame ``frame``.
@@ -195,6 +202,9 @@ class SplashSimulator:
         self.material_names = {k: m.name for k, m in self.materials.items()}
         labels_with_material = {k for k in self.materials if k < DRIP_MATERIAL_ID_BASE}
         self.camera = camera
+        #: A moving camera (world-locked splashes in the shot frame); False for a static one,
+        #: also one whose surfaces change per frame (``camera.moves`` False).
+        self.moving = camera is not None and camera.moves
         self._labels_with_material = labels_with_material
         wind_cam = self.wind_m_s
         if camera is None:
@@ -244,16 +254,25 @@ class SplashSimulator:
     def camera_from_sim(self, frame: float) -> np.ndarray:
         """(4, 4) rigid transform from the simulation frame to the camera at (fractional)
         ``frame``; the identity for a static camera."""
-        if self.camera is None:
+        if not self.moving:
             return np.eye(4)
         return _rigid_inverse(np.asarray(self.camera.shot_from_camera(float(frame)), np.float64))
 
     def world_from_camera(self, frame: float) -> np.ndarray | None:
         """(4, 4) the camera at ``frame`` in the track's world frame (None for a static camera)."""
-        if self.camera is None:
+        if not self.moving:
             return None
         shot_from_cam = np.asarray(self.camera.shot_from_camera(float(frame)), np.float64)
         return np.asarray(self.camera.world_from_shot, np.float64) @ shot_from_cam
+
+    def exposure_geometry(self, frame_number: int):
+        """The surfaces frame ``frame_number``'s droplets are tested against in its exposure (the
+        view test and the last coarse landing step): the frame's own for a static camera whose
+        surfaces change (its birth view), else :attr:`geometry` (a moving camera tests the view
+        only, :func:`._exposure.exposure_positions_moving`)."""
+        if self.camera is None or self.moving:
+            return self.geometry
+        return self.birth_view(int(frame_number)).geometry
 
     def impacts_for_frame(self, frame_number: int) -> Impacts:
         """The impacts (rain, then drips) in frame ``frame_number``'s interval, on splashing materials.
@@ -267,7 +286,7 @@ class SplashSimulator:
             impacts = Impacts.from_columns(f, [self._rain.sample(f), self._drips.sample(f)])
         else:
             drips = self._drips.sample(f)
-            if len(drips["time_s"]):  # drips' pixels are in the first input frame's camera
+            if self.moving and len(drips["time_s"]):  # drips' pixels are in the first input frame's camera
                 cam_from_first = _rigid_inverse(view.shot_from_camera_m) @ self._shot_from_first
                 drips = _moved_columns(drips, cam_from_first)
             impacts = Impacts.from_columns(f, [view.rain.sample(f), drips])

@@ -191,7 +191,9 @@ class FrameRenderer:
 
     def _splash_simulator(self, index: int):
         scene = self.scene
-        if scene.camera_moves:  # one world-locked simulator for the shot (docs/design.md §9)
+        if scene.camera_moves or scene.surfaces_change:
+            # one simulator for the shot, each frame's births on that frame's own surfaces
+            # (world-locked for a moving camera; docs/design.md §9)
             if self._splash is None:
                 self._splash = self._new_splash_simulator(scene.geometry(0), camera=self._splash_camera())
             return self._splash
@@ -226,8 +228,9 @@ class FrameRenderer:
         )
 
     def _splash_camera(self):
-        """The moving camera as the splash simulator sees it: each input frame's geometry (its
-        depth, labels and up vector) and the track's poses, in the shot frame."""
+        """The camera as the splash simulator sees it: each input frame's geometry (its depth,
+        labels and up vector) and, for a moving camera, the track's poses in the shot frame (a
+        static one whose depth or labels change: no motion, ``moves`` False)."""
         import threading
 
         from ..impacts import CameraMotion
@@ -240,12 +243,16 @@ class FrameRenderer:
                 return scene.geometry(scene.index_of(frame_number))
 
         track = scene.camera_track
+        moves = scene.camera_moves
         return CameraMotion(
             geometry_of=geometry_of,
             shot_from_camera=scene.shot_from_camera,
-            frame_numbers=list(scene.frame_numbers),
+            # births after the last frame with depth (the shutter of the last frame rendered)
+            # take that frame's surfaces, as those before the first take the first's
+            frame_numbers=scene.surface_frame_numbers,
             up_shot=np.asarray(scene.up_cam, np.float64),
-            world_from_shot=track.pose(float(track.frames[0])),
+            world_from_shot=track.pose(float(track.frames[0])) if moves else np.eye(4),
+            moves=moves,
         )
 
     def prepare(self, frame_number: int) -> FrameInputs:

@@ -57,6 +57,12 @@ class Scene:
         """True for a moving camera track (the rain is then world-locked)."""
         return self.camera_track is not None and not self.camera_track.is_static
 
+    @property
+    def surfaces_change(self) -> bool:
+        """True when the depth or the labels are a sequence (the surfaces may differ per frame)."""
+        mask_static = self.mask is None or getattr(self.mask, "is_static", True)
+        return not (getattr(self.depth, "is_static", True) and mask_static)
+
     def shot_from_camera(self, frame: float) -> np.ndarray:
         """(4, 4) rigid transform from the camera at (fractional) ``frame`` to the shot frame.
 
@@ -219,6 +225,17 @@ class Scene:
             for label in materials:
                 vel.setdefault(label, np.asarray(self.job.surface_velocity, np.float64))
         return vel
+
+    @property
+    def surface_frame_numbers(self) -> list[int]:
+        """The input's frame numbers that the depth and the mask have a frame for (all of them
+        for static ones): a sequence's file i goes with the input's frame index i."""
+        n = len(self.frame_numbers)
+        if not getattr(self.depth, "is_static", True):
+            n = min(n, int(self.depth.n_frames))
+        if self.mask is not None and not getattr(self.mask, "is_static", True):
+            n = min(n, int(self.mask.n_frames))
+        return list(self.frame_numbers[:n])
 
     def check_depth_covers(self, numbers: Sequence[int]) -> None:
         """Refuse, before the first frame, output frames that a depth or mask sequence has no

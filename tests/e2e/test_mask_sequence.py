@@ -75,9 +75,21 @@ def _cli_args(scene, mask, materials, out, *extra):
     ]  # fmt: skip
 
 
-def test_a_label_change_at_frame_3_changes_the_splashes_there(small_street, tmp_path):
-    # frames 1-2: every surface wood; 3-4: no splashing material: the splash pass has splashes
-    # on 1-2 and none at all on 3-4 (nothing born there, nothing carried over from 2)
+def _particles(path: Path) -> dict[str, np.ndarray]:
+    """The numeric columns of a particle CSV of --export-particles."""
+    import csv
+
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    numeric = [key for key in (rows[0] if rows else {}) if key != "material"]
+    return {key: np.array([float(r[key]) for r in rows]) for key in numeric}
+
+
+def test_a_label_change_at_frame_3_stops_the_births_there(small_street, tmp_path):
+    # frames 1-2: every surface wood; 3-4: no splashing material. Nothing is born on 3-4, and
+    # what was born on 1-2 flies on and lands (each frame's births are simulated once, on that
+    # frame's own labels): every droplet of frames 3-4 comes from birth frames 1-2, fewer each
+    # frame. (Re-simulating the past on frame 3's labels would wipe the droplets in flight.)
     mask = _write_sequence(
         tmp_path, {k: _surface_as(small_street, WOOD if k <= 2 else NONE) for k in (1, 2, 3, 4)}
     )
@@ -86,14 +98,51 @@ def test_a_label_change_at_frame_3_changes_the_splashes_there(small_street, tmp_
     rainify(
         *_cli_args(small_street, mask, _materials(tmp_path), out),
         "--frames", "1-4", "--rain", "heavy", "--no-streaks", "--aov", aov, "--aov-precision", "float",
+        "--export-particles", tmp_path / "p.####.csv",
     )  # fmt: skip
     from compositor.io._aov import read_aov_exr
 
     alpha = {k: read_aov_exr(tmp_path / f"aov.{k:04d}.exr")["splash.A"] for k in (1, 2, 3, 4)}
+    particles = {k: _particles(tmp_path / f"p.{k:04d}.csv") for k in (1, 2, 3, 4)}
     for k in (1, 2):
         assert (alpha[k] > 0).sum() > 20, k  # heavy rain on 160x90 of wood: dozens of droplet pixels
+        assert particles[k]["birth_frame"].max() == k  # born in this frame, on wood
     for k in (3, 4):
-        assert np.count_nonzero(alpha[k]) == 0, k
+        born = particles[k].get("birth_frame", np.zeros(0))
+        assert born.size == 0 or born.max() <= 2, k  # nothing born on "none"
+    n = [particles[k].get("birth_frame", np.zeros(0)).size for k in (2, 3, 4)]
+    assert n[0] > n[1] >= n[2], n  # the droplets of frames 1-2 land, none replace them
+    assert n[1] > 0 and (alpha[3] > 0).sum() > 20  # frame 3 still shows frame 2's droplets in flight
+
+
+def test_a_droplet_is_simulated_once_whatever_the_frames_depth(small_street, tmp_path):
+    # a depth sequence whose frames differ (the street's depth with 1 % noise per frame, as
+    # an estimator's would): a droplet's flight is simulated once, on its birth frame's depth,
+    # so each droplet has the same life and birth in every frame that shows it
+    buf = oiio.ImageBuf(str(small_street["depth"]))
+    depth = buf.get_pixels(oiio.FLOAT)
+    rng = np.random.default_rng(3)
+    from e2e_helpers import write_exr
+
+    for k in range(1, 7):
+        noisy = depth * (1.0 + 0.01 * rng.standard_normal(depth.shape)).astype(np.float32)
+        write_exr(tmp_path / f"d.{k:04d}.exr", noisy, ["Z"])
+    args = [
+        small_street["input"], "--depth", tmp_path / "d.####.exr", "--mask", small_street["mask"],
+        "--materials", small_street["materials"], "--env", small_street["env"], "-o", tmp_path / "r.mp4",
+        "--no-progress", "--frames", "1-5", "--rain-rate", "25", "--no-streaks",
+        "--export-particles", tmp_path / "p.####.csv",
+    ]  # fmt: skip
+    rainify(*args)
+    tables = {k: _particles(tmp_path / f"p.{k:04d}.csv") for k in range(1, 6)}
+    seen = 0
+    for k in range(1, 5):
+        a, b = tables[k], tables[k + 1]
+        shared, ia, ib = np.intersect1d(a["id"], b["id"], return_indices=True)
+        seen += shared.size
+        assert np.array_equal(a["life"][ia], b["life"][ib]), k
+        assert np.array_equal(a["birth_frame"][ia], b["birth_frame"][ib]), k
+    assert seen > 100  # droplets do fly from one frame into the next
 
 
 def test_one_mask_image_and_a_sequence_of_it_render_the_same(small_street, tmp_path):
