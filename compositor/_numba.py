@@ -148,6 +148,7 @@ RENDER_KERNELS: dict[str, tuple[str, ...]] = {
     "compositor.gl._paths": ("_tile_order", "_walk"),
     "compositor.gl._occlusion": ("_visible",),
     "compositor.scene._normals": ("normals_areas_kernel",),
+    "compositor.io._hole_lines": ("line_estimates",),
 }
 
 

@@ -38,7 +38,8 @@ The rule, per hole pixel, along two lines through it (its row and its column):
 
 A pixel whose row and column are both all holes up to the sky or the border is filled
 in a second pass from the pixels filled in the first (repeated until none is left).
-Pure numpy, vectorised by running maxima of indices: O(H W) per pass.
+The reference is numpy, vectorised by running maxima of indices: O(H W) per pass; the render
+uses the same rule compiled (:mod:`._hole_lines`, the same floats).
 """
 
 from __future__ import annotations
@@ -171,12 +172,35 @@ def _end_slope(z, known, rows, end, outer, has_outer, edge_jump) -> tuple[np.nda
         return np.where(same, (1.0 / z_end - 1.0 / z_out) / (e - o), 0.0), np.where(same, k, 0.0)
 
 
+def _line_estimate_kernel(z, known, stop, edge_jump, todo, r, c):
+    """:func:`_line_estimate` through the compiled pass of :mod:`._hole_lines` (the same
+    floats), for the ``todo`` pixels ``(r, c)``."""
+    from ._hole_lines import line_estimates  # numba: compiled or read from its cache
+
+    estimate = np.empty(z.shape)
+    span = np.empty(z.shape)
+    rank = np.empty(z.shape, np.int8)
+    line_estimates(
+        np.ascontiguousarray(z, np.float64),
+        np.ascontiguousarray(known),
+        np.ascontiguousarray(stop),
+        np.ascontiguousarray(todo),
+        float(edge_jump),
+        SLOPE_BASE_MAX_PX,
+        estimate,
+        span,
+        rank,
+    )
+    return estimate[r, c], span[r, c], rank[r, c]
+
+
 def fill_depth_holes(
     depth_m: np.ndarray,
     holes: np.ndarray,
     *,
     sky: np.ndarray | None = None,
     edge_jump: float = DEPTH_EDGE_RELATIVE_JUMP,
+    backend: str = "kernel",
 ) -> np.ndarray:
     """Fill ``holes`` of a planar depth map from the surface around them (module rule).
 
@@ -192,6 +216,9 @@ def fill_depth_holes(
     edge_jump : float
         Relative depth difference above which the two ends of a line are on different
         surfaces (then the farther one fills).
+    backend : {"kernel", "numpy"}
+        ``"kernel"``: the line estimates by one compiled walk per line (:mod:`._hole_lines`);
+        ``"numpy"``: the vectorised reference, which the kernel matches bit for bit.
 
     Returns
     -------
@@ -203,6 +230,8 @@ def fill_depth_holes(
     ValueError
         ``holes`` is not empty but no pixel has depth to fill from.
     """
+    if backend not in ("kernel", "numpy"):
+        raise ValueError(f"backend must be 'kernel' or 'numpy', got {backend!r}")
     z = np.array(depth_m, dtype=np.float64)
     holes = np.asarray(holes, bool)
     stop = np.zeros(z.shape, bool) if sky is None else np.asarray(sky, bool) & ~holes
@@ -214,8 +243,12 @@ def fill_depth_holes(
     todo = holes.copy()
     while todo.any():
         r, c = np.nonzero(todo)
-        est_h, span_h, rank_h = _line_estimate(z, known, stop, edge_jump, r, c)
-        est_v, span_v, rank_v = _line_estimate(z.T, known.T, stop.T, edge_jump, c, r)
+        if backend == "kernel":
+            est_h, span_h, rank_h = _line_estimate_kernel(z, known, stop, edge_jump, todo, r, c)
+            est_v, span_v, rank_v = _line_estimate_kernel(z.T, known.T, stop.T, edge_jump, todo.T, c, r)
+        else:
+            est_h, span_h, rank_h = _line_estimate(z, known, stop, edge_jump, r, c)
+            est_v, span_v, rank_v = _line_estimate(z.T, known.T, stop.T, edge_jump, c, r)
         tie = span_v == span_h
         farther_v = np.nan_to_num(est_v) > np.nan_to_num(est_h)
         use_v = (span_v < span_h) | (tie & (rank_v < rank_h)) | (tie & (rank_v == rank_h) & farther_v)

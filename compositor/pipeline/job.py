@@ -109,6 +109,7 @@ def _start_loading_kernels(job: RenderJob) -> None:
     import compositor.gl._occlusion  # noqa: F401
     import compositor.gl._paths  # noqa: F401
     import compositor.impacts._kernels  # noqa: F401
+    import compositor.io._hole_lines  # noqa: F401
     import compositor.scene._normals  # noqa: F401
     import compositor.splash._sampler_kernels  # noqa: F401
 
