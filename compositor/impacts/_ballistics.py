@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import OrderedDict
 
 import numpy as np
 
@@ -236,12 +237,10 @@ def _surface_table(geometry) -> np.ndarray:
     row, so the same floats.
     """
     key = id(geometry)
-    cached = _TABLE_CACHE.get(key)
-    if cached is not None and cached[0] is geometry:
-        return cached[1]
     with _TABLE_LOCK:
         cached = _TABLE_CACHE.get(key)
         if cached is not None and cached[0] is geometry:
+            _TABLE_CACHE.move_to_end(key)
             return cached[1]
         normals = geometry.normals_cam.reshape(-1, 3)
         points = geometry.points_cam_m.reshape(-1, 3)
@@ -253,13 +252,19 @@ def _surface_table(geometry) -> np.ndarray:
             table[a:b, :3] = n
             table[a:b, 3] = np.sum(n * points[a:b].astype(np.float64), axis=1)
             table[a:b, 4] = depth[a:b]
-        if len(_TABLE_CACHE) > 8:
-            _TABLE_CACHE.clear()
         _TABLE_CACHE[key] = (geometry, table)
+        while len(_TABLE_CACHE) > _TABLE_CACHE_SIZE:
+            _TABLE_CACHE.popitem(last=False)
         return table
 
 
-_TABLE_CACHE: dict[int, tuple[object, np.ndarray]] = {}
+_TABLE_CACHE: OrderedDict[int, tuple[object, np.ndarray]] = OrderedDict()
+#: Geometries whose tables are kept, least recently used dropped first. Each entry holds its
+#: geometry too (~70 MB at 1080p with its table's 40 MB): a depth sequence or a moving camera
+#: makes a geometry per frame, and the simulator needs the few of its birth views
+#: (``_simulator._VIEW_CACHE_SIZE``) and the frame's own. (It used to keep up to 9 and then
+#: drop all: ~1 GB of a 1080p depth sequence's peak.)
+_TABLE_CACHE_SIZE = 4
 _TABLE_LOCK = threading.Lock()
 #: Rows of :func:`_surface_table` computed at a time (64k rows: 1.5 MB per float64 (N, 3) temporary).
 _TABLE_BAND_ROWS = 65536

@@ -63,3 +63,20 @@ def test_two_threads_asking_at_once_share_one_table(monkeypatch):
         t.join()
     assert len(got) == 2 and got[0] is got[1]
     assert len(built) == 1
+
+
+def test_the_cache_keeps_the_last_few_geometries_only(monkeypatch):
+    # a depth sequence or a moving camera makes a geometry per frame and each entry holds its
+    # geometry alive: the cache keeps the _TABLE_CACHE_SIZE most recently used (it used to keep
+    # up to 9 before dropping all, ~1 GB at 1080p)
+    monkeypatch.setattr(_ballistics, "_TABLE_CACHE", type(_ballistics._TABLE_CACHE)())
+    geometries = [_geometry(8, 9, seed) for seed in range(7)]
+    tables = [_ballistics._surface_table(g) for g in geometries]
+    cache = _ballistics._TABLE_CACHE
+    assert len(cache) == _ballistics._TABLE_CACHE_SIZE <= 4
+    assert [entry[0] for entry in cache.values()] == geometries[-_ballistics._TABLE_CACHE_SIZE :]
+    # the most recently used stays: asking for the oldest kept one moves it to the end
+    oldest = geometries[-_ballistics._TABLE_CACHE_SIZE]
+    assert _ballistics._surface_table(oldest) is tables[-_ballistics._TABLE_CACHE_SIZE]
+    _ballistics._surface_table(_geometry(8, 9, 99))
+    assert any(entry[0] is oldest for entry in cache.values())
