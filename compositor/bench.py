@@ -181,6 +181,13 @@ def run_benchmark(
         rates[f"{rate:g}"] = k / t
     results["fps_by_rain_rate_1080p"] = rates
     results["cost_100_over_10"] = rates["10"] / rates["100"]
+    seq_scene = dict(scene, depth=_depth_sequence(scene["depth"], base / "depth-seq", m))
+    t, k = _run_job_timed(seq_scene, str(base / "depthseq.mp4"), rain_rate=25.0, frames=f"1-{m}")
+    results["depth_sequence_1080p_25mm"] = {
+        "frames": k,
+        "fps": k / t,
+        "cost_over_static": rates["25"] / (k / t),
+    }
     res = {}
     for name, (rw, rh) in RESOLUTIONS.items():
         if quick and name == "2160p":
@@ -505,6 +512,33 @@ def _fresh_latency_lines(r: dict) -> list[str]:
     return lines
 
 
+def _depth_sequence(depth_path: str, folder: Path, frames: int, seed: int = 0) -> str:
+    """The scene's depth as a per-frame sequence of ``frames`` files, each with its own holes (2 %
+    speckle, as a stereo or estimated depth has): every frame's geometry is built, its holes
+    filled and its splash births simulated on it, as for real footage with per-frame depth."""
+    from .io._images import read_image_raw, write_image
+
+    folder.mkdir(parents=True, exist_ok=True)
+    depth = np.asarray(read_image_raw(depth_path), np.float32)
+    depth = depth.reshape(depth.shape[0], depth.shape[1], -1)[..., :1]
+    rng = np.random.default_rng(seed)
+    for k in range(1, frames + 1):
+        frame = depth.copy()
+        frame[rng.random(frame.shape[:2]) < 0.02] = np.nan
+        write_image(str(folder / f"depth.{k:04d}.exr"), frame, channels=["Z"])
+    return str(folder / "depth.####.exr")
+
+
+def _depth_sequence_lines(r: dict) -> list[str]:
+    d = r.get("depth_sequence_1080p_25mm")
+    if not d:
+        return []
+    return [
+        f"depth sequence (per-frame depth with holes, 1080p, 25 mm/h): {d['fps']:.2f} frames/s, "
+        f"{d['cost_over_static']:.2f}x the cost of the static depth"
+    ]
+
+
 def format_results(r: dict) -> str:
     """The benchmark as a plain-text table."""
     e = r["end_to_end_1080p_25mm"]
@@ -518,6 +552,7 @@ def format_results(r: dict) -> str:
         "fps by rain rate (1080p):  "
         + ", ".join(f"{k} mm/h {v:.2f}" for k, v in r["fps_by_rain_rate_1080p"].items()),
         f"100 mm/h costs {r['cost_100_over_10']:.2f}x what 10 mm/h costs",
+        *_depth_sequence_lines(r),
         "fps by resolution (25 mm/h): "
         + ", ".join(f"{k} {v:.2f}" for k, v in r["fps_by_resolution_25mm"].items()),
         "peak RSS: " + ", ".join(f"{k} frames {v:.0f} MiB" for k, v in r["peak_rss_mib"].items()),

@@ -3,6 +3,7 @@ the impact sampling, on a small street (the full 1080p run is ``rainify bench``)
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from compositor import bench
@@ -40,3 +41,19 @@ def test_the_fresh_process_runs_measure_this_package_from_any_working_folder(str
     assert 50 < peak_mib < 4096  # a whole rainify process: more than the interpreter, less than the machine
     with av.open(str(out)) as c:
         assert sum(1 for _ in c.decode(video=0)) == 2
+
+
+def test_the_depth_sequence_has_a_frame_of_its_own_holes_per_frame(street, tmp_path):
+    # the bench's depth-sequence run: one file per frame, each the scene's depth with 2 %
+    # holes of its own, so every frame's geometry, hole filling and births are new
+    from compositor.io._images import read_image_raw
+
+    pattern = bench._depth_sequence(street["depth"], tmp_path / "seq", 3)
+    frames = [read_image_raw(pattern.replace("####", f"{k:04d}"))[..., 0] for k in (1, 2, 3)]
+    depth = read_image_raw(street["depth"])[..., 0]
+    for f in frames:
+        holes = np.isnan(f)
+        assert 0.01 < holes.mean() < 0.03 and np.array_equal(f[~holes], depth[~holes])
+    assert not np.array_equal(np.isnan(frames[0]), np.isnan(frames[1]))
+    line = bench._depth_sequence_lines({"depth_sequence_1080p_25mm": {"fps": 1.0, "cost_over_static": 1.5}})
+    assert line and "1.50x" in line[0]
