@@ -118,6 +118,47 @@ def fast_transfer(name: str, flag: str) -> str | None:
     return None
 
 
+#: FFmpeg's colour tags (AVCOL_TRC_*, AVCOL_PRI_*) of a video written in a colour space of the
+#: built-in ACES configs, by canonical name: what players and Nuke read from the stream. A
+#: space FFmpeg has no tag for (ACES AP0/AP1 primaries, camera log curves, gamma 1.8 / 2.6) is
+#: tagged "unspecified" (2), never with a wrong curve. BT.1886 and pure gamma 2.4 Rec.709 take
+#: the BT.709 tag, as Rec.709 video is conventionally tagged.
+_TRC_BT709, _TRC_UNSPECIFIED, _TRC_GAMMA22, _TRC_LINEAR, _TRC_SRGB = 1, 2, 4, 8, 13
+_TRC_PQ, _TRC_HLG = 16, 18
+_PRI_BT709, _PRI_UNSPECIFIED, _PRI_BT2020, _PRI_P3_D65 = 1, 2, 9, 12
+VIDEO_COLOUR_TAGS: dict[str, tuple[int, int]] = {
+    "sRGB - Display": (_TRC_SRGB, _PRI_BT709),
+    "Gamma 2.2 Rec.709 - Display": (_TRC_GAMMA22, _PRI_BT709),
+    "Rec.1886 Rec.709 - Display": (_TRC_BT709, _PRI_BT709),
+    "Display P3 - Display": (_TRC_SRGB, _PRI_P3_D65),
+    "Gamma 2.6 P3-D65 - Display": (_TRC_UNSPECIFIED, _PRI_P3_D65),
+    "Rec.2100-PQ - Display": (_TRC_PQ, _PRI_BT2020),
+    "Rec.2100-HLG - Display": (_TRC_HLG, _PRI_BT2020),
+    "ST2084-P3-D65 - Display": (_TRC_PQ, _PRI_P3_D65),
+    "sRGB Encoded Rec.709 (sRGB)": (_TRC_SRGB, _PRI_BT709),
+    "Gamma 2.2 Encoded Rec.709": (_TRC_GAMMA22, _PRI_BT709),
+    "Gamma 2.4 Encoded Rec.709": (_TRC_BT709, _PRI_BT709),
+    "Gamma 1.8 Encoded Rec.709": (_TRC_UNSPECIFIED, _PRI_BT709),
+    "Camera Rec.709": (_TRC_BT709, _PRI_BT709),
+    "sRGB Encoded P3-D65": (_TRC_SRGB, _PRI_P3_D65),
+    "Linear Rec.709 (sRGB)": (_TRC_LINEAR, _PRI_BT709),
+    "Linear P3-D65": (_TRC_LINEAR, _PRI_P3_D65),
+    "Linear Rec.2020": (_TRC_LINEAR, _PRI_BT2020),
+}
+
+
+def video_colour_tags(name: str, flag: str) -> tuple[int, int]:
+    """(color_trc, color_primaries) FFmpeg tags for a video written in colour space ``name``
+    (:data:`VIDEO_COLOUR_TAGS`; another scene-linear space is linear with unspecified
+    primaries, anything else unspecified)."""
+    resolved = resolve_colorspace(name, flag)
+    if resolved in VIDEO_COLOUR_TAGS:
+        return VIDEO_COLOUR_TAGS[resolved]
+    cs = active_config().getColorSpace(resolved)
+    encoding = cs.getEncoding() if cs is not None else ""
+    return (_TRC_LINEAR if encoding == "scene-linear" else _TRC_UNSPECIFIED), _PRI_UNSPECIFIED
+
+
 class ColourProcessor:
     """An OpenColorIO CPU processor from one colour space of the active config to another.
 

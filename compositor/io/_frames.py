@@ -320,6 +320,7 @@ def open_sink(
     transfer: str = "srgb",
     protect: Iterable[str | os.PathLike | None] | None = None,
     image_dtype: str | None = None,
+    colour_tags: tuple[int, int] | None = None,
 ) -> FrameSink:
     """Open a video file or an image sequence for writing; the kind comes from the path.
 
@@ -352,6 +353,9 @@ def open_sink(
     image_dtype : {"half", "float", "uint8", "uint16"}, optional
         Pixel type of image outputs (default: half for EXR, uint8 for PNG/JPEG,
         uint16 for TIFF, float for .hdr).
+    colour_tags : (int, int), optional
+        A video's FFmpeg (color_trc, color_primaries) tags instead of those of ``transfer``
+        (``io._colour.video_colour_tags`` of an OCIO output colour space).
 
     Returns
     -------
@@ -398,6 +402,7 @@ def open_sink(
         pix_fmt=pix_fmt,
         audio_from=audio_from,
         audio_span_s=audio_span_s,
+        colour_tags=colour_tags,
         transfer=transfer,
     )
 

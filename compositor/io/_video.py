@@ -570,8 +570,13 @@ class VideoSink(FrameSink):
         audio_from: str | os.PathLike | None = None,
         audio_span_s: tuple[float, float] | None = None,
         transfer: str = "srgb",
+        colour_tags: tuple[int, int] | None = None,
     ):
         self.path = os.fspath(path)
+        #: (color_trc, color_primaries) FFmpeg tags; None: those of ``transfer`` and BT.709
+        #: (frames converted by an OCIO processor first are written with ``transfer`` linear
+        #: and their colour space's tags, ``io._colour.video_colour_tags``)
+        self._colour_tags = colour_tags
         self.width, self.height = int(width), int(height)
         self.fps_fraction = Fraction(fps)
         self.transfer = check_transfer(transfer)
@@ -645,6 +650,8 @@ class VideoSink(FrameSink):
             cc.color_range = _AVCOL_RANGE_JPEG if self._full_range else _AVCOL_RANGE_MPEG
         cc.color_primaries = _AVCOL_PRI_BT709
         cc.color_trc = _AVCOL_TRC[self.transfer]
+        if self._colour_tags is not None:
+            cc.color_trc, cc.color_primaries = (int(t) for t in self._colour_tags)
         self._deep = _bits(self.pix_fmt) > 8
         self._stream = stream
         self._open_encoder(cc)

@@ -201,6 +201,12 @@ def run_job(
         audio_from, audio_span_s = None, None
     refuse_partial_single_file_exports(job, scene, todo)
     out_transfer, out_colorspace = output_colour(job, scene)
+    colour_tags = None
+    if out_colorspace is not None:  # a video says which curve and primaries its codes are in
+        from ..io._colour import video_colour_tags
+
+        flag = "--output-colorspace" if job.output_colorspace else "--colorspace"
+        colour_tags = video_colour_tags(out_colorspace, flag)
     sink = io.open_sink(
         job.output,
         width=scene.source.width,
@@ -212,6 +218,7 @@ def run_job(
         audio_span_s=audio_span_s,
         transfer=out_transfer,
         protect=_inputs(job),
+        colour_tags=colour_tags,
     )
     if out_colorspace is not None:
         from ..io._colour import ColourManagedSink

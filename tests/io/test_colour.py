@@ -217,3 +217,31 @@ def test_a_preview_still_is_written_in_the_output_colour_space(acescg_plate, tmp
     assert proc.returncode == 0, proc.stderr
     out = oiio.ImageBuf(str(tmp_path / "still.exr")).get_pixels(oiio.FLOAT)[..., :3]
     np.testing.assert_allclose(out, plate @ AP1_TO_REC709.T, rtol=2.0**-10, atol=1e-3)  # 5-decimal matrix
+
+
+@pytest.mark.parametrize(
+    ("space", "trc", "primaries"),
+    [
+        ("Camera Rec.709", 1, 1),  # the BT.709 curve and primaries
+        ("sRGB - Display", 13, 1),  # IEC 61966-2-1
+        ("ACEScct", 2, 2),  # a log curve and AP1 primaries FFmpeg has no tag for: unspecified
+        ("Linear P3-D65", 8, 12),  # linear, P3-D65 primaries (SMPTE EG 432)
+    ],
+)
+def test_a_video_in_an_ocio_colour_space_is_tagged_with_its_curve(
+    acescg_plate, tmp_path, space, trc, primaries
+):
+    # the codes are in the output colour space; the stream's tags must say so (they used to
+    # say "linear" and BT.709 for every OCIO space, which a player then shows wrongly)
+    import av
+
+    d, _ = acescg_plate
+    out = tmp_path / "o.mov"
+    proc = _run(
+        d / "plate.####.exr", "--depth", d / "depth.exr", "--rain-rate", "0", "--no-progress",
+        "--colorspace", "ACEScg", "--output-colorspace", space, "-o", out, "--codec", "prores_ks",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    with av.open(str(out)) as c:
+        cc = c.streams.video[0].codec_context
+        assert (int(cc.color_trc), int(cc.color_primaries)) == (trc, primaries)
