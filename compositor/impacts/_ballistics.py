@@ -244,14 +244,18 @@ def _surface_table(geometry) -> np.ndarray:
         if cached is not None and cached[0] is geometry:
             return cached[1]
         normals = geometry.normals_cam.reshape(-1, 3)
-        points = geometry.points_cam_m.reshape(-1, 3)
         depth = geometry.depth_m.reshape(-1)
+        # a SceneGeometry computes its points on request (SceneGeometry.points_at): one band
+        # at a time; any other object with the attributes (the tests') gives them as an array
+        points_at = getattr(geometry, "points_at", None)
+        points = None if points_at is not None else geometry.points_cam_m.reshape(-1, 3)
         table = np.empty((normals.shape[0], 5), np.float32)
         for a in range(0, normals.shape[0], _TABLE_BAND_ROWS):
-            b = a + _TABLE_BAND_ROWS
+            b = min(a + _TABLE_BAND_ROWS, normals.shape[0])
             n = normals[a:b].astype(np.float64)
+            p = points_at(np.arange(a, b)) if points is None else points[a:b]
             table[a:b, :3] = n
-            table[a:b, 3] = np.sum(n * points[a:b].astype(np.float64), axis=1)
+            table[a:b, 3] = np.sum(n * p.astype(np.float64), axis=1)
             table[a:b, 4] = depth[a:b]
         if len(_TABLE_CACHE) > 8:
             _TABLE_CACHE.clear()

@@ -182,7 +182,7 @@ def _tangent_plane_points_flat(geometry, pixel_xy: np.ndarray, flat: np.ndarray)
         axis=-1,
     )
     n = _gather_pixels(geometry.normals_cam, flat)
-    p = _gather_pixels(geometry.points_cam_m, flat)
+    p = geometry.points_at(flat).astype(np.float64)
     n_dot_r = np.sum(n * ray, axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.sum(n * p, axis=-1) / n_dot_r
@@ -242,7 +242,7 @@ class RainImpactField:
     """
 
     def __init__(self, geometry, rain_rate_mm_h: float, fps: float, wind_m_s, seed: int, splash_labels):
-        from ..rain.drops import drop_flux_per_m2_s, mean_terminal_speed_m_s, terminal_speed_m_s
+        from ..rain.drops import terminal_speed_m_s
 
         self._terminal_speed_m_s = terminal_speed_m_s
         self.geometry = geometry
@@ -262,6 +262,34 @@ class RainImpactField:
             for label, vel in geometry.surface_velocity_m_s.items():
                 v_surf[labels == label] = np.asarray(vel, np.float64).reshape(3)
         self._surface_velocity_map = v_surf if v_surf.ndim == 3 else None
+        self._splash_labels = frozenset(int(k) for k in splash_labels)
+        rate = self._rate_map()
+        # the (H, W) float64 map is not kept (16 MB at 1080p, held for the whole render, issue
+        # 17's peak memory): the tile tables below are what sampling needs, its total what the
+        # expected counts need; rate_per_s recomputes the map, the same floats, on request
+        self._total_rate_per_s = float(rate.sum())
+        self._build_tile_tables(rate)
+        del rate
+        if self.rain_rate_mm_h > 0:
+            self._diameter_table = _flux_weighted_diameter_table(self.rain_rate_mm_h)
+
+    @property
+    def rate_per_s(self) -> np.ndarray:
+        """(H, W) float64 expected rain impacts per second of each pixel [1/s].
+
+        Computed on each access (:meth:`_rate_map`: ~16 MB and ~0.1 s at 1080p), not kept.
+        """
+        return self._rate_map()
+
+    def _rate_map(self) -> np.ndarray:
+        """(H, W) float64 expected rain impacts per second of each pixel [1/s] (zero where the
+        pixel has no normal or area, or its label does not splash)."""
+        from ..rain.drops import drop_flux_per_m2_s, mean_terminal_speed_m_s
+
+        geometry = self.geometry
+        h, wdt = geometry.depth_m.shape
+        labels = np.asarray(geometry.labels)
+        splash_labels = self._splash_labels
         # the rate is computed on the usable pixels only (a 1080p frame has 2M: full-image
         # float64 (H, W, 3) temporaries cost ~0.3 s and ~150 MB of peak memory, issue 17)
         area32 = geometry.pixel_area_m2
@@ -280,10 +308,7 @@ class RainImpactField:
             into = -(normals @ v_rel if v_rel.ndim == 1 else np.einsum("ij,ij->i", normals, v_rel))
             area = area32.reshape(-1)[flat].astype(np.float64)
             rate.reshape(-1)[flat] = flux / v_rep * np.maximum(into, 0.0) * area
-        self.rate_per_s = rate
-        self._build_tile_tables(rate)
-        if self.rain_rate_mm_h > 0:
-            self._diameter_table = _flux_weighted_diameter_table(self.rain_rate_mm_h)
+        return rate
 
     def _build_tile_tables(self, rate: np.ndarray) -> None:
         """The tiles with rain and, per tile, its pixels of positive rate with their cumulative
@@ -319,7 +344,12 @@ class RainImpactField:
         self._pixel_flat = np.concatenate(flats) if flats else np.zeros(0, np.int32)
 
     def expected_impacts_per_frame(self) -> float:
-        return float(self.rate_per_s.sum() / self.fps)
+        return self._total_rate_per_s / self.fps
+
+    def total_rate_per_s(self) -> float:
+        """Expected rain impacts per second over the whole view [1/s] (the sum of
+        :attr:`rate_per_s`, kept from construction)."""
+        return self._total_rate_per_s
 
     def _surface_velocity_at(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """(N, 3) surface velocity of pixels (rows, cols) [m/s, camera frame]."""

@@ -276,7 +276,7 @@ class SplashSimulator:
 
     def expected_rain_impacts_per_s(self) -> float:
         """Expected rain impacts per second over the whole view."""
-        return float(self._rain.rate_per_s.sum())
+        return self._rain.total_rate_per_s()
 
     def _mean_droplet_radius_px(self, imp: Impacts) -> np.ndarray:
         """(E,) expected projected radius of each impact's splash droplets [px]

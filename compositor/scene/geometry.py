@@ -161,6 +161,9 @@ class SceneGeometry:
     depth_m : (H, W) float32
         Planar depth, NaN = no surface.
     points_cam_m : (H, W, 3) float32
+        :func:`backproject` of ``depth_m``, computed on each access (a property, not kept:
+        24 MB at 1080p held for the whole render, issue 17's peak memory); the points of a few
+        pixels are :meth:`points_at`.
     normals_cam : (H, W, 3) float32
         Unit, facing the camera; NaN where unreliable.
     pixel_area_m2 : (H, W) float32
@@ -176,7 +179,6 @@ class SceneGeometry:
     intrinsics: Intrinsics
     up_cam: np.ndarray
     depth_m: np.ndarray
-    points_cam_m: np.ndarray
     normals_cam: np.ndarray
     pixel_area_m2: np.ndarray
     labels: np.ndarray
@@ -186,6 +188,26 @@ class SceneGeometry:
     @property
     def shape(self) -> tuple[int, int]:
         return self.depth_m.shape
+
+    @property
+    def points_cam_m(self) -> np.ndarray:
+        """(H, W, 3) float32 camera-frame points of every pixel centre [m] (:func:`backproject`
+        of ``depth_m``; computed on each access)."""
+        return backproject(self.depth_m, self.intrinsics)
+
+    def points_at(self, flat: np.ndarray) -> np.ndarray:
+        """(E, 3) float32 camera-frame points [m] of the pixels at flat indices ``flat`` (E,),
+        ``row * W + col``: the rows of ``points_cam_m.reshape(-1, 3)``, the same floats
+        (:func:`backproject`'s products of the float64 ray and depth, rounded to float32)."""
+        flat = np.asarray(flat, np.int64)
+        intr = self.intrinsics
+        rows, cols = np.divmod(flat, self.depth_m.shape[1])
+        z = self.depth_m.reshape(-1)[flat].astype(np.float64)
+        out = np.empty((flat.shape[0], 3), np.float32)
+        out[:, 0] = ((cols + 0.5 - intr.cx) / intr.fx) * z
+        out[:, 1] = ((rows + 0.5 - intr.cy) / intr.fy) * z
+        out[:, 2] = z
+        return out
 
 
 def build_scene_geometry(
@@ -226,7 +248,6 @@ def build_scene_geometry(
         intrinsics=intrinsics,
         up_cam=up / np.linalg.norm(up),
         depth_m=depth,
-        points_cam_m=points,
         normals_cam=normals,
         pixel_area_m2=area,
         labels=labels,
