@@ -519,7 +519,7 @@ def deposit_paths(
     radius = np.ascontiguousarray(np.broadcast_to(np.asarray(radius_m, np.float64).reshape(-1), (n,)))
     w = np.ascontiguousarray(np.broadcast_to(np.asarray(weight, np.float64).reshape(-1), (n,)))
     ids = np.arange(n, dtype=np.int64) if splash_id is None else np.asarray(splash_id, np.int64).reshape(n)
-    sz = np.ascontiguousarray(scene_z, np.float64)
+    sz = _kernel_depth(scene_z)
     energy = np.zeros(sz.shape, np.float64)
     args = (float(fx), float(fy), float(cx), float(cy), sz, float(near_m), MIN_SPLAT_RADIUS_PX,
             float(step_px), float(spread_area_px2), SPREAD_DEPTH_RATIO,
@@ -543,6 +543,19 @@ def deposit_paths(
         energy += e
     out = np.concatenate(outs) if len(outs) > 1 else outs[0]
     return (out[:, 0:3], out[:, 3:6], out[:, 6], out[:, 7]), energy.astype(np.float32)
+
+
+def _kernel_depth(scene_z: np.ndarray) -> np.ndarray:
+    """(H, W) the scene depth as :func:`_walk` reads it: a float32 depth (the render's occlusion
+    depth) as it is, any other as float64.
+
+    The kernels only compare the depth with float64 depths (``z > scene_z[row, col]``,
+    ``zs <= depth_ratio * z``), which promotes a float32 value exactly: a float32 depth gives
+    the decisions, hence the energies, of its float64 copy, without the copy (16 MB at 1080p,
+    made every frame: issue 17's peak memory).
+    """
+    z = np.asarray(scene_z)
+    return np.ascontiguousarray(z, np.float32 if z.dtype == np.float32 else np.float64)
 
 
 #: Threads :func:`deposit_paths` deposits on: two, the cores of this project's reference

@@ -1,0 +1,175 @@
+"""What the splash stage holds in memory for a whole render (issue 17: peak RSS at 1080p).
+
+The scene geometry and the rain impact field live as long as the render: per pixel they may
+hold the depth, normals, area and labels (24 B) and the field's tile tables (12 B per pixel
+with rain), not the points (12 B, computed from the depth on request) nor the float64 rate
+map (8 B, recomputed on request). The droplet deposition reads a float32 occlusion depth as it
+is, without a float64 copy. Each bound has a companion that shows it catches the old layout.
+"""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+from impacts_helpers import plane_geometry, simple_material
+from test_exposure_kernel import _pole_scene
+
+from compositor.gl import _paths
+from compositor.gl.targets import occlusion_depth
+from compositor.impacts import SplashSettings, SplashSimulator
+from compositor.impacts._impacts import RainImpactField
+from compositor.scene.geometry import backproject
+
+FPS = 24.0
+
+#: What the geometry and the impact field may hold per pixel [B]: depth 4 + normals 12 + area 4
+#: + labels 4 (the geometry) + the field's per-pixel CDF 8 and pixel index 4 = 36, with 4 B of
+#: room for the per-tile tables and the small arrays. The old layout held 20 B more (points
+#: 12, rate map 8): 56 B.
+HELD_BYTES_PER_PIXEL = 40.0
+
+
+def _held_array_bytes(*roots) -> int:
+    """Bytes of the numpy buffers reachable from ``roots`` through attributes, dicts, lists and
+    tuples (each buffer once, views counted as their base)."""
+    seen_obj: set[int] = set()
+    seen_buf: set[int] = set()
+    total = 0
+    stack = list(roots)
+    while stack:
+        obj = stack.pop()
+        if id(obj) in seen_obj:
+            continue
+        seen_obj.add(id(obj))
+        if isinstance(obj, np.ndarray):
+            base = obj
+            while isinstance(base.base, np.ndarray):
+                base = base.base
+            if id(base) not in seen_buf:
+                seen_buf.add(id(base))
+                total += base.nbytes
+            continue
+        if isinstance(obj, dict):
+            stack.extend(obj.values())
+        elif isinstance(obj, list | tuple | set | frozenset):
+            stack.extend(obj)
+        elif hasattr(obj, "__dict__") and type(obj).__module__.startswith("compositor"):
+            stack.extend(vars(obj).values())
+        elif hasattr(type(obj), "__dataclass_fields__"):
+            stack.extend(getattr(obj, f) for f in type(obj).__dataclass_fields__)
+    return total
+
+
+def _field(width=320, height=180):
+    materials = {0: simple_material("m", 20.0, 5.0)}
+    geometry, _ = plane_geometry(width=width, height=height, materials=materials, far_m=200.0)
+    return geometry, RainImpactField(geometry, 25.0, FPS, np.zeros(3), 7, {0})
+
+
+def test_the_geometry_and_the_impact_field_hold_at_most_40_bytes_per_pixel():
+    geometry, field = _field()
+    pixels = geometry.depth_m.size
+    assert np.isfinite(geometry.depth_m).mean() > 0.9  # rain on nearly every pixel
+    held = _held_array_bytes(field)
+    assert held / pixels <= HELD_BYTES_PER_PIXEL, held / pixels
+    # what it no longer holds is still there on request, the same floats
+    assert np.array_equal(
+        geometry.points_cam_m, backproject(geometry.depth_m, geometry.intrinsics), equal_nan=True
+    )
+    assert field.rate_per_s.shape == geometry.depth_m.shape
+    assert field.total_rate_per_s() == float(field.rate_per_s.sum())
+
+
+def test_the_old_layout_exceeds_the_bound():
+    # the companion: the geometry keeping its points and the field its rate map, as before
+    geometry, field = _field()
+    kept = {"points_cam_m": geometry.points_cam_m, "rate_per_s": field.rate_per_s}
+    held = _held_array_bytes(field, kept)
+    assert held / geometry.depth_m.size > HELD_BYTES_PER_PIXEL, held / geometry.depth_m.size
+
+
+def test_points_at_are_the_rows_of_the_backprojected_points():
+    geometry = _pole_scene()
+    full = backproject(geometry.depth_m, geometry.intrinsics).reshape(-1, 3)
+    flat = np.random.default_rng(5).integers(0, full.shape[0], 500)
+    got = geometry.points_at(flat)
+    assert got.dtype == np.float32
+    assert np.array_equal(got, full[flat], equal_nan=True)  # bit for bit, NaN where no depth
+    assert np.array_equal(geometry.points_at(np.arange(full.shape[0])), full, equal_nan=True)
+
+
+def _exposure_batch():
+    sim = SplashSimulator(_pole_scene(), 50.0, FPS, 0.5 / FPS, seed=3, settings=SplashSettings())
+    return sim, sim.droplets_for_exposure(6)[0]
+
+
+def _deposit(batch, k, scene_z):
+    return _paths.deposit_paths(
+        batch.positions_cam_m, batch.radius_m, batch.weight, k.fx, k.fy, k.cx, k.cy, scene_z,
+        splash_id=batch.scatter_keys(),
+    )  # fmt: skip
+
+
+def test_a_float32_depth_deposits_what_its_float64_copy_deposits():
+    # the kernels compare the depth with float64 depths: float32 promotes exactly, so every
+    # decision (occlusion, placement on the surface) and every sum is the same
+    sim, batch = _exposure_batch()
+    scene_z = occlusion_depth(sim.geometry.depth_m)
+    assert scene_z.dtype == np.float32 and len(batch) > 100
+    k = sim.geometry.intrinsics
+    (s32, e32, r32, w32), en32 = _deposit(batch, k, scene_z)
+    (s64, e64, r64, w64), en64 = _deposit(batch, k, scene_z.astype(np.float64))
+    assert en32.any()
+    for a, b in ((s32, s64), (e32, e64), (r32, r64), (w32, w64), (en32, en64)):
+        assert np.array_equal(a, b)
+
+
+def _deposit_peak_bytes_per_pixel(batch, k, scene_z) -> float:
+    _deposit(batch, k, scene_z)  # compiled and warm before measuring
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        before = tracemalloc.get_traced_memory()[0]
+        _deposit(batch, k, scene_z)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    return (peak - before) / scene_z.size
+
+
+#: The deposition's peak above what it is given [B per pixel]: two float64 energy maps (one per
+#: thread, 16) and the float32 result (4) = 20, with 2 B of room for the segments of this batch.
+#: The old float64 copy of the depth added 8 B: 28 B.
+DEPOSIT_PEAK_BYTES_PER_PIXEL = 22.0
+
+
+def _big_depth(sim):
+    # a 640x480 occlusion depth (the batch's droplets fall in its top-left corner), so that the
+    # per-pixel maps outweigh the per-droplet arrays
+    z = np.full((480, 640), np.float32(1e6), np.float32)
+    small = occlusion_depth(sim.geometry.depth_m)
+    z[: small.shape[0], : small.shape[1]] = small
+    return z
+
+
+def test_the_deposition_peaks_at_22_bytes_per_pixel_of_a_float32_depth():
+    sim, batch = _exposure_batch()
+    per_px = _deposit_peak_bytes_per_pixel(batch, sim.geometry.intrinsics, _big_depth(sim))
+    assert per_px <= DEPOSIT_PEAK_BYTES_PER_PIXEL, per_px
+
+
+def test_a_float64_copy_of_the_depth_exceeds_the_deposition_bound(monkeypatch):
+    # the companion: the old layout, the depth copied to float64 for the kernels
+    sim, batch = _exposure_batch()
+    monkeypatch.setattr(_paths, "_kernel_depth", lambda z: np.ascontiguousarray(z, np.float64))
+    per_px = _deposit_peak_bytes_per_pixel(batch, sim.geometry.intrinsics, _big_depth(sim))
+    assert per_px > DEPOSIT_PEAK_BYTES_PER_PIXEL, per_px
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.int64])
+def test_other_depths_are_read_as_float64(dtype):
+    z = np.arange(12, dtype=dtype).reshape(3, 4)
+    got = _paths._kernel_depth(z)
+    assert got.dtype == np.float64 and np.array_equal(got, z)
