@@ -43,6 +43,14 @@ class _Born:
     shot frame of a moving camera. ``impact_depth_m`` is each impact's depth in the camera it
     was sampled in (the level of detail of its crown), ``camera_from_sim_m`` that camera's
     transform from the simulation frame (None: the identity, a static camera).
+
+    ``impacts`` holds only the frame's impacts whose splashes are drawn (``event_weight > 0``)
+    or whose crowns are (``crown``), in their order in the frame: a 1080p frame at 25 mm/h has
+    ~15,000 impacts of which the splash budget draws ~100, and the cache holds ~16 frames
+    (~40 MB of impacts whose droplets are never sampled, issue 17's peak memory).
+    ``impact_position`` is each kept impact's index among all the frame's impacts (the
+    droplets' scatter keys), ``crown`` the frame's :func:`._crowns.crown_selection` on the
+    kept impacts (None without ``settings.crowns``).
     """
 
     impacts: Impacts
@@ -58,6 +66,8 @@ class _Born:
     n_dropped: int
     impact_depth_m: np.ndarray | None = None  # (E,)
     camera_from_sim_m: np.ndarray | None = None  # (4, 4)
+    impact_position: np.ndarray | None = None  # (E,) int64
+    crown: tuple | None = None  # (C,) index into impacts, height, radius [m], weight
 
 
 def mean_droplet_radius_px(geometry, imp: Impacts) -> np.ndarray:
@@ -201,6 +211,20 @@ def simulate_births(simulator: SplashSimulator, frame: int) -> _Born:
         origin, vel, geometry, sim.settings.max_droplet_age_s, drag_per_m=drag, wind_m_s=wind
     )
     depth = imp.position_cam_m[:, 2].copy()
+    # the cache keeps the impacts whose splashes or crowns are drawn (see _Born); the crown
+    # selection is made here, on all the frame's impacts, and moved to the kept rows
+    crown = None
+    rows = events
+    if sim.settings.crowns:
+        from ._crowns import crown_selection
+
+        crown = crown_selection(sim, imp, depth)
+        rows = np.union1d(events, crown[0])
+        crown = (np.searchsorted(rows, crown[0]), *crown[1:])
+    ev = np.searchsorted(rows, ev)
+    imp = imp.subset(rows)
+    weight = weight[rows]
+    depth = depth[rows]
     camera_from_sim = None
     if view is not None:
         from ._simulator import _rigid_inverse, moved_impacts
@@ -224,6 +248,8 @@ def simulate_births(simulator: SplashSimulator, frame: int) -> _Born:
         n_dropped=n_dropped,
         impact_depth_m=depth,
         camera_from_sim_m=camera_from_sim,
+        impact_position=rows.astype(np.int64),
+        crown=crown,
     )
 
 

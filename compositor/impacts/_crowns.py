@@ -363,10 +363,9 @@ def crowns_for_exposure(simulator: SplashSimulator, frame_number: int) -> CrownB
             imp = born.impacts
             if not len(imp):
                 continue
-            # a birth frame's crowns are selected once: its crowns are drawn in 1-2 exposures
-            if f not in sim._crown_cache:
-                sim._remember(sim._crown_cache, f, crown_selection(sim, imp, born.impact_depth_m))
-            sel, height, radius, crown_weight = sim._crown_cache[f]
+            # a birth frame's crowns are selected once, at its birth (simulate_births): its
+            # crowns are drawn in 1-2 exposures
+            sel, height, radius, crown_weight = born.crown
             if sel.size == 0:
                 continue
             ages = times[:, None] - imp.time_s[None, sel]

@@ -387,7 +387,7 @@ def splash_event_table(simulator, frame_number: int) -> SplashEventTable:
     droplets = np.bincount(born.event_index, minlength=len(imp)).astype(np.int64)
     crown = np.zeros(len(imp), bool)
     if sim.settings.crowns:
-        crown[sim._crown_selection(imp, born.impact_depth_m)[0]] = True
+        crown[born.crown[0]] = True
     return SplashEventTable(
         frame=k,
         event=imp.event[kept].astype(np.int64),

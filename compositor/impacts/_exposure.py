@@ -186,7 +186,7 @@ def droplets_for_exposure(
             pos_parts.append(pos)
             rad_parts.append(born.radius_m[sel].astype(np.float32))
             w_parts.append(weight[sel].astype(np.float32))
-            id_parts.append(f * (1 << 32) + born.event_index[sel].astype(np.int64))  # (frame, event)
+            id_parts.append(f * (1 << 32) + born.impact_position[born.event_index[sel]])  # (frame, event)
             num_parts.append(born.droplet[sel].astype(np.int64))
     s = times.size
     if pos_parts:

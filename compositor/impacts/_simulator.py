@@ -213,8 +213,6 @@ class SplashSimulator:
         self.lod_radius_px, self.lod_min_keep_fraction = budgeted_lod(self)
         self._cache: OrderedDict[int, _Born] = OrderedDict()
         self._cache_size = int(math.ceil(self.settings.max_droplet_age_s * self.fps)) + 4
-        #: crown_selection of recent birth frames (a pure function of the frame's births)
-        self._crown_cache: OrderedDict[int, tuple] = OrderedDict()
 
     # ------------------------------------------------------------------ impacts
     def birth_view(self, frame_number: int) -> _BirthView | None:

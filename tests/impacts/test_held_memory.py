@@ -21,6 +21,7 @@ from compositor.gl.targets import occlusion_depth
 from compositor.impacts import SplashSettings, SplashSimulator
 from compositor.impacts._impacts import RainImpactField
 from compositor.scene.geometry import backproject
+from compositor.splash import load_material
 
 FPS = 24.0
 
@@ -173,3 +174,61 @@ def test_other_depths_are_read_as_float64(dtype):
     z = np.arange(12, dtype=dtype).reshape(3, 4)
     got = _paths._kernel_depth(z)
     assert got.dtype == np.float64 and np.array_equal(got, z)
+
+
+def _budgeted_simulator(fov_deg: float, budget: int):
+    # a ground plane of brick with a tight splash budget: most impacts are thinned (their
+    # splashes never sampled), as at 1080p, where the budget draws ~100 of a frame's ~15,000
+    geometry, _ = plane_geometry(
+        width=320, height=240, fov_deg=fov_deg, materials={0: load_material("brick")}, far_m=60.0
+    )
+    settings = SplashSettings(max_splashes_per_frame=budget)
+    return SplashSimulator(geometry, 50.0, FPS, 0.5 / FPS, seed=11, settings=settings)
+
+
+#: What the birth cache may hold per drawn droplet [B]: origin and velocity (48), radius, birth
+#: time and landing age (24), its impact's index and its number (12) = 84, with 12 B of room;
+#: and per kept impact 256 B (its columns are ~150 B). The old layout kept every impact of the
+#: frame, thinned or not (~150 B each).
+BORN_BYTES_PER_DROPLET = 96.0
+BORN_BYTES_PER_KEPT_IMPACT = 256.0
+
+
+def _born_bound(born) -> float:
+    return BORN_BYTES_PER_DROPLET * len(born.droplet) + BORN_BYTES_PER_KEPT_IMPACT * len(born.impacts)
+
+
+def test_the_birth_cache_holds_the_drawn_splashes_and_crowns_only():
+    # a narrow view (crowns of a few pixels, drawn): the record keeps the frame's impacts whose
+    # splashes or crowns are drawn, in their order, with their weights and crowns
+    sim = _budgeted_simulator(20.0, 20)
+    frame = 5
+    born = sim._born(frame)
+    everything = sim.impacts_for_frame(frame)
+    assert len(everything) > 10 * len(born.impacts) and len(born.droplet) > 1000
+    assert _held_array_bytes(born) <= _born_bound(born)
+    assert np.array_equal(born.impacts.event, everything.event[born.impact_position])
+    assert np.array_equal(born.impacts.position_cam_m, everything.position_cam_m[born.impact_position])
+    weight = sim._event_weights(everything)
+    assert np.array_equal(born.event_weight, weight[born.impact_position])
+    assert np.array_equal(born.impact_position[born.event_weight > 0], np.flatnonzero(weight > 0))
+    crown = sim._crown_selection(everything)
+    assert crown[0].size > 0  # brick forms a corona
+    assert np.array_equal(born.impact_position[born.crown[0]], crown[0])
+    for a, b in zip(born.crown[1:], crown[1:], strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_a_wide_view_with_a_tight_budget_keeps_a_few_impacts_of_thousands():
+    sim = _budgeted_simulator(60.0, 3)
+    born = sim._born(5)
+    assert len(sim.impacts_for_frame(5)) > 1000 * len(born.impacts) > 0
+    assert _held_array_bytes(born) <= _born_bound(born)
+
+
+def test_the_whole_frames_impacts_exceed_the_birth_cache_bound():
+    # the companion: the record with all of the frame's impacts, as it was kept before
+    sim = _budgeted_simulator(60.0, 3)
+    born = sim._born(5)
+    held = _held_array_bytes(born) + _held_array_bytes(sim.impacts_for_frame(5))
+    assert held > _born_bound(born), (held, _born_bound(born))
