@@ -14,6 +14,7 @@ import numpy as np
 
 from .._constants import AIR_DENSITY_KG_M3, GRAVITY_M_S2, WATER_DENSITY_KG_M3
 from ..scene.camera import Intrinsics
+from ..scene.geometry import SURFACE_TABLE_BAND_ROWS, surface_table_rows
 
 #: Drag coefficient of a sphere at the droplets' Reynolds numbers (~10^2-10^3), the plateau of the
 #: standard drag curve (e.g. White, "Fluid Mechanics", Fig. 7.16: C_d ~ 0.4-0.5 for 10^3 < Re < 10^5).
@@ -227,14 +228,16 @@ def _project(p: np.ndarray, geometry):
 
 
 def _surface_table(geometry) -> np.ndarray:
-    """Per-pixel rows (n_x, n_y, n_z, n . P, depth), (H*W, 5) float32, cached on the geometry.
+    """Per-pixel rows (n_x, n_y, n_z, n . P, depth), (H*W, 5) float32
+    (:func:`compositor.scene.geometry.surface_table_rows`).
 
-    float32 as the geometry itself is (n . P to ~1e-7 relative: a micrometre at 10 m).
-    Built once per geometry under a lock (the first frame's two birth threads both ask for
-    it at once) and in bands of ``_TABLE_BAND_ROWS`` rows: the float64 temporaries of a band
-    are ~4 MB, where the whole 1080p frame's were ~150 MB per thread; the same arithmetic per
-    row, so the same floats.
+    A geometry's own ``surface_table`` (what ``build_scene_geometry`` makes); else built once
+    per geometry under a lock (the first frame's two birth threads both ask for it at once),
+    in bands of ``_TABLE_BAND_ROWS`` rows, and cached on the geometry's id.
     """
+    own = getattr(geometry, "surface_table", None)
+    if own is not None:
+        return own
     key = id(geometry)
     cached = _TABLE_CACHE.get(key)
     if cached is not None and cached[0] is geometry:
@@ -243,20 +246,17 @@ def _surface_table(geometry) -> np.ndarray:
         cached = _TABLE_CACHE.get(key)
         if cached is not None and cached[0] is geometry:
             return cached[1]
-        normals = geometry.normals_cam.reshape(-1, 3)
-        depth = geometry.depth_m.reshape(-1)
         # a SceneGeometry computes its points on request (SceneGeometry.points_at): one band
         # at a time; any other object with the attributes (the tests') gives them as an array
         points_at = getattr(geometry, "points_at", None)
-        points = None if points_at is not None else geometry.points_cam_m.reshape(-1, 3)
-        table = np.empty((normals.shape[0], 5), np.float32)
-        for a in range(0, normals.shape[0], _TABLE_BAND_ROWS):
-            b = min(a + _TABLE_BAND_ROWS, normals.shape[0])
-            n = normals[a:b].astype(np.float64)
-            p = points_at(np.arange(a, b)) if points is None else points[a:b]
-            table[a:b, :3] = n
-            table[a:b, 3] = np.sum(n * p.astype(np.float64), axis=1)
-            table[a:b, 4] = depth[a:b]
+        if points_at is not None:
+            points_of = lambda a, b: points_at(np.arange(a, b))  # noqa: E731
+        else:
+            points = geometry.points_cam_m.reshape(-1, 3)
+            points_of = lambda a, b: points[a:b]  # noqa: E731
+        table = surface_table_rows(
+            geometry.normals_cam.reshape(-1, 3), points_of, geometry.depth_m.reshape(-1), _TABLE_BAND_ROWS
+        )
         if len(_TABLE_CACHE) > 8:
             _TABLE_CACHE.clear()
         _TABLE_CACHE[key] = (geometry, table)
@@ -266,7 +266,7 @@ def _surface_table(geometry) -> np.ndarray:
 _TABLE_CACHE: dict[int, tuple[object, np.ndarray]] = {}
 _TABLE_LOCK = threading.Lock()
 #: Rows of :func:`_surface_table` computed at a time (64k rows: 1.5 MB per float64 (N, 3) temporary).
-_TABLE_BAND_ROWS = 65536
+_TABLE_BAND_ROWS = SURFACE_TABLE_BAND_ROWS
 
 
 def landing_age_s(

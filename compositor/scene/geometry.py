@@ -129,6 +129,42 @@ def _normals_and_areas_block(points_cam_m, depth_m, edge_jump):
     return n.astype(np.float32), area.astype(np.float32)
 
 
+def surface_table_rows(normals: np.ndarray, points_of, depth: np.ndarray, band_rows: int) -> np.ndarray:
+    """Per-pixel rows (n_x, n_y, n_z, n . P, depth), (N, 5) float32: what the splash landing
+    search reads of a pixel (``impacts._ballistics``), one 20-byte row per lookup.
+
+    Computed in bands of ``band_rows`` rows (the float64 temporaries of a band are ~4 MB, where
+    the whole 1080p frame's were ~150 MB); the same arithmetic per row, so the same floats.
+
+    Parameters
+    ----------
+    normals : (N, 3) float32 ndarray
+    points_of : callable
+        ``points_of(a, b) -> (b - a, 3)``: the points of rows ``a:b`` [m].
+    depth : (N,) float32 ndarray
+    band_rows : int
+
+    Returns
+    -------
+    (N, 5) float32 ndarray
+        n . P to ~1e-7 relative (a micrometre at 10 m), as float32 as the geometry is.
+    """
+    n_rows = normals.shape[0]
+    table = np.empty((n_rows, 5), np.float32)
+    for a in range(0, n_rows, band_rows):
+        b = min(a + band_rows, n_rows)
+        n = normals[a:b].astype(np.float64)
+        table[a:b, :3] = n
+        table[a:b, 3] = np.sum(n * np.asarray(points_of(a, b)).astype(np.float64), axis=1)
+        table[a:b, 4] = depth[a:b]
+    return table
+
+
+#: Rows of :func:`surface_table_rows` computed at a time (64k rows: 1.5 MB per float64 (N, 3)
+#: temporary).
+SURFACE_TABLE_BAND_ROWS = 65536
+
+
 def inclination_deg(normals_cam: np.ndarray, fall_direction_cam: np.ndarray) -> np.ndarray:
     """Inclination alpha = angle between the normal n and -d (0° = head-on), docs/design.md §4.
 
@@ -165,7 +201,8 @@ class SceneGeometry:
         24 MB at 1080p held for the whole render, issue 17's peak memory); the points of a few
         pixels are :meth:`points_at`.
     normals_cam : (H, W, 3) float32
-        Unit, facing the camera; NaN where unreliable.
+        Unit, facing the camera; NaN where unreliable. From :func:`build_scene_geometry`, a view
+        of the first three columns of ``surface_table`` (not C-contiguous).
     pixel_area_m2 : (H, W) float32
         Surface area seen by each pixel; NaN where the normal is NaN.
     labels : (H, W) int32
@@ -174,6 +211,10 @@ class SceneGeometry:
         Label -> splash material (None = no splashes on it).
     surface_velocity_m_s : dict[int, (3,) ndarray]
         Per-label surface velocity in the camera frame; a missing label is still.
+    surface_table : (H*W, 5) float32, optional
+        :func:`surface_table_rows` of the geometry, what the splash landing search reads; made
+        by :func:`build_scene_geometry`, which keeps the normals in it (one copy of them, not
+        two: 24 MB at 1080p, issue 17's peak memory). None: built on first use.
     """
 
     intrinsics: Intrinsics
@@ -184,6 +225,7 @@ class SceneGeometry:
     labels: np.ndarray
     materials: Mapping[int, Any] = field(default_factory=dict)
     surface_velocity_m_s: Mapping[int, np.ndarray] = field(default_factory=dict)
+    surface_table: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -240,6 +282,11 @@ def build_scene_geometry(
         raise ValueError(f"depth is {w}x{h} but the camera is {intrinsics.width}x{intrinsics.height}")
     points = backproject(depth, intrinsics)
     normals, area = normals_and_areas(points, depth)
+    # the normals are kept once, in the landing search's table (its first three columns)
+    flat_points = points.reshape(-1, 3)
+    table = surface_table_rows(
+        normals.reshape(-1, 3), lambda a, b: flat_points[a:b], depth.reshape(-1), SURFACE_TABLE_BAND_ROWS
+    )
     if labels is None:
         labels = np.where(np.isfinite(depth), 0, -1).astype(np.int32)
     labels = np.asarray(labels, np.int32)
@@ -248,9 +295,10 @@ def build_scene_geometry(
         intrinsics=intrinsics,
         up_cam=up / np.linalg.norm(up),
         depth_m=depth,
-        normals_cam=normals,
+        normals_cam=table[:, :3].reshape(h, w, 3),
         pixel_area_m2=area,
         labels=labels,
         materials=dict(materials or {}),
         surface_velocity_m_s={k: np.asarray(v, np.float64) for k, v in (surface_velocity_m_s or {}).items()},
+        surface_table=table,
     )

@@ -1,10 +1,12 @@
 """What the splash stage holds in memory for a whole render (issue 17: peak RSS at 1080p).
 
 The scene geometry and the rain impact field live as long as the render: per pixel they may
-hold the depth, normals, area and labels (24 B) and the field's tile tables (12 B per pixel
-with rain), not the points (12 B, computed from the depth on request) nor the float64 rate
-map (8 B, recomputed on request). The droplet deposition reads a float32 occlusion depth as it
-is, without a float64 copy. Each bound has a companion that shows it catches the old layout.
+hold the depth, area and labels (12 B), the landing search's table with the normals in it
+(20 B), and the field's tile tables (12 B per pixel with rain); not the points (12 B, computed
+from the depth on request), nor a second copy of the normals (12 B), nor the float64 rate map
+(8 B, recomputed on request). The droplet deposition reads a float32 occlusion depth as it is,
+without a float64 copy; the birth cache keeps the impacts whose splashes or crowns are drawn.
+Each bound has a companion that shows it catches the old layout.
 """
 
 from __future__ import annotations
@@ -18,18 +20,19 @@ from test_exposure_kernel import _pole_scene
 
 from compositor.gl import _paths
 from compositor.gl.targets import occlusion_depth
-from compositor.impacts import SplashSettings, SplashSimulator
+from compositor.impacts import SplashSettings, SplashSimulator, _ballistics
 from compositor.impacts._impacts import RainImpactField
-from compositor.scene.geometry import backproject
+from compositor.scene.geometry import backproject, normals_and_areas
 from compositor.splash import load_material
 
 FPS = 24.0
 
-#: What the geometry and the impact field may hold per pixel [B]: depth 4 + normals 12 + area 4
-#: + labels 4 (the geometry) + the field's per-pixel CDF 8 and pixel index 4 = 36, with 4 B of
-#: room for the per-tile tables and the small arrays. The old layout held 20 B more (points
-#: 12, rate map 8): 56 B.
-HELD_BYTES_PER_PIXEL = 40.0
+#: What the geometry and the impact field may hold per pixel [B]: depth 4 + area 4 + labels 4
+#: + the landing table (n_x, n_y, n_z, n . P, depth) 20, the normals a view of it (the
+#: geometry) + the field's per-pixel CDF 8 and pixel index 4 = 44, with 4 B of room for the
+#: per-tile tables and the small arrays. The old layout held 32 B more (points 12, normals
+#: apart from the table 12, rate map 8): 76 B.
+HELD_BYTES_PER_PIXEL = 48.0
 
 
 def _held_array_bytes(*roots) -> int:
@@ -69,24 +72,33 @@ def _field(width=320, height=180):
     return geometry, RainImpactField(geometry, 25.0, FPS, np.zeros(3), 7, {0})
 
 
-def test_the_geometry_and_the_impact_field_hold_at_most_40_bytes_per_pixel():
+def test_the_geometry_and_the_impact_field_hold_at_most_48_bytes_per_pixel():
     geometry, field = _field()
     pixels = geometry.depth_m.size
     assert np.isfinite(geometry.depth_m).mean() > 0.9  # rain on nearly every pixel
+    # the landing search's table is the geometry's own (no other table is built)
+    assert _ballistics._surface_table(geometry) is geometry.surface_table
     held = _held_array_bytes(field)
     assert held / pixels <= HELD_BYTES_PER_PIXEL, held / pixels
     # what it no longer holds is still there on request, the same floats
-    assert np.array_equal(
-        geometry.points_cam_m, backproject(geometry.depth_m, geometry.intrinsics), equal_nan=True
-    )
+    points = backproject(geometry.depth_m, geometry.intrinsics)
+    assert np.array_equal(geometry.points_cam_m, points, equal_nan=True)
+    normals, _ = normals_and_areas(points, geometry.depth_m)
+    assert np.array_equal(geometry.normals_cam, normals, equal_nan=True)
+    assert np.shares_memory(geometry.normals_cam, geometry.surface_table)
     assert field.rate_per_s.shape == geometry.depth_m.shape
     assert field.total_rate_per_s() == float(field.rate_per_s.sum())
 
 
 def test_the_old_layout_exceeds_the_bound():
-    # the companion: the geometry keeping its points and the field its rate map, as before
+    # the companion: the geometry keeping its points and its own normals, and the field its rate
+    # map, as before
     geometry, field = _field()
-    kept = {"points_cam_m": geometry.points_cam_m, "rate_per_s": field.rate_per_s}
+    kept = {
+        "points_cam_m": geometry.points_cam_m,
+        "normals_cam": np.ascontiguousarray(geometry.normals_cam),
+        "rate_per_s": field.rate_per_s,
+    }
     held = _held_array_bytes(field, kept)
     assert held / geometry.depth_m.size > HELD_BYTES_PER_PIXEL, held / geometry.depth_m.size
 
