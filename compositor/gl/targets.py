@@ -107,13 +107,17 @@ class Targets:
 
     # ------------------------------------------------------------------ scene inputs
 
-    def set_scene_depth(self, depth_m: np.ndarray) -> None:
+    def set_scene_depth(self, depth_m: np.ndarray, occlusion: tuple | None = None) -> None:
         """Scene planar depth used for occlusion.
 
         Parameters
         ----------
         depth_m : (H, W) ndarray
             Planar z [m]; NaN, inf and values <= 0 are "no surface" (never occlude).
+        occlusion : (scene_z, tiles), optional
+            :func:`occlusion_depth` of ``depth_m`` and its :func:`depth_tile_maxima`, already
+            made (``FrameRenderer`` keeps them for its CPU passes): held as they are, not made
+            again (a second 8 MB copy at 1080p, issue 17's peak memory).
         """
         self._check_alive()
         d = np.asarray(depth_m)
@@ -122,10 +126,16 @@ class Targets:
                 f"scene depth is {d.shape[::-1] if d.ndim == 2 else d.shape}, the camera is "
                 f"{self.width}x{self.height}"
             )
-        z = occlusion_depth(d)
+        if occlusion is None:
+            z = occlusion_depth(d)
+            tiles = depth_tile_maxima(z)
+        else:
+            z, tiles = occlusion
+            if z.shape != d.shape or z.dtype != np.float32:
+                raise ValueError(f"occlusion depth is {z.dtype} {z.shape}, expected float32 {d.shape}")
         self._depth_tex.write(z)
         self._scene_z = z
-        self._depth_tiles = depth_tile_maxima(z)
+        self._depth_tiles = tiles
 
     def upload_layer(self, name: str, layer: np.ndarray) -> GpuLayer:
         """Put a premultiplied (H, W, 4) layer into the target ``name`` (e.g. a static rain

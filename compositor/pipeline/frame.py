@@ -435,7 +435,7 @@ class FrameRenderer:
             raise ValueError(f"inputs of frame {inputs.frame_number} given for frame {frame_number}")
         depth = self.scene.depth.for_index(self.scene.index_of(frame_number))
         if depth is not self._depth_uploaded:  # a static camera's one depth map: uploaded once
-            self.renderer.set_scene_depth(depth)
+            self.renderer.set_scene_depth(depth, occlusion=self._occlusion(frame_number))
             self._depth_uploaded = depth
         return inputs, depth
 

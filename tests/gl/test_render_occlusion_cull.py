@@ -105,3 +105,21 @@ def test_segments_outside_the_image_are_culled_and_those_crossing_it_kept(camera
     kept = cull_hidden_segments(data, k.fx, k.fy, k.cx, k.cy, k.width, k.height, tiles)
     assert kept.shape[0] == 2
     np.testing.assert_array_equal(kept["start"], data["start"][:2])
+
+
+def test_a_given_occlusion_depth_is_held_as_it_is_and_draws_the_same(wall_renderer):
+    """``set_scene_depth(depth, occlusion=...)`` (what FrameRenderer passes: the occlusion depth
+    and tile maxima it keeps for its CPU passes) holds those arrays, not a second copy (issue
+    17's peak memory), and draws what the depth alone draws; a wrong occlusion depth is refused."""
+    r = wall_renderer
+    k = r.intrinsics
+    batch = _rain(k, np.random.default_rng(17), 4000)
+    r.set_scene_depth(_walls(k))
+    own = r.render_streaks(batch).copy()
+    z = occlusion_depth(_walls(k))
+    tiles = depth_tile_maxima(z)
+    r.set_scene_depth(_walls(k), occlusion=(z, tiles))
+    assert r._scene_z is z and r._depth_tiles is tiles
+    np.testing.assert_array_equal(r.render_streaks(batch), own)
+    with pytest.raises(ValueError, match="occlusion depth"):
+        r.set_scene_depth(_walls(k), occlusion=(z.astype(np.float64), tiles))
