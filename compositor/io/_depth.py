@@ -551,6 +551,11 @@ class DepthSource:
         z.setflags(write=False)
         # the last two (file, sky) pairs: neighbouring frames, as the raw cache
         self._cache = dict(list(self._cache.items())[-1:]) | {key: (sky_given, z, counts)}
+        if self.is_static and self._sky_for is None:
+            # one depth and one sky: the filled depth is all a render asks for from now on, so
+            # the raw map is not kept beside it (8 MB at 1080p, issue 17's peak memory); a new
+            # sky (set_sky) reads the file again
+            self._raw_cache = {}
         return z, counts
 
     def _file_index(self, index: int) -> int:

@@ -358,3 +358,28 @@ def test_a_depth_with_nothing_but_sky_and_holes_is_an_error(tmp_path):
     assert_one_line_naming(e, path)
     with pytest.raises(SettingsError, match="sky mask is 3x3"):
         depth.set_sky(np.zeros((3, 3), bool))
+
+
+def test_a_static_depth_with_a_static_sky_keeps_only_the_filled_map(tmp_path):
+    # issue 17's peak memory: after the filled depth is made, the raw map is not kept beside it
+    # (a render asks for nothing else); a new sky reads the file again and gives its own filling
+    z = np.full((12, 16), 5.0, np.float32)
+    z[4:6, 3:9] = np.nan
+    path = tmp_path / "d.exr"
+    write_raw(path, z, channels=["Z"])
+    depth = read_depth(path)
+    sky = np.zeros(z.shape, bool)
+    sky[:2] = True
+    depth.set_sky(sky, "mask.png")
+    out = depth.for_index(0)
+    assert depth._raw_cache == {}  # only the filled map is held
+    assert np.isnan(out[:2]).all() and np.array_equal(out[2:], np.full((10, 16), 5.0, np.float32))
+    other = np.zeros(z.shape, bool)
+    other[4:6, 3:9] = True  # the holes are sky now: no filling
+    depth.set_sky(other, "other.png")
+    again = depth.for_index(0)
+    assert np.isnan(again[4:6, 3:9]).all() and np.isfinite(again[:4]).all()
+    # the companion: a per-frame sky (a mask sequence) keeps the raw map for the next frame's sky
+    depth.set_sky(lambda index: sky, "m.####.png")
+    depth.for_index(0)
+    assert list(depth._raw_cache) == [0]
