@@ -45,9 +45,10 @@ class _Born:
     transform from the simulation frame (None: the identity, a static camera).
 
     ``impacts`` holds only the frame's impacts whose splashes are drawn (``event_weight > 0``)
-    or whose crowns are (``crown``), in their order in the frame: a 1080p frame at 25 mm/h has
-    ~15,000 impacts of which the splash budget draws ~100, and the cache holds ~16 frames
-    (~40 MB of impacts whose droplets are never sampled, issue 17's peak memory).
+    or whose crowns are (``crown``), in their order in the frame: a 1080p frame of the sample
+    street at 25 mm/h has ~15,400 impacts, of which the splash budget draws ~100 splashes and
+    ~650 crowns, and the cache holds 16 frames (~40 MB of impacts whose droplets are never
+    sampled, issue 17's peak memory).
     ``impact_position`` is each kept impact's index among all the frame's impacts (the
     droplets' scatter keys), ``crown`` the frame's :func:`._crowns.crown_selection` on the
     kept impacts (None without ``settings.crowns``).
