@@ -57,8 +57,10 @@ class _Born:
     impacts: Impacts
     event_index: np.ndarray  # (M,) index into impacts
     droplet: np.ndarray  # (M,)
+    origin_cam_m: np.ndarray  # (M, 3)
     velocity_m_s: np.ndarray  # (M, 3)
     radius_m: np.ndarray  # (M,)
+    birth_s: np.ndarray  # (M,)
     landing_age_s: np.ndarray  # (M,)
     drag_per_m: np.ndarray | None  # (M,)
     event_weight: np.ndarray  # (E,)
@@ -67,40 +69,6 @@ class _Born:
     camera_from_sim_m: np.ndarray | None = None  # (4, 4)
     impact_position: np.ndarray | None = None  # (E,) int64
     crown: tuple | None = None  # (C,) index into impacts, height, radius [m], weight
-    moved_origin_cam_m: np.ndarray | None = None  # (M, 3) a moving camera's launch points
-
-    @property
-    def birth_s(self) -> np.ndarray:
-        """(M,) each droplet's birth time [s]: its impact's (computed on each access)."""
-        return self.impacts.time_s[self.event_index]
-
-    @property
-    def origin_cam_m(self) -> np.ndarray:
-        """(M, 3) each droplet's launch point [m] (:func:`launch_points`; computed on each access,
-        the same floats; a moving camera's are kept, moved into the shot frame)."""
-        if self.moved_origin_cam_m is not None:
-            return self.moved_origin_cam_m
-        return launch_points(self.impacts, self.event_index, self.radius_m)
-
-    def origin_at(self, sel: np.ndarray) -> np.ndarray:
-        """(K, 3) ``origin_cam_m[sel]``, computed for those droplets only."""
-        if self.moved_origin_cam_m is not None:
-            return self.moved_origin_cam_m[sel]
-        return launch_points(self.impacts, self.event_index[sel], self.radius_m[sel])
-
-
-def launch_points(imp: Impacts, event_index: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
-    """(M, 3) launch points of droplets [m]: one droplet radius above their impact's point
-    along its normal.
-
-    Parameters
-    ----------
-    imp : Impacts
-    event_index : (M,) int ndarray
-        Each droplet's impact (index into ``imp``).
-    radius_m : (M,) ndarray
-    """
-    return imp.position_cam_m[event_index] + imp.normal_cam[event_index] * radius_m[:, None]
 
 
 def mean_droplet_radius_px(geometry, imp: Impacts) -> np.ndarray:
@@ -235,7 +203,7 @@ def simulate_births(simulator: SplashSimulator, frame: int) -> _Born:
     for label, v in geometry.surface_velocity_m_s.items():
         v_surf[imp.label == label] = np.asarray(v, np.float64).reshape(3)
     vel = vel + v_surf[ev]
-    origin = launch_points(imp, ev, radius)
+    origin = imp.position_cam_m[ev] + imp.normal_cam[ev] * radius[:, None]
     drag = drag_constant_per_m(radius) if sim.settings.drag else None
     wind = drift_wind_m_s(sim)
     if view is not None and wind is not None:
@@ -259,21 +227,22 @@ def simulate_births(simulator: SplashSimulator, frame: int) -> _Born:
     weight = weight[rows]
     depth = depth[rows]
     camera_from_sim = None
-    moved_origin = None  # a static camera's launch points are recomputed from the impacts
     if view is not None:
         from ._simulator import _rigid_inverse, moved_impacts
 
         m = view.shot_from_camera_m
         imp = moved_impacts(imp, m)
-        moved_origin = origin @ m[:3, :3].T + m[:3, 3]
+        origin = origin @ m[:3, :3].T + m[:3, 3]
         vel = vel @ m[:3, :3].T
         camera_from_sim = _rigid_inverse(m)
     return _Born(
         impacts=imp,
         event_index=ev,
         droplet=droplet,
+        origin_cam_m=origin,
         velocity_m_s=vel,
         radius_m=radius,
+        birth_s=imp.time_s[ev],
         landing_age_s=landing,
         drag_per_m=drag,
         event_weight=weight,
@@ -282,7 +251,6 @@ def simulate_births(simulator: SplashSimulator, frame: int) -> _Born:
         camera_from_sim_m=camera_from_sim,
         impact_position=rows.astype(np.int64),
         crown=crown,
-        moved_origin_cam_m=moved_origin,
     )
 
 
@@ -293,7 +261,7 @@ def flight_state(
     (:func:`._ballistics.ballistic_state`, with the simulator's drift wind)."""
     wind = drift_wind_m_s(simulator)
     return ballistic_state(
-        born.origin_at(sel),
+        born.origin_cam_m[sel],
         born.velocity_m_s[sel],
         ages,
         simulator.up_m,

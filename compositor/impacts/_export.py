@@ -306,9 +306,8 @@ def particle_table(simulator, frame_number: int) -> ParticleTable:
     cam = sim.camera_from_sim(k) if sim.camera is not None else None
     for f in sim._birth_frames(k, sim.settings.max_droplet_age_s):
         born = sim._born(f)
-        birth_s = born.birth_s
-        end = birth_s + born.landing_age_s
-        sel = np.flatnonzero((birth_s < t1) & (end > t0))
+        end = born.birth_s + born.landing_age_s
+        sel = np.flatnonzero((born.birth_s < t1) & (end > t0))
         if sel.size == 0:
             continue
         if born.event_index.size > per_frame:
@@ -316,8 +315,8 @@ def particle_table(simulator, frame_number: int) -> ParticleTable:
                 f"--export-particles: frame {f} has {born.event_index.size} splash droplets, more than "
                 f"the {per_frame} a 32-bit id holds per frame; lower --splash-density or keep --splash-lod on"
             )
-        t_row = np.maximum(t0, birth_s[sel])
-        age = t_row - birth_s[sel]
+        t_row = np.maximum(t0, born.birth_s[sel])
+        age = t_row - born.birth_s[sel]
         p, v = sim._state(born, sel, age[None, :])
         if cam is not None:
             p = p @ cam[:3, :3].T + cam[:3, 3]

@@ -198,12 +198,11 @@ def _budgeted_simulator(fov_deg: float, budget: int):
     return SplashSimulator(geometry, 50.0, FPS, 0.5 / FPS, seed=11, settings=settings)
 
 
-#: What the birth cache may hold per drawn droplet [B]: velocity (24), radius and landing age
-#: (16), its impact's index (8) and its number (4) = 52, with 8 B of room (a static camera's
-#: launch points and birth times are recomputed from its impact); and per kept impact 256 B
-#: (its columns are ~150 B). The old layout kept the launch point and birth time of every
-#: droplet (+32 B: 84) and every impact of the frame, thinned or not (~150 B each).
-BORN_BYTES_PER_DROPLET = 60.0
+#: What the birth cache may hold per drawn droplet [B]: origin and velocity (48), radius, birth
+#: time and landing age (24), its impact's index and its number (12) = 84, with 12 B of room;
+#: and per kept impact 256 B (its columns are ~150 B). The old layout kept every impact of the
+#: frame, thinned or not (~150 B each).
+BORN_BYTES_PER_DROPLET = 96.0
 BORN_BYTES_PER_KEPT_IMPACT = 256.0
 
 
@@ -244,24 +243,4 @@ def test_the_whole_frames_impacts_exceed_the_birth_cache_bound():
     sim = _budgeted_simulator(60.0, 3)
     born = sim._born(5)
     held = _held_array_bytes(born) + _held_array_bytes(sim.impacts_for_frame(5))
-    assert held > _born_bound(born), (held, _born_bound(born))
-
-
-def test_launch_points_and_birth_times_are_recomputed_to_the_same_floats():
-    sim = _budgeted_simulator(20.0, 20)
-    born = sim._born(5)
-    everything = sim.impacts_for_frame(5)
-    ev = born.impact_position[born.event_index]  # each droplet's impact among all of them
-    origin = everything.position_cam_m[ev] + everything.normal_cam[ev] * born.radius_m[:, None]
-    assert np.array_equal(born.origin_cam_m, origin)  # how simulate_births made them
-    assert np.array_equal(born.birth_s, everything.time_s[ev])
-    sel = np.arange(0, len(born.droplet), 7)
-    assert np.array_equal(born.origin_at(sel), origin[sel])
-
-
-def test_kept_launch_points_and_birth_times_exceed_the_birth_cache_bound():
-    # the companion: the per-droplet layout of before (launch points and birth times kept)
-    sim = _budgeted_simulator(20.0, 20)
-    born = sim._born(5)
-    held = _held_array_bytes(born) + born.origin_cam_m.nbytes + born.birth_s.nbytes
     assert held > _born_bound(born), (held, _born_bound(born))
