@@ -174,6 +174,19 @@ def _gather_pixels(image: np.ndarray, flat: np.ndarray) -> np.ndarray:
     return np.take(image.reshape(-1, image.shape[-1]), flat, axis=0).astype(np.float64)
 
 
+def _gather_normals(geometry, flat: np.ndarray) -> np.ndarray:
+    """(E, 3) float64 normals of ``geometry`` at flat pixel indices ``flat`` (E,).
+
+    From the geometry's surface table where it has one (its normals are a strided view of the
+    table's first three columns, and ``take`` would first copy that whole view: 24 MB and
+    ~30 ms at 1080p), else from ``normals_cam``; the same floats either way.
+    """
+    table = getattr(geometry, "surface_table", None)
+    if table is None:
+        return _gather_pixels(geometry.normals_cam, flat)
+    return np.take(table, flat, axis=0)[:, :3].astype(np.float64)
+
+
 def _tangent_plane_points_flat(geometry, pixel_xy: np.ndarray, flat: np.ndarray) -> np.ndarray:
     """:func:`tangent_plane_points` with the planes' pixels given as flat indices ``row * W + col``."""
     intr = geometry.intrinsics
@@ -181,7 +194,7 @@ def _tangent_plane_points_flat(geometry, pixel_xy: np.ndarray, flat: np.ndarray)
         [(pixel_xy[:, 0] - intr.cx) / intr.fx, (pixel_xy[:, 1] - intr.cy) / intr.fy, np.ones(len(flat))],
         axis=-1,
     )
-    n = _gather_pixels(geometry.normals_cam, flat)
+    n = _gather_normals(geometry, flat)
     p = geometry.points_at(flat).astype(np.float64)
     n_dot_r = np.sum(n * ray, axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -393,7 +406,7 @@ class RainImpactField:
         diam = _flux_weighted_diameters_mm(u[:, 4], self.rain_rate_mm_h, self._diameter_table)
         v_t = self._terminal_speed_m_s(diam)
         v_rel = -v_t[:, None] * self.up + self.wind_horizontal_m_s - self._surface_velocity_at(rows, cols)
-        normal = _gather_pixels(g.normals_cam, flat)
+        normal = _gather_normals(g, flat)
         normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
         speed = np.linalg.norm(v_rel, axis=-1)
         keep = (speed > 0) & (np.sum(normal * v_rel, axis=-1) < 0)

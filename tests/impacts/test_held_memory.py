@@ -244,3 +244,29 @@ def test_the_whole_frames_impacts_exceed_the_birth_cache_bound():
     born = sim._born(5)
     held = _held_array_bytes(born) + _held_array_bytes(sim.impacts_for_frame(5))
     assert held > _born_bound(born), (held, _born_bound(born))
+
+
+def _peak_bytes(fn) -> int:
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        before = tracemalloc.get_traced_memory()[0]
+        fn()
+        return tracemalloc.get_traced_memory()[1] - before
+    finally:
+        tracemalloc.stop()
+
+
+def test_gathering_normals_reads_the_table_without_copying_the_view():
+    # the normals are a strided view of the surface table: a take on the view would copy all of
+    # it first (24 MB and ~30 ms per call at 1080p); the gather reads the table's rows
+    from compositor.impacts._impacts import _gather_normals, _gather_pixels
+
+    geometry, _ = _field()
+    flat = np.random.default_rng(2).integers(0, geometry.depth_m.size, 1000)
+    got = _gather_normals(geometry, flat)
+    assert np.array_equal(got, geometry.normals_cam.reshape(-1, 3)[flat].astype(np.float64), equal_nan=True)
+    view_bytes = geometry.normals_cam.nbytes
+    assert _peak_bytes(lambda: _gather_normals(geometry, flat)) < 0.25 * view_bytes
+    # the companion: the take on the strided view copies the whole view
+    assert _peak_bytes(lambda: _gather_pixels(geometry.normals_cam, flat)) >= view_bytes
