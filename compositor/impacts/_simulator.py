@@ -223,8 +223,6 @@ class SplashSimulator:
         self.lod_radius_px, self.lod_min_keep_fraction = budgeted_lod(self)
         self._cache: OrderedDict[int, _Born] = OrderedDict()
         self._cache_size = int(math.ceil(self.settings.max_droplet_age_s * self.fps)) + 4
-        #: crown_selection of recent birth frames (a pure function of the frame's births)
-        self._crown_cache: OrderedDict[int, tuple] = OrderedDict()
 
     # ------------------------------------------------------------------ impacts
     def birth_view(self, frame_number: int) -> _BirthView | None:
@@ -295,7 +293,7 @@ class SplashSimulator:
 
     def expected_rain_impacts_per_s(self) -> float:
         """Expected rain impacts per second over the whole view."""
-        return float(self._rain.rate_per_s.sum())
+        return self._rain.total_rate_per_s()
 
     def _mean_droplet_radius_px(self, imp: Impacts) -> np.ndarray:
         """(E,) expected projected radius of each impact's splash droplets [px]
