@@ -263,11 +263,12 @@ def _surface_table(geometry) -> np.ndarray:
 
 
 _TABLE_CACHE: OrderedDict[int, tuple[object, np.ndarray]] = OrderedDict()
-#: Geometries whose tables are kept, least recently used dropped first. Each entry holds its
-#: geometry too (~70 MB at 1080p with its table's 40 MB): a depth sequence or a moving camera
-#: makes a geometry per frame, and the simulator needs the few of its birth views
-#: (``_simulator._VIEW_CACHE_SIZE``) and the frame's own. (It used to keep up to 9 and then
-#: drop all: ~1 GB of a 1080p depth sequence's peak.)
+#: Geometries whose tables are kept, least recently used dropped first, for geometries that
+#: carry no ``surface_table`` of their own (a ``SceneGeometry`` from ``build_scene_geometry``
+#: does, and never enters this cache). Each entry holds its geometry alive too, so it keeps
+#: as few as the simulator's birth views need (``_simulator._VIEW_CACHE_SIZE``); it used to
+#: keep up to 9 and then drop all (~1 GB of a 1080p depth sequence's peak before geometries
+#: held their own tables).
 _TABLE_CACHE_SIZE = 4
 _TABLE_LOCK = threading.Lock()
 #: Rows of :func:`_surface_table` computed at a time (64k rows: 1.5 MB per float64 (N, 3) temporary).
