@@ -147,6 +147,7 @@ RENDER_KERNELS: dict[str, tuple[str, ...]] = {
     "compositor.impacts._kernels": ("landing_ages", "exposure_positions", "crown_sheets"),
     "compositor.gl._paths": ("_tile_order", "_walk"),
     "compositor.gl._occlusion": ("_visible",),
+    "compositor.gl._raster": ("_tile_order", "_raster"),
     "compositor.scene._normals": ("normals_areas_kernel",),
     "compositor.io._hole_lines": ("line_estimates",),
 }

@@ -48,6 +48,17 @@ def get_context() -> moderngl.Context:
     return ctx
 
 
+#: Substrings of ``GL_RENDERER`` that name a software rasteriser (Mesa's llvmpipe, softpipe,
+#: swrast): GL running on the CPU cores the rest of a frame needs.
+SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast")
+
+
+def is_software_renderer(ctx: moderngl.Context | None = None) -> bool:
+    """Whether ``ctx`` (default the process context) rasterises in software on the CPU."""
+    name = str((ctx if ctx is not None else get_context()).info["GL_RENDERER"]).lower()
+    return any(s in name for s in SOFTWARE_RENDERERS)
+
+
 def gl_renderer_name() -> str:
     """The ``GL_RENDERER`` string of the process context (e.g. ``"llvmpipe (LLVM 15...)"``)."""
     return str(get_context().info["GL_RENDERER"])

@@ -70,13 +70,19 @@ class Renderer(StreakPass, DropletPass, SheetPass, CompositePass, Targets):
         The camera; every pass renders ``(intrinsics.height, intrinsics.width)`` images.
     ctx : moderngl.Context, optional
         Defaults to the process context of :func:`compositor.gl.context.get_context`.
+    streak_raster : {"auto", "gl", "cpu"}
+        Where the streak capsules are rasterised (:data:`~compositor.gl.streaks.STREAK_RASTERS`):
+        "auto" on the CPU under software GL, by GL on a GPU; the same image to float32
+        rounding either way.
     """
 
-    def __init__(self, intrinsics: Intrinsics, ctx: moderngl.Context | None = None):
+    def __init__(
+        self, intrinsics: Intrinsics, ctx: moderngl.Context | None = None, *, streak_raster: str = "auto"
+    ):
         self.intrinsics = intrinsics
         self.ctx = ctx if ctx is not None else get_context()
         self._init_targets()
-        self._init_streaks()
+        self._init_streaks(streak_raster)
         self._init_droplets()
         self._init_sheets()
         self._init_composite()

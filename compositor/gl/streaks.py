@@ -69,8 +69,16 @@ from ..errors import SettingsError
 from ._occlusion import cull_hidden_segments
 from ._prep import SEGMENT_ATTRIBUTES, SEGMENT_DTYPE, SEGMENT_FORMAT, pack_segments, streak_copies
 from ._programs import camera_program
+from ._raster import raster_segments
 from .batches import StreakBatch
-from .targets import INITIAL_INSTANCES, GpuLayer, upload_instances
+from .context import is_software_renderer
+from .targets import INITIAL_INSTANCES, GpuLayer, clamp_alpha_inplace, upload_instances
+
+#: How :class:`StreakPass` rasterises the streak capsules: ``"gl"`` through the capsule
+#: shaders, ``"cpu"`` through :func:`~compositor.gl._raster.raster_segments` (the same image to
+#: float32 rounding), ``"auto"`` the CPU on software GL (llvmpipe: bound by its per-capsule
+#: set-up, ~4 microseconds a capsule on 2 cores against ~1 on one core on the CPU) and GL on a GPU.
+STREAK_RASTERS = ("auto", "gl", "cpu")
 
 
 @dataclass
@@ -80,9 +88,18 @@ class StreakSegments:
     Attributes
     ----------
     data : (M,) ndarray of SEGMENT_DTYPE
+    layer : (H, W, 4) float32 ndarray or None
+        ``data`` already rasterised on the CPU (:func:`~compositor.gl._raster.raster_segments`,
+        unclamped) against the occlusion depth ``layer_depth``, for a renderer that draws its
+        streaks on the CPU (``FrameRenderer.prepare`` makes it on its streak thread); the
+        renderer uses it instead of rasterising ``data`` again when it draws against that
+        same depth array.
+    layer_depth : (H, W) float32 ndarray or None
     """
 
     data: np.ndarray
+    layer: np.ndarray | None = None
+    layer_depth: np.ndarray | None = None
 
 
 def split_streaks(batch: StreakBatch, intrinsics, lens=None, depth_tiles=None) -> StreakSegments:
@@ -114,8 +131,17 @@ class StreakPass:
     (``self._lens``, :meth:`Renderer.set_lens`).
     """
 
-    def _init_streaks(self) -> None:
-        """Build the capsule program and its instance buffer (no streak textures yet)."""
+    def _init_streaks(self, streak_raster: str = "auto") -> None:
+        """Build the capsule program and its instance buffer (no streak textures yet) and
+        choose where streaks are rasterised (:data:`STREAK_RASTERS`)."""
+        if streak_raster not in STREAK_RASTERS:
+            raise SettingsError(f"streak_raster must be one of {STREAK_RASTERS}, got {streak_raster!r}")
+        if streak_raster == "auto":
+            streak_raster = "cpu" if is_software_renderer(self.ctx) else "gl"
+        #: "gl" or "cpu": where :meth:`render_streaks` rasterises (the droplets' capsules are
+        #: always drawn by GL: a frame has few).
+        self.streak_raster = streak_raster
+        self._streak_textures: np.ndarray | None = None  # the CPU raster's copy
         self._capsule = self._keep(camera_program(self.ctx, "capsule.vert", "capsule.frag", self.intrinsics))
         self._streak_tex: moderngl.TextureArray | None = None
         self._streak_layers = 0
@@ -151,6 +177,7 @@ class StreakPass:
             self._objects.append(self._streak_tex)
         self._streak_tex.write(t)
         self._streak_layers = n_layers
+        self._streak_textures = t if self.streak_raster == "cpu" else None
 
     def render_streaks(
         self, batch: StreakBatch | StreakSegments, out: np.ndarray | None = None, *, keep_on_gpu: bool = False
@@ -184,11 +211,30 @@ class StreakPass:
                 f"streak layer {int(data['layer'].min())}..{int(data['layer'].max())} outside "
                 f"the texture array's 0..{self._streak_layers - 1}"
             )
+        if self.streak_raster == "cpu":
+            return self._streaks_from_cpu(batch, out, keep_on_gpu)
         self._begin_accumulation(self._target("rain") if keep_on_gpu else None)
         self._draw_segments(data, self._streak_tex)
         if keep_on_gpu:
             return self._made("rain")
         return self._resolve_into(out)
+
+    def _streaks_from_cpu(self, segments: StreakSegments, out, keep_on_gpu: bool):
+        """:meth:`render_streaks` with the capsules rasterised on the CPU (``segments.layer``
+        when it was made against this renderer's scene depth, else now), then uploaded into
+        the target "rain" or returned, alpha clamped."""
+        layer = segments.layer
+        if layer is None or segments.layer_depth is not self._scene_z:
+            layer = raster_segments(segments.data, self._streak_textures, self._scene_z, self.intrinsics)
+        if keep_on_gpu:
+            self._target_pair("rain")[0].write(layer)
+            return self._made("rain")
+        if out is None:
+            out = np.empty((self.height, self.width, 4), np.float32)
+        self._check_out(out, 4, np.float32)
+        np.copyto(out, layer)
+        clamp_alpha_inplace(out)
+        return out
 
     def _draw_segments(self, data: np.ndarray, texture) -> None:
         """Add packed segments (``_prep.pack_segments``) to the current accumulation as

@@ -22,6 +22,10 @@ from .rain_settings import (
 )
 from .scene import Scene
 
+#: CPU streak layers a :class:`FrameRenderer` keeps for reuse (:meth:`FrameRenderer._recycle_layer`):
+#: a render holds two frames' inputs at a time (the one drawn, the one prepared).
+_LAYER_POOL_SIZE = 2
+
 
 @dataclass
 class RenderedFrame:
@@ -89,9 +93,17 @@ class FrameInputs:
 
 
 class FrameRenderer:
-    """Per-process rendering state for one scene; ``render(k)`` renders frame number k alone."""
+    """Per-process rendering state for one scene; ``render(k)`` renders frame number k alone.
 
-    def __init__(self, scene: Scene):
+    Parameters
+    ----------
+    scene : Scene
+    streak_raster : {"auto", "gl", "cpu"}
+        Where the streak capsules are rasterised (``gl.Renderer``'s argument): "auto" on the
+        CPU, on the prepare thread, under software GL, and by the GL on a GPU.
+    """
+
+    def __init__(self, scene: Scene, *, streak_raster: str = "auto"):
         from ..gl import Renderer
 
         self.scene = scene
@@ -101,7 +113,7 @@ class FrameRenderer:
         if scene.camera_track is not None:  # --wind is in the track's world frame
             world_from_shot = scene.camera_track.pose(float(scene.camera_track.frames[0]))
             self.wind_m_s = world_from_shot[:3, :3].T @ self.wind_m_s
-        self.renderer = Renderer(scene.intrinsics)
+        self.renderer = Renderer(scene.intrinsics, streak_raster=streak_raster)
         self._lens = None
         if job.defocus:
             from ..gl._lens import ThinLens
@@ -120,6 +132,7 @@ class FrameRenderer:
         # (depth map, its occlusion depth, their tile maxima) for the prepare thread's splits
         self._occlusion_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._streak_pool: ThreadPoolExecutor | None = None
+        self._layer_pool: list[np.ndarray] = []  # CPU streak layers given back (_recycle_layer)
         self._splash = None
         self._splash_geometry = None
         if job.streaks and self.rain_rate_mm_h > 0:
@@ -268,8 +281,8 @@ class FrameRenderer:
         scene = self.scene
         streak_job = None
         if self._field is not None:  # on the streak thread, while this one simulates splashes
-            _, depth_tiles = self._occlusion(frame_number)
-            streak_job = self._streak_worker().submit(self._streaks, frame_number, depth_tiles)
+            scene_z, depth_tiles = self._occlusion(frame_number)
+            streak_job = self._streak_worker().submit(self._streaks, frame_number, depth_tiles, scene_z)
         droplets = crowns = particles = splash_events = droplet_paths = crown_sheets = None
         if scene.job.splashes and scene.labels is not None and self.rain_rate_mm_h > 0:
             from ..gl.sheets import checked_sheets
@@ -297,10 +310,11 @@ class FrameRenderer:
             crown_sheets,
         )
 
-    def _streaks(self, frame_number: int, depth_tiles: np.ndarray):
+    def _streaks(self, frame_number: int, depth_tiles: np.ndarray, scene_z: np.ndarray | None = None):
         """(StreakBatch, StreakSegments) of frame ``frame_number``'s exposure: the drops and
         their capsules (``gl.streaks.split_streaks``, hidden ones culled against
-        ``depth_tiles``)."""
+        ``depth_tiles``), rasterised against ``scene_z`` when the renderer draws its streaks
+        on the CPU (``StreakSegments.layer``, into a recycled buffer)."""
         from ..gl.streaks import split_streaks
 
         scene = self.scene
@@ -313,7 +327,38 @@ class FrameRenderer:
                 ),
             )
         streaks = self._field.batch(frame_number / scene.fps, self.exposure_s, self._appearance, **moving)
-        return streaks, split_streaks(streaks, scene.intrinsics, self._lens, depth_tiles)
+        segments = split_streaks(streaks, scene.intrinsics, self._lens, depth_tiles)
+        if scene_z is not None and self.renderer.streak_raster == "cpu":
+            from ..gl._raster import raster_segments
+
+            segments.layer = raster_segments(
+                segments.data, self._appearance.textures, scene_z, scene.intrinsics, out=self._free_layer()
+            )
+            segments.layer_depth = scene_z
+        return streaks, segments
+
+    def _free_layer(self) -> np.ndarray:
+        """A zeroed (H, W, 4) float32 buffer for a CPU-rasterised streak layer: one given back
+        by :meth:`_recycle_layer` (a fresh 33 MB array costs ~35 ms of page faults at 1080p on
+        the development VM, zeroing a used one ~5 ms), else a new one."""
+        try:
+            buf = self._layer_pool.pop()
+        except IndexError:
+            k = self.scene.intrinsics
+            return np.zeros((k.height, k.width, 4), np.float32)
+        buf.fill(0.0)
+        return buf
+
+    def _recycle_layer(self, inputs: FrameInputs) -> None:
+        """Take a drawn frame's CPU streak layer back for a later frame (at most
+        :data:`_LAYER_POOL_SIZE` kept); the inputs no longer hold it, so drawing them again
+        rasterises their segments anew."""
+        segments = inputs.streak_segments
+        if segments is None or segments.layer is None:
+            return
+        layer, segments.layer, segments.layer_depth = segments.layer, None, None
+        if len(self._layer_pool) < _LAYER_POOL_SIZE:
+            self._layer_pool.append(layer)
 
     def _streak_worker(self) -> ThreadPoolExecutor:
         """The thread that makes a frame's streaks while :meth:`prepare` simulates its splashes
@@ -369,6 +414,7 @@ class FrameRenderer:
         if inputs.streaks is not None:
             streaks = inputs.streaks if inputs.streak_segments is None else inputs.streak_segments
             passes["rain"] = self.renderer.render_streaks(streaks)
+            self._recycle_layer(inputs)
             if self._fog_radiance is not None:
                 passes["rain"] = self._with_fog(passes["rain"], depth)
         else:
@@ -453,6 +499,7 @@ class FrameRenderer:
         if inputs.streaks is not None:
             streaks = inputs.streaks if inputs.streak_segments is None else inputs.streak_segments
             parts.append(self.renderer.render_streaks(streaks, keep_on_gpu=True))
+            self._recycle_layer(inputs)
             if self._fog_radiance is not None:
                 parts.append(self._fog_on_gpu(depth))
         if inputs.droplets is not None:

@@ -101,13 +101,14 @@ def _stream(scene: Scene, numbers: list[int], read, draw) -> Iterator:
 
 
 def _start_loading_kernels(job: RenderJob) -> None:
-    """Load the splash kernels' cached machine code on a thread while the scene's inputs are
+    """Load the render kernels' cached machine code on a thread while the scene's inputs are
     read (``compositor._numba.start_loading_kernels``); their modules are imported here first,
-    on this thread. Only a job with splashes calls them."""
-    if not (job.splashes and job.mask is not None):
+    on this thread. A job with neither streaks nor splashes calls none of them."""
+    if not (job.streaks or (job.splashes and job.mask is not None)):
         return
     import compositor.gl._occlusion  # noqa: F401
     import compositor.gl._paths  # noqa: F401
+    import compositor.gl._raster  # noqa: F401
     import compositor.impacts._kernels  # noqa: F401
     import compositor.io._hole_lines  # noqa: F401
     import compositor.scene._normals  # noqa: F401

@@ -53,3 +53,58 @@ def test_inputs_of_another_frame_are_refused(small_street, tmp_path):
             renderer.render(3, background, wrong)
     finally:
         renderer.release()
+
+
+def test_a_drawn_frames_streak_buffer_is_reused_and_its_inputs_draw_again(small_street, tmp_path):
+    """With the streaks rasterised on the CPU (gl._raster), prepare draws them into a recycled
+    (H, W, 4) buffer: drawing the frame hands it back, the next frame's prepare reuses it
+    (zeroed), and the first frame's inputs, drawn again, rasterise their segments anew."""
+    scene = Scene.load(_job(small_street, tmp_path))
+    backgrounds = dict(scene.source.iter_frames([scene.index_of(k) for k in (3, 4)]))
+    bg3, bg4 = backgrounds[scene.index_of(3)], backgrounds[scene.index_of(4)]
+    fresh = FrameRenderer(scene, streak_raster="cpu")
+    try:
+        expected4 = fresh.render(4, bg4)
+    finally:
+        fresh.release()
+    r = FrameRenderer(scene, streak_raster="cpu")
+    try:
+        inputs3 = r.prepare(3)
+        buffer = inputs3.streak_segments.layer
+        assert buffer is not None and np.abs(buffer).max() > 0
+        first = r.render(3, bg3, inputs3)
+        assert inputs3.streak_segments.layer is None  # handed back
+        inputs4 = r.prepare(4)
+        assert inputs4.streak_segments.layer is buffer  # reused
+        again = r.render(3, bg3, inputs3)  # after frame 4's streaks overwrote the buffer
+        got4 = r.render(4, bg4, inputs4)
+    finally:
+        r.release()
+    np.testing.assert_array_equal(again.beauty, first.beauty)
+    np.testing.assert_array_equal(again.layers["rain"], first.layers["rain"])
+    np.testing.assert_array_equal(got4.beauty, expected4.beauty)
+    assert np.abs(got4.layers["rain"] - first.layers["rain"]).max() > 0  # another frame's rain
+
+
+def test_the_cpu_and_gl_streak_rasters_give_the_same_frame(small_street, tmp_path):
+    """FrameRenderer(streak_raster=...): the rain layer and the beauty of a frame of the
+    street, drawn by the capsule shaders and by the CPU kernel, agree to float32 rounding
+    (tests/gl/test_raster.py states the bounds); a 5 % brighter streak texture does not."""
+    scene = Scene.load(_job(small_street, tmp_path))
+    _, background = next(iter(scene.source.iter_frames([scene.index_of(3)])))
+    frames = {}
+    for raster in ("gl", "cpu"):
+        r = FrameRenderer(scene, streak_raster=raster)
+        try:
+            assert r.renderer.streak_raster == raster
+            frames[raster] = r.render(3, background)
+        finally:
+            r.release()
+    gl, cpu = frames["gl"].layers["rain"], frames["cpu"].layers["rain"]
+    alpha = gl[..., 3].sum(dtype=np.float64)
+    assert alpha > 50.0  # the street's rain covers a visible share of the frame
+    assert abs(cpu[..., 3].sum(dtype=np.float64) / alpha - 1.0) < 1e-5
+    assert np.abs(cpu.astype(np.float64) - gl).sum() / alpha < 2e-4
+    assert np.abs(frames["cpu"].beauty - frames["gl"].beauty).max() < 1e-3
+    # companion: the same comparison of a 5 % brighter rain fails
+    assert abs(1.05 * cpu[..., :3].sum(dtype=np.float64) / gl[..., :3].sum(dtype=np.float64) - 1.0) > 1e-5

@@ -1,5 +1,9 @@
 """Fixtures of the render tests: one EGL context per session (as moderngl's own tests do) and
-one renderer for the tiny test camera, reset before each test."""
+one renderer for the tiny test camera, reset before each test.
+
+Every renderer fixture is made once per streak raster (``Renderer(streak_raster=...)``: the
+capsule shaders, and their CPU kernel ``compositor.gl._raster``), so each streak test checks
+both against its reference and invariants (on llvmpipe "auto" is the CPU one)."""
 
 from __future__ import annotations
 
@@ -21,9 +25,15 @@ def camera() -> Intrinsics:
     return Intrinsics.from_fov(64, 48, 60.0)
 
 
+@pytest.fixture(scope="session", params=["gl", "cpu"])
+def streak_raster(request) -> str:
+    """Where the renderer fixtures rasterise streaks (both, one after the other)."""
+    return request.param
+
+
 @pytest.fixture(scope="session")
-def _session_renderer(ctx, camera):
-    r = Renderer(camera, ctx)
+def _session_renderer(ctx, camera, streak_raster):
+    r = Renderer(camera, ctx, streak_raster=streak_raster)
     yield r
     r.release()
 

@@ -14,9 +14,9 @@ from compositor.scene.camera import Intrinsics
 
 
 @pytest.fixture(scope="module")
-def lens_renderer(ctx):
+def lens_renderer(ctx, streak_raster):
     """320x180 at 60 deg (fx = 277 px); with a 36 mm sensor a 31 mm lens."""
-    r = Renderer(Intrinsics.from_fov(320, 180, 60.0), ctx)
+    r = Renderer(Intrinsics.from_fov(320, 180, 60.0), ctx, streak_raster=streak_raster)
     r.set_streak_textures(constant_textures([1.0, 1.0, 1.0]))
     yield r
     r.release()

@@ -22,9 +22,9 @@ from compositor.scene.camera import Intrinsics
 
 
 @pytest.fixture(scope="module")
-def wall_renderer(ctx):
+def wall_renderer(ctx, streak_raster):
     """200x120 (fx = 173 px): large enough for several 16-px tiles and a wall's edge."""
-    r = Renderer(Intrinsics.from_fov(200, 120, 60.0), ctx)
+    r = Renderer(Intrinsics.from_fov(200, 120, 60.0), ctx, streak_raster=streak_raster)
     r.set_streak_textures(constant_textures([0.6, 0.7, 0.8]))
     yield r
     r.release()

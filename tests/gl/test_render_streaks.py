@@ -37,12 +37,12 @@ def test_streaks_match_numpy_reference(renderer, camera):
     assert_pass_close("streaks", gl, ref)
 
 
-def test_streaks_match_reference_with_non_square_pixels(ctx):
+def test_streaks_match_reference_with_non_square_pixels(ctx, streak_raster):
     camera = Intrinsics(40, 30, fx=40.0, fy=55.0, cx=19.3, cy=16.1)
     rng = np.random.default_rng(7)
     textures = rng.uniform(0.2, 2.0, (2, 6, 4, 3)).astype(np.float32)
     batch = random_streaks(rng, 40, layers=2)
-    with Renderer(camera, ctx) as renderer:
+    with Renderer(camera, ctx, streak_raster=streak_raster) as renderer:
         renderer.set_streak_textures(textures)
         gl = renderer.render_streaks(batch)
     ref = streaks_numpy(batch, camera, None, textures)
@@ -148,11 +148,11 @@ def test_streak_length_and_angle_follow_the_projected_end_points(renderer, camer
     assert (mx, my) == pytest.approx(tuple((p0 + p1) / 2.0), abs=0.05)
 
 
-def test_near_plane_clips_in_time(ctx):
+def test_near_plane_clips_in_time(ctx, streak_raster):
     """A drop flying out of the lens along the axis: only the part with z >= near counts."""
     camera = Intrinsics.from_focal(64, 48, 200.0)
     z0, z1, r = 0.01, 0.6, 0.002
-    with Renderer(camera, ctx) as renderer:
+    with Renderer(camera, ctx, streak_raster=streak_raster) as renderer:
         renderer.set_streak_textures(constant_textures(1.0))
         alpha = renderer.render_streaks(streak_batch([0, 0, z0], [0, 0, z1], r))[..., 3]
         behind = renderer.render_streaks(streak_batch([0, 0, 0.01], [0.01, 0, 0.04], r))

@@ -30,9 +30,9 @@ SATURATED_ALPHA = 0.999
 
 
 @pytest.fixture(scope="module")
-def wide_renderer(ctx):
+def wide_renderer(ctx, streak_raster):
     """96x54 (fx = 83 px), the shape of a video frame, and its own renderer."""
-    r = Renderer(Intrinsics.from_fov(96, 54, 60.0), ctx)
+    r = Renderer(Intrinsics.from_fov(96, 54, 60.0), ctx, streak_raster=streak_raster)
     r.set_streak_textures(constant_textures([0.6, 0.7, 0.8]))
     r.set_droplet_sprite(disc_sprite(16, [0.9, 1.0, 1.1]))
     yield r
@@ -81,8 +81,12 @@ def test_the_rain_check_catches_the_unspread_rule_and_a_5_percent_error(wide_ren
     try:
         from unittest import mock
 
-        # ... and no copies (gl/_prep.streak_copies): one place, the drop's own size
-        with mock.patch("compositor.gl.streaks.streak_copies", lambda data, *args: data):
+        # ... (the CPU raster's copy of the rule too) and no copies (gl/_prep.streak_copies):
+        # one place, the drop's own size
+        with (
+            mock.patch("compositor.gl._raster.MAX_SPREAD_ALPHA", 1.0e30),
+            mock.patch("compositor.gl.streaks.streak_copies", lambda data, *args: data),
+        ):
             (a_full, sat_full), (a_old, sat_old) = _rain_pair(wide_renderer)
     finally:
         from compositor.gl._prep import MAX_SPREAD_ALPHA
@@ -204,9 +208,9 @@ def test_the_thin_streak_check_catches_the_widened_disc(wide_renderer):
 
 
 @pytest.fixture(scope="module")
-def hd_renderer(ctx):
+def hd_renderer(ctx, streak_raster):
     """192x108 (fx = 166 px): droplets twice as wide on screen as in ``wide_renderer``."""
-    r = Renderer(Intrinsics.from_fov(192, 108, 60.0), ctx)
+    r = Renderer(Intrinsics.from_fov(192, 108, 60.0), ctx, streak_raster=streak_raster)
     r.set_streak_textures(constant_textures([0.6, 0.7, 0.8]))
     r.set_droplet_sprite(disc_sprite(16, [0.9, 1.0, 1.1]))
     yield r
