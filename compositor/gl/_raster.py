@@ -162,25 +162,30 @@ def _raster(words, layers, textures, scene_z, fx, fy, cx, cy, min_radius_px, max
         y_max = max(max(ys[0], ys[1]), max(ys[2], ys[3]))
         row_lo = max(0, int(math.ceil(y_min - 0.5)))
         row_hi = min(height - 1, int(math.floor(y_max - 0.5)))
+        use_x = abs(dir_x) > 1.0e-12
+        use_y = abs(dir_y) > 1.0e-12
+        inv_dir_x = 1.0 / dir_x if use_x else 0.0
+        inv_ndir_y = -1.0 / dir_y if use_y else 0.0
         for row in range(row_lo, row_hi + 1):
             qy = row + 0.5
             ry = qy - p0y
-            # columns whose centre x satisfies a_lo <= (x - p0x) dir_x + ry dir_y <= a_hi and
-            # c_lo <= -(x - p0x) n_y ... i.e. (x - p0x) * (-dir_y) + ry * dir_x in [c_lo, c_hi]
+            # the pixel centres (x, qy) of this row inside the quad: x - p0x in [x_lo, x_hi],
+            # from along = (x - p0x) dir_x + ry dir_y in [a_lo, a_hi] and
+            # across = -(x - p0x) dir_y + ry dir_x in [c_lo, c_hi]
             x_lo = -1.0e30
             x_hi = 1.0e30
             along_0 = ry * dir_y
-            if abs(dir_x) > 1.0e-12:
-                t1 = (a_lo - along_0) / dir_x
-                t2 = (a_hi - along_0) / dir_x
+            if use_x:
+                t1 = (a_lo - along_0) * inv_dir_x
+                t2 = (a_hi - along_0) * inv_dir_x
                 x_lo = max(x_lo, min(t1, t2))
                 x_hi = min(x_hi, max(t1, t2))
             elif not (a_lo <= along_0 <= a_hi):
                 continue
             across_0 = ry * dir_x
-            if abs(dir_y) > 1.0e-12:
-                t1 = (c_lo - across_0) / -dir_y
-                t2 = (c_hi - across_0) / -dir_y
+            if use_y:
+                t1 = (c_lo - across_0) * inv_ndir_y
+                t2 = (c_hi - across_0) * inv_ndir_y
                 x_lo = max(x_lo, min(t1, t2))
                 x_hi = min(x_hi, max(t1, t2))
             elif not (c_lo <= across_0 <= c_hi):
@@ -189,15 +194,15 @@ def _raster(words, layers, textures, scene_z, fx, fy, cx, cy, min_radius_px, max
                 continue
             col_lo = max(0, int(math.ceil(p0x + x_lo - 0.5)))
             col_hi = min(width - 1, int(math.floor(p0x + x_hi - 0.5)))
+            ddy = ry * inv_fy  # the row's part of capsule.frag
+            ay_ = -z0 * inv_r * ddy
+            by_ = b0y - dz * inv_r * ddy
             for col in range(col_lo, col_hi + 1):
                 # capsule.frag
                 qx = col + 0.5
                 ddx = (qx - p0x) * inv_fx
-                ddy = ry * inv_fy
                 ax_ = -z0 * inv_r * ddx
-                ay_ = -z0 * inv_r * ddy
                 bx_ = b0x - dz * inv_r * ddx
-                by_ = b0y - dz * inv_r * ddy
                 a = bx_ * bx_ + by_ * by_
                 b = ax_ * bx_ + ay_ * by_
                 c = ax_ * ax_ + ay_ * ay_ - 1.0
@@ -212,12 +217,13 @@ def _raster(words, layers, textures, scene_z, fx, fy, cx, cy, min_radius_px, max
                         continue
                     sq = math.sqrt(disc)
                     qq = -(b + sq) if b >= 0.0 else sq - b
-                    r1 = qq / a
+                    inv_a = 1.0 / a
+                    r1 = qq * inv_a
                     r2 = c / qq
                     cover = min(max(r1, r2), 1.0) - max(min(r1, r2), 0.0)
                     if cover <= 0.0:
                         continue
-                    tstar = min(max(-b / a, 0.0), 1.0)
+                    tstar = min(max(-b * inv_a, 0.0), 1.0)
                 z = z0 + tstar * dz
                 if z > scene_z[row, col]:
                     continue
