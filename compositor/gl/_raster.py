@@ -46,6 +46,9 @@ _QUAD_MARGIN_PX = 0.02
 #: 32 rows of an RGBA32F layer 32 px wide are 16 KB, with the depth's 4 KB within L1/L2.
 _ORDER_TILE_PX = 32
 
+#: Pixel centres of a segment shaded at once (:func:`_shade`; more when the image is wider).
+_SCRATCH = 4096
+
 #: Words per packed segment (:data:`SEGMENT_DTYPE` is eleven 4-byte fields).
 _WORDS = SEGMENT_DTYPE.itemsize // 4
 
@@ -105,13 +108,23 @@ def _tile_order(words, fx, fy, cx, cy, height, width):
 
 @njit
 def _raster(words, layers, textures, scene_z, fx, fy, cx, cy, min_radius_px, max_spread_alpha, out):
-    """Add every segment of ``words`` (M, 11) float32 / ``layers`` (M,) int32 to ``out``."""
+    """Add every segment of ``words`` (M, 11) float32 / ``layers`` (M,) int32 to ``out``.
+
+    Per segment, ``capsule.vert``'s arithmetic, then the pixel centres of its quad row by row
+    into a scratch list, then :func:`_shade` over the list: a thin streak has one or two
+    centres per row, so shading row by row left nothing for the vector units (measured on
+    the 1080p street: 15 % of the kernel, the same floats)."""
     height, width = scene_z.shape
     f_min = min(fx, fy)
     f_max = max(fx, fy)
     inv_fx = 1.0 / fx
     inv_fy = 1.0 / fy
     radiance = np.empty(3)
+    cap = max(_SCRATCH, width)  # a row's centres always fit
+    pcol = np.empty(cap, np.int64)
+    prow = np.empty(cap, np.int64)
+    pcov = np.empty(cap)
+    ptst = np.empty(cap)
     for i in _tile_order(words, fx, fy, cx, cy, height, width):
         sx0, sy0, sz0 = np.float64(words[i, 0]), np.float64(words[i, 1]), np.float64(words[i, 2])
         ex, ey, ez = np.float64(words[i, 3]), np.float64(words[i, 4]), np.float64(words[i, 5])
@@ -166,6 +179,7 @@ def _raster(words, layers, textures, scene_z, fx, fy, cx, cy, min_radius_px, max
         use_y = abs(dir_y) > 1.0e-12
         inv_dir_x = 1.0 / dir_x if use_x else 0.0
         inv_ndir_y = -1.0 / dir_y if use_y else 0.0
+        n_vis = 0
         for row in range(row_lo, row_hi + 1):
             qy = row + 0.5
             ry = qy - p0y
@@ -194,48 +208,69 @@ def _raster(words, layers, textures, scene_z, fx, fy, cx, cy, min_radius_px, max
                 continue
             col_lo = max(0, int(math.ceil(p0x + x_lo - 0.5)))
             col_hi = min(width - 1, int(math.floor(p0x + x_hi - 0.5)))
-            ddy = ry * inv_fy  # the row's part of capsule.frag
-            ay_ = -z0 * inv_r * ddy
-            by_ = b0y - dz * inv_r * ddy
+            n_cols = col_hi - col_lo + 1
+            if n_cols <= 0:
+                continue
+            if n_vis + n_cols > cap:
+                _shade(n_vis, pcol, prow, pcov, ptst, p0x, p0y, b0x, b0y, z0, dz, inv_r, inv_fx, inv_fy,
+                       n_x, n_y, tex_v0, tex_v1, w_eff, layer, textures, scene_z, radiance, out)  # fmt: skip
+                n_vis = 0
             for col in range(col_lo, col_hi + 1):
-                # capsule.frag
-                qx = col + 0.5
-                ddx = (qx - p0x) * inv_fx
-                ax_ = -z0 * inv_r * ddx
-                bx_ = b0x - dz * inv_r * ddx
-                a = bx_ * bx_ + by_ * by_
-                b = ax_ * bx_ + ay_ * by_
-                c = ax_ * ax_ + ay_ * ay_ - 1.0
-                if a < STATIC_MOTION_SQ:
-                    if c > 0.0:
-                        continue
-                    cover = 1.0
-                    tstar = 0.5
-                else:
-                    disc = b * b - a * c
-                    if disc <= 0.0:
-                        continue
-                    sq = math.sqrt(disc)
-                    qq = -(b + sq) if b >= 0.0 else sq - b
-                    inv_a = 1.0 / a
-                    r1 = qq * inv_a
-                    r2 = c / qq
-                    cover = min(max(r1, r2), 1.0) - max(min(r1, r2), 0.0)
-                    if cover <= 0.0:
-                        continue
-                    tstar = min(max(-b * inv_a, 0.0), 1.0)
-                z = z0 + tstar * dz
-                if z > scene_z[row, col]:
-                    continue
-                u = ((qx - p0x) * n_x + ry * n_y) * z * inv_r * inv_fx
-                u = min(max(u, -1.0), 1.0)
-                v = tex_v0 + (tex_v1 - tex_v0) * tstar
-                _fetch(textures, layer, (u + 1.0) * 0.5, v, radiance)
-                k = cover * w_eff
-                out[row, col, 0] += np.float32(radiance[0] * k)
-                out[row, col, 1] += np.float32(radiance[1] * k)
-                out[row, col, 2] += np.float32(radiance[2] * k)
-                out[row, col, 3] += np.float32(k)
+                pcol[n_vis] = col
+                prow[n_vis] = row
+                n_vis += 1
+        _shade(n_vis, pcol, prow, pcov, ptst, p0x, p0y, b0x, b0y, z0, dz, inv_r, inv_fx, inv_fy,
+               n_x, n_y, tex_v0, tex_v1, w_eff, layer, textures, scene_z, radiance, out)  # fmt: skip
+
+
+@njit
+def _shade(n, pcol, prow, pcov, ptst, p0x, p0y, b0x, b0y, z0, dz, inv_r, inv_fx, inv_fy,
+           n_x, n_y, tex_v0, tex_v1, w_eff, layer, textures, scene_z, radiance, out):  # fmt: skip
+    """capsule.frag for the ``n`` pixel centres (pcol, prow) of one segment: the coverage
+    and t* branch-free over all of them (vectorised), then the depth test, fetch and sum."""
+    for j in range(n):
+        ddx = (pcol[j] + 0.5 - p0x) * inv_fx
+        ddy = (prow[j] + 0.5 - p0y) * inv_fy
+        ax_ = -z0 * inv_r * ddx
+        ay_ = -z0 * inv_r * ddy
+        bx_ = b0x - dz * inv_r * ddx
+        by_ = b0y - dz * inv_r * ddy
+        a = bx_ * bx_ + by_ * by_
+        b = ax_ * bx_ + ay_ * by_
+        c = ax_ * ax_ + ay_ * ay_ - 1.0
+        disc = b * b - a * c
+        sq = math.sqrt(max(disc, 0.0))
+        qq = -(b + sq) if b >= 0.0 else sq - b
+        moving = a >= STATIC_MOTION_SQ
+        inv_a = 1.0 / (a if moving else 1.0)
+        r1 = qq * inv_a
+        r2 = c / (qq if disc > 0.0 else 1.0)
+        cover_m = min(max(r1, r2), 1.0) - max(min(r1, r2), 0.0)
+        cover_m = cover_m if disc > 0.0 else 0.0
+        cover_s = 1.0 if c <= 0.0 else 0.0
+        pcov[j] = cover_m if moving else cover_s
+        ptst[j] = min(max(-b * inv_a, 0.0), 1.0) if moving else 0.5
+    for j in range(n):
+        cover = pcov[j]
+        if cover <= 0.0:
+            continue
+        tstar = ptst[j]
+        row = prow[j]
+        col = pcol[j]
+        z = z0 + tstar * dz
+        if z > scene_z[row, col]:
+            continue
+        qx = col + 0.5
+        ry = row + 0.5 - p0y
+        u = ((qx - p0x) * n_x + ry * n_y) * z * inv_r * inv_fx
+        u = min(max(u, -1.0), 1.0)
+        v = tex_v0 + (tex_v1 - tex_v0) * tstar
+        _fetch(textures, layer, (u + 1.0) * 0.5, v, radiance)
+        k = cover * w_eff
+        out[row, col, 0] += np.float32(radiance[0] * k)
+        out[row, col, 1] += np.float32(radiance[1] * k)
+        out[row, col, 2] += np.float32(radiance[2] * k)
+        out[row, col, 3] += np.float32(k)
 
 
 def raster_segments(
