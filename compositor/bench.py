@@ -13,7 +13,7 @@ It prints, as a table and optionally as JSON:
 * first-frame latency in a fresh process, cold (numba compiles the kernels into an empty
   cache) and warm (compiled kernels read from the cache), and the splash simulation of one
   1080p frame at 25 mm/h on its own (and its first stage, the new impacts);
-* one steady-state 1080p frame stage by stage (decode, streak geometry, splash droplets,
+* one steady-state 1080p frame stage by stage (decode, streak geometry and CPU raster, splash droplets,
   crowns, the droplet-deposition kernel, GL passes with composite and read-back, encode);
 * farm scaling: frames/s with 1 and 2 spawned worker processes, and the speed-up.
 
@@ -310,7 +310,7 @@ def impact_sampling_seconds(paths: dict, *, frames: int = 16, rain_rate: float =
 #: The stages of :func:`frame_stage_seconds`, in the order they run.
 FRAME_STAGES: tuple[str, ...] = (
     "decode",
-    "streak geometry",
+    "streaks: geometry and CPU raster",
     "splash droplets",
     "crowns",
     "droplet deposition (CPU kernel)",
@@ -330,8 +330,9 @@ def frame_stage_seconds(
     The plate is decoded to code values and the result encoded with rainify's settings, as
     ``run_job`` does for a video; "droplet deposition" is the droplets' split into capsules
     and point energies (``gl._paths.split_droplet_paths``: the numba kernel ``deposit_paths``
-    on the CPU), "streak geometry" the drops of the exposure and their capsules
-    (``DropField.batch``, ``gl.streaks.split_streaks``), "crowns" their sheets and the
+    on the CPU), "streaks: geometry and CPU raster" the drops of the exposure and their
+    capsules (``DropField.batch``, ``gl.streaks.split_streaks``) and, under software GL, their
+    rasterising on the CPU (``gl._raster``, as the prepare thread does), "crowns" their sheets and the
     triangles' packing (``gl.sheets.checked_sheets``), all parts of ``FrameRenderer.prepare``
     (which makes the streaks on a thread of their own meanwhile); "GL passes" is
     ``FrameRenderer.render_codes``.
@@ -375,8 +376,11 @@ def frame_stage_seconds(
                     spent.update({k: 0.0 for k in FRAME_STAGES if k != "encode"})
                 _, codes = timed("decode", next, plates)
                 # what prepare does, on this thread: the occlusion tiles, then the streaks
-                tiles = timed("streak geometry", renderer._occlusion, n)[1]
-                streaks, segments = timed("streak geometry", renderer._streaks, n, tiles)
+                scene_z, tiles = timed("streaks: geometry and CPU raster", renderer._occlusion, n)
+                # and, where the renderer rasterises streaks on the CPU, their layer
+                streaks, segments = timed(
+                    "streaks: geometry and CPU raster", renderer._streaks, n, tiles, scene_z
+                )
                 droplets, particles = timed("splash droplets", sim.droplets_for_exposure, n)
                 crowns = timed("crowns", sim.crowns_for_exposure, n)
                 sheets = timed("crowns", checked_sheets, *crowns.sheets()) if crowns.n_triangles else None
