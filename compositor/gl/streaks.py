@@ -124,6 +124,13 @@ def split_streaks(batch: StreakBatch, intrinsics, lens=None, depth_tiles=None) -
     return StreakSegments(data)
 
 
+def _same_depth(a: np.ndarray | None, b: np.ndarray) -> bool:
+    """Whether a layer rasterised against occlusion depth ``a`` is drawn against ``b``: the
+    same array, or (a depth sequence's map read again after the births of earlier frames
+    read theirs) an equal one (~3 ms at 1080p)."""
+    return a is b or (a is not None and a.shape == b.shape and np.array_equal(a, b))
+
+
 class StreakPass:
     """The streak pass of :class:`Renderer` (a mixin; see the module docstring).
 
@@ -224,7 +231,7 @@ class StreakPass:
         when it was made against this renderer's scene depth, else now), then uploaded into
         the target "rain" or returned, alpha clamped."""
         layer = segments.layer
-        if layer is None or segments.layer_depth is not self._scene_z:
+        if layer is None or not _same_depth(segments.layer_depth, self._scene_z):
             layer = raster_segments(segments.data, self._streak_textures, self._scene_z, self.intrinsics)
         if keep_on_gpu:
             self._target_pair("rain")[0].write(layer)

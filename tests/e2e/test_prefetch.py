@@ -108,3 +108,73 @@ def test_the_cpu_and_gl_streak_rasters_give_the_same_frame(small_street, tmp_pat
     assert np.abs(frames["cpu"].beauty - frames["gl"].beauty).max() < 1e-3
     # companion: the same comparison of a 5 % brighter rain fails
     assert abs(1.05 * cpu[..., :3].sum(dtype=np.float64) / gl[..., :3].sum(dtype=np.float64) - 1.0) > 1e-5
+
+
+def _depth_sequence_job(scene, tmp_path):
+    import shutil
+
+    for n in range(1, 7):
+        shutil.copy(scene["depth"], tmp_path / f"depth.{n:04d}.exr")
+    import dataclasses
+
+    return dataclasses.replace(_job(scene, tmp_path), depth=str(tmp_path / "depth.####.exr"))
+
+
+def _count_redraws(monkeypatch):
+    """Count the renderer's own CPU rasterisings (a prepared layer it could not use)."""
+    from compositor.gl import streaks
+
+    calls = []
+    original = streaks.raster_segments
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(streaks, "raster_segments", counted)
+    return calls
+
+
+@pytest.mark.parametrize("stale", [False, True])
+def test_a_depth_sequence_frame_drawn_after_the_next_was_prepared_uses_its_own_layer(
+    small_street, tmp_path, monkeypatch, stale
+):
+    """With a depth sequence, frame 3's streak layer is made against frame 3's occlusion depth
+    while frames 4 and the births' earlier frames are read: drawing frame 3 then uses the
+    prepared layer (its depth is equal to what the GL side draws against, though read
+    again), no second raster. The companion gives the layer another depth: the renderer
+    rasterises the segments again and draws the same image as a renderer that never
+    prepared them."""
+    scene = Scene.load(_depth_sequence_job(small_street, tmp_path))
+    assert not scene.depth.is_static
+    _, background = next(iter(scene.source.iter_frames([scene.index_of(3)])))
+    fresh = FrameRenderer(scene, streak_raster="cpu")
+    try:
+        expected = fresh.render(3, background)
+    finally:
+        fresh.release()
+    r = FrameRenderer(scene, streak_raster="cpu")
+    try:
+        inputs3 = r.prepare(3)
+        r.prepare(4)
+        if stale:
+            inputs3.streak_segments.layer = inputs3.streak_segments.layer * 2.0  # a wrong layer ...
+            inputs3.streak_segments.layer_depth = (
+                inputs3.streak_segments.layer_depth * 1.01
+            )  # ... of another depth
+        calls = _count_redraws(monkeypatch)
+        got = r.render(3, background, inputs3)
+    finally:
+        r.release()
+    assert len(calls) == (1 if stale else 0)
+    assert got.layers["rain"][..., 3].sum() > 1.0
+    np.testing.assert_array_equal(got.layers["rain"], expected.layers["rain"])
+
+
+def test_a_streamed_depth_sequence_draws_every_prepared_layer(small_street, tmp_path, monkeypatch):
+    scene = Scene.load(_depth_sequence_job(small_street, tmp_path))
+    calls = _count_redraws(monkeypatch)
+    frames = [f.number for f in render(scene, [1, 2, 3, 4, 5])]
+    assert frames == [1, 2, 3, 4, 5]
+    if FrameRenderer(scene).renderer.streak_raster == "cpu":
+        assert calls == []
