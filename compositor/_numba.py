@@ -137,6 +137,23 @@ def fast_exp(x):
     return p * _bits_f64((np.int64(k) + 1023) << 52)
 
 
+@njit
+def stable_key_order(key, n_keys):
+    """Indices 0..n-1 sorted by ``key`` (ints in [0, n_keys)), stably: a counting sort (the
+    kernels' tile orders, ``gl._paths._tile_order`` and ``gl._raster._tile_order``)."""
+    n = key.shape[0]
+    start = np.zeros(n_keys + 1, np.int64)
+    for i in range(n):
+        start[key[i] + 1] += 1
+    for c in range(n_keys):
+        start[c + 1] += start[c]
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[start[key[i]]] = i
+        start[key[i]] += 1
+    return order
+
+
 # ---------------------------------------------------------------- loading the cache early
 #: The kernels a render calls from Python, by module (their callees are linked into them:
 #: loading a caller's cached machine code needs none of theirs). :func:`load_cached_kernels`
@@ -242,5 +259,6 @@ __all__ = [
     "load_cached_kernels",
     "njit",
     "numba",
+    "stable_key_order",
     "start_loading_kernels",
 ]

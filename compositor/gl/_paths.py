@@ -62,7 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._numba import njit
+from .._numba import njit, stable_key_order
 from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, droplet_segments
 
 #: Largest spacing of the energy pieces along a sub-pixel droplet's projected path [px]
@@ -297,16 +297,7 @@ def _tile_order(pos, fx, fy, cx, cy, near, height, width):
                 row = min(max(int((fy * y / z + cy) // _ORDER_TILE_ROWS_PX), 0), n_keys // n_cols - 1)
                 key[i] = 1 + row * n_cols + col
                 break
-    start = np.zeros(n_keys + 1, np.int64)
-    for i in range(n):
-        start[key[i] + 1] += 1
-    for c in range(n_keys):
-        start[c + 1] += start[c]
-    order = np.empty(n, np.int64)
-    for i in range(n):
-        order[start[key[i]]] = i
-        start[key[i]] += 1
-    return order
+    return stable_key_order(key, n_keys)
 
 
 def droplet_parts(energy: float, path_px: float) -> int:

@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from .._numba import njit
+from .._numba import njit, stable_key_order
 from ._prep import MAX_SPREAD_ALPHA, MIN_SPLAT_RADIUS_PX, SEGMENT_DTYPE, STATIC_MOTION_SQ
 
 #: How far outside ``capsule.vert``'s quad the kernel still visits pixel centres [px]: a
@@ -81,6 +81,20 @@ def _fetch(textures, layer, u_tex, v_tex, out3):
 
 
 @njit
+def _interval(x_lo, x_hi, lo, hi, base, inv_slope, sloped):
+    """[x_lo, x_hi] cut to the x with ``lo <= base + x / inv_slope <= hi`` (a quad's pair of
+    parallel edges across a pixel row); without slope (``sloped`` False) the whole row or,
+    when ``base`` is outside [lo, hi], an empty interval."""
+    if sloped:
+        t1 = (lo - base) * inv_slope
+        t2 = (hi - base) * inv_slope
+        return max(x_lo, min(t1, t2)), min(x_hi, max(t1, t2))
+    if lo <= base <= hi:
+        return x_lo, x_hi
+    return 1.0, 0.0
+
+
+@njit
 def _tile_order(words, fx, fy, cx, cy, height, width):
     """Segment indices sorted (stably, counting sort) by the :data:`_ORDER_TILE_PX` tile of
     their projected start, so that consecutive segments touch nearby rows of the layer and
@@ -94,16 +108,7 @@ def _tile_order(words, fx, fy, cx, cy, height, width):
         col = min(max(int((fx * words[i, 0] / z + cx) // _ORDER_TILE_PX), 0), n_cols - 1)
         row = min(max(int((fy * words[i, 1] / z + cy) // _ORDER_TILE_PX), 0), n_rows - 1)
         key[i] = row * n_cols + col
-    start = np.zeros(n_rows * n_cols + 1, np.int64)
-    for i in range(n):
-        start[key[i] + 1] += 1
-    for c in range(n_rows * n_cols):
-        start[c + 1] += start[c]
-    order = np.empty(n, np.int64)
-    for i in range(n):
-        order[start[key[i]]] = i
-        start[key[i]] += 1
-    return order
+    return stable_key_order(key, n_rows * n_cols)
 
 
 @njit
@@ -186,24 +191,8 @@ def _raster(words, layers, textures, scene_z, fx, fy, cx, cy, min_radius_px, max
             # the pixel centres (x, qy) of this row inside the quad: x - p0x in [x_lo, x_hi],
             # from along = (x - p0x) dir_x + ry dir_y in [a_lo, a_hi] and
             # across = -(x - p0x) dir_y + ry dir_x in [c_lo, c_hi]
-            x_lo = -1.0e30
-            x_hi = 1.0e30
-            along_0 = ry * dir_y
-            if use_x:
-                t1 = (a_lo - along_0) * inv_dir_x
-                t2 = (a_hi - along_0) * inv_dir_x
-                x_lo = max(x_lo, min(t1, t2))
-                x_hi = min(x_hi, max(t1, t2))
-            elif not (a_lo <= along_0 <= a_hi):
-                continue
-            across_0 = ry * dir_x
-            if use_y:
-                t1 = (c_lo - across_0) * inv_ndir_y
-                t2 = (c_hi - across_0) * inv_ndir_y
-                x_lo = max(x_lo, min(t1, t2))
-                x_hi = min(x_hi, max(t1, t2))
-            elif not (c_lo <= across_0 <= c_hi):
-                continue
+            x_lo, x_hi = _interval(-1.0e30, 1.0e30, a_lo, a_hi, ry * dir_y, inv_dir_x, use_x)
+            x_lo, x_hi = _interval(x_lo, x_hi, c_lo, c_hi, ry * dir_x, inv_ndir_y, use_y)
             if x_hi < x_lo:
                 continue
             col_lo = max(0, int(math.ceil(p0x + x_lo - 0.5)))

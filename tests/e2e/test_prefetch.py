@@ -55,6 +55,15 @@ def test_inputs_of_another_frame_are_refused(small_street, tmp_path):
         renderer.release()
 
 
+def _rendered_alone(scene, number, background):
+    """Frame ``number`` drawn by a renderer of its own (streaks on the CPU), nothing prepared."""
+    fresh = FrameRenderer(scene, streak_raster="cpu")
+    try:
+        return fresh.render(number, background)
+    finally:
+        fresh.release()
+
+
 def test_a_drawn_frames_streak_buffer_is_reused_and_its_inputs_draw_again(small_street, tmp_path):
     """With the streaks rasterised on the CPU (gl._raster), prepare draws them into a recycled
     (H, W, 4) buffer: drawing the frame hands it back, the next frame's prepare reuses it
@@ -62,11 +71,7 @@ def test_a_drawn_frames_streak_buffer_is_reused_and_its_inputs_draw_again(small_
     scene = Scene.load(_job(small_street, tmp_path))
     backgrounds = dict(scene.source.iter_frames([scene.index_of(k) for k in (3, 4)]))
     bg3, bg4 = backgrounds[scene.index_of(3)], backgrounds[scene.index_of(4)]
-    fresh = FrameRenderer(scene, streak_raster="cpu")
-    try:
-        expected4 = fresh.render(4, bg4)
-    finally:
-        fresh.release()
+    expected4 = _rendered_alone(scene, 4, bg4)
     r = FrameRenderer(scene, streak_raster="cpu")
     try:
         inputs3 = r.prepare(3)
@@ -148,11 +153,7 @@ def test_a_depth_sequence_frame_drawn_after_the_next_was_prepared_uses_its_own_l
     scene = Scene.load(_depth_sequence_job(small_street, tmp_path))
     assert not scene.depth.is_static
     _, background = next(iter(scene.source.iter_frames([scene.index_of(3)])))
-    fresh = FrameRenderer(scene, streak_raster="cpu")
-    try:
-        expected = fresh.render(3, background)
-    finally:
-        fresh.release()
+    expected = _rendered_alone(scene, 3, background)
     r = FrameRenderer(scene, streak_raster="cpu")
     try:
         inputs3 = r.prepare(3)
