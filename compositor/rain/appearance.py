@@ -119,14 +119,29 @@ class StreakAppearance:
 
         The nearest tabulated azimuth and elevation; the phase is taken modulo ``n_phases``.
         """
-        el = self.view_elevation_deg(view_dirs_cam)
-        i_e = np.argmin(np.abs(el[:, None] - self.elevations_deg[None, :]), axis=1)
+        i_e = nearest_index(self.view_elevation_deg(view_dirs_cam), self.elevations_deg)
         i_a = 0
         if self.azimuths_deg.size > 1:
-            az = self.view_azimuth_deg(view_dirs_cam)
-            i_a = np.argmin(np.abs(az[:, None] - self.azimuths_deg[None, :]), axis=1)
+            i_a = nearest_index(self.view_azimuth_deg(view_dirs_cam), self.azimuths_deg)
         ph = np.mod(np.asarray(phase, dtype=np.int64), self.n_phases)
         return ((i_a * self.elevations_deg.size + i_e) * self.n_phases + ph).astype(np.int32)
+
+
+def nearest_index(values: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """(N,) int64: for each of ``values`` (N,) the index of the nearest entry of ``grid``
+    (G,), the first one on a tie: ``argmin(|values[:, None] - grid[None, :]|, axis=1)``.
+
+    By bisection for an increasing grid (the database's elevations and azimuths: half the time
+    than the (N, G) table for a frame's ~100k drops); by the table otherwise and for values
+    that are not finite (argmin's answer, 0).
+    """
+    v = np.asarray(values, np.float64)
+    g = np.asarray(grid, np.float64)
+    if g.size < 2 or not np.all(np.diff(g) > 0) or not np.all(np.isfinite(v)):
+        return np.argmin(np.abs(v[:, None] - g[None, :]), axis=1)
+    hi = np.minimum(np.searchsorted(g, v), g.size - 1)
+    lo = np.maximum(hi - 1, 0)
+    return np.where(np.abs(v - g[hi]) < np.abs(v - g[lo]), hi, lo)
 
 
 #: Largest spacing of the database's view azimuths [deg] (:func:`view_azimuths_deg`): the

@@ -125,3 +125,32 @@ def test_bad_settings_raise(kwargs, match):
     args.update(kwargs)
     with pytest.raises(SettingsError, match=match):
         build_streak_appearance(**args)
+
+
+def test_the_nearest_index_is_argmins_including_ties_and_the_ends():
+    from compositor.rain.appearance import nearest_index
+
+    rng = np.random.default_rng(5)
+    grid = np.array([-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0])
+    values = np.concatenate(
+        [
+            rng.uniform(-100.0, 100.0, 10_000),
+            grid,  # on the grid
+            0.5 * (grid[1:] + grid[:-1]),  # halfway: argmin takes the lower
+            [-1e9, 1e9],
+        ]
+    )
+    expected = np.argmin(np.abs(values[:, None] - grid[None, :]), axis=1)
+    np.testing.assert_array_equal(nearest_index(values, grid), expected)
+    # an unsorted grid and non-finite values take argmin's own answer
+    shuffled = grid[[3, 0, 6, 1, 5, 2, 4]]
+    np.testing.assert_array_equal(
+        nearest_index(values, shuffled), np.argmin(np.abs(values[:, None] - shuffled[None, :]), axis=1)
+    )
+    with_nan = np.array([np.nan, 10.0])
+    np.testing.assert_array_equal(nearest_index(with_nan, grid), [0, 3])
+    # companion: the "nearest" that takes the upper entry on ties differs from argmin
+    hi = np.minimum(np.searchsorted(grid, values), grid.size - 1)
+    lo = np.maximum(hi - 1, 0)
+    upper = np.where(np.abs(values - grid[hi]) <= np.abs(values - grid[lo]), hi, lo)
+    assert np.any(upper != expected)
