@@ -132,7 +132,7 @@ def nearest_index(values: np.ndarray, grid: np.ndarray) -> np.ndarray:
     (G,), the first one on a tie: ``argmin(|values[:, None] - grid[None, :]|, axis=1)``.
 
     By bisection for an increasing grid (the database's elevations and azimuths: half the time
-    than the (N, G) table for a frame's ~100k drops); by the table otherwise and for values
+    of the (N, G) table for a frame's ~100k drops, 6 against 12 ms); by the table otherwise and for values
     that are not finite (argmin's answer, 0).
     """
     v = np.asarray(values, np.float64)
