@@ -66,8 +66,9 @@ import moderngl
 import numpy as np
 
 from ..errors import SettingsError
+from ._copies import streak_copies
 from ._occlusion import cull_hidden_segments
-from ._prep import SEGMENT_ATTRIBUTES, SEGMENT_DTYPE, SEGMENT_FORMAT, pack_segments, streak_copies
+from ._prep import SEGMENT_ATTRIBUTES, SEGMENT_DTYPE, SEGMENT_FORMAT, pack_segments
 from ._programs import camera_program
 from ._raster import raster_segments
 from .batches import StreakBatch
@@ -107,7 +108,8 @@ def split_streaks(batch: StreakBatch, intrinsics, lens=None, depth_tiles=None) -
     :class:`~compositor.gl._lens.ThinLens` or None; each drop at its mid-exposure depth),
     near-clipped and packed (:func:`~compositor.gl._prep.pack_segments`), the thinned far
     drops as several thin copies, not one widened disc (issue 15 §1,
-    :func:`~compositor.gl._prep.streak_copies`), and, given ``depth_tiles`` (the
+    :func:`~compositor.gl._prep.streak_copies`, compiled in :mod:`compositor.gl._copies`),
+    and, given ``depth_tiles`` (the
     :func:`~compositor.gl._occlusion.depth_tile_maxima` of the occlusion depth drawn
     against), without the segments hidden behind the scene wherever they could be drawn
     (:func:`~compositor.gl._occlusion.cull_hidden_segments`: the same image, fewer

@@ -106,6 +106,7 @@ def _start_loading_kernels(job: RenderJob) -> None:
     on this thread. A job with neither streaks nor splashes calls none of them."""
     if not (job.streaks or (job.splashes and job.mask is not None)):
         return
+    import compositor.gl._copies  # noqa: F401
     import compositor.gl._occlusion  # noqa: F401
     import compositor.gl._paths  # noqa: F401
     import compositor.gl._raster  # noqa: F401
