@@ -78,7 +78,7 @@ from .targets import INITIAL_INSTANCES, GpuLayer, clamp_alpha_inplace, upload_in
 #: How :class:`StreakPass` rasterises the streak capsules: ``"gl"`` through the capsule
 #: shaders, ``"cpu"`` through :func:`~compositor.gl._raster.raster_segments` (the same image to
 #: float32 rounding), ``"auto"`` the CPU on software GL (llvmpipe: bound by its per-capsule
-#: set-up, ~4 microseconds a capsule on 2 cores against ~1 on one core on the CPU) and GL on a GPU.
+#: set-up, ~4 microseconds a capsule on 2 cores against ~2 on one core on the CPU) and GL on a GPU.
 STREAK_RASTERS = ("auto", "gl", "cpu")
 
 
@@ -94,7 +94,7 @@ class StreakSegments:
         unclamped) against the occlusion depth ``layer_depth``, for a renderer that draws its
         streaks on the CPU (``FrameRenderer.prepare`` makes it on its streak thread); the
         renderer uses it instead of rasterising ``data`` again when it draws against that
-        same depth array.
+        same depth array, or an equal one.
     layer_depth : (H, W) float32 ndarray or None
     """
 
