@@ -138,20 +138,9 @@ def _write(words, f32, counts, fx, fy, cx, cy, width, height, reflect, min_radiu
 
 
 def streak_copies(data: np.ndarray, fx: float, fy: float, image_px=None) -> np.ndarray:
-    """:func:`compositor.gl._prep.streak_copies` as one compiled pass (see the module docstring).
-
-    Parameters
-    ----------
-    data : (N,) ndarray of SEGMENT_DTYPE
-    fx, fy : float
-    image_px : (cx, cy, width, height), optional
-
-    Returns
-    -------
-    (M,) ndarray of SEGMENT_DTYPE
-        ``data`` itself when no segment needs copies; else the segments that need none, then
-        the copies.
-    """
+    """:func:`compositor.gl._prep.streak_copies` as one compiled pass (see the module
+    docstring): the same parameters, and the same (M,) SEGMENT_DTYPE result (``data`` itself
+    when no segment needs copies)."""
     if not data.shape[0]:
         return data
     data = np.ascontiguousarray(data)
