@@ -125,15 +125,13 @@ def _write(words, f32, counts, fx, fy, cx, cy, width, height, reflect, min_radiu
                     dy = -dy
             sx = dx * zm / fx
             sy = dy * zm / fy
-            for c in range(words.shape[1]):
+            for c in range(words.shape[1]):  # the segment as it is (depths, radius, v, layer) ...
                 out[k, c] = words[i, c]
             out_f32[k, 0] = np.float32(x0 + sx)
             out_f32[k, 1] = np.float32(y0 + sy)
-            out_f32[k, 2] = np.float32(z0 + 0.0)
             out_f32[k, 3] = np.float32(x1 + sx)
             out_f32[k, 4] = np.float32(y1 + sy)
-            out_f32[k, 5] = np.float32(z1 + 0.0)
-            out_f32[k, 7] = w_copy
+            out_f32[k, 7] = w_copy  # ... moved in its z-plane, with its share of the weight
             k += 1
 
 
