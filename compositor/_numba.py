@@ -45,6 +45,12 @@ import numpy as np  # noqa: E402
 #: ``error_model="numpy"``: a division by zero gives inf/NaN as in numpy, not an exception.
 njit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
+#: :data:`njit` for a small helper of a kernel's inner loop: inlined into its caller by numba
+#: itself (``inline="always"``, at numba's IR level), where LLVM's own heuristics left some
+#: such helpers as calls that pass every array argument's fields on the stack (measured in
+#: ``gl._paths``: ~25 instructions of call overhead for ~40 of work, docs/performance.md).
+njit_inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+
 
 # ---------------------------------------------------------------------- inline log and exp
 # libm's log and exp are calls LLVM cannot inline or vectorise, and cost 3x these on the
@@ -162,7 +168,7 @@ def stable_key_order(key, n_keys):
 RENDER_KERNELS: dict[str, tuple[str, ...]] = {
     "compositor.splash._sampler_kernels": ("sample_droplets",),
     "compositor.impacts._kernels": ("landing_ages", "exposure_positions", "crown_sheets"),
-    "compositor.gl._paths": ("_tile_order", "_walk"),
+    "compositor.gl._paths": ("_tile_order", "_in_order", "_walk"),
     "compositor.gl._occlusion": ("_visible",),
     "compositor.gl._raster": ("_tile_order", "_raster"),
     "compositor.gl._copies": ("_copy_counts", "_write"),

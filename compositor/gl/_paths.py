@@ -62,7 +62,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._numba import njit, stable_key_order
+from .._numba import njit, njit_inline, stable_key_order
+from ..splash import _buffers
 from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, droplet_segments
 
 #: Largest spacing of the energy pieces along a sub-pixel droplet's projected path [px]
@@ -128,7 +129,7 @@ def splitmix64(x: np.ndarray) -> np.ndarray:
         return z ^ (z >> np.uint64(31))
 
 
-@njit
+@njit_inline
 def _mix(x):
     z = x + np.uint64(_GOLDEN)
     z = (z ^ (z >> np.uint64(30))) * np.uint64(_MIX1)
@@ -136,7 +137,7 @@ def _mix(x):
     return z ^ (z >> np.uint64(31))
 
 
-@njit
+@njit_inline
 def _copy_offset(splash, copy, attempt, radius_px):
     """Offset [px] of copy ``copy`` (try ``attempt``) of a splash: uniform in the disc."""
     key = np.uint64(splash) * np.uint64(1_000_003) + np.uint64(copy * 8 + attempt)
@@ -159,7 +160,7 @@ def copy_offsets_numpy(splash: int, copies, radius_px: float) -> np.ndarray:
     return np.stack([rho * np.cos(2 * np.pi * u2), rho * np.sin(2 * np.pi * u2)], -1)
 
 
-@njit
+@njit_inline
 def _pieces_into(ax, ay, az, bx, by, bz, e_seg, fx, fy, cx, cy, near, n, buf, count):
     """Write the n energy pieces of segment a -> b (x, y [px, pixel centres at integers], z,
     e) into buf[count:count + n] (the caller made room); returns the new count. ``e_seg`` is
@@ -180,7 +181,7 @@ def _pieces_into(ax, ay, az, bx, by, bz, e_seg, fx, fy, cx, cy, near, n, buf, co
     return count
 
 
-@njit
+@njit_inline
 def _tent(energy, scene_z, x, y, z, e):
     """e shared among the four pixels around (x, y) by bilinear weights, depth-tested."""
     h, wd = energy.shape
@@ -205,7 +206,7 @@ def _tent(energy, scene_z, x, y, z, e):
             energy[row, col] += e * wx * wy
 
 
-@njit
+@njit_inline
 def _visible_weight(scene_z, x, y, z):
     """Sum of the tent weights at (x, y) of the pixels where a piece at depth z is visible."""
     h, wd = scene_z.shape
@@ -227,7 +228,7 @@ def _visible_weight(scene_z, x, y, z):
     return vis
 
 
-@njit
+@njit_inline
 def _tent_on_surface(energy, scene_z, x, y, z, e, depth_ratio):
     """e shared by bilinear weights among the pixels around (x, y) of the surface at depth z
     (z <= z_s <= depth_ratio z); returns the share of the tent that found no such pixel."""
@@ -254,7 +255,7 @@ def _tent_on_surface(energy, scene_z, x, y, z, e, depth_ratio):
     return 1.0 - placed
 
 
-@njit
+@njit_inline
 def _offset(x, y, z, splash, copy, radius_px, scene_z, depth_ratio):
     """The offset [px] of copy ``copy`` of splash ``splash`` for a droplet first seen at
     pixel (x, y) and depth z: the first of _COPY_TRIES candidates where the scene depth says
@@ -300,6 +301,29 @@ def _tile_order(pos, fx, fy, cx, cy, near, height, width):
     return stable_key_order(key, n_keys)
 
 
+@njit
+def _in_order(pos, order, radius, weight, splash_id, out_pos, out_radius, out_weight, out_key):
+    """Write the droplets ``order`` of (S, N, 3) positions and (N,) radius, weight and key
+    into (N, S, 3) droplet-major ``out_pos`` and (N,) ``out_radius``, ``out_weight``,
+    ``out_key``, in that order: what :func:`_walk` reads, laid out as it reads it.
+
+    In the tile order the (S, N, 3) layout puts a droplet's S samples 12 N bytes apart (3 MB
+    at 1080p) and the next droplet anywhere else: ~11 cache misses a droplet, each waited on
+    inside the walk's long loop body. This loop does nothing but the loads, so the core keeps
+    many misses in flight (docs/performance.md, the deposit's memory order).
+    """
+    n_sub = pos.shape[0]
+    for j in range(order.size):
+        i = order[j]
+        for k in range(n_sub):
+            out_pos[j, k, 0] = pos[k, i, 0]
+            out_pos[j, k, 1] = pos[k, i, 1]
+            out_pos[j, k, 2] = pos[k, i, 2]
+        out_radius[j] = radius[i]
+        out_weight[j] = weight[i]
+        out_key[j] = splash_id[i]
+
+
 def droplet_parts(energy: float, path_px: float) -> int:
     """How many parts a thinned droplet is drawn as (:data:`PART_PEAK_ALPHA`)."""
     return int(min(MAX_DROPLET_PARTS, max(1, math.ceil(energy / max(1.0, path_px) / PART_PEAK_ALPHA))))
@@ -308,16 +332,16 @@ def droplet_parts(energy: float, path_px: float) -> int:
 @njit
 def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, r_min, step, area,
           depth_ratio, copy_weight, part_peak, max_parts, max_radius, energy):  # fmt: skip
-    """One pass over the droplets ``order`` of (S, N, 3) positions: deposit their small
-    segments (each thinned droplet's parts) into energy; returns the large ones (M, 8): start
-    xyz, end xyz, radius, weight.
+    """One pass over the droplets ``order`` of (N, S, 3) positions (droplet-major,
+    :func:`_in_order`): deposit their small segments (each thinned droplet's parts) into
+    energy; returns the large ones (M, 8): start xyz, end xyz, radius, weight.
 
     Per droplet: its S samples are read once into locals; its pieces go into one reused
     buffer (with, for a thinned droplet, the share of each piece's in-place tent that is
     visible, computed once for all its parts). What a thinned droplet's parts cannot place
     where they moved is summed per piece and put in place once (the module docstring's rule).
     """
-    n_sub = pos.shape[0]
+    n_sub = pos.shape[1]
     f_min = min(fx, fy)
     inv_s = 1.0 / n_sub
     px = np.empty(n_sub)
@@ -334,9 +358,9 @@ def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, 
             continue
         k0 = -1  # first finite sample in front of the near plane
         for k in range(n_sub):
-            px[k] = pos[k, i, 0]
-            py[k] = pos[k, i, 1]
-            pz[k] = pos[k, i, 2]
+            px[k] = pos[i, k, 0]
+            py[k] = pos[i, k, 1]
+            pz[k] = pos[i, k, 2]
             ok[k] = np.isfinite(px[k]) and np.isfinite(py[k]) and np.isfinite(pz[k])
             if k0 < 0 and ok[k] and pz[k] >= near:
                 k0 = k
@@ -420,7 +444,9 @@ def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, 
         for q in range(n_pieces):
             e_tot += pieces[q, 3]
             if q:
-                path += math.hypot(pieces[q, 0] - pieces[q - 1, 0], pieces[q, 1] - pieces[q - 1, 1])
+                ddx = pieces[q, 0] - pieces[q - 1, 0]
+                ddy = pieces[q, 1] - pieces[q - 1, 1]
+                path += math.sqrt(ddx * ddx + ddy * ddy)
             pieces[q, 4] = _visible_weight(scene_z, pieces[q, 0], pieces[q, 1], pieces[q, 2])
             pieces[q, 5] = 0.0
         k_parts = int(min(max_parts, max(1, math.ceil(e_tot / max(1.0, path) / part_peak))))
@@ -518,6 +544,16 @@ def deposit_paths(
             MAX_DROPLET_PARTS, MAX_SPREAD_RADIUS_PX)  # fmt: skip
     pos = np.ascontiguousarray(pos)
     order = _tile_order(pos, float(fx), float(fy), float(cx), float(cy), float(near_m), *sz.shape)
+    # the droplets in that order, droplet-major, in recycled memory (no page faults a frame)
+    n_sub = pos.shape[0]
+    cols = _buffers.columns(
+        n,
+        [("pos", pos.dtype, 3 * n_sub), ("radius", np.float64, 0), ("weight", np.float64, 0), ("key", np.int64, 0)],
+    )
+    walked = cols["pos"].reshape(n, n_sub, 3)
+    _in_order(pos, order, radius, w, ids, walked, cols["radius"], cols["weight"], cols["key"])
+    pos, radius, w, ids = walked, cols["radius"], cols["weight"], cols["key"]
+    order = np.arange(n, dtype=np.int64)
     # the tile order cut into DEPOSIT_RUNS runs, dealt in turn to DEPOSIT_THREADS threads (this
     # one and the pool's; the kernel releases the GIL), each into its own energy map: the far
     # rows, where droplets are heavily thinned and drawn in many parts, are shared out. Always
