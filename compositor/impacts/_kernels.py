@@ -23,16 +23,16 @@ import math
 
 import numpy as np
 
-from .._numba import njit
+from .._numba import njit, njit_inline
 
 
-@njit
+@njit_inline
 def _in_view(pz, col, row, width, height):
     """``_ballistics._project``'s in-view test."""
     return pz > 0 and col >= 0 and col < width and row >= 0 and row < height
 
 
-@njit
+@njit_inline
 def _behind(pz, xn, yn, col, row, width, table, grazing_cos):
     """``_ballistics.surface_relation``'s behind test of an in-view point."""
     flat = np.int64(row) * width + np.int64(col)
@@ -49,7 +49,7 @@ def _behind(pz, xn, yn, col, row, width, table, grazing_cos):
     return pz > surface_z  # NaN (sky) compares False
 
 
-@njit
+@njit_inline
 def _exists_at(px, py, pz, age, landing, window, fx, fy, cx, cy, width, height, table, grazing_cos):
     """The reference's ``outside_view`` and last-step ``surface_relation`` at one point."""
     inv_z = 1.0 / pz
@@ -65,7 +65,7 @@ def _exists_at(px, py, pz, age, landing, window, fx, fy, cx, cy, width, height, 
     return True
 
 
-@njit
+@njit_inline
 def _stopped(p0, v0, half_g, i, age, fx, fy, cx, cy, width, height, table, grazing_cos):
     """``behind | outside`` of droplet ``i`` at ``age`` (the landing search's test)."""
     t = max(age, 0.0)
