@@ -548,7 +548,12 @@ def deposit_paths(
     n_sub = pos.shape[0]
     cols = _buffers.columns(
         n,
-        [("pos", pos.dtype, 3 * n_sub), ("radius", np.float64, 0), ("weight", np.float64, 0), ("key", np.int64, 0)],
+        [
+            ("pos", pos.dtype, 3 * n_sub),
+            ("radius", np.float64, 0),
+            ("weight", np.float64, 0),
+            ("key", np.int64, 0),
+        ],
     )
     walked = cols["pos"].reshape(n, n_sub, 3)
     _in_order(pos, order, radius, w, ids, walked, cols["radius"], cols["weight"], cols["key"])

@@ -276,6 +276,11 @@ def positive_normal(u, mean, std):
 
 
 # ---------------------------------------------------------------------- the droplets
+#: Columns of :func:`sample_droplets`' packed table rows.
+(_R_CDF_LO, _R_INV_WEIGHT, _R_MU_V, _R_SIGMA_V, _R_MU_T, _R_SIGMA_T, _R_SHAPE, _R_INV_SHAPE,
+ _R_CENTRE, _R_SIN_C, _R_COS_C) = range(11)  # fmt: skip
+_ROW_WIDTH = 11
+
 #: Droplets per chunk of :func:`sample_droplets`: its scratch rows (a few dozen bytes per
 #: droplet) stay in the core's L1 cache.
 CHUNK_DROPLETS = 256
@@ -474,12 +479,30 @@ def sample_droplets(
     t_inv_shape, t_sa, t_ca, phi, speed, theta = f[8], f[9], f[10], f[11], f[12], f[13]
     v0, v1, v2, radius_factor, facing, delta, t_sc = f[14], f[15], f[16], f[17], f[18], f[19], f[20]
     t_cc = np.empty(cap)
+    u0s = np.empty(cap)
+    qs = np.empty(cap, np.int64)  # the droplet's sector
     # Sine and cosine of each sub-bin's centre (the azimuth's by the addition theorem).
     sin_c = np.empty(centre_rad.size)
     cos_c = np.empty(centre_rad.size)
     for b in range(centre_rad.size):
         sin_c[b], cos_c[b] = sincos(centre_rad[b])
     a0_one = drop_radius_m[0] * _MEDIAN_RATIO if one_a0 else 0.0
+    # Each (inclination, sub-bin) row's table entries side by side (one index and one or two
+    # cache lines per droplet, where eleven arrays cost an address each).
+    rows = np.empty((cdf_lo.size, _ROW_WIDTH))
+    for g in range(cdf_lo.size):
+        b = g % n_bins
+        rows[g, _R_CDF_LO] = cdf_lo[g]
+        rows[g, _R_INV_WEIGHT] = inv_weight[g]
+        rows[g, _R_MU_V] = mu_v[g]
+        rows[g, _R_SIGMA_V] = sigma_v[g]
+        rows[g, _R_MU_T] = mu_theta[g]
+        rows[g, _R_SIGMA_T] = sigma_theta[g]
+        rows[g, _R_SHAPE] = shape_theta[g]
+        rows[g, _R_INV_SHAPE] = inv_shape_theta[g]
+        rows[g, _R_CENTRE] = centre_rad[b]
+        rows[g, _R_SIN_C] = sin_c[b]
+        rows[g, _R_COS_C] = cos_c[b]
 
     k = 0  # next output row
     i0 = 0  # the chunk's first droplet number in the call
@@ -494,7 +517,16 @@ def sample_droplets(
         total += x
     while i0 < total:
         n = min(cap, total - i0)
-        # 1. Uniforms, sub-bin, azimuth, table rows.
+        # 1. Uniforms (a sweep of their own: a droplet's words are independent of the walk,
+        # so many droplets' multiplications overlap), then the walk, sub-bin, azimuth, rows.
+        for j in range(n):
+            c = np.uint64(i0 + j)
+            w0 = _word(key, c + c)
+            w1 = _word(key, c + c + _ONE_U64)
+            u0s[j] = _high(w0)
+            u2[j] = _low(w0)
+            u1[j] = _high(w1)
+            u3[j] = _low(w1)
         for j in range(n):
             while left == 0:
                 s += 1
@@ -506,15 +538,15 @@ def sample_droplets(
             left -= 1
             nth[j] = nth_e
             nth_e += 1
+            ev[j] = e
+            qs[j] = s
+        # (the walk alone above: its branches at each sector's end no longer flush the rest)
+        for j in range(n):
+            e = ev[j]
+            s = qs[j]
             ui = 0 if inv.size == 0 else inv[e]
             q = ui * n_sectors + s
-            c = np.uint64(i0 + j)
-            w0 = _word(key, c + c)
-            w1 = _word(key, c + c + _ONE_U64)
-            u0 = _high(w0)
-            u2[j] = _low(w0)
-            u1[j] = _high(w1)
-            u3[j] = _low(w1)
+            u0 = u0s[j]
             # Sub-bin by the inverse of the sector's sub-bin CDF; where u0 falls inside the
             # sub-bin's share of it places the azimuth inside the sub-bin.
             sub = 0
@@ -523,22 +555,21 @@ def sample_droplets(
                     sub += 1
             b = s * k_sub + sub
             g = ui * n_bins + b
-            r = (u0 - cdf_lo[g]) * inv_weight[g]
+            r = (u0 - rows[g, _R_CDF_LO]) * rows[g, _R_INV_WEIGHT]
             if r > _ONE_BELOW:
                 r = _ONE_BELOW
             dl = (r - 0.5) * subbin_rad
             delta[j] = dl
-            phi[j] = centre_rad[b] + dl
-            t_sc[j] = sin_c[b]
-            t_cc[j] = cos_c[b]
-            ev[j] = e
+            phi[j] = rows[g, _R_CENTRE] + dl
+            t_sc[j] = rows[g, _R_SIN_C]
+            t_cc[j] = rows[g, _R_COS_C]
             bb[j] = b
-            t_mu_v[j] = mu_v[g]
-            t_sigma_v[j] = sigma_v[g]
-            t_mu_t[j] = mu_theta[g]
-            t_sigma_t[j] = sigma_theta[g]
-            t_shape[j] = shape_theta[g]
-            t_inv_shape[j] = inv_shape_theta[g]
+            t_mu_v[j] = rows[g, _R_MU_V]
+            t_sigma_v[j] = rows[g, _R_SIGMA_V]
+            t_mu_t[j] = rows[g, _R_MU_T]
+            t_sigma_t[j] = rows[g, _R_SIGMA_T]
+            t_shape[j] = rows[g, _R_SHAPE]
+            t_inv_shape[j] = rows[g, _R_INV_SHAPE]
             ea = 0 if one_alpha else e
             t_sa[j] = sin_a[ea]
             t_ca[j] = cos_a[ea]
@@ -608,26 +639,34 @@ def sample_droplets(
             v2[j] = v * st
         # 3b. The outputs: straight copies (vectorised) when the chunk dropped none.
         if n_drop == 0:
+            # views of the chunk's rows, indexed by the loop counter (which LLVM knows is not
+            # negative: no index wrap-around per store)
+            o_event = event_out[k : k + n]
+            o_droplet = droplet_out[k : k + n]
+            o_phi = phi_deg_out[k : k + n]
+            o_theta = theta_out[k : k + n]
+            o_speed = speed_out[k : k + n]
+            o_vl = vl_out[k : k + n]
+            o_radius = radius_out[k : k + n]
             for j in range(n):
-                kk = k + j
                 ej = ev[j]
-                event_out[kk] = ej
-                droplet_out[kk] = nth[j] - (shift if ej == shift_event else 0)
+                o_event[j] = ej
+                o_droplet[j] = nth[j] - (shift if ej == shift_event else 0)
                 pd = phi[j] * _RAD_TO_DEG
-                phi_deg_out[kk] = pd + 360.0 if pd <= -180.0 else pd  # (-180, 180]
-                theta_out[kk] = theta[j]
-                speed_out[kk] = speed[j] * 1.0e-3
-                vl_out[kk, 0] = v0[j]
-                vl_out[kk, 1] = v1[j]
-                vl_out[kk, 2] = v2[j]
-                radius_out[kk] = radius_factor[j] * (a0_one if one_a0 else drop_radius_m[ej] * _MEDIAN_RATIO)
+                o_phi[j] = pd + 360.0 if pd <= -180.0 else pd  # (-180, 180]
+                o_theta[j] = theta[j]
+                o_speed[j] = speed[j] * 1.0e-3
+                o_vl[j, 0] = v0[j]
+                o_vl[j, 1] = v1[j]
+                o_vl[j, 2] = v2[j]
+                o_radius[j] = radius_factor[j] * (a0_one if one_a0 else drop_radius_m[ej] * _MEDIAN_RATIO)
             if rotate:
+                o_vw = vw_out[k : k + n]
                 for j in range(n):
-                    kk = k + j
                     ej = ev[j]
                     for cc in range(3):
                         fc = frame[cc]
-                        vw_out[kk, cc] = v0[j] * fc[0, ej] + v1[j] * fc[1, ej] + v2[j] * fc[2, ej]
+                        o_vw[j, cc] = v0[j] * fc[0, ej] + v1[j] * fc[1, ej] + v2[j] * fc[2, ej]
             k += n
         else:
             for j in range(n):
