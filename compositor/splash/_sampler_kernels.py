@@ -96,6 +96,27 @@ _C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015
 _C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
 
 
+#: 2^52 + 1023: added to an integer-valued float64 k (|k| < 1023), its bits' low 11 hold the
+#: biased exponent k + 1023 (and subtracted from such bits, the exponent of a float64 as a
+#: float64): the exponent arithmetic below stays in float64 and vectorises (AVX2 has no
+#: conversion between float64 and int64 vectors; LLVM made each one two scalar ones).
+_EXP_MAGIC = 4503599627371519.0
+_EXP_MAGIC_BITS = 0x4330000000000000
+
+
+@njit_fma
+def _by_quadrant(k, s, c):
+    """(sin x, cos x) from the sine and cosine (s, c) of x - k pi / 2, k integer-valued:
+    the quadrant ``k mod 4`` as a float (exact), by selects (vectorisable, no int conversion)."""
+    q = k - 4.0 * np.floor(0.25 * k)  # 0, 1, 2 or 3
+    odd = q == 1.0 or q == 3.0
+    sq = c if odd else s
+    cq = s if odd else c
+    sin_x = -sq if q >= 2.0 else sq
+    cos_x = -cq if (q == 1.0 or q == 2.0) else cq
+    return sin_x, cos_x
+
+
 @njit_fma
 def sincos(x):
     """(sin x, cos x) of a float64 |x| < 1e6 (see above), to ~1e-16 absolute."""
@@ -104,12 +125,7 @@ def sincos(x):
     z = r * r
     s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
     c = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
-    q = np.int64(k) & 3
-    sq = c if (q & 1) else s
-    cq = s if (q & 1) else c
-    sin_x = -sq if (q & 2) else sq
-    cos_x = -cq if ((q + 1) & 2) else cq
-    return sin_x, cos_x
+    return _by_quadrant(k, s, c)
 
 
 @njit_fma
@@ -134,12 +150,7 @@ def sincos_turn(u):
     k = np.rint(t)
     r = (t - k) * (0.5 * math.pi)
     s, c = _sincos_poly(r)
-    q = np.int64(k) & 3
-    sq = c if (q & 1) else s
-    cq = s if (q & 1) else c
-    sin_x = -sq if (q & 2) else sq
-    cos_x = -cq if ((q + 1) & 2) else cq
-    return sin_x, cos_x
+    return _by_quadrant(k, s, c)
 
 
 #: Below this |t|, :func:`_expm1_law` sums its Taylor series to t^6 (the first omitted term,
@@ -168,18 +179,17 @@ _EXP_SMALL_LIMIT = 700.0
 def _log_law(x):
     """log of a positive, normal, finite float64 to ~2e-9 relative (``fast_log``, series to s^9)."""
     bits = _f64_bits(x)
-    e = ((bits >> 52) & 0x7FF) - 1023
+    ef = _bits_f64(_EXP_MAGIC_BITS | ((bits >> 52) & 0x7FF)) - _EXP_MAGIC  # the exponent
     m = _bits_f64((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)
     big = m > _SQRT2
     m = m * 0.5 if big else m
-    e = e + 1 if big else e
+    ef = ef + 1.0 if big else ef
     s = (m - 1.0) / (m + 1.0)
     s2 = s * s
     p = 1.0 / 9.0
     p = p * s2 + 1.0 / 7.0
     p = p * s2 + 1.0 / 5.0
     p = p * s2 + 1.0 / 3.0
-    ef = np.float64(e)
     return ef * _LN2_HI + (2.0 * s + (2.0 * s * s2 * p + ef * _LN2_LO))
 
 
@@ -197,7 +207,7 @@ def _exp_core(x):
     q = q * r + 0.5
     q = q * r + 1.0
     q = q * r + 1.0
-    return q * _bits_f64((np.int64(k) + 1023) << 52)
+    return q * _bits_f64(_f64_bits(k + _EXP_MAGIC) << 52)  # 2^k: |k| <= 1010
 
 
 @njit_fma
