@@ -348,6 +348,8 @@ def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, 
     py = np.empty(n_sub)
     pz = np.empty(n_sub)
     ok = np.zeros(n_sub, np.bool_)
+    qx = np.empty(n_sub)
+    qy = np.empty(n_sub)
     pieces = np.empty((1024, 6))  # x, y, z, e, visible share, energy kept in place
     out = np.empty((64, 8))
     m = 0
@@ -364,6 +366,11 @@ def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, 
             ok[k] = np.isfinite(px[k]) and np.isfinite(py[k]) and np.isfinite(pz[k])
             if k0 < 0 and ok[k] and pz[k] >= near:
                 k0 = k
+            # its image position at the near-clipped depth, which the piece counts of the one
+            # or two segments it ends take (the same divisions, made once)
+            zc = max(pz[k], near)
+            qx[k] = fx * px[k] / zc
+            qy[k] = fy * py[k] / zc
         e_r = 4.0 * w * fx * fy * r * r
         n_pieces = 0
         for k in range(n_sub):
@@ -374,11 +381,14 @@ def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, 
             # the segments this sample starts (droplet_segments' four cases, same shares:
             # interior, head extension, tail extension, isolated)
             for case in range(4):
+                a_k = k  # the sample each end is (-1: an extension's end)
+                b_k = k
                 if case == 0:
                     if not next_ok:
                         continue
                     ax, ay, az = px[k], py[k], pz[k]
                     bx, by, bz = px[k + 1], py[k + 1], pz[k + 1]
+                    b_k = k + 1
                     share = inv_s
                 elif case == 1:
                     if prev_ok or not next_ok:
@@ -387,6 +397,7 @@ def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, 
                     ax = bx - 0.5 * (px[k + 1] - bx)
                     ay = by - 0.5 * (py[k + 1] - by)
                     az = bz - 0.5 * (pz[k + 1] - bz)
+                    a_k = -1
                     share = 0.5 * inv_s
                 elif case == 2:
                     if not prev_ok or next_ok:
@@ -395,6 +406,7 @@ def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, 
                     bx = ax + 0.5 * (ax - px[k - 1])
                     by = ay + 0.5 * (ay - py[k - 1])
                     bz = az + 0.5 * (az - pz[k - 1])
+                    b_k = -1
                     share = 0.5 * inv_s
                 else:
                     if prev_ok or next_ok:
@@ -421,9 +433,12 @@ def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, 
                     m += 1
                     continue
                 # projected length (at the clipped ends' depths, for the piece count only)
-                zpa, zpb = max(az, near), max(bz, near)
-                dx = fx * bx / zpb - fx * ax / zpa
-                dy = fy * by / zpb - fy * ay / zpa
+                qax = qx[a_k] if a_k >= 0 else fx * ax / max(az, near)
+                qay = qy[a_k] if a_k >= 0 else fy * ay / max(az, near)
+                qbx = qx[b_k] if b_k >= 0 else fx * bx / max(bz, near)
+                qby = qy[b_k] if b_k >= 0 else fy * by / max(bz, near)
+                dx = qbx - qax
+                dy = qby - qay
                 n_seg = max(1, int(math.ceil(math.sqrt(dx * dx + dy * dy) / step)))
                 if n_pieces + n_seg > pieces.shape[0]:
                     grown = np.empty((2 * (n_pieces + n_seg), 6))
