@@ -172,6 +172,7 @@ RENDER_KERNELS: dict[str, tuple[str, ...]] = {
     "compositor.gl._occlusion": ("_visible",),
     "compositor.gl._raster": ("_tile_order", "_raster"),
     "compositor.gl._copies": ("_copy_counts", "_write"),
+    "compositor.rain._kernels": ("slab_streaks",),
     "compositor.scene._normals": ("normals_areas_kernel",),
     "compositor.io._hole_lines": ("line_estimates",),
 }

@@ -320,6 +320,35 @@ class DropField:
                     pts.append(corners[i] + s * (corners[j] - corners[i]))
         return np.array(pts).reshape(-1, 3)
 
+    def _batch_compiled(self, time_open_s: float, exposure_s: float, appearance) -> StreakBatch:
+        """:meth:`batch` of a static camera through :func:`._kernels.slab_streaks`."""
+        from . import _kernels
+
+        axes = _appearance_axes(appearance)
+        if axes is None or not (_increasing(axes[6]) and _increasing(axes[7])):
+            # an appearance of its own kind (its own layer_for), or grids nearest_index
+            # searches by its table
+            return self.batch(time_open_s, exposure_s, appearance, backend="numpy")
+        k = self.intrinsics
+        n = sum(len(s.diameter_mm) for s in self._slabs)
+        start = np.empty((n, 3), np.float32)
+        end = np.empty((n, 3), np.float32)
+        radius = np.empty(n, np.float32)
+        layer = np.empty(n, np.int32)
+        weight = np.empty(n, np.float32)
+        m = 0
+        for s in self._slabs:
+            m = _kernels.slab_streaks(
+                s.start_f_m, s.velocity_cam_m_s, self.frame, s.box_lo_m, s.box_size_m, s.wrap_axes,
+                time_open_s, exposure_s, float(self.near_m), float(self.far_m),
+                float(k.fx), float(k.fy), float(k.cx), float(k.cy), int(k.width), int(k.height),
+                s.diameter_mm, s.phase0, float(s.weight), *axes,
+                start, end, radius, layer, weight, m,
+            )  # fmt: skip
+        if not self._slabs:
+            return StreakBatch.empty()
+        return StreakBatch(start[:m], end[:m], radius[:m], layer[:m], weight[:m])
+
     # -- queries --------------------------------------------------------------------------
     @property
     def slab_keep_fractions(self) -> np.ndarray:
@@ -350,6 +379,7 @@ class DropField:
         *,
         camera_from_shot_open_m=None,
         camera_from_shot_close_m=None,
+        backend: str = "kernel",
     ) -> StreakBatch:
         """The streaks of one exposure.
 
@@ -366,6 +396,11 @@ class DropField:
             shutter open and at shutter close (both or neither). The streak starts at the
             drop's shutter-open position in the shutter-open camera and ends at its
             shutter-close position in the shutter-close camera.
+        backend : {"kernel", "numpy"}
+            A static camera's streaks through the compiled pass
+            (:func:`compositor.rain._kernels.slab_streaks`, one loop per drop) or the numpy
+            arrays below, its reference (the tests compare them); a moving camera's always
+            take numpy.
 
         Returns
         -------
@@ -383,6 +418,10 @@ class DropField:
                 raise ValueError("give the camera at shutter open and at shutter close, or neither")
             m_open = np.asarray(camera_from_shot_open_m, dtype=np.float64)
             m_close = np.asarray(camera_from_shot_close_m, dtype=np.float64)
+        if backend not in ("kernel", "numpy"):
+            raise ValueError(f"backend must be 'kernel' or 'numpy', got {backend!r}")
+        if backend == "kernel" and not moving:
+            return self._batch_compiled(float(time_open_s), float(exposure_s), appearance)
         starts, ends, radii, weights, layers = [], [], [], [], []
         for s in self._slabs:
             p0 = self._slab_positions(s, time_open_s)
@@ -424,6 +463,36 @@ class DropField:
             np.concatenate(layers).astype(np.int32),
             np.concatenate(weights).astype(np.float32),
         )
+
+
+def _appearance_axes(appearance) -> tuple:
+    """What :func:`._kernels.slab_streaks` reads of a ``StreakAppearance`` (or of None): whether
+    to choose layers, the phases, period, fall direction, azimuth axes and the two grids; None
+    for any other object with a ``layer_for`` (the kernel only knows the database's rule)."""
+    from .appearance import StreakAppearance, _perp_unit
+
+    if appearance is None:
+        z3, one = np.zeros(3), np.zeros(1)
+        return False, 1, 1.0, z3, z3, z3, one, one
+    if type(appearance).layer_for is not StreakAppearance.layer_for:
+        return None
+
+    fall = np.asarray(appearance.fall_dir_cam, np.float64)
+    h = _perp_unit(np.array([0.0, 0.0, 1.0]), fall, np.array([1.0, 0.0, 0.0]))
+    return (
+        True,
+        int(appearance.n_phases),
+        float(appearance.oscillation_period_s),
+        np.ascontiguousarray(fall),
+        np.ascontiguousarray(h),
+        np.ascontiguousarray(np.cross(fall, h)),
+        np.ascontiguousarray(appearance.elevations_deg, np.float64),
+        np.ascontiguousarray(appearance.azimuths_deg, np.float64),
+    )
+
+
+def _increasing(grid: np.ndarray) -> bool:
+    return grid.size < 2 or bool(np.all(np.diff(grid) > 0))
 
 
 def _water_fill_cap(expected: np.ndarray, budget: float) -> float:
