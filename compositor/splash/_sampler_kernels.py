@@ -426,11 +426,14 @@ def sample_droplets(
 ):
     """Draw and write every droplet of a sampler call; returns how many were kept.
 
-    Chunks of :data:`CHUNK_DROPLETS` droplets in four steps: the uniforms, sub-bin, azimuth
-    and table look-ups (scalar: gathers); the transforms (:func:`_transform_chunk`, six
-    vectorised sweeps); the rare redraws, in place (scalar: branches); the outputs, a straight
-    vectorised copy when the chunk dropped no droplet (else a scalar loop that compacts them).
-    In one loop the transforms' long dependency chains made it latency-bound (3-4x slower).
+    Chunks of :data:`CHUNK_DROPLETS` droplets in four steps: the uniforms (a sweep of their
+    own), the walk over (event, sector) (another: its branch at each sector's end mispredicts),
+    then sub-bin, azimuth and the packed table row (scalar: gathers); the transforms
+    (:func:`_transform_chunk`, six vectorised sweeps); the rare redraws, in place (scalar:
+    branches); the outputs, a straight vectorised copy through views of the chunk's rows when
+    the chunk dropped no droplet (else a scalar loop that compacts them). In one loop the
+    transforms' long dependency chains made it latency-bound (3-4x slower); splitting the
+    first step and packing the table rows took ~8 % more off (docs/performance.md).
 
     Parameters
     ----------
