@@ -47,8 +47,10 @@ njit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 #: :data:`njit` for a small helper of a kernel's inner loop: inlined into its caller by numba
 #: itself (``inline="always"``, at numba's IR level), where LLVM's own heuristics left some
-#: such helpers as calls that pass every array argument's fields on the stack (measured in
-#: ``gl._paths``: ~25 instructions of call overhead for ~40 of work, docs/performance.md).
+#: such helpers as calls that pass every array argument's fields on the stack and count its
+#: references (``gl._paths``' deposition at 1080p, 100 mm/h, two threads: 0.390 -> 0.179 s;
+#: docs/performance.md, "Issue 17, instruction-level profiles"). numba's cache keys a caller
+#: by its own file only: an edit to an inlined helper in another file needs the cache cleared.
 njit_inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 
 

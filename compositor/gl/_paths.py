@@ -310,7 +310,7 @@ def _in_order(pos, order, radius, weight, splash_id, out_pos, out_radius, out_we
     In the tile order the (S, N, 3) layout puts a droplet's S samples 12 N bytes apart (3 MB
     at 1080p) and the next droplet anywhere else: ~11 cache misses a droplet, each waited on
     inside the walk's long loop body. This loop does nothing but the loads, so the core keeps
-    many misses in flight (docs/performance.md, the deposit's memory order).
+    many misses in flight (docs/performance.md, "Issue 17, instruction-level profiles").
     """
     n_sub = pos.shape[0]
     for j in range(order.size):
