@@ -372,80 +372,90 @@ def _walk(pos, order, radius, weight, splash_id, fx, fy, cx, cy, scene_z, near, 
             qx[k] = fx * px[k] / zc
             qy[k] = fy * py[k] / zc
         e_r = 4.0 * w * fx * fy * r * r
-        n_pieces = 0
-        for k in range(n_sub):
-            if not ok[k]:
-                continue
-            prev_ok = k > 0 and ok[k - 1]
-            next_ok = k + 1 < n_sub and ok[k + 1]
-            # the segments this sample starts (droplet_segments' four cases, same shares:
-            # interior, head extension, tail extension, isolated)
-            for case in range(4):
-                a_k = k  # the sample each end is (-1: an extension's end)
-                b_k = k
-                if case == 0:
-                    if not next_ok:
-                        continue
-                    ax, ay, az = px[k], py[k], pz[k]
-                    bx, by, bz = px[k + 1], py[k + 1], pz[k + 1]
-                    b_k = k + 1
-                    share = inv_s
-                elif case == 1:
-                    if prev_ok or not next_ok:
-                        continue
-                    bx, by, bz = px[k], py[k], pz[k]
-                    ax = bx - 0.5 * (px[k + 1] - bx)
-                    ay = by - 0.5 * (py[k + 1] - by)
-                    az = bz - 0.5 * (pz[k + 1] - bz)
-                    a_k = -1
-                    share = 0.5 * inv_s
-                elif case == 2:
-                    if not prev_ok or next_ok:
-                        continue
-                    ax, ay, az = px[k], py[k], pz[k]
-                    bx = ax + 0.5 * (ax - px[k - 1])
-                    by = ay + 0.5 * (ay - py[k - 1])
-                    bz = az + 0.5 * (az - pz[k - 1])
-                    b_k = -1
-                    share = 0.5 * inv_s
-                else:
-                    if prev_ok or next_ok:
-                        continue
-                    ax, ay, az = px[k], py[k], pz[k]
-                    bx, by, bz = ax, ay, az
-                    share = inv_s
-                z_far = max(az, bz)
-                if z_far < near:
+        # The droplet's segments into pieces. The buffer is never replaced inside this loop (a
+        # replaced array is reference-counted at every use: ~8 % of the walk); a droplet whose
+        # pieces do not fit is counted, given a buffer twice its need, and done again from the
+        # start (its capsule rows too: m goes back).
+        m0 = m
+        for _attempt in range(2):
+            n_pieces = 0
+            need = 0  # pieces the segments ask for (>= n_pieces: some fall before the near plane)
+            for k in range(n_sub):
+                if not ok[k]:
                     continue
-                if f_min * r / z_far >= r_min:
-                    if m == out.shape[0]:
-                        grown = np.empty((2 * m, 8))
-                        grown[:m] = out
-                        out = grown
-                    out[m, 0] = ax
-                    out[m, 1] = ay
-                    out[m, 2] = az
-                    out[m, 3] = bx
-                    out[m, 4] = by
-                    out[m, 5] = bz
-                    out[m, 6] = r
-                    out[m, 7] = w * share
-                    m += 1
-                    continue
-                # projected length (at the clipped ends' depths, for the piece count only)
-                qax = qx[a_k] if a_k >= 0 else fx * ax / max(az, near)
-                qay = qy[a_k] if a_k >= 0 else fy * ay / max(az, near)
-                qbx = qx[b_k] if b_k >= 0 else fx * bx / max(bz, near)
-                qby = qy[b_k] if b_k >= 0 else fy * by / max(bz, near)
-                dx = qbx - qax
-                dy = qby - qay
-                n_seg = max(1, int(math.ceil(math.sqrt(dx * dx + dy * dy) / step)))
-                if n_pieces + n_seg > pieces.shape[0]:
-                    grown = np.empty((2 * (n_pieces + n_seg), 6))
-                    grown[:n_pieces] = pieces[:n_pieces]
-                    pieces = grown
-                n_pieces = _pieces_into(ax, ay, az, bx, by, bz, e_r * share, fx, fy, cx, cy, near, n_seg,
-                                        pieces, n_pieces)  # fmt: skip
+                prev_ok = k > 0 and ok[k - 1]
+                next_ok = k + 1 < n_sub and ok[k + 1]
+                # the segments this sample starts (droplet_segments' four cases, same shares:
+                # interior, head extension, tail extension, isolated)
+                for case in range(4):
+                    a_k = k  # the sample each end is (-1: an extension's end)
+                    b_k = k
+                    if case == 0:
+                        if not next_ok:
+                            continue
+                        ax, ay, az = px[k], py[k], pz[k]
+                        bx, by, bz = px[k + 1], py[k + 1], pz[k + 1]
+                        b_k = k + 1
+                        share = inv_s
+                    elif case == 1:
+                        if prev_ok or not next_ok:
+                            continue
+                        bx, by, bz = px[k], py[k], pz[k]
+                        ax = bx - 0.5 * (px[k + 1] - bx)
+                        ay = by - 0.5 * (py[k + 1] - by)
+                        az = bz - 0.5 * (pz[k + 1] - bz)
+                        a_k = -1
+                        share = 0.5 * inv_s
+                    elif case == 2:
+                        if not prev_ok or next_ok:
+                            continue
+                        ax, ay, az = px[k], py[k], pz[k]
+                        bx = ax + 0.5 * (ax - px[k - 1])
+                        by = ay + 0.5 * (ay - py[k - 1])
+                        bz = az + 0.5 * (az - pz[k - 1])
+                        b_k = -1
+                        share = 0.5 * inv_s
+                    else:
+                        if prev_ok or next_ok:
+                            continue
+                        ax, ay, az = px[k], py[k], pz[k]
+                        bx, by, bz = ax, ay, az
+                        share = inv_s
+                    z_far = max(az, bz)
+                    if z_far < near:
+                        continue
+                    if f_min * r / z_far >= r_min:
+                        if m == out.shape[0]:
+                            grown = np.empty((2 * m, 8))
+                            grown[:m] = out
+                            out = grown
+                        out[m, 0] = ax
+                        out[m, 1] = ay
+                        out[m, 2] = az
+                        out[m, 3] = bx
+                        out[m, 4] = by
+                        out[m, 5] = bz
+                        out[m, 6] = r
+                        out[m, 7] = w * share
+                        m += 1
+                        continue
+                    # projected length (at the clipped ends' depths, for the piece count only)
+                    qax = qx[a_k] if a_k >= 0 else fx * ax / max(az, near)
+                    qay = qy[a_k] if a_k >= 0 else fy * ay / max(az, near)
+                    qbx = qx[b_k] if b_k >= 0 else fx * bx / max(bz, near)
+                    qby = qy[b_k] if b_k >= 0 else fy * by / max(bz, near)
+                    dx = qbx - qax
+                    dy = qby - qay
+                    n_seg = max(1, int(math.ceil(math.sqrt(dx * dx + dy * dy) / step)))
+                    need += n_seg
+                    if need > pieces.shape[0]:  # no room: counted, written on the second attempt
+                        continue
+                    n_pieces = _pieces_into(ax, ay, az, bx, by, bz, e_r * share, fx, fy, cx, cy, near, n_seg,
+                                            pieces, n_pieces)  # fmt: skip
+            if need <= pieces.shape[0]:
+                break
+            pieces = np.empty((2 * need, 6))
+            m = m0
         if n_pieces == 0:
             continue
         if w <= copy_weight:  # not thinned (or lightly): in place

@@ -123,6 +123,43 @@ def test_numba_kernel_matches_the_numpy_reference(camera):
     np.testing.assert_allclose(rows(s1, e1, r1, w1), rows(s2, e2, r2, w2), rtol=1e-7, atol=1e-9)
 
 
+def test_droplets_with_more_pieces_than_the_first_buffer(camera):
+    """The walk starts with room for 1024 pieces and never replaces that buffer inside its
+    segment loop: a droplet asking for more is counted, given a bigger buffer and walked again
+    from its first segment, its capsule rows dropped and written again. Paths of 1,300-3,300
+    px (2,600-6,600 pieces at 0.5 px), sub-pixel or starting as capsules near the camera, in
+    place and thinned: the reference's capsules and energies (its tolerances, above)."""
+    n_sub = 8
+    t = np.linspace(0.0, 1.0, n_sub)
+    pos = np.full((n_sub, 6, 3), np.nan)
+    for j, (x_span, z0, z1) in enumerate([(60.0, 2.0, 2.0), (40.0, 1.5, 3.0), (60.0, 2.0, 2.0)] * 2):
+        pos[:, j, 0] = -x_span / 2 + x_span * t
+        pos[:, j, 1] = 0.05 * j
+        pos[:, j, 2] = z0 + (z1 - z0) * t
+    pos[:2, 2::3, 2] = [[0.3], [0.6]]  # the third: capsules near the camera, then 2,400 pieces
+    pos[3, 1] = np.nan  # a gap: two runs, with their half-slot extensions
+    radius = np.array([1e-4, 1e-4, 0.02, 1e-4, 1e-4, 0.02])  # the last of each three: capsules near
+    weight = np.array([1.0, 1.0, 1.0, 40.0, 40.0, 40.0])  # the second three thinned, in parts
+    k = camera
+    path_px = k.fx * np.abs(np.diff(pos[..., 0] / pos[..., 2], axis=0)).sum(0)
+    assert np.nanmin(path_px) / 0.5 > 2 * 1024  # every droplet overflows 1024 pieces
+    scene_z = _scene_z(camera, 50.0)
+    for j in range(pos.shape[1]):  # one droplet a call: each overflows a fresh first buffer
+        args = (pos[:, j : j + 1], radius[j : j + 1], weight[j : j + 1], k.fx, k.fy, k.cx, k.cy, scene_z)
+        (s1, e1, r1, w1), en1 = deposit_paths(*args)
+        (s2, e2, r2, w2), en2 = deposit_paths_numpy(*args)
+        assert en2.sum() > 0, j  # energy in view
+        assert (s2.shape[0] > 0) == (j % 3 == 2), j  # the near ones start as capsules
+        np.testing.assert_allclose(en1, en2, rtol=1e-5, atol=1e-7)
+        assert s1.shape == s2.shape  # no capsule row written twice
+
+        def rows(s, e, r, w):  # the two list a droplet's segments in different orders
+            a = np.c_[s, e, r, w]
+            return a[np.lexsort(a.T[::-1])]
+
+        np.testing.assert_allclose(rows(s1, e1, r1, w1), rows(s2, e2, r2, w2), rtol=1e-7, atol=1e-9)
+
+
 def test_occluded_pixels_get_no_path_energy(camera):
     batch = _moving_subpixel(camera, 4.0, 60.0, 24.0, 24.0, z_m=4.0)
     scene_z = _scene_z(camera)
