@@ -62,8 +62,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import _buffers
 from .._numba import njit, njit_inline, stable_key_order
-from ..splash import _buffers
 from ._prep import MIN_SPLAT_RADIUS_PX, NEAR_PLANE_M, droplet_segments
 
 #: Largest spacing of the energy pieces along a sub-pixel droplet's projected path [px]

@@ -105,8 +105,8 @@ class StreakAppearance:
     def view_azimuth_deg(self, view_dirs_cam: np.ndarray) -> np.ndarray:
         """Azimuth [deg] (N,) of camera rays (N, 3) around the fall axis, from the optical axis."""
         d = np.asarray(view_dirs_cam, dtype=np.float64)
-        h = _perp_unit(np.array([0.0, 0.0, 1.0]), self.fall_dir_cam, np.array([1.0, 0.0, 0.0]))
-        return np.degrees(np.arctan2(d @ np.cross(self.fall_dir_cam, h), d @ h))
+        along, across = azimuth_axes(self.fall_dir_cam)
+        return np.degrees(np.arctan2(d @ across, d @ along))
 
     def view_elevation_deg(self, view_dirs_cam: np.ndarray) -> np.ndarray:
         """Elevation [deg] (N,) of camera rays (N, 3) w.r.t. the plane perpendicular to the fall."""
@@ -165,10 +165,9 @@ def view_azimuths_deg(
     -------
     (A,) float64
     """
-    fall = _unit(fall_dir_cam, "fall direction")
-    h = _perp_unit(np.array([0.0, 0.0, 1.0]), fall, np.array([1.0, 0.0, 0.0]))
+    along, across = azimuth_axes(_unit(fall_dir_cam, "fall direction"))
     d = np.asarray(view_dirs_cam, np.float64).reshape(-1, 3)
-    az = np.degrees(np.arctan2(d @ np.cross(fall, h), d @ h))
+    az = np.degrees(np.arctan2(d @ across, d @ along))
     lo, hi = float(az.min()), float(az.max())
     n = max(1, int(math.ceil((hi - lo) / float(step_deg) - 1e-9)) + 1)
     return np.linspace(lo, hi, n) if n > 1 else np.array([0.5 * (lo + hi)])
@@ -180,6 +179,15 @@ def _unit(v, what: str) -> np.ndarray:
     if not np.all(np.isfinite(a)) or n == 0.0:
         raise SettingsError(f"{what} must be a non-zero finite vector, got {tuple(a)}")
     return a / n
+
+
+def azimuth_axes(fall_dir_cam) -> tuple[np.ndarray, np.ndarray]:
+    """The axes view azimuths are measured with, around the unit fall direction: ``along``,
+    the optical axis made perpendicular to the fall (azimuth 0), and ``across = fall x along``
+    (azimuth +90 deg); (3,) float64 each."""
+    fall = np.asarray(fall_dir_cam, np.float64)
+    along = _perp_unit(np.array([0.0, 0.0, 1.0]), fall, np.array([1.0, 0.0, 0.0]))
+    return along, np.cross(fall, along)
 
 
 def _perp_unit(v: np.ndarray, axis: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -278,12 +286,11 @@ def build_streak_appearance(
     w3 = rayleigh_angular_frequency_rad_s(3, radius_m)
     eps = float(oblateness_from_axis_ratio(brandes_axis_ratio(diameter_mm)))
     up = _unit(envmap.up_cam, "envmap up")
-    h_axis = _perp_unit(np.array([0.0, 0.0, 1.0]), fall, np.array([1.0, 0.0, 0.0]))
+    h_axis, side = azimuth_axes(fall)
 
     states = np.linspace(-1.0, 1.0, int(n_states))
     # every (azimuth, elevation) view is traced; lsum: (A E, S, S, w, 3) radiance summed over
     # a column's rays, hits: (A E, S, S, w)
-    side = np.cross(fall, h_axis)
     parts = [
         _trace_states(
             envmap, fall, up, math.cos(math.radians(a)) * h_axis + math.sin(math.radians(a)) * side,

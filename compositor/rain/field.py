@@ -329,6 +329,8 @@ class DropField:
             # an appearance of its own kind (its own layer_for), or grids nearest_index
             # searches by its table
             return self.batch(time_open_s, exposure_s, appearance, backend="numpy")
+        if not self._slabs:
+            return StreakBatch.empty()
         k = self.intrinsics
         n = sum(len(s.diameter_mm) for s in self._slabs)
         start = np.empty((n, 3), np.float32)
@@ -345,8 +347,6 @@ class DropField:
                 s.diameter_mm, s.phase0, float(s.weight), *axes,
                 start, end, radius, layer, weight, m,
             )  # fmt: skip
-        if not self._slabs:
-            return StreakBatch.empty()
         return StreakBatch(start[:m], end[:m], radius[:m], layer[:m], weight[:m])
 
     # -- queries --------------------------------------------------------------------------
@@ -469,7 +469,7 @@ def _appearance_axes(appearance) -> tuple:
     """What :func:`._kernels.slab_streaks` reads of a ``StreakAppearance`` (or of None): whether
     to choose layers, the phases, period, fall direction, azimuth axes and the two grids; None
     for any other object with a ``layer_for`` (the kernel only knows the database's rule)."""
-    from .appearance import StreakAppearance, _perp_unit
+    from .appearance import StreakAppearance, azimuth_axes
 
     if appearance is None:
         z3, one = np.zeros(3), np.zeros(1)
@@ -477,15 +477,14 @@ def _appearance_axes(appearance) -> tuple:
     if type(appearance).layer_for is not StreakAppearance.layer_for:
         return None
 
-    fall = np.asarray(appearance.fall_dir_cam, np.float64)
-    h = _perp_unit(np.array([0.0, 0.0, 1.0]), fall, np.array([1.0, 0.0, 0.0]))
+    along, across = azimuth_axes(appearance.fall_dir_cam)
     return (
         True,
         int(appearance.n_phases),
         float(appearance.oscillation_period_s),
-        np.ascontiguousarray(fall),
-        np.ascontiguousarray(h),
-        np.ascontiguousarray(np.cross(fall, h)),
+        np.ascontiguousarray(appearance.fall_dir_cam, np.float64),
+        along,
+        across,
         np.ascontiguousarray(appearance.elevations_deg, np.float64),
         np.ascontiguousarray(appearance.azimuths_deg, np.float64),
     )

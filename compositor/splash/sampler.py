@@ -28,7 +28,7 @@ Randomness: the counts come from ``rng`` directly; then one 64-bit key is drawn 
 every droplet's uniforms are words of a counter-based generator keyed by it and indexed by
 the droplet's number in the call (:mod:`._stream`), so a droplet is a pure function of (key,
 index) whatever order or backend draws it. The outputs are carved from recycled memory
-(:mod:`._buffers`).
+(:mod:`compositor._buffers`).
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
+from .. import _buffers
 from .._constants import (
     REFERENCE_DROP_RADIUS_M,
     REFERENCE_IMPACT_SPEED_M_S,
@@ -50,7 +51,7 @@ from .._constants import (
     SPLASH_SUBBIN_DEG,
 )
 from ..errors import SettingsError
-from . import _buffers, _stream
+from . import _stream
 from .model import SplashMaterial
 
 #: Number of 20° sectors around a splash.
@@ -596,7 +597,7 @@ class _Outputs:
     @classmethod
     def empty(cls, m, with_frame):
         """The outputs of ``m`` droplets and their ``event`` and ``droplet`` columns (int64),
-        from one recycled block (:mod:`._buffers`: no page faults in steady state)."""
+        from one recycled block (:mod:`compositor._buffers`: no page faults in steady state)."""
         specs = [("event", np.int64, 0), ("droplet", np.int64, 0)]
         specs += [(k, np.float64, 0) for k in ("phi_deg", "theta_deg", "speed_m_s", "radius_m")]
         specs += [("velocity_local_m_s", np.float64, 3)]
@@ -909,7 +910,7 @@ def benchmark_sampler(
     -------
     float
         Impacts per second (wall clock, including building the output arrays: recycled
-        blocks, :mod:`._buffers`, so after the first chunk they cost no page faults).
+        blocks, :mod:`compositor._buffers`, so after the first chunk they cost no page faults).
     """
     from .model import load_material
 
@@ -918,7 +919,7 @@ def benchmark_sampler(
     # Warm-up: the kernels compile lazily, the into-surface redraw only when a droplet needs
     # one, which one impact may not have: at least 1,000 impacts (tens of thousands of
     # droplets) compile every path. One chunk's worth, so that the recycled output block
-    # (._buffers) the timed chunks reuse is paged in: the figure is the steady state, as in a
+    # (compositor._buffers) the timed chunks reuse is paged in: the figure is the steady state, as in a
     # render, whose frames sample again and again (the first touch of a fresh 300 MB block
     # of wood droplets costs ~0.15 s on the development machine, 7 % of the timed run).
     sample_splashes(

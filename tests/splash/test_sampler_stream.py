@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from compositor.splash import SURFACE_KEYS, SURFACE_ORDERS, SplashMaterial, _buffers, _stream
+from compositor import _buffers
+from compositor.splash import SURFACE_KEYS, SURFACE_ORDERS, SplashMaterial, _stream
 from compositor.splash import _sampler_kernels as kernels
 
 _MASK = (1 << 64) - 1

@@ -1,4 +1,5 @@
-"""Recycled memory for the sampler's output arrays.
+"""Recycled memory for large short-lived arrays: the splash sampler's outputs, the deposition's
+droplets in walk order (``gl._paths``).
 
 A 100,000-impact wood run writes ~3 GB of droplet columns. Fresh numpy arrays of that size
 are new pages from the kernel, and on the development VM the first touch of a page (a page
