@@ -72,14 +72,24 @@ def _word(key, n):
     return z ^ (z >> _SH31)
 
 
+#: The bits of 2^52 and the float64 2^52 - 1/2: for a 32-bit word w, the float64 with bits
+#: ``_TWO52_BITS | w`` is exactly 2^52 + w, and less ``_TWO52_LESS_HALF`` exactly w + 1/2 (a
+#: representable difference: IEEE's subtraction returns it unrounded). The same value as
+#: ``float64(w) + 0.5``, bit for bit, but in integer and float vector operations: AVX2 has no
+#: uint64 -> float64 vector conversion, and LLVM had made each one an extract and a scalar
+#: conversion (measured: a third of the uniforms' sweep).
+_TWO52_BITS = np.uint64(0x4330000000000000)
+_TWO52_LESS_HALF = 2.0**52 - 0.5
+
+
 @njit
 def _high(w):
-    return (np.float64(w >> _SH32) + 0.5) * _UNIT
+    return (_bits_f64(np.int64(_TWO52_BITS | (w >> _SH32))) - _TWO52_LESS_HALF) * _UNIT
 
 
 @njit
 def _low(w):
-    return (np.float64(w & _LOW32) + 0.5) * _UNIT
+    return (_bits_f64(np.int64(_TWO52_BITS | (w & _LOW32))) - _TWO52_LESS_HALF) * _UNIT
 
 
 # ---------------------------------------------------------------------- sine and cosine
@@ -517,6 +527,16 @@ def sample_droplets(
         rows[g, _R_SIN_C] = sin_c[b]
         rows[g, _R_COS_C] = cos_c[b]
 
+    if one_alpha:
+        t_sa[:] = sin_a[0]
+        t_ca[:] = cos_a[0]
+    # The inner sub-bin edges of each (inclination, sector) side by side.
+    n_q = inner_edges.shape[1]
+    edges = np.empty((n_q, max(k_sub - 1, 1)))
+    for q in range(n_q):
+        for m in range(k_sub - 1):
+            edges[q, m] = inner_edges[m, q]
+
     k = 0  # next output row
     i0 = 0  # the chunk's first droplet number in the call
     e = 0  # the walk over (event, sector)
@@ -564,8 +584,7 @@ def sample_droplets(
             # sub-bin's share of it places the azimuth inside the sub-bin.
             sub = 0
             for m in range(k_sub - 1):
-                if u0 >= inner_edges[m, q]:
-                    sub += 1
+                sub += u0 >= edges[q, m]
             b = s * k_sub + sub
             g = ui * n_bins + b
             r = (u0 - rows[g, _R_CDF_LO]) * rows[g, _R_INV_WEIGHT]
@@ -583,9 +602,9 @@ def sample_droplets(
             t_sigma_t[j] = rows[g, _R_SIGMA_T]
             t_shape[j] = rows[g, _R_SHAPE]
             t_inv_shape[j] = rows[g, _R_INV_SHAPE]
-            ea = 0 if one_alpha else e
-            t_sa[j] = sin_a[ea]
-            t_ca[j] = cos_a[ea]
+            if not one_alpha:  # (else filled once, below the tables)
+                t_sa[j] = sin_a[e]
+                t_ca[j] = cos_a[e]
         # 2. Speed, radius, elevation, velocity, the into-surface test.
         _transform_chunk(
             n,
