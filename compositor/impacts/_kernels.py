@@ -34,19 +34,29 @@ def _in_view(pz, col, row, width, height):
 
 @njit_inline
 def _behind(pz, xn, yn, col, row, width, table, grazing_cos):
-    """``_ballistics.surface_relation``'s behind test of an in-view point."""
+    """``_ballistics.surface_relation``'s behind test of an in-view point.
+
+    The reference compares ``pz`` with the pixel's plane depth where the plane is usable
+    (finite, in front, not grazing), else with the pixel's depth. Where both comparisons
+    agree, which one is used does not matter, so the grazing test (a square root and a
+    division on the search's dependency chain) is only made where they differ: a droplet
+    within a pixel's plane-to-depth difference of the surface. The same answers; the landing
+    search 10 % faster (docs/performance.md). NaN (sky) compares False.
+    """
     flat = np.int64(row) * width + np.int64(col)
     nx = np.float64(table[flat, 0])
     ny = np.float64(table[flat, 1])
     nz = np.float64(table[flat, 2])
     n_dot_r = nx * xn + ny * yn + nz
     plane_z = np.float64(table[flat, 3]) / n_dot_r
+    behind_plane = pz > plane_z
+    behind_depth = pz > np.float64(table[flat, 4])
+    if behind_plane == behind_depth:
+        return behind_plane
     cos_ray = abs(n_dot_r) / math.sqrt(xn * xn + yn * yn + 1.0)
     if math.isfinite(plane_z) and cos_ray > grazing_cos and plane_z > 0:
-        surface_z = plane_z
-    else:
-        surface_z = np.float64(table[flat, 4])
-    return pz > surface_z  # NaN (sky) compares False
+        return behind_plane
+    return behind_depth
 
 
 @njit_inline
