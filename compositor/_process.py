@@ -11,6 +11,27 @@ import sys
 import threading
 import time
 
+#: OpenBLAS threads of a rainify process. numpy and scipy each load an OpenBLAS, which starts
+#: a pool of one thread per core when it loads and lets it spin for ~0.4 s waiting for work,
+#: with no BLAS call made: 0.5 s of CPU on the other core of a 2-core machine while the
+#: command starts (found in a ``perf`` profile of a 1080p one-frame job, all of it inside the
+#: two imports). A render runs its own threads sized to the machine, and its BLAS products
+#: ((N, 3) by (3, 3) or (3,)) are memory-bound, so one thread loses nothing.
+BLAS_THREADS = 1
+
+
+def limit_blas_threads(threads: int = BLAS_THREADS) -> bool:
+    """Ask numpy's and scipy's OpenBLAS for ``threads`` threads (``OPENBLAS_NUM_THREADS``), for
+    a process rainify owns (the ``rainify`` command: call before numpy is imported; spawned
+    workers inherit it). A value already in the environment is kept. Returns whether
+    ``threads`` applies: False once numpy is loaded, or where the environment says otherwise.
+    """
+    if "numpy" in sys.modules:
+        return False
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", str(int(threads)))
+    return os.environ["OPENBLAS_NUM_THREADS"] == str(int(threads))
+
+
 #: glibc's ``mallopt`` parameter for the number of malloc arenas (``malloc.h``:
 #: ``#define M_ARENA_MAX -8``).
 _M_ARENA_MAX = -8

@@ -96,6 +96,15 @@ def _run_job_timed(paths: dict, output: str, **settings) -> tuple[float, int]:
     return time.perf_counter() - t0, len(result.frames_written)
 
 
+def _command_args(paths: dict, output: str, frames: str, rain_rate: float) -> list[str]:
+    """The ``rainify`` arguments of a main job on ``paths`` (``compositor.cli.main``'s argv)."""
+    argv = ["composite", paths["input"], "-o", output, "--rain-rate", f"{rain_rate:g}", "--frames", frames]
+    for key in ("depth", "mask", "materials", "env"):
+        if paths.get(key):
+            argv += [f"--{key}", paths[key]]
+    return [*argv, "--no-progress"]
+
+
 def _peak_rss_of_run(paths: dict, output: str, frames: int, rain_rate: float) -> float:
     """Peak RSS [MiB] of a whole ``rainify`` command (the CLI, as a user runs it) in a fresh
     process.
@@ -111,17 +120,13 @@ def _peak_rss_of_run(paths: dict, output: str, frames: int, rain_rate: float) ->
         "print(int(hwm.split()[1]))\n"
         "sys.exit(rc)\n"
     )
-    argv = [paths["input"], "-o", output, "--rain-rate", f"{rain_rate:g}", "--frames", f"1-{frames}"]
-    for key in ("depth", "mask", "materials", "env"):
-        if paths.get(key):
-            argv += [f"--{key}", paths[key]]
-    args = [*argv, "--no-progress"]
+    args = _command_args(paths, output, f"1-{frames}", rain_rate)
     package_parent = str(Path(__file__).resolve().parent.parent)
     env = dict(
         os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package_parent, os.environ.get("PYTHONPATH")]))
     )
     out = subprocess.run(  # cwd: "-c" puts it first on sys.path, so another checkout there would win
-        [sys.executable, "-c", code, json.dumps(["composite", *args])],
+        [sys.executable, "-c", code, json.dumps(args)],
         capture_output=True,
         text=True,
         env=env,
@@ -224,16 +229,11 @@ def run_benchmark(
 
 
 def _first_frame_in_fresh_process(paths: dict, output: str, numba_cache_dir: Path) -> float:
-    """Wall time [s] of a one-frame job in a new Python process, from its start (imports,
-    kernel compilation or cache reads, scene, streak database, GL, one frame) to its exit,
-    with numba's cache in ``numba_cache_dir``."""
-    code = (
-        "import sys, json\n"
-        "from compositor.pipeline import run_job\n"
-        "from compositor.settings import RenderJob\n"
-        "run_job(RenderJob(**json.loads(sys.argv[1])))\n"
-    )
-    job = dict(paths, output=output, progress=False, rain_rate=25.0, frames="1")
+    """Wall time [s] of a one-frame ``rainify`` command (the CLI, as a user runs it) in a new
+    Python process, from its start (imports, kernel compilation or cache reads, scene, streak
+    database, GL, one frame) to its exit, with numba's cache in ``numba_cache_dir``."""
+    code = "import sys, json\nfrom compositor.cli import main\nsys.exit(main(json.loads(sys.argv[1])))\n"
+    args = _command_args(paths, output, "1", 25.0)
     package_parent = str(Path(__file__).resolve().parent.parent)
     env = dict(
         os.environ,
@@ -242,7 +242,7 @@ def _first_frame_in_fresh_process(paths: dict, output: str, numba_cache_dir: Pat
     )
     t0 = time.perf_counter()
     out = subprocess.run(  # cwd: as in _peak_rss_of_run, the code measured is this package's
-        [sys.executable, "-c", code, json.dumps(job)],
+        [sys.executable, "-c", code, json.dumps(args)],
         capture_output=True,
         text=True,
         env=env,

@@ -45,6 +45,9 @@ def cli() -> None:
 
 
 def _register() -> None:
+    from .._process import limit_blas_threads
+
+    limit_blas_threads()  # before the commands' modules import numpy
     from . import _farm, _fit, _main, _materials
 
     for module in (_main, _materials, _fit, _farm):
