@@ -81,9 +81,6 @@ def test_without_the_command_blas_starts_its_pools_and_a_users_setting_is_kept()
 
 
 def test_the_limit_only_applies_before_numpy_is_loaded():
-    code = (
-        "import numpy\nfrom compositor._process import limit_blas_threads\n"
-        "print(limit_blas_threads())\n"
-    )
+    code = "import numpy\nfrom compositor._process import limit_blas_threads\nprint(limit_blas_threads())\n"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
