@@ -9,8 +9,9 @@ It prints, as a table and optionally as JSON:
 * scaling with rain rate (1, 10, 25, 100 mm/h) and resolution (720p, 1080p, 2160p);
 * peak memory (RSS) of whole runs of 48 and 480 frames, each in its own process;
 * splash-sampler throughput (the compiled kernels, the numpy reference and the floor of
-  drawing 4 uniform numbers per droplet), streak-appearance build time;
-* first-frame latency in a fresh process, cold (numba compiles the kernels into an empty
+  drawing 4 uniform numbers per droplet, the wood kernel and that floor best of 3 each,
+  alternated), streak-appearance build time;
+* first-frame latency of a fresh ``rainify`` command, cold (numba compiles the kernels into an empty
   cache) and warm (compiled kernels read from the cache), and the splash simulation of one
   1080p frame at 25 mm/h on its own (and its first stage, the new impacts);
 * one steady-state 1080p frame stage by stage (decode, streak geometry and CPU raster, splash droplets,
@@ -142,7 +143,7 @@ def run_benchmark(
 ) -> dict:
     """Run every measurement and return them as a dict (see module docstring)."""
     from .gl.context import gl_renderer_name
-    from .splash.sampler import benchmark_sampler, benchmark_uniforms
+    from .splash.sampler import benchmark_sampler
 
     results: dict = {
         "machine": {
@@ -214,13 +215,13 @@ def run_benchmark(
         f"{r['workers']} worker(s)": f"{r['frames_per_s']:.2f} frames/s (x{r['speedup']:.2f})"
         for r in scaling["runs"]
     }
-    results["splash_sampler_impacts_per_s"] = benchmark_sampler()
+    per_impact = {m: _droplets_per_impact(m) for m in ("wood", "plastic")}
+    wood_s, uniforms_s = _wood_and_uniforms_seconds(per_impact["wood"], pairs=1 if quick else 3)
+    results["splash_sampler_impacts_per_s"] = 1e5 / wood_s
     results["splash_sampler_impacts_per_s_numpy"] = benchmark_sampler(backend="numpy")
     results["splash_sampler_impacts_per_s_plastic"] = benchmark_sampler("plastic")
-    results["splash_sampler_droplets_per_impact"] = {m: _droplets_per_impact(m) for m in ("wood", "plastic")}
-    results["four_uniforms_per_droplet_wood_100k_s"] = benchmark_uniforms(
-        int(round(1e5 * results["splash_sampler_droplets_per_impact"]["wood"]))
-    )
+    results["splash_sampler_droplets_per_impact"] = per_impact
+    results["four_uniforms_per_droplet_wood_100k_s"] = uniforms_s
     results["splash_sampler_by_preset"] = sampler_by_preset(n_events=10_000 if quick else 100_000)
     results["streak_appearance_build_s"] = _appearance_build_seconds(scene)
     results["self_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -467,6 +468,25 @@ def _sampler_presets_line(r: dict) -> list[str]:
     ]
 
 
+def _wood_and_uniforms_seconds(droplets_per_impact: float, pairs: int) -> tuple[float, float]:
+    """Seconds of the wood sampler on 100,000 impacts at 30° and of drawing 4 uniforms for as
+    many droplets with numpy, each the best of ``pairs`` runs, the two alternated.
+
+    Issue 17's target is their ratio. This machine's speed drifts by tens of percent within
+    minutes (the uniform draw alone took 0.51 s and 0.79 s in two bench runs of the same code,
+    docs/performance.md), so two single runs minutes apart compare the moments more than the
+    code; runs side by side, best of each, compare the code.
+    """
+    from .splash.sampler import benchmark_sampler, benchmark_uniforms
+
+    n_droplets = int(round(1e5 * droplets_per_impact))
+    kernel_s, uniforms_s = [], []
+    for _ in range(max(1, int(pairs))):
+        kernel_s.append(1e5 / benchmark_sampler())
+        uniforms_s.append(benchmark_uniforms(n_droplets))
+    return min(kernel_s), min(uniforms_s)
+
+
 def _sampler_detail(r: dict) -> list[str]:
     per = r.get("splash_sampler_droplets_per_impact")
     if not per:
@@ -486,8 +506,8 @@ def _sampler_detail(r: dict) -> list[str]:
         ref = r.get("splash_sampler_impacts_per_s_numpy")
         lines.append(
             f"  wood, 100,000 impacts: kernel {wood_s:.2f} s (serial: one core, no numba threads) = "
-            f"{wood_s / base:.1f}x drawing 4 uniforms per droplet with numpy ({base:.2f} s)"
-            + (f"; numpy reference {1e5 / ref:.2f} s" if ref else "")
+            f"{wood_s / base:.1f}x drawing 4 uniforms per droplet with numpy ({base:.2f} s; "
+            "best of each, alternated)" + (f"; numpy reference {1e5 / ref:.2f} s" if ref else "")
         )
     return lines
 
