@@ -89,6 +89,18 @@ def _bits_f64(typingctx, x):
     return types.float64(types.int64), codegen
 
 
+@intrinsic
+def _f32_bits(typingctx, x):
+    """The IEEE-754 bits of a float32, as a non-negative int64 (its uint32 word)."""
+    if x != types.float32:
+        return None
+
+    def codegen(context, builder, sig, args):
+        return builder.zext(builder.bitcast(args[0], ir.IntType(32)), ir.IntType(64))
+
+    return types.int64(types.float32), codegen
+
+
 _LN2_HI = 6.93147180369123816490e-01  # ln 2 split so that k * _LN2_HI is exact (fdlibm)
 _LN2_LO = 1.90821492927058770002e-10
 _INV_LN2 = 1.0 / math.log(2.0)

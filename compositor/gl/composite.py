@@ -31,6 +31,10 @@ from .targets import GpuLayer, clamp_alpha_inplace
 #: Layers the composite shader takes at once (more are merged in numpy first).
 MAX_GL_LAYERS: int = 4
 
+#: Where :meth:`CompositePass.composite_encoded` composites an 8-bit plate: "auto" is "cpu"
+#: under software GL (:mod:`compositor.gl._encoded_over`), "gl" on a GPU.
+COMPOSITE_DEVICES: tuple[str, ...] = ("auto", "gl", "cpu")
+
 _TRANSFER_CODES = {"linear": 0, "srgb": 1, "rec709": 2}
 
 
@@ -42,8 +46,19 @@ class CompositePass:
     for a layer that carries point energies.
     """
 
-    def _init_composite(self) -> None:
-        """The composite's caches, all filled on first use."""
+    def _init_composite(self, composite_on: str = "auto") -> None:
+        """Choose where the encoded composite runs (:data:`COMPOSITE_DEVICES`); the
+        composite's caches, all filled on first use."""
+        if composite_on not in COMPOSITE_DEVICES:
+            raise SettingsError(f"composite_on must be one of {COMPOSITE_DEVICES}, got {composite_on!r}")
+        if composite_on == "auto":
+            from .context import is_software_renderer
+
+            composite_on = "cpu" if is_software_renderer(self.ctx) else "gl"
+        #: "gl" or "cpu": where :meth:`composite_encoded` composites 8-bit plates (16-bit ones
+        #: and :meth:`composite` always on GL).
+        self.composite_on = composite_on
+        self._cpu_layer_bufs: list[np.ndarray] = []  # read-back layers of the CPU composite
         self._composites: dict[tuple, tuple[moderngl.Program, moderngl.VertexArray]] = {}
         # integer-code background textures and targets, per code width, made on first use
         self._code_bg: dict[str, moderngl.Texture] = {}
@@ -99,8 +114,11 @@ class CompositePass:
 
         Equivalent to ``encode_integers(over(decode_integers(bg), layers), transfer,
         bg.dtype)`` of :mod:`compositor.io._transfer`: decoding uses the same table, so pixels
-        no layer touches keep their code values exactly; encoding evaluates the curve in
-        float32 (a code value off by one at most, rarely, at rounding boundaries).
+        no layer touches keep their code values exactly; the GL shader encodes by the curve in
+        float32 (a code value off by one at most, rarely, at rounding boundaries). With
+        ``composite_on == "cpu"`` an 8-bit plate is composited by a CPU kernel instead
+        (:mod:`compositor.gl._encoded_over`: the numpy reference's codes exactly), GpuLayers
+        drawn by GL read back first.
 
         Parameters
         ----------
@@ -125,6 +143,8 @@ class CompositePass:
         bg = self._check_image(bg, 3, "background")
         kind = "u1" if bg.dtype == np.uint8 else "u2"
         bits = 8 if kind == "u1" else 16
+        if kind == "u1" and self.composite_on == "cpu":
+            return self._composite_u8_on_cpu(bg, layers, transfer, out)
         gl_layers, points_layer = self._bind_layers(layers)
         if kind not in self._code_bg:
             self._code_bg[kind] = self._tex(3, kind)
@@ -148,16 +168,67 @@ class CompositePass:
         fbo.read_into(out, components=3, dtype=kind, alignment=1)
         return out
 
+    def _composite_u8_on_cpu(
+        self, bg: np.ndarray, layers, transfer: str, out: np.ndarray | None
+    ) -> np.ndarray:
+        """:meth:`composite_encoded` of an 8-bit plate by :func:`~._encoded_over.encoded_over_u8`."""
+        from ..io._transfer import _table, _u8_encode_table
+        from ._encoded_over import encoded_over_u8
+
+        arrays, points_layer, n_read = [], -1, 0
+        for i, layer in enumerate(self._at_most_four(layers)):
+            if not isinstance(layer, GpuLayer):
+                arrays.append(np.ascontiguousarray(layer, np.float32))
+                continue
+            if layer.with_points:
+                if points_layer >= 0:
+                    raise SettingsError("only one layer of a composite can carry point energies")
+                points_layer = i
+            self._check_fresh(layer)
+            a = self._host_layers.get(layer.target)
+            if a is None:  # drawn by GL: read back, into a buffer later frames reuse
+                if n_read == len(self._cpu_layer_bufs):
+                    self._cpu_layer_bufs.append(np.empty((self.height, self.width, 4), np.float32))
+                a = self._read_rgba(self._target_pair(layer.target)[1], self._cpu_layer_bufs[n_read])
+                n_read += 1
+            arrays.append(a)
+        n_layers = len(arrays)
+        arrays += [np.zeros((1, 1, 4), np.float32)] * (MAX_GL_LAYERS - n_layers)
+        energy = self._point_energies(upload=False) if points_layer >= 0 else np.zeros((1, 1), np.float32)
+        if out is None:
+            out = np.empty((self.height, self.width, 3), np.uint8)
+        self._check_out(out, 3, np.uint8)
+        return encoded_over_u8(
+            np.ascontiguousarray(bg),
+            _table(8, transfer),
+            *arrays[:MAX_GL_LAYERS],
+            n_layers,
+            points_layer,
+            energy,
+            self._sprite_mean_rgba.astype(np.float32),
+            _u8_encode_table(transfer),
+            out,
+        )
+
+    def _at_most_four(self, layers: Sequence[np.ndarray | GpuLayer]) -> list:
+        """``layers``, those beyond the fourth merged into the fourth with ``over`` (exact:
+        "over" is associative); arrays are checked against the camera."""
+        layers = list(layers)
+        if len(layers) <= MAX_GL_LAYERS:
+            return [
+                x if isinstance(x, GpuLayer) else self._check_image(x, 4, f"layer {i}")
+                for i, x in enumerate(layers)
+            ]
+        if any(isinstance(layer, GpuLayer) for layer in layers):
+            raise SettingsError(f"composite takes at most {MAX_GL_LAYERS} layers when some are GpuLayers")
+        checked = [self._check_image(layer, 4, f"layer {i}") for i, layer in enumerate(layers)]
+        return checked[: MAX_GL_LAYERS - 1] + [merge_over(checked[MAX_GL_LAYERS - 1 :])]
+
     def _bind_layers(self, layers: Sequence[np.ndarray | GpuLayer]) -> tuple[int, int]:
         """Bind the composite's layers to texture units 2.. (arrays are uploaded, GpuLayers
         used where they are); returns (number of layers, index of the layer with point
         energies or -1)."""
-        layers = list(layers)
-        if len(layers) > MAX_GL_LAYERS:
-            if any(isinstance(layer, GpuLayer) for layer in layers):
-                raise SettingsError(f"composite takes at most {MAX_GL_LAYERS} layers when some are GpuLayers")
-            checked = [self._check_image(layer, 4, f"layer {i}") for i, layer in enumerate(layers)]
-            layers = checked[: MAX_GL_LAYERS - 1] + [merge_over(checked[MAX_GL_LAYERS - 1 :])]
+        layers = self._at_most_four(layers)
         uploads = sum(not isinstance(layer, GpuLayer) for layer in layers)
         while len(self._layer_texs) < uploads:
             self._layer_texs.append(self._tex(4))
@@ -171,9 +242,10 @@ class CompositePass:
                     points_layer = i
             else:
                 tex = next(free)
-                tex.write(np.ascontiguousarray(self._check_image(layer, 4, f"layer {i}"), np.float32))
+                tex.write(np.ascontiguousarray(layer, np.float32))
                 tex.use(2 + i)
         if points_layer >= 0:
+            self._point_energies(upload=True)
             self._points_tex.use(2 + MAX_GL_LAYERS)
         return len(layers), points_layer
 

@@ -196,9 +196,8 @@ class DropletPass:
         if keep_on_gpu:
             if energy is None:
                 return self._made("splash")
-            if self._points_tex is None:
-                self._points_tex = self._tex(1)
-            self._points_tex.write(energy)
+            # uploaded when a GL composite needs it (Targets._point_energies)
+            self._points_energy, self._points_uploaded = energy, False
             return self._made("splash", with_points=True)
         if energy is None:
             return self._resolve_into(out)

@@ -74,18 +74,28 @@ class Renderer(StreakPass, DropletPass, SheetPass, CompositePass, Targets):
         Where the streak capsules are rasterised (:data:`~compositor.gl.streaks.STREAK_RASTERS`):
         "auto" on the CPU under software GL, by GL on a GPU; the same image to float32
         rounding either way.
+    composite_on : {"auto", "gl", "cpu"}
+        Where :meth:`composite_encoded` composites an 8-bit plate
+        (:data:`~compositor.gl.composite.COMPOSITE_DEVICES`): "auto" on the CPU under software
+        GL, by GL on a GPU; the CPU kernel gives the numpy reference's codes, GL's shader
+        differs from them by a code, rarely.
     """
 
     def __init__(
-        self, intrinsics: Intrinsics, ctx: moderngl.Context | None = None, *, streak_raster: str = "auto"
+        self,
+        intrinsics: Intrinsics,
+        ctx: moderngl.Context | None = None,
+        *,
+        streak_raster: str = "auto",
+        composite_on: str = "auto",
     ):
         self.intrinsics = intrinsics
         self.ctx = ctx if ctx is not None else get_context()
+        self._init_composite(composite_on)
         self._init_targets()
         self._init_streaks(streak_raster)
         self._init_droplets()
         self._init_sheets()
-        self._init_composite()
         self._lens: ThinLens | None = None
 
     def set_lens(self, lens: ThinLens | None) -> None:

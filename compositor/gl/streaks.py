@@ -236,6 +236,8 @@ class StreakPass:
         if layer is None or not _same_depth(segments.layer_depth, self._scene_z):
             layer = raster_segments(segments.data, self._streak_textures, self._scene_z, self.intrinsics)
         if keep_on_gpu:
+            if self.composite_on == "cpu":  # composited from the CPU array itself
+                return self._made("rain", host=layer)
             self._target_pair("rain")[0].write(layer)
             return self._made("rain")
         if out is None:

@@ -50,7 +50,11 @@ class GpuLayer:
     Made by ``render_streaks(..., keep_on_gpu=True)``, ``render_droplets(..., keep_on_gpu=True)``
     and :meth:`Renderer.upload_layer`. It lives in the renderer's target of that name and is
     valid until the next pass into the same target: composite refuses a stale one. Its alpha
-    is clamped by the composite shader (a > 1 normalised), as the read-back passes clamp it.
+    is clamped by the composite (a > 1 normalised), as the read-back passes clamp it. Under a
+    CPU composite (``Renderer(composite_on="cpu")``) a layer made on the CPU (streaks
+    rasterised there, :meth:`Renderer.upload_layer`) stays the CPU array it was made from,
+    uploaded only when a GL pass reads the target: the caller keeps that array unchanged
+    until the layer is composited.
 
     Attributes
     ----------
@@ -92,6 +96,13 @@ class Targets:
         self._targets: dict[str, tuple[moderngl.Texture, moderngl.Framebuffer]] = {}
         self._generations: dict[str, int] = {}
         self._points_tex: moderngl.Texture | None = None  # R32F point energies of a GpuLayer
+        # GpuLayers whose pixels are a CPU array (a CPU-rasterised streak layer, an uploaded
+        # layer under a CPU composite): target name -> the array, uploaded when GL first
+        # reads the target (_layer_texture), read as it is by the CPU composite
+        self._host_layers: dict[str, np.ndarray] = {}
+        self._host_uploaded: set[str] = set()
+        self._points_energy: np.ndarray | None = None  # the point energies of the last pass
+        self._points_uploaded = True
 
     def _keep(self, obj):
         """Register a GL object for :meth:`Renderer.release` and return it."""
@@ -139,11 +150,17 @@ class Targets:
 
     def upload_layer(self, name: str, layer: np.ndarray) -> GpuLayer:
         """Put a premultiplied (H, W, 4) layer into the target ``name`` (e.g. a static rain
-        fog, uploaded once) and return it as a :class:`GpuLayer`."""
+        fog, uploaded once) and return it as a :class:`GpuLayer`.
+
+        Under a CPU composite (``composite_on == "cpu"``) a float32 copy is kept on the CPU
+        instead, and uploaded only if a GL pass reads the target.
+        """
         self._check_alive()
         if name in ("rain", "splash") or name.startswith("_"):
             raise SettingsError(f"target {name!r} belongs to the render passes")
         a = self._check_image(layer, 4, f"layer {name!r}")
+        if self.composite_on == "cpu":
+            return self._made(name, host=np.array(a, np.float32, order="C"))
         tex, _ = self._target_pair(name)
         tex.write(np.ascontiguousarray(a, np.float32))
         return self._made(name)
@@ -180,19 +197,45 @@ class Targets:
         keeps every pass on the GL side never needs it)."""
         return self._target_pair("_accum")[1]
 
-    def _made(self, name: str, with_points: bool = False) -> GpuLayer:
-        """A new GpuLayer for what was just drawn into target ``name`` (older ones go stale)."""
+    def _made(self, name: str, with_points: bool = False, host: np.ndarray | None = None) -> GpuLayer:
+        """A new GpuLayer for what was just drawn into target ``name`` (older ones go stale);
+        ``host``: its pixels are this C-contiguous (H, W, 4) float32 array, not yet uploaded
+        (the caller keeps it unchanged until the layer is composited)."""
         self._generations[name] = self._generations.get(name, 0) + 1
+        self._host_uploaded.discard(name)
+        if host is None:
+            self._host_layers.pop(name, None)
+        else:
+            self._host_layers[name] = host
         return GpuLayer(name, self._generations[name], with_points)
 
-    def _layer_texture(self, layer: GpuLayer) -> moderngl.Texture:
-        """The texture holding ``layer``; a stale layer (its target drawn into again) is refused."""
+    def _check_fresh(self, layer: GpuLayer) -> None:
+        """Refuse a stale layer (its target drawn into again)."""
         if self._generations.get(layer.target) != layer.generation:
             raise SettingsError(
                 f"GpuLayer {layer.target!r} #{layer.generation} is stale: its target was drawn "
                 "into again (composite a GpuLayer before the next pass into its target)"
             )
-        return self._targets[layer.target][0]
+
+    def _layer_texture(self, layer: GpuLayer) -> moderngl.Texture:
+        """The texture holding ``layer`` (a CPU-side layer uploaded now, once)."""
+        self._check_fresh(layer)
+        tex = self._target_pair(layer.target)[0]
+        host = self._host_layers.get(layer.target)
+        if host is not None and layer.target not in self._host_uploaded:
+            tex.write(host)
+            self._host_uploaded.add(layer.target)
+        return tex
+
+    def _point_energies(self, upload: bool) -> np.ndarray | None:
+        """The last droplet pass's point energies (H, W) float32, uploaded to the point-energy
+        texture first if ``upload`` and not yet done."""
+        if upload and not self._points_uploaded:
+            if self._points_tex is None:
+                self._points_tex = self._tex(1)
+            self._points_tex.write(self._points_energy)
+            self._points_uploaded = True
+        return self._points_energy
 
     def _begin_accumulation(self, fbo: moderngl.Framebuffer | None = None) -> None:
         fbo = self._accum_fbo if fbo is None else fbo  # the read-back passes' target

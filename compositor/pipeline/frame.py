@@ -407,7 +407,10 @@ class FrameRenderer:
         """
         inputs, depth = self._begin(frame_number, inputs)
         if not layers:
-            beauty = self.renderer.composite(background_linear, self._gpu_passes(inputs, depth))
+            try:
+                beauty = self.renderer.composite(background_linear, self._gpu_passes(inputs, depth))
+            finally:
+                self._recycle_layer(inputs)
             return RenderedFrame(frame_number, beauty, {}, inputs.particles, inputs.splash_events)
         h, w = depth.shape
         passes: dict[str, np.ndarray] = {}
@@ -478,7 +481,12 @@ class FrameRenderer:
             beauty = self.render(frame_number, linear, inputs, layers=False).beauty
             return encode_integers(beauty, transfer, dtype)
         inputs, depth = self._begin(frame_number, inputs)
-        return self.renderer.composite_encoded(background_codes, self._gpu_passes(inputs, depth), transfer)
+        try:
+            return self.renderer.composite_encoded(
+                background_codes, self._gpu_passes(inputs, depth), transfer
+            )
+        finally:  # (a CPU composite reads the streak layer itself)
+            self._recycle_layer(inputs)
 
     def _begin(self, frame_number: int, inputs: FrameInputs | None):
         """This frame's inputs (prepared here when None) and depth map, uploaded if new."""
@@ -494,12 +502,12 @@ class FrameRenderer:
 
     def _gpu_passes(self, inputs: FrameInputs, depth) -> list:
         """The passes of :meth:`render` left on the GL side, front first: [rain, fog, splash]
-        over the background equals [rain over fog, splash] ("over" is associative)."""
+        over the background equals [rain over fog, splash] ("over" is associative). The
+        caller recycles the streak layer (:meth:`_recycle_layer`) once they are composited."""
         parts = []
         if inputs.streaks is not None:
             streaks = inputs.streaks if inputs.streak_segments is None else inputs.streak_segments
             parts.append(self.renderer.render_streaks(streaks, keep_on_gpu=True))
-            self._recycle_layer(inputs)
             if self._fog_radiance is not None:
                 parts.append(self._fog_on_gpu(depth))
         if inputs.droplets is not None:

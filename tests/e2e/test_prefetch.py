@@ -91,6 +91,46 @@ def test_a_drawn_frames_streak_buffer_is_reused_and_its_inputs_draw_again(small_
     assert np.abs(got4.layers["rain"] - first.layers["rain"]).max() > 0  # another frame's rain
 
 
+def test_the_streak_buffer_is_held_until_the_plate_is_composited(small_street, tmp_path, monkeypatch):
+    """With the composite on the CPU the encoded frame reads the CPU streak layer itself: it is
+    handed back for reuse only after the composite. The next frame's prepare, run on the worker
+    thread while the composite is in flight (forced here into that moment), must not be given
+    it; else frame 3's codes would show frame 4's rain."""
+    from compositor.gl import _encoded_over
+
+    scene = Scene.load(street_job(small_street, tmp_path / "out.mp4", rain_rate=60.0))
+    plates = dict(scene.source.iter_codes([scene.index_of(k) for k in (3, 4)]))
+    plate3 = plates[scene.index_of(3)]
+
+    def codes_of_3(r):
+        return r.render_codes(3, plate3, r.prepare(3), transfer="srgb", dtype=np.uint8)
+
+    alone = FrameRenderer(scene, streak_raster="cpu")
+    try:
+        alone.renderer.composite_on = "cpu"  # (what "auto" is under llvmpipe)
+        expected = codes_of_3(alone)
+    finally:
+        alone.release()
+    assert (expected != plate3).mean() > 0.01  # rain was drawn
+
+    r = FrameRenderer(scene, streak_raster="cpu")
+    r.renderer.composite_on = "cpu"  # (what "auto" is under llvmpipe)
+    kernel, seen = _encoded_over.encoded_over_u8, []
+
+    def with_the_next_frame_prepared(*args):
+        if not seen:
+            seen.append(r.prepare(4))  # the worker's next frame, mid-composite
+        return kernel(*args)
+
+    monkeypatch.setattr(_encoded_over, "encoded_over_u8", with_the_next_frame_prepared)
+    try:
+        got = codes_of_3(r)
+        assert seen and seen[0].streak_segments.layer is not None
+    finally:
+        r.release()
+    np.testing.assert_array_equal(got, expected)
+
+
 def test_the_cpu_and_gl_streak_rasters_give_the_same_frame(small_street, tmp_path):
     """FrameRenderer(streak_raster=...): the rain layer and the beauty of a frame of the
     street, drawn by the capsule shaders and by the CPU kernel, agree to float32 rounding

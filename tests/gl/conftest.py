@@ -3,7 +3,10 @@ one renderer for the tiny test camera, reset before each test.
 
 Every renderer fixture is made once per streak raster (``Renderer(streak_raster=...)``: the
 capsule shaders, and their CPU kernel ``compositor.gl._raster``), so each streak test checks
-both against its reference and invariants (on llvmpipe "auto" is the CPU one)."""
+both against its reference and invariants (on llvmpipe "auto" is the CPU one). The session
+renderer composites 8-bit plates where it rasterises (``composite_on``: the shader, or the CPU
+kernel ``compositor.gl._encoded_over`` with its CPU-side layers), as "auto" pairs them on
+llvmpipe, so the composite tests run on both too."""
 
 from __future__ import annotations
 
@@ -33,7 +36,7 @@ def streak_raster(request) -> str:
 
 @pytest.fixture(scope="session")
 def _session_renderer(ctx, camera, streak_raster):
-    r = Renderer(camera, ctx, streak_raster=streak_raster)
+    r = Renderer(camera, ctx, streak_raster=streak_raster, composite_on=streak_raster)
     yield r
     r.release()
 

@@ -105,3 +105,47 @@ def ballistic_droplets(
         rng.uniform(*radius_m, n).astype(np.float32),
         rng.uniform(0.5, 1.0, n).astype(np.float32),
     )
+
+
+def subpixel_droplets(camera, rng, n=600, z=4.0):
+    """n still droplets at depth z, 0.1 .. 0.45 px in radius (3 sub-frame samples each)."""
+    from compositor.gl import DropletBatch
+
+    xy_px = rng.uniform(3, [camera.width - 3, camera.height - 3], (n, 2))
+    pos = np.c_[(xy_px - [camera.cx, camera.cy]) / camera.fx * z, np.full(n, z)][None]
+    radius = rng.uniform(0.007, 0.03, n)  # 0.1 .. 0.45 px at 4 m: merged into point energies
+    return DropletBatch(
+        np.repeat(pos, 3, axis=0).astype(np.float32),
+        radius.astype(np.float32),
+        rng.uniform(0.5, 1.0, n).astype(np.float32),
+    )
+
+
+def both_droplets(camera, rng):
+    """30 droplets drawn as sprites, then 600 sub-pixel ones merged into point energies."""
+    from compositor.gl import DropletBatch
+
+    big = ballistic_droplets(rng, 30, 3, radius_m=(0.02, 0.05), speed_m_s=2.0)
+    small = subpixel_droplets(camera, rng)
+    assert big.radius_m.size == 30  # the first 30 droplets are drawn as sprites
+    pos = np.concatenate([big.positions_cam_m, small.positions_cam_m], axis=1)
+    return DropletBatch(
+        pos.astype(np.float32),
+        np.concatenate([big.radius_m, small.radius_m]).astype(np.float32),
+        np.concatenate([big.weight, small.weight]).astype(np.float32),
+    )
+
+
+def layered_scene(renderer, camera, rng):
+    """Sprite, streak textures and a wall at 3 m set on ``renderer``; returns (background, fog)."""
+    sprite = disc_sprite(16, [1.4, 1.1, 0.8])
+    sprite[..., :3] *= rng.uniform(0.5, 1.5, (16, 16, 1))
+    renderer.set_droplet_sprite(sprite)
+    renderer.set_streak_textures(constant_textures([0.9, 1.0, 1.2], layers=2))
+    depth = np.full((camera.height, camera.width), 3.0)
+    depth[:, 40:] = np.inf  # the left of the image is a wall at 3 m, in front of the 4 m droplets
+    renderer.set_scene_depth(depth)
+    background = rng.uniform(0.0, 2.0, (camera.height, camera.width, 3)).astype(np.float32)
+    a = rng.uniform(0.0, 0.6, (camera.height, camera.width, 1))
+    fog = np.concatenate([a * [0.7, 0.75, 0.8], a], -1).astype(np.float32)
+    return background, fog
