@@ -31,8 +31,9 @@ from .targets import GpuLayer, clamp_alpha_inplace
 #: Layers the composite shader takes at once (more are merged in numpy first).
 MAX_GL_LAYERS: int = 4
 
-#: Where :meth:`CompositePass.composite_encoded` composites an 8-bit plate: "auto" is "cpu"
-#: under software GL (:mod:`compositor.gl._encoded_over`), "gl" on a GPU.
+#: Where :meth:`CompositePass.composite` and :meth:`~CompositePass.composite_encoded` (8-bit
+#: plates) composite: "auto" is "cpu" under software GL (:mod:`compositor.gl._cpu_composite`),
+#: "gl" on a GPU.
 COMPOSITE_DEVICES: tuple[str, ...] = ("auto", "gl", "cpu")
 
 _TRANSFER_CODES = {"linear": 0, "srgb": 1, "rec709": 2}
@@ -55,8 +56,8 @@ class CompositePass:
             from .context import is_software_renderer
 
             composite_on = "cpu" if is_software_renderer(self.ctx) else "gl"
-        #: "gl" or "cpu": where :meth:`composite_encoded` composites 8-bit plates (16-bit ones
-        #: and :meth:`composite` always on GL).
+        #: "gl" or "cpu": where :meth:`composite` and :meth:`composite_encoded` composite
+        #: (16-bit codes always on GL).
         self.composite_on = composite_on
         self._cpu_layer_bufs: list[np.ndarray] = []  # read-back layers of the CPU composite
         self._composites: dict[tuple, tuple[moderngl.Program, moderngl.VertexArray]] = {}
@@ -73,8 +74,10 @@ class CompositePass:
     ) -> np.ndarray:
         """Premultiplied "over" in scene-linear light: layers[0] over layers[1] ... over background.
 
-        One full-screen pass on the GL side (layers beyond the fourth are merged with
-        ``over`` in numpy first, which is exact: "over" is associative).
+        One full-screen pass on the GL side, or with ``composite_on == "cpu"`` one CPU kernel
+        (:mod:`compositor.gl._cpu_composite`: the numpy reference's floats exactly, GpuLayers
+        drawn by GL read back first); layers beyond the fourth are merged with ``over`` in
+        numpy first, which is exact: "over" is associative.
 
         Parameters
         ----------
@@ -90,6 +93,11 @@ class CompositePass:
         """
         self._check_alive()
         bg = self._check_image(background_linear, 3, "background")
+        if out is None:
+            out = np.empty((self.height, self.width, 3), np.float32)
+        self._check_out(out, 3, np.float32)
+        if self.composite_on == "cpu":
+            return self._composite_on_cpu(np.ascontiguousarray(bg, np.float32), layers, None, out)
         gl_layers, points_layer = self._bind_layers(layers)
         if self._bg_float is None:
             self._bg_float = self._tex(3)
@@ -97,9 +105,6 @@ class CompositePass:
         self._bg_float.use(0)
         fbo = self._target("_composite")
         self._run_composite(gl_layers, encoded_in=False, transfer_out=-1, fbo=fbo, points_layer=points_layer)
-        if out is None:
-            out = np.empty((self.height, self.width, 3), np.float32)
-        self._check_out(out, 3, np.float32)
         fbo.read_into(out, components=3, dtype="f4")
         return out
 
@@ -117,7 +122,7 @@ class CompositePass:
         no layer touches keep their code values exactly; the GL shader encodes by the curve in
         float32 (a code value off by one at most, rarely, at rounding boundaries). With
         ``composite_on == "cpu"`` an 8-bit plate is composited by a CPU kernel instead
-        (:mod:`compositor.gl._encoded_over`: the numpy reference's codes exactly), GpuLayers
+        (:mod:`compositor.gl._cpu_composite`: the numpy reference's codes exactly), GpuLayers
         drawn by GL read back first.
 
         Parameters
@@ -143,8 +148,11 @@ class CompositePass:
         bg = self._check_image(bg, 3, "background")
         kind = "u1" if bg.dtype == np.uint8 else "u2"
         bits = 8 if kind == "u1" else 16
+        if out is None:
+            out = np.empty((self.height, self.width, 3), bg.dtype)
+        self._check_out(out, 3, bg.dtype)
         if kind == "u1" and self.composite_on == "cpu":
-            return self._composite_u8_on_cpu(bg, layers, transfer, out)
+            return self._composite_on_cpu(np.ascontiguousarray(bg), layers, transfer, out)
         gl_layers, points_layer = self._bind_layers(layers)
         if kind not in self._code_bg:
             self._code_bg[kind] = self._tex(3, kind)
@@ -162,18 +170,14 @@ class CompositePass:
             code_max=(1 << bits) - 1,
             points_layer=points_layer,
         )
-        if out is None:
-            out = np.empty((self.height, self.width, 3), bg.dtype)
-        self._check_out(out, 3, bg.dtype)
         fbo.read_into(out, components=3, dtype=kind, alignment=1)
         return out
 
-    def _composite_u8_on_cpu(
-        self, bg: np.ndarray, layers, transfer: str, out: np.ndarray | None
-    ) -> np.ndarray:
-        """:meth:`composite_encoded` of an 8-bit plate by :func:`~._encoded_over.encoded_over_u8`."""
+    def _composite_on_cpu(self, bg: np.ndarray, layers, transfer: str | None, out: np.ndarray) -> np.ndarray:
+        """The composite by :func:`~._cpu_composite.over_pixels`: ``bg`` 8-bit codes of
+        ``transfer`` (into codes), or float32 linear values with ``transfer`` None (into floats)."""
         from ..io._transfer import _table, _u8_encode_table
-        from ._encoded_over import encoded_over_u8
+        from ._cpu_composite import over_pixels
 
         arrays, points_layer, n_read = [], -1, 0
         for i, layer in enumerate(self._at_most_four(layers)):
@@ -195,18 +199,15 @@ class CompositePass:
         n_layers = len(arrays)
         arrays += [np.zeros((1, 1, 4), np.float32)] * (MAX_GL_LAYERS - n_layers)
         energy = self._point_energies(upload=False) if points_layer >= 0 else np.zeros((1, 1), np.float32)
-        if out is None:
-            out = np.empty((self.height, self.width, 3), np.uint8)
-        self._check_out(out, 3, np.uint8)
-        return encoded_over_u8(
-            np.ascontiguousarray(bg),
-            _table(8, transfer),
+        return over_pixels(
+            bg,
+            None if transfer is None else _table(8, transfer),
             *arrays[:MAX_GL_LAYERS],
             n_layers,
             points_layer,
             energy,
             self._sprite_mean_rgba.astype(np.float32),
-            _u8_encode_table(transfer),
+            None if transfer is None else _u8_encode_table(transfer),
             out,
         )
 

@@ -75,10 +75,10 @@ class Renderer(StreakPass, DropletPass, SheetPass, CompositePass, Targets):
         "auto" on the CPU under software GL, by GL on a GPU; the same image to float32
         rounding either way.
     composite_on : {"auto", "gl", "cpu"}
-        Where :meth:`composite_encoded` composites an 8-bit plate
+        Where :meth:`composite` and :meth:`composite_encoded` (8-bit plates) composite
         (:data:`~compositor.gl.composite.COMPOSITE_DEVICES`): "auto" on the CPU under software
-        GL, by GL on a GPU; the CPU kernel gives the numpy reference's codes, GL's shader
-        differs from them by a code, rarely.
+        GL, by GL on a GPU; the CPU kernel gives the numpy reference's floats and codes, GL's
+        shader differs from them by float32 rounding and by a code, rarely.
     """
 
     def __init__(

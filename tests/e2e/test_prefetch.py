@@ -96,7 +96,7 @@ def test_the_streak_buffer_is_held_until_the_plate_is_composited(small_street, t
     handed back for reuse only after the composite. The next frame's prepare, run on the worker
     thread while the composite is in flight (forced here into that moment), must not be given
     it; else frame 3's codes would show frame 4's rain."""
-    from compositor.gl import _encoded_over
+    from compositor.gl import _cpu_composite
 
     scene = Scene.load(street_job(small_street, tmp_path / "out.mp4", rain_rate=60.0))
     plates = dict(scene.source.iter_codes([scene.index_of(k) for k in (3, 4)]))
@@ -115,14 +115,14 @@ def test_the_streak_buffer_is_held_until_the_plate_is_composited(small_street, t
 
     r = FrameRenderer(scene, streak_raster="cpu")
     r.renderer.composite_on = "cpu"  # (what "auto" is under llvmpipe)
-    kernel, seen = _encoded_over.encoded_over_u8, []
+    kernel, seen = _cpu_composite.over_pixels, []
 
     def with_the_next_frame_prepared(*args):
         if not seen:
             seen.append(r.prepare(4))  # the worker's next frame, mid-composite
         return kernel(*args)
 
-    monkeypatch.setattr(_encoded_over, "encoded_over_u8", with_the_next_frame_prepared)
+    monkeypatch.setattr(_cpu_composite, "over_pixels", with_the_next_frame_prepared)
     try:
         got = codes_of_3(r)
         assert seen and seen[0].streak_segments.layer is not None

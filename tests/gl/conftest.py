@@ -4,9 +4,9 @@ one renderer for the tiny test camera, reset before each test.
 Every renderer fixture is made once per streak raster (``Renderer(streak_raster=...)``: the
 capsule shaders, and their CPU kernel ``compositor.gl._raster``), so each streak test checks
 both against its reference and invariants (on llvmpipe "auto" is the CPU one). The session
-renderer composites 8-bit plates where it rasterises (``composite_on``: the shader, or the CPU
-kernel ``compositor.gl._encoded_over`` with its CPU-side layers), as "auto" pairs them on
-llvmpipe, so the composite tests run on both too."""
+renderer composites where it rasterises (``composite_on``: the shader, or the CPU kernel
+``compositor.gl._cpu_composite`` with its CPU-side layers), as "auto" pairs them on llvmpipe,
+so the composite tests run on both too."""
 
 from __future__ import annotations
 

@@ -1,11 +1,11 @@
-"""The encoded composite on the CPU (compositor.gl._encoded_over, ``Renderer(composite_on="cpu")``).
+"""The composite on the CPU (compositor.gl._cpu_composite, ``Renderer(composite_on="cpu")``).
 
 The kernel repeats the numpy reference's arithmetic in its order and precision (float32
-texels and point energies, float64 "over", the float32 result encoded by the reference's own
-8-bit table), so it is held to the reference's codes *exactly*: no BLAS, no fused or
-reordered operations (numba's default, no fastmath) stand between them. Against the GL
-shader (float32, the curve evaluated by ``pow``) the contract is a code at rounding
-boundaries, as ``composite_encoded`` documents.
+texels and point energies, float64 "over", the float32 result, encoded by the reference's own
+8-bit table for codes), so it is held to the reference's floats and codes *exactly*: no BLAS,
+no fused or reordered operations (numba's default, no fastmath) stand between them. Against
+the GL shader (float32, the curve evaluated by ``pow``) the contract is float32 rounding and a
+code at rounding boundaries, as ``composite`` and ``composite_encoded`` document.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from render_helpers import both_droplets, layered_scene, random_streaks
 
 from compositor.errors import SettingsError
 from compositor.gl import Renderer
-from compositor.gl._encoded_over import encoded_over_u8
+from compositor.gl._cpu_composite import over_pixels
 from compositor.gl._prep import add_point_energies
-from compositor.gl.reference import composite_encoded_numpy
+from compositor.gl.reference import composite_encoded_numpy, over_numpy
 from compositor.io._transfer import _table, _u8_encode_table
 
 H, W = 37, 53
@@ -37,19 +37,20 @@ def _layer(rng, coverage: float) -> np.ndarray:
     return layer
 
 
-def _kernel(codes, layers, transfer, points_layer=-1, energy=None, rgba=None):
+def _kernel(background, layers, transfer, points_layer=-1, energy=None, rgba=None):
+    """over_pixels of 8-bit codes into codes, or (``transfer`` None) of linear float32 into floats."""
     spare = np.zeros((1, 1, 4), np.float32)
     slots = list(layers) + [spare] * (4 - len(layers))
-    out = np.empty(codes.shape, np.uint8)
-    return encoded_over_u8(
-        codes,
-        _table(8, transfer),
+    out = np.empty(background.shape, np.uint8 if transfer else np.float32)
+    return over_pixels(
+        background,
+        _table(8, transfer) if transfer else None,
         *slots,
         len(layers),
         points_layer,
         np.zeros((1, 1), np.float32) if energy is None else energy,
         np.zeros(4, np.float32) if rgba is None else rgba,
-        _u8_encode_table(transfer),
+        _u8_encode_table(transfer) if transfer else None,
         out,
     )
 
@@ -64,6 +65,18 @@ def test_the_kernel_gives_the_reference_codes(transfer, n_layers):
     np.testing.assert_array_equal(got, composite_encoded_numpy(codes, layers, transfer))
     if n_layers:  # the layers changed the frame, so the equality is not that of two plates
         assert np.count_nonzero(got != codes) > 0.2 * got.size
+
+
+@pytest.mark.parametrize("n_layers", [0, 1, 3, 4])
+def test_the_kernel_gives_the_reference_floats(n_layers):
+    rng = np.random.default_rng(200 + n_layers)
+    background = rng.uniform(-0.1, 4.0, (H, W, 3)).astype(np.float32)
+    layers = [_layer(rng, c) for c in (0.3, 1.0, 0.05, 0.6)[:n_layers]]
+    got = _kernel(background, layers, None)
+    expected = over_numpy(background, layers).astype(np.float32)
+    np.testing.assert_array_equal(got, expected)
+    if n_layers:
+        assert np.count_nonzero(got != background) > 0.2 * got.size
 
 
 @pytest.mark.parametrize("points_layer", [0, 1, 2])
@@ -140,6 +153,11 @@ def test_gpu_layers_composited_on_the_cpu(ctx, camera):
         assert r._host_uploaded == {"rain", "fog"}
         diff = np.abs(shader.astype(int) - got)
         assert diff.max() <= 1 and np.count_nonzero(diff) <= 0.01 * diff.size
+        # the float composite of the same GpuLayers, against the read-back layers' reference
+        linear = np.random.default_rng(13).uniform(0.0, 2.0, plate.shape).astype(np.float32)
+        floats = r.composite(linear, kept)
+        reference = over_numpy(linear, read_back)  # (clamped in float32 there, see above)
+        assert np.abs(floats - reference).max() < 1e-5
         # companion: without the splash layer's point energies the frame is not within that
         r.composite_on = "cpu"
         r._points_energy = np.zeros_like(r._points_energy)
@@ -148,7 +166,7 @@ def test_gpu_layers_composited_on_the_cpu(ctx, camera):
 
 def test_gl_drawn_streaks_and_a_cpu_side_fog(ctx, camera):
     """With the streaks drawn by GL, the CPU composite reads their target back; a layer kept on
-    the CPU (upload_layer) is uploaded when a GL pass reads it (the float composite)."""
+    the CPU (upload_layer) is uploaded when a GL pass reads it (the shader's float composite)."""
     rng = np.random.default_rng(12)
     plate = rng.integers(0, 256, (camera.height, camera.width, 3)).astype(np.uint8)
     with Renderer(camera, ctx, streak_raster="gl", composite_on="cpu") as r:
@@ -161,10 +179,9 @@ def test_gl_drawn_streaks_and_a_cpu_side_fog(ctx, camera):
         diff = np.abs(got.astype(int) - composite_encoded_numpy(plate, [rain, fog], "rec709"))
         assert diff.max() <= 1 and np.count_nonzero(diff) <= 0.002 * diff.size
         assert np.count_nonzero(got != plate) > 0.3 * got.size
-        np.testing.assert_allclose(
-            r.composite(background, [r.upload_layer("fog", fog)]),
-            r.composite(background, [fog]),
-            rtol=0,
-            atol=1e-6,
-        )
+        on_cpu = r.composite(background, kept[1:])
+        assert not r._host_uploaded
+        r.composite_on = "gl"  # the shader reads the CPU-side fog: uploaded now
+        np.testing.assert_allclose(r.composite(background, kept[1:]), on_cpu, rtol=0, atol=1e-6)
         assert r._host_uploaded == {"fog"}
+        np.testing.assert_allclose(r.composite(background, [fog]), on_cpu, rtol=0, atol=1e-6)
