@@ -186,6 +186,7 @@ RENDER_KERNELS: dict[str, tuple[str, ...]] = {
     "compositor.gl._occlusion": ("_visible",),
     "compositor.gl._raster": ("_tile_order", "_raster"),
     "compositor.gl._copies": ("_copy_counts", "_write"),
+    "compositor.gl._cpu_composite": ("over_pixels",),
     "compositor.rain._kernels": ("slab_streaks",),
     "compositor.scene._normals": ("normals_areas_kernel",),
     "compositor.io._hole_lines": ("line_estimates",),

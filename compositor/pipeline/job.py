@@ -107,6 +107,7 @@ def _start_loading_kernels(job: RenderJob) -> None:
     if not (job.streaks or (job.splashes and job.mask is not None)):
         return
     import compositor.gl._copies  # noqa: F401
+    import compositor.gl._cpu_composite  # noqa: F401
     import compositor.gl._occlusion  # noqa: F401
     import compositor.gl._paths  # noqa: F401
     import compositor.gl._raster  # noqa: F401
