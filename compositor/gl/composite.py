@@ -48,8 +48,8 @@ class CompositePass:
     """
 
     def _init_composite(self, composite_on: str = "auto") -> None:
-        """Choose where the encoded composite runs (:data:`COMPOSITE_DEVICES`); the
-        composite's caches, all filled on first use."""
+        """Choose where the composite runs (:data:`COMPOSITE_DEVICES`); the composite's
+        caches, all filled on first use."""
         if composite_on not in COMPOSITE_DEVICES:
             raise SettingsError(f"composite_on must be one of {COMPOSITE_DEVICES}, got {composite_on!r}")
         if composite_on == "auto":

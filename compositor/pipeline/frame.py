@@ -101,9 +101,12 @@ class FrameRenderer:
     streak_raster : {"auto", "gl", "cpu"}
         Where the streak capsules are rasterised (``gl.Renderer``'s argument): "auto" on the
         CPU, on the prepare thread, under software GL, and by the GL on a GPU.
+    composite_on : {"auto", "gl", "cpu"}
+        Where the frame is composited (``gl.Renderer``'s argument): "auto" on the CPU under
+        software GL, by the GL on a GPU.
     """
 
-    def __init__(self, scene: Scene, *, streak_raster: str = "auto"):
+    def __init__(self, scene: Scene, *, streak_raster: str = "auto", composite_on: str = "auto"):
         from ..gl import Renderer
 
         self.scene = scene
@@ -113,7 +116,7 @@ class FrameRenderer:
         if scene.camera_track is not None:  # --wind is in the track's world frame
             world_from_shot = scene.camera_track.pose(float(scene.camera_track.frames[0]))
             self.wind_m_s = world_from_shot[:3, :3].T @ self.wind_m_s
-        self.renderer = Renderer(scene.intrinsics, streak_raster=streak_raster)
+        self.renderer = Renderer(scene.intrinsics, streak_raster=streak_raster, composite_on=composite_on)
         self._lens = None
         if job.defocus:
             from ..gl._lens import ThinLens

@@ -54,3 +54,33 @@ def test_a_video_plate_is_composited_from_its_codes_to_codes(small_street, tmp_p
             np.testing.assert_array_equal(deep, encode_integers(beauty, "srgb", np.uint16))
     finally:
         renderer.release()
+
+
+@pytest.mark.filterwarnings("ignore:.*pixels have no surface")
+def test_the_cpu_and_gl_composites_give_the_same_frame(small_street, tmp_path):
+    """FrameRenderer(composite_on=...): a frame of the street composited by the shader and by the
+    CPU kernel (compositor.gl._cpu_composite), as codes and as linear light: a code apart at
+    rounding boundaries (the shader's float32 curve against the reference's table), float32
+    rounding apart in linear light; the next frame is not within that."""
+    scene = Scene.load(street_job(small_street, tmp_path / "out.mp4", rain_rate=60.0))
+    plate = scene.source.read_codes(scene.index_of(3))
+    linear = scene.source.read(scene.index_of(3))
+    codes, beauty = {}, {}
+    for where in ("gl", "cpu"):
+        renderer = FrameRenderer(scene, composite_on=where)
+        try:
+            assert renderer.renderer.composite_on == where
+            codes[where] = renderer.render_codes(
+                3, plate, renderer.prepare(3), transfer="srgb", dtype=np.uint8
+            )
+            beauty[where] = renderer.render(3, linear, renderer.prepare(3), layers=False).beauty
+            if where == "cpu":
+                plate4 = scene.source.read_codes(scene.index_of(4))
+                other = renderer.render_codes(4, plate4, renderer.prepare(4), transfer="srgb", dtype=np.uint8)
+        finally:
+            renderer.release()
+    diff = np.abs(codes["gl"].astype(int) - codes["cpu"])
+    assert diff.max() <= 1 and (diff > 0).mean() <= 0.01
+    assert (codes["cpu"] != plate).mean() > 0.01  # rain was drawn
+    np.testing.assert_allclose(beauty["cpu"], beauty["gl"], rtol=1e-5, atol=1e-5)
+    assert (np.abs(other.astype(int) - codes["cpu"]) > 1).mean() > 0.001

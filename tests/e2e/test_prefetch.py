@@ -105,16 +105,14 @@ def test_the_streak_buffer_is_held_until_the_plate_is_composited(small_street, t
     def codes_of_3(r):
         return r.render_codes(3, plate3, r.prepare(3), transfer="srgb", dtype=np.uint8)
 
-    alone = FrameRenderer(scene, streak_raster="cpu")
+    alone = FrameRenderer(scene, streak_raster="cpu", composite_on="cpu")  # "auto" under llvmpipe
     try:
-        alone.renderer.composite_on = "cpu"  # (what "auto" is under llvmpipe)
         expected = codes_of_3(alone)
     finally:
         alone.release()
     assert (expected != plate3).mean() > 0.01  # rain was drawn
 
-    r = FrameRenderer(scene, streak_raster="cpu")
-    r.renderer.composite_on = "cpu"  # (what "auto" is under llvmpipe)
+    r = FrameRenderer(scene, streak_raster="cpu", composite_on="cpu")
     kernel, seen = _cpu_composite.over_pixels, []
 
     def with_the_next_frame_prepared(*args):
