@@ -83,10 +83,18 @@ class Intrinsics:
         z = p[..., 2]
         return np.stack([self.fx * p[..., 0] / z + self.cx, self.fy * p[..., 1] / z + self.cy], axis=-1)
 
-    def rays(self) -> np.ndarray:
-        """Un-normalised rays K^-1 [x, y, 1] through every pixel centre, shape (H, W, 3)."""
+    def ray_axes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The rays' x per column and y per row: shapes (W,) and (H,), float64.
+
+        The ray through pixel (row, col) is ``(x[col], y[row], 1)``; :meth:`rays` is their grid.
+        """
         cols = (np.arange(self.width) + 0.5 - self.cx) / self.fx
         rows = (np.arange(self.height) + 0.5 - self.cy) / self.fy
+        return cols, rows
+
+    def rays(self) -> np.ndarray:
+        """Un-normalised rays K^-1 [x, y, 1] through every pixel centre, shape (H, W, 3)."""
+        cols, rows = self.ray_axes()
         rays = np.empty((self.height, self.width, 3))
         rays[..., 0] = cols[None, :]
         rays[..., 1] = rows[:, None]

@@ -4,12 +4,12 @@ import math
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
 from compositor.errors import SettingsError
 from compositor.optics.envmap import EnvironmentMap
 from compositor.scene.camera import Intrinsics, normalise_up, up_from_pitch
-from compositor.scene.geometry import build_scene_geometry, inclination_deg
+from compositor.scene.geometry import backproject, build_scene_geometry, inclination_deg
 
 
 def ground_depth(K: Intrinsics, height_m: float, up=(0.0, -1.0, 0.0)) -> np.ndarray:
@@ -52,6 +52,22 @@ def test_project_inverts_backprojection():
     cols, rows = np.meshgrid(np.arange(64) + 0.5, np.arange(48) + 0.5)
     assert_allclose(px[..., 0], cols, atol=1e-4)
     assert_allclose(px[..., 1], rows, atol=1e-4)
+
+
+def test_backproject_is_the_rays_times_the_depth_in_every_band():
+    """Banded back-projection = the (H, W, 3) ray grid times the depth, rounded once to float32.
+
+    37 rows is not a whole number of bands; the NaN holes stay NaN. Exact equality: both are
+    one float64 product rounded to float32.
+    """
+    K = Intrinsics.from_fov(53, 37, 65.0)
+    depth = np.random.default_rng(7).uniform(0.5, 80.0, (37, 53)).astype(np.float32)
+    depth[5:9, 10:20] = np.nan
+    expected = (K.rays() * depth.astype(np.float64)[..., None]).astype(np.float32)
+    points = backproject(depth, K)
+    assert points.dtype == np.float32 and points.shape == (37, 53, 3)
+    assert_array_equal(points, expected)
+    assert np.isnan(points[5:9, 10:20]).all()
 
 
 def test_ground_plane_normal_is_up_and_head_on():
