@@ -179,15 +179,13 @@ class CompositePass:
         from ..io._transfer import _table, _u8_encode_table
         from ._cpu_composite import over_pixels
 
-        arrays, points_layer, n_read = [], -1, 0
-        for i, layer in enumerate(self._at_most_four(layers)):
+        layers = self._at_most_four(layers)
+        points_layer = _points_layer(layers)
+        arrays, n_read = [], 0
+        for layer in layers:
             if not isinstance(layer, GpuLayer):
                 arrays.append(np.ascontiguousarray(layer, np.float32))
                 continue
-            if layer.with_points:
-                if points_layer >= 0:
-                    raise SettingsError("only one layer of a composite can carry point energies")
-                points_layer = i
             self._check_fresh(layer)
             a = self._host_layers.get(layer.target)
             if a is None:  # drawn by GL: read back, into a buffer later frames reuse
@@ -233,14 +231,10 @@ class CompositePass:
         uploads = sum(not isinstance(layer, GpuLayer) for layer in layers)
         while len(self._layer_texs) < uploads:
             self._layer_texs.append(self._tex(4))
-        points_layer, free = -1, iter(self._layer_texs)
+        points_layer, free = _points_layer(layers), iter(self._layer_texs)
         for i, layer in enumerate(layers):
             if isinstance(layer, GpuLayer):
                 self._layer_texture(layer).use(2 + i)
-                if layer.with_points:
-                    if points_layer >= 0:
-                        raise SettingsError("only one layer of a composite can carry point energies")
-                    points_layer = i
             else:
                 tex = next(free)
                 tex.write(np.ascontiguousarray(layer, np.float32))
@@ -343,3 +337,11 @@ def merge_over(layers: Sequence[np.ndarray]) -> np.ndarray:
         clamp_alpha_inplace(lay)
         merged = lay if merged is None else lay + (1.0 - lay[..., 3:4]) * merged
     return merged
+
+
+def _points_layer(layers: Sequence[np.ndarray | GpuLayer]) -> int:
+    """Index of the one GpuLayer of ``layers`` that carries point energies, or -1."""
+    found = [i for i, layer in enumerate(layers) if isinstance(layer, GpuLayer) and layer.with_points]
+    if len(found) > 1:
+        raise SettingsError("only one layer of a composite can carry point energies")
+    return found[0] if found else -1
