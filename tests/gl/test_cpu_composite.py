@@ -185,3 +185,20 @@ def test_gl_drawn_streaks_and_a_cpu_side_fog(ctx, camera):
         np.testing.assert_allclose(r.composite(background, kept[1:]), on_cpu, rtol=0, atol=1e-6)
         assert r._host_uploaded == {"fog"}
         np.testing.assert_allclose(r.composite(background, [fog]), on_cpu, rtol=0, atol=1e-6)
+
+
+def test_two_layers_with_point_energies_are_refused(renderer, camera):
+    """Only one layer of a composite carries the droplet pass's point energies, on GL and on
+    the CPU (the session renderer runs both); a second one is a SettingsError, not a guess."""
+    from dataclasses import replace
+
+    h, w = camera.height, camera.width
+    a = replace(renderer.upload_layer("a", np.zeros((h, w, 4), np.float32)), with_points=True)
+    b = replace(renderer.upload_layer("b", np.zeros((h, w, 4), np.float32)), with_points=True)
+    codes = np.zeros((h, w, 3), np.uint8)
+    with pytest.raises(SettingsError, match="only one layer"):
+        renderer.composite_encoded(codes, [a, b], "srgb")
+    with pytest.raises(SettingsError, match="only one layer"):
+        renderer.composite(np.zeros((h, w, 3), np.float32), [a, b])
+    plain = [replace(a, with_points=False), replace(b, with_points=False)]
+    assert renderer.composite(np.zeros((h, w, 3), np.float32), plain).shape == (h, w, 3)
