@@ -43,7 +43,7 @@ def backproject(depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
     out = np.empty((h, w, 3), np.float32)
     # Intrinsics.rays()'s components (x, y, 1) times the float64 depth, each product rounded
     # to float32 as it is written: the same floats as the (H, W, 3) float64 ray grid times the
-    # depth, without its two 50 MB temporaries at 1080p (0.14 -> ~0.03 s of the first frame)
+    # depth, without its two 50 MB temporaries at 1080p (16 -> 4 ms alone, docs/performance.md)
     cols, rows = intrinsics.ray_axes()
     for r0 in range(0, h, _BACKPROJECT_BAND_ROWS):
         r1 = min(r0 + _BACKPROJECT_BAND_ROWS, h)
